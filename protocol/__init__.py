@@ -1,0 +1,77 @@
+"""The wire contract: key expressions, message models and the one codec. Pure: no zenoh here."""
+
+from protocol import messages as _messages
+from protocol.base import PROTOCOL_VERSION, Message, Point
+from protocol.codec import decode, encode, register, registered_kinds, to_wire, unpack
+from protocol.errors import ProtocolError
+from protocol.keys import DEFAULT_KEYS, Keys, check_id
+from protocol.messages import (
+    AbortRun,
+    BehaviourEvent,
+    Collision,
+    Command,
+    ErrorReply,
+    Observation,
+    RobotDropped,
+    RobotPose,
+    RobotSetup,
+    RobotTruth,
+    RunAccepted,
+    RunEnded,
+    RunRequest,
+    RunStarted,
+    TrackOutRecord,
+    TruthFrame,
+)
+
+register(
+    RobotPose,
+    RunRequest,
+    RunAccepted,
+    RobotSetup,
+    RunStarted,
+    AbortRun,
+    RunEnded,
+    ErrorReply,
+    Observation,
+    Command,
+    RobotTruth,
+    Collision,
+    TruthFrame,
+    RobotDropped,
+    BehaviourEvent,
+    TrackOutRecord,
+)
+del _messages
+
+__all__ = [
+    "DEFAULT_KEYS",
+    "PROTOCOL_VERSION",
+    "AbortRun",
+    "BehaviourEvent",
+    "Collision",
+    "Command",
+    "ErrorReply",
+    "Keys",
+    "Message",
+    "Observation",
+    "Point",
+    "ProtocolError",
+    "RobotDropped",
+    "RobotPose",
+    "RobotSetup",
+    "RobotTruth",
+    "RunAccepted",
+    "RunEnded",
+    "RunRequest",
+    "RunStarted",
+    "TrackOutRecord",
+    "TruthFrame",
+    "check_id",
+    "decode",
+    "encode",
+    "register",
+    "registered_kinds",
+    "to_wire",
+    "unpack",
+]

@@ -1,0 +1,126 @@
+"""The one msgpack codec of the wire.
+
+``encode`` turns a message into bytes; ``decode`` turns bytes into a message of one of the kinds a
+channel expects, or raises ``ProtocolError`` with a reason a person can read. Nothing else escapes
+``decode``: not msgpack's errors, not pydantic's, not a RecursionError from hostile nesting.
+
+The encoded form is a msgpack map: ``{"kind": ..., "v": 1, <fields>}`` with fields in declaration
+order, floats as float64, nested models as maps. That makes a payload readable by any msgpack
+client (``msgpack.unpackb(sample.payload.to_bytes())``) without our code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any, TypeVar
+
+import msgpack
+from pydantic import BaseModel, ValidationError
+
+from protocol.base import PROTOCOL_VERSION, Message
+from protocol.errors import ProtocolError
+
+MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # 4 MiB: a whole-database dump stays under this
+MAX_DEPTH = 16
+
+M = TypeVar("M", bound=Message)
+
+_REGISTRY: dict[str, type[Message]] = {}
+
+
+def register(*models: type[Message]) -> None:
+    """Make message classes decodable by their ``kind``."""
+    for model in models:
+        kind = model.model_fields["kind"].default
+        if not isinstance(kind, str):
+            raise TypeError(f"{model.__name__} has no literal default kind")
+        if kind in _REGISTRY and _REGISTRY[kind] is not model:
+            raise TypeError(f"kind {kind!r} registered twice ({_REGISTRY[kind].__name__})")
+        _REGISTRY[kind] = model
+
+
+def registered_kinds() -> dict[str, type[Message]]:
+    return dict(_REGISTRY)
+
+
+def to_wire(message: BaseModel) -> dict[str, Any]:
+    """The map that goes on the wire (kind and v first)."""
+    data = message.model_dump(mode="python")
+    head = {k: data.pop(k) for k in ("kind", "v") if k in data}
+    return head | data
+
+
+def encode(message: Message) -> bytes:
+    payload: bytes = msgpack.packb(to_wire(message), use_bin_type=True)
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(
+            "oversize", f"{message.kind} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
+        )
+    return payload
+
+
+def unpack(data: bytes | bytearray | memoryview) -> Any:
+    """Raw msgpack decode with the wire's limits (for documented maps that are not models)."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise ProtocolError("bad_bytes", f"payload is {type(data).__name__}, not bytes")
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(
+            "oversize", f"payload of {len(data)} bytes exceeds the limit of {MAX_PAYLOAD_BYTES}"
+        )
+    if len(data) == 0:
+        raise ProtocolError("bad_bytes", "payload is empty")
+    try:
+        obj = msgpack.unpackb(
+            bytes(data), raw=False, strict_map_key=True, use_list=True
+        )
+    except (msgpack.ExtraData, ValueError, TypeError, msgpack.UnpackException) as exc:
+        raise ProtocolError("bad_bytes", f"payload is not one msgpack value: {exc}") from None
+    except RecursionError:
+        raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+    if _depth(obj) > MAX_DEPTH:
+        raise ProtocolError("bad_bytes", f"payload nests deeper than {MAX_DEPTH} levels")
+    return obj
+
+
+def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | None = None) -> M:
+    """Decode one message; ``expect`` limits the kinds this channel accepts."""
+    obj = unpack(data)
+    if not isinstance(obj, dict):
+        raise ProtocolError("bad_shape", f"payload is a {type(obj).__name__}, not a map")
+    kind = obj.get("kind")
+    version = obj.get("v")
+    if version != PROTOCOL_VERSION:
+        raise ProtocolError(
+            "bad_version",
+            f"message of protocol version {version!r}; this build speaks version {PROTOCOL_VERSION}",
+        )
+    allowed = {m.model_fields["kind"].default: m for m in expect} if expect else _REGISTRY
+    model = allowed.get(kind) if isinstance(kind, str) else None
+    if model is None:
+        names = ", ".join(sorted(str(k) for k in allowed))
+        raise ProtocolError("unknown_kind", f"kind {kind!r} is not one of: {names}")
+    try:
+        return model.model_validate(obj)  # type: ignore[return-value]
+    except ValidationError as exc:
+        raise ProtocolError("invalid", f"{kind}: {_explain(exc)}") from None
+    except RecursionError:
+        raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+
+
+def _explain(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors()[:3]:
+        where = ".".join(str(p) for p in err["loc"]) or "(message)"
+        parts.append(f"{where}: {err['msg']}")
+    more = exc.error_count() - len(parts)
+    return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
+
+
+def _depth(obj: Any, level: int = 0) -> int:
+    if level > MAX_DEPTH:
+        return level
+    if isinstance(obj, dict):
+        return max((_depth(v, level + 1) for v in obj.values()), default=level + 1)
+    if isinstance(obj, list):
+        return max((_depth(v, level + 1) for v in obj), default=level + 1)
+    return level
