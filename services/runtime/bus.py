@@ -1,0 +1,580 @@
+# mypy: disallow-untyped-calls=False
+# (zenoh-python's stubs leave drop/undeclare/close unannotated)
+"""The asyncio adapter over one Zenoh session: publish, subscribe, query, queryable, liveliness.
+
+Rules it keeps (notes section 1.3 and 1.7, measured on zenoh-python 1.10.2):
+- Zenoh callbacks never call Zenoh and never block the loop; they hand plain ``bytes`` to the loop
+  through a ``Bridge`` (subscriptions) or a future (queries).
+- A query is answered from a coroutine and the query object is dropped in ``finally``; otherwise
+  the asking side waits for its whole timeout (zenoh-python #459).
+- Queries use consolidation NONE (the default would collapse same-key replies, zenoh #2465) and a
+  ``Callback(indirect=False)`` (no Python thread spawned per query).
+- Every declaration is undeclared and the session closed in ``finally`` (zenoh-python #434: an
+  unclosed session hangs the interpreter at exit).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
+from dataclasses import dataclass
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal
+
+import zenoh
+
+from protocol.base import Message
+from protocol.codec import encode
+from protocol.errors import ProtocolError
+from protocol.keys import Keys
+from protocol.messages import ErrorReply
+from services.runtime.bridge import Bridge, Policy
+from services.runtime.settings import SessionSettings
+
+if TYPE_CHECKING:
+    from services.runtime.membership import Membership
+
+log = logging.getLogger("cpt.runtime.bus")
+
+Payload = bytes | bytearray | memoryview | Message
+Target = Literal["all", "best", "all_complete"]
+PriorityName = Literal[
+    "real_time",
+    "interactive_high",
+    "interactive_low",
+    "data_high",
+    "data",
+    "data_low",
+    "background",
+]
+
+_TARGETS = {
+    "all": zenoh.QueryTarget.ALL,
+    "best": zenoh.QueryTarget.BEST_MATCHING,
+    "all_complete": zenoh.QueryTarget.ALL_COMPLETE,
+}
+_NO_CONSOLIDATION = zenoh.QueryConsolidation(zenoh.ConsolidationMode.NONE)
+
+
+def _bytes(payload: Payload) -> bytes:
+    if isinstance(payload, Message):
+        return encode(payload)
+    return bytes(payload)
+
+
+def _priority(name: PriorityName | None) -> zenoh.Priority | None:
+    return None if name is None else getattr(zenoh.Priority, name.upper())
+
+
+def zenoh_config(settings: SessionSettings) -> zenoh.Config:
+    """The Zenoh config of ``settings`` (base file, then named fields, then ``extra``)."""
+    config = (
+        zenoh.Config.from_file(settings.config_file) if settings.config_file else zenoh.Config()
+    )
+    for path, value in settings.zenoh_pairs():
+        try:
+            config.insert_json5(path, json.dumps(value))
+        except Exception as exc:  # zenoh raises ZError with the config path's complaint
+            raise ValueError(f"Zenoh config {path} = {value!r} rejected: {exc}") from None
+    return config
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One received publication. ``kind`` is ``put`` or ``delete`` (liveliness: join / leave)."""
+
+    key: str
+    payload: bytes
+    kind: Literal["put", "delete"] = "put"
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    """One reply to a query: ``ok`` with the replier's key, or an error (``key`` None)."""
+
+    ok: bool
+    key: str | None
+    payload: bytes
+
+    @property
+    def is_timeout(self) -> bool:
+        """Zenoh's own error reply when the query's timeout expired before all repliers finished."""
+        return not self.ok and self.payload == b"Timeout"
+
+
+def _to_sample(s: zenoh.Sample) -> Sample:
+    return Sample(
+        str(s.key_expr),
+        s.payload.to_bytes(),
+        "delete" if s.kind == zenoh.SampleKind.DELETE else "put",
+    )
+
+
+def _to_reply(r: zenoh.Reply) -> Reply:
+    ok = r.ok
+    if ok is not None:
+        return Reply(True, str(ok.key_expr), ok.payload.to_bytes())
+    err = r.err
+    return Reply(False, None, err.payload.to_bytes() if err is not None else b"")
+
+
+class Subscription:
+    """An async iterator of ``Sample``s over a bounded bridge; made by ``Bus.subscribe``."""
+
+    def __init__(self, bridge: Bridge[Sample], key: str) -> None:
+        self._bridge = bridge
+        self.key = key
+
+    def __aiter__(self) -> Subscription:
+        return self
+
+    async def __anext__(self) -> Sample:
+        try:
+            return await self._bridge.get()
+        except EOFError:
+            raise StopAsyncIteration from None
+
+    async def get(self, timeout_s: float | None = None) -> Sample:
+        """The next sample; ``TimeoutError`` after ``timeout_s`` saying what was awaited."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                return await self._bridge.get()
+        except TimeoutError:
+            raise TimeoutError(f"no sample on {self.key} within {timeout_s} s") from None
+
+    def batches(self, limit: int = 1024) -> AsyncIterator[list[Sample]]:
+        return self._bridge.batches(limit)
+
+    @property
+    def dropped(self) -> int:
+        """Samples lost to the drop_oldest policy so far."""
+        return self._bridge.dropped
+
+    @property
+    def received(self) -> int:
+        return self._bridge.received
+
+    def __len__(self) -> int:
+        return len(self._bridge)
+
+
+class IncomingQuery:
+    """A query handed to a queryable's handler: reply 0..n times; the runtime finalizes it."""
+
+    def __init__(self, query: zenoh.Query) -> None:
+        self._query = query
+        self.key = str(query.key_expr)
+        self.selector = str(query.selector)
+        params = query.parameters
+        raw: Any = params if params is not None else ()  # the stub mistypes __iter__
+        self.parameters: dict[str, str] = dict(iter(raw))
+        self.payload: bytes | None = query.payload.to_bytes() if query.payload is not None else None
+        self.replies = 0
+
+    def reply(self, key: str, payload: Payload) -> None:
+        """Reply on ``key`` (concrete, intersecting the query's key)."""
+        self._query.reply(key, _bytes(payload))
+        self.replies += 1
+
+    def reply_err(self, payload: Payload) -> None:
+        self._query.reply_err(_bytes(payload))
+        self.replies += 1
+
+    def _drop(self) -> None:
+        self._query.drop()
+
+
+Handler = Callable[[IncomingQuery], Awaitable[None]]
+
+
+class Token:
+    """A liveliness token: alive while held. Use as a (sync or async) context manager."""
+
+    def __init__(self, token: zenoh.LivelinessToken, key: str) -> None:
+        self._token: zenoh.LivelinessToken | None = token
+        self.key = key
+
+    def close(self) -> None:
+        token, self._token = self._token, None
+        if token is not None:
+            with contextlib.suppress(Exception):  # the session may already be closed
+                token.undeclare()
+
+    def __enter__(self) -> Token:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    async def __aenter__(self) -> Token:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Publisher:
+    """A declared publisher for one hot key (cheaper than ``Bus.publish`` per message)."""
+
+    def __init__(self, pub: zenoh.Publisher, key: str) -> None:
+        self._pub = pub
+        self.key = key
+
+    async def publish(self, payload: Payload) -> None:
+        self._pub.put(_bytes(payload))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._pub.undeclare()
+
+    def __enter__(self) -> Publisher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Bus:
+    """One Zenoh session used from asyncio. ``async with Bus(settings) as bus: ...``."""
+
+    def __init__(self, settings: SessionSettings | None = None) -> None:
+        self.settings = settings or SessionSettings()
+        self.keys: Keys = self.settings.keys
+        self._session: zenoh.Session | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    async def __aenter__(self) -> Bus:
+        await self.open()
+        return self
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    async def open(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        config = zenoh_config(self.settings)
+        try:
+            # Opening a peer waits up to ~0.5 s for its first connect attempt: off the loop.
+            self._session = await asyncio.to_thread(zenoh.open, config)
+        except Exception as exc:
+            raise ConnectionError(
+                f"could not open a Zenoh {self.settings.mode} session "
+                f"(connect {list(self.settings.connect)}, listen {list(self.settings.listen)}): {exc}; "
+                f"is a router running? start one with: python -m services.runtime.router"
+            ) from None
+
+    def close(self) -> None:
+        session, self._session = self._session, None
+        if session is not None:
+            session.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("the bus is not open (use 'async with Bus(settings) as bus')")
+        return self._session
+
+    @property
+    def zid(self) -> str:
+        return str(self.session.zid())
+
+    def _running_loop(self) -> asyncio.AbstractEventLoop:
+        if self._loop is None:
+            raise RuntimeError("the bus is not open")
+        return self._loop
+
+    # -- publish ------------------------------------------------------------------------------
+    async def publish(
+        self,
+        key: str,
+        payload: Payload,
+        *,
+        reliable: bool = True,
+        express: bool = False,
+        priority: PriorityName | None = None,
+    ) -> None:
+        """Put ``payload`` (bytes, or a Message encoded by the codec) on ``key``.
+
+        ``reliable`` selects blocking congestion control: under congestion the put waits (and so
+        does the loop, briefly) instead of dropping, which is what commands and store operations
+        need. ``reliable=False`` drops under congestion (poses). ``express`` skips batching: lower
+        latency, far lower throughput (38k vs 300k msg/s measured).
+        """
+        self.session.put(
+            key,
+            _bytes(payload),
+            congestion_control=zenoh.CongestionControl.BLOCK
+            if reliable
+            else zenoh.CongestionControl.DROP,
+            express=express or None,
+            priority=_priority(priority),
+        )
+
+    def publisher(
+        self,
+        key: str,
+        *,
+        reliable: bool = True,
+        express: bool = False,
+        priority: PriorityName | None = None,
+    ) -> Publisher:
+        pub = self.session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK
+            if reliable
+            else zenoh.CongestionControl.DROP,
+            express=express or None,
+            priority=_priority(priority),
+        )
+        return Publisher(pub, key)
+
+    async def wait_subscribers(self, key: str, *, timeout_s: float) -> None:
+        """Wait until some subscriber matches ``key`` (Zenoh does not buffer for subscribers that
+        are not declared yet, so a first message sent earlier is lost)."""
+        pub = self.session.declare_publisher(key)
+        try:
+            await self._wait_matching(pub, f"subscriber of {key}", timeout_s)
+        finally:
+            with contextlib.suppress(Exception):
+                pub.undeclare()
+
+    async def wait_queryables(self, key: str, *, timeout_s: float, target: Target = "all") -> None:
+        """Wait until some queryable matches ``key`` (a query sent earlier gets no reply)."""
+        querier = self.session.declare_querier(key, target=_TARGETS[target])
+        try:
+            await self._wait_matching(querier, f"queryable of {key}", timeout_s)
+        finally:
+            with contextlib.suppress(Exception):
+                querier.undeclare()
+
+    async def _wait_matching(self, entity: Any, what: str, timeout_s: float) -> None:
+        loop = self._running_loop()
+        matched = asyncio.Event()
+
+        def on_status(status: Any) -> None:
+            if status.matching:
+                with contextlib.suppress(RuntimeError):
+                    loop.call_soon_threadsafe(matched.set)
+
+        listener = entity.declare_matching_listener(on_status)
+        try:
+            if entity.matching_status.matching:
+                return
+            async with asyncio.timeout(timeout_s):
+                await matched.wait()
+        except TimeoutError:
+            raise TimeoutError(f"no {what} appeared within {timeout_s} s") from None
+        finally:
+            with contextlib.suppress(Exception):
+                listener.undeclare()
+
+    # -- subscribe ----------------------------------------------------------------------------
+    @contextlib.asynccontextmanager
+    async def subscribe(
+        self, key: str, *, policy: Policy = "block", maxsize: int = 1024
+    ) -> AsyncIterator[Subscription]:
+        """Subscribe to ``key`` (may contain ``*``/``**``) with a bounded queue and a policy."""
+        bridge: Bridge[Sample] = Bridge(self._running_loop(), policy=policy, maxsize=maxsize)
+
+        def on_sample(s: zenoh.Sample) -> None:
+            bridge.put(_to_sample(s))
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        try:
+            yield Subscription(bridge, key)
+        finally:
+            bridge.close()
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+
+    # -- query --------------------------------------------------------------------------------
+    async def query(
+        self,
+        selector: str,
+        *,
+        payload: Payload | None = None,
+        parameters: Mapping[str, object] | None = None,
+        timeout_s: float = 2.0,
+        target: Target = "all",
+    ) -> list[Reply]:
+        """Ask every matching queryable (``target="all"``) or the best one; return all replies.
+
+        Returns when every queryable reached has finished replying, or after ``timeout_s`` (then
+        the list ends with Zenoh's ``Timeout`` error reply, ``Reply.is_timeout``). No queryable
+        at all gives ``[]`` at once.
+        """
+        if parameters:
+            sep = ";" if "?" in selector else "?"
+            selector = selector + sep + ";".join(f"{k}={v}" for k, v in parameters.items())
+        loop = self._running_loop()
+        fut: asyncio.Future[list[Reply]] = loop.create_future()
+        replies: list[Reply] = []
+
+        def on_reply(r: zenoh.Reply) -> None:  # a zenoh network thread: append and return
+            replies.append(_to_reply(r))
+
+        def settle() -> None:
+            if not fut.done():
+                fut.set_result(replies)
+
+        def on_done() -> None:
+            with contextlib.suppress(RuntimeError):  # loop closed at shutdown
+                loop.call_soon_threadsafe(settle)
+
+        self.session.get(  # type: ignore[call-overload]  # the stub lacks Callback
+            selector,
+            zenoh.handlers.Callback(on_reply, on_done, indirect=False),
+            target=_TARGETS[target],
+            consolidation=_NO_CONSOLIDATION,
+            timeout=timeout_s,
+            payload=None if payload is None else _bytes(payload),
+        )
+        # Zenoh always finishes a get by its timeout; the margin only guards against a lost
+        # drop callback so this await can never hang.
+        try:
+            async with asyncio.timeout(timeout_s + 5.0):
+                return await fut
+        except TimeoutError:
+            raise TimeoutError(f"query {selector} did not finish within {timeout_s} s") from None
+
+    # -- queryable ----------------------------------------------------------------------------
+    @contextlib.asynccontextmanager
+    async def queryable(
+        self, key: str, handler: Handler, *, complete: bool = False
+    ) -> AsyncIterator[None]:
+        """Answer queries on ``key`` with ``async handler(query)``, one task per query.
+
+        A handler that raises ``ProtocolError`` answers with an ``ErrorReply`` carrying its code;
+        any other exception is logged and answered with ``ErrorReply(code="internal")``. Either
+        way the service keeps running. The query is finalized in ``finally``.
+        """
+        loop = self._running_loop()
+        tasks: set[asyncio.Task[None]] = set()
+        closing = False
+
+        async def run(q: zenoh.Query) -> None:
+            incoming: IncomingQuery | None = None
+            try:
+                incoming = IncomingQuery(q)
+                await handler(incoming)
+            except ProtocolError as exc:
+                log.warning("bad query", extra={"key": key, "code": exc.code, "reason": exc.reason})
+                _reply_err(q, ErrorReply(code=exc.code, message=exc.reason[:4096]))
+            except asyncio.CancelledError:
+                _reply_err(q, ErrorReply(code="shutdown", message="the service is stopping"))
+                raise
+            except Exception as exc:
+                log.exception("query handler failed", extra={"key": key})
+                _reply_err(q, ErrorReply(code="internal", message=repr(exc)[:4096]))
+            finally:
+                with contextlib.suppress(Exception):
+                    q.drop()
+
+        def spawn(q: zenoh.Query) -> None:
+            if closing:
+                with contextlib.suppress(Exception):
+                    q.drop()
+                return
+            task = loop.create_task(run(q))
+            tasks.add(task)
+            task.add_done_callback(tasks.discard)
+
+        def on_query(q: zenoh.Query) -> None:  # zenoh's thread: hand over, nothing else
+            try:
+                loop.call_soon_threadsafe(spawn, q)
+            except RuntimeError:
+                with contextlib.suppress(Exception):
+                    q.drop()
+
+        qbl = self.session.declare_queryable(key, on_query, complete=complete)
+        try:
+            yield
+        finally:
+            closing = True
+            with contextlib.suppress(Exception):
+                qbl.undeclare()
+            for task in list(tasks):
+                task.cancel()
+            if tasks:
+                await asyncio.gather(*tasks, return_exceptions=True)
+
+    # -- liveliness ---------------------------------------------------------------------------
+    def token(self, key: str) -> Token:
+        """Declare a liveliness token on ``key``: seen as alive until closed or this process dies."""
+        return Token(self.session.liveliness().declare_token(key), key)
+
+    async def alive(self, pattern: str, *, timeout_s: float = 2.0) -> set[str]:
+        """The keys of the liveliness tokens alive now that match ``pattern`` (one snapshot)."""
+        loop = self._running_loop()
+        fut: asyncio.Future[set[str]] = loop.create_future()
+        found: set[str] = set()
+
+        def on_reply(r: zenoh.Reply) -> None:
+            ok = r.ok
+            if ok is not None:
+                found.add(str(ok.key_expr))
+
+        def settle() -> None:
+            if not fut.done():
+                fut.set_result(found)
+
+        def on_done() -> None:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(settle)
+
+        self.session.liveliness().get(
+            pattern, zenoh.handlers.Callback(on_reply, on_done, indirect=False), timeout=timeout_s
+        )
+        async with asyncio.timeout(timeout_s + 5.0):
+            return await fut
+
+    @contextlib.asynccontextmanager
+    async def liveliness_events(
+        self, pattern: str, *, history: bool = True
+    ) -> AsyncIterator[Subscription]:
+        """Raw liveliness changes: ``put`` = a token appeared, ``delete`` = it went away."""
+        bridge: Bridge[Sample] = Bridge(self._running_loop(), policy="block", maxsize=65_536)
+
+        def on_sample(s: zenoh.Sample) -> None:
+            bridge.put(_to_sample(s))
+
+        sub = self.session.liveliness().declare_subscriber(pattern, on_sample, history=history)
+        try:
+            yield Subscription(bridge, pattern)
+        finally:
+            bridge.close()
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+
+    def membership(
+        self, pattern: str | None = None
+    ) -> contextlib.AbstractAsyncContextManager[Membership]:
+        """A live view of who is alive under ``pattern`` (default: every service of this root)."""
+        from services.runtime.membership import membership
+
+        return membership(self, pattern or self.keys.alive_all())
+
+
+def _reply_err(q: zenoh.Query, err: ErrorReply) -> None:
+    with contextlib.suppress(Exception):  # the querier may be gone; nothing else to do
+        q.reply_err(encode(err))
+
+
+__all__ = [
+    "Bus",
+    "Handler",
+    "IncomingQuery",
+    "Payload",
+    "Publisher",
+    "Reply",
+    "Sample",
+    "Subscription",
+    "Token",
+    "zenoh_config",
+]
