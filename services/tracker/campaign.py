@@ -1,0 +1,272 @@
+"""Campaigns (SPEC 5): every cell (field x method [x swept value]) x runs, with common seeds.
+
+Run i of every cell uses seed ``base_seed + i``, so method A's run i and method B's run i see the
+same world (the paired differences rely on it). A campaign is a list of ``Planned`` runs; who runs
+them is a pluggable ``run_one(request) -> RunResult`` (the in-process runner, or run control over
+the bus), executed by ``execute`` on a process or thread pool with a progress bar. Results already
+in the campaign's SQLite store are not run again (an interrupted campaign resumes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+from typing import Any
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    Task,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.text import Text
+
+from protocol.messages import Field_, Method, ParamValue, RunRequest
+from services.tracker.metrics import RunMetrics, cell_summary, paired_difference
+from services.tracker.overrides import Overrides
+from services.tracker.records import RunResult
+from services.tracker.storage import RunStore
+
+RunOne = Callable[[RunRequest], RunResult]
+VERSION = "0.1.0"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell: a field, a method and, in a sweep, the swept setting."""
+
+    field: Field_
+    method: Method
+    overrides: Overrides = dc_field(default_factory=Overrides)
+    param: str | None = None  # the swept parameter, if any
+    value: ParamValue | None = None
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        return (self.field, self.method, "" if self.param is None else f"{self.param}={self.value}")
+
+
+@dataclass(frozen=True)
+class Planned:
+    cell: Cell
+    request: RunRequest
+
+
+def method_slug(method: str) -> str:
+    return method.replace("+", "p")  # run ids are key chunks: no '+'
+
+
+def campaign_name(config: dict[str, Any]) -> str:
+    """A short stable name from the configuration, so a rerun resumes the same runs."""
+    digest = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()
+    return "c" + digest[:8]
+
+
+def make_request(name: str, cell: Cell, index: int, seed: int, base: Overrides) -> RunRequest:
+    over = base.merged(cell.overrides)
+    tag = "" if cell.param is None else f"-v{_value_slug(cell.value)}"
+    run = f"{name}-{cell.field}-{method_slug(cell.method)}{tag}-{index:03d}"[:64]
+    return RunRequest.model_validate(
+        {
+            "run": run,
+            "field": cell.field,
+            "method": cell.method,
+            "seed": seed,
+            **over.request,
+            "params": over.params,
+            "world": over.world,
+        }
+    )
+
+
+def _value_slug(value: object) -> str:
+    text = str(value).replace(".", "p").replace("-", "m")
+    return "".join(ch for ch in text if ch.isalnum() or ch == "_")[:12]
+
+
+def plan(
+    name: str, cells: Sequence[Cell], runs: int, base_seed: int, base: Overrides
+) -> list[Planned]:
+    """Every run of every cell; run i of each cell uses seed base_seed + i."""
+    return [
+        Planned(cell, make_request(name, cell, i, base_seed + i, base))
+        for i in range(runs)
+        for cell in cells
+    ]
+
+
+# -- execution ----------------------------------------------------------------------------
+
+
+class _RateColumn(ProgressColumn):
+    def render(self, task: Task) -> Text:
+        elapsed = task.elapsed or 0.0
+        rate = task.completed / elapsed if elapsed > 0 else 0.0
+        return Text(f"{rate:.2f} runs/s", style="progress.data.speed")
+
+
+def _progress(console: Console) -> Progress:
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        _RateColumn(),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+        console=console,
+    )
+
+
+def execute(
+    requests: Sequence[RunRequest],
+    run_one: RunOne,
+    *,
+    workers: int = 1,
+    pool: str = "process",
+    store: RunStore | None = None,
+    campaign: str = "",
+    progress: bool = True,
+    description: str = "runs",
+    console: Console | None = None,
+) -> list[RunResult]:
+    """Run every request (skipping those already in ``store``); results in request order.
+
+    ``pool="process"`` needs a picklable ``run_one`` (a module-level function); runs over the bus
+    spend their time waiting, so they use ``pool="thread"``.
+    """
+    done: dict[str, RunResult] = {}
+    todo: list[RunRequest] = []
+    for req in requests:
+        old = store.get_result(req.run) if store is not None else None
+        if old is not None and old.request == req:
+            done[req.run] = old
+        else:
+            todo.append(req)
+    bar = _progress(console or Console(stderr=True)) if progress else None
+    task = bar.add_task(description, total=len(requests), completed=len(done)) if bar else None
+
+    def finished(result: RunResult) -> None:
+        done[result.run] = result
+        if store is not None:
+            store.put_result(result, campaign=campaign)
+        if bar is not None and task is not None:
+            bar.advance(task)
+
+    if bar is not None:
+        bar.start()
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for req in todo:
+                finished(run_one(req))
+        else:
+            with _executor(pool, min(workers, len(todo))) as ex:
+                futures = [ex.submit(run_one, req) for req in todo]
+                try:
+                    for fut in as_completed(futures):
+                        finished(fut.result())
+                except BaseException:
+                    for fut in futures:
+                        fut.cancel()
+                    raise
+    finally:
+        if bar is not None:
+            bar.stop()
+    return [done[req.run] for req in requests]
+
+
+def _executor(pool: str, workers: int) -> Executor:
+    if pool == "thread":
+        return ThreadPoolExecutor(max_workers=workers)
+    # spawn: workers start clean (no inherited threads, sessions or locks from the parent).
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+# -- summary ------------------------------------------------------------------------------
+
+
+def group(
+    planned: Sequence[Planned], results: Sequence[RunResult]
+) -> list[tuple[Cell, list[RunResult]]]:
+    """Results by cell, cells in the order they were planned."""
+    by_run = {r.run: r for r in results}
+    out: dict[tuple[str, str, str], tuple[Cell, list[RunResult]]] = {}
+    for p in planned:
+        if p.request.run in by_run:
+            out.setdefault(p.cell.key, (p.cell, []))[1].append(by_run[p.request.run])
+    return list(out.values())
+
+
+def summarize(
+    config: dict[str, Any],
+    planned: Sequence[Planned],
+    results: Sequence[RunResult],
+    *,
+    seed: int,
+    wall_s: float,
+    pairs: Iterable[tuple[str, str]] = (),
+) -> dict[str, Any]:
+    """summary.json: the issue's schema, plus paired differences in a section of their own."""
+    grouped = group(planned, results)
+    metrics: list[tuple[Cell, list[RunMetrics]]] = [
+        (c, [r.metrics() for r in rs]) for c, rs in grouped
+    ]
+    cells = []
+    for cell, ms in metrics:
+        entry = cell_summary(cell.field, cell.method, ms, seed=seed)
+        if cell.param is not None:
+            entry = {"param": cell.param, "value": cell.value, **entry}
+        cells.append(entry)
+    paired = []
+    for a, b in pairs:
+        for cell_a, ms_a in metrics:
+            if cell_a.method != a:
+                continue
+            for cell_b, ms_b in metrics:
+                if (
+                    cell_b.method == b
+                    and cell_b.field == cell_a.field
+                    and cell_b.param == cell_a.param
+                    and cell_b.value == cell_a.value
+                ):
+                    entry = paired_difference(cell_a.field, a, ms_a, b, ms_b, seed=seed)
+                    if cell_a.param is not None:
+                        entry = {"param": cell_a.param, "value": cell_a.value, **entry}
+                    paired.append(entry)
+    wall = [r.wall_s for r in results]
+    return {
+        "config": config,
+        "cells": cells,
+        "paired": paired,
+        "wall_s": wall_s,
+        "run_wall_s_mean": sum(wall) / len(wall) if wall else None,
+        "version": VERSION,
+    }
+
+
+def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
+    """Each learning method against each baseline and control present, plus cvtf vs vtf."""
+    learners = [m for m in ("cvtf", "vtf", "cvtf+", "vtf+") if m in methods]
+    refs = [m for m in ("bus", "rbus", "stay") if m in methods]
+    pairs = [(a, b) for a in learners for b in refs]
+    for a, b in (("cvtf", "vtf"), ("cvtf+", "cvtf"), ("vtf+", "vtf"), ("rbus", "bus")):
+        if a in methods and b in methods:
+            pairs.append((a, b))
+    return pairs
+
+
+def timed(fn: Callable[[], list[RunResult]]) -> tuple[list[RunResult], float]:
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0

@@ -1,0 +1,195 @@
+"""SQLite persistence of runs: finished results, and the records of runs still under way.
+
+Two uses, one file format:
+- a campaign writes each finished ``RunResult`` as it comes in (``put_result``), so an interrupted
+  campaign resumes where it stopped and figures can be redrawn later;
+- the tracker service writes a run's announcement, truth frames and robot records as they arrive
+  (``begin``, ``add_truth``, ``add_record``) and assembles the result at the run's end (``end``), so
+  a tracker restart loses nothing already received.
+
+WAL journal: readers (queries) never block the writer. The caller decides when to ``commit``.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+from protocol.messages import (
+    BehaviourEvent,
+    RobotDropped,
+    RunEnded,
+    RunStarted,
+    TrackOutRecord,
+    TruthFrame,
+)
+from services.tracker.records import RunResult, TrajectoryBuilder
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS runs (
+    run TEXT PRIMARY KEY,
+    campaign TEXT NOT NULL DEFAULT '',
+    status TEXT NOT NULL,            -- 'running' | 'ended'
+    field TEXT, method TEXT, seed INTEGER,
+    started TEXT,                    -- RunStarted JSON
+    result TEXT,                     -- RunResult JSON once ended
+    transport TEXT NOT NULL DEFAULT 'inproc'
+);
+CREATE TABLE IF NOT EXISTS truth (
+    run TEXT NOT NULL, k INTEGER NOT NULL, frame TEXT NOT NULL,
+    PRIMARY KEY (run, k)
+);
+CREATE TABLE IF NOT EXISTS records (
+    run TEXT NOT NULL, kind TEXT NOT NULL, robot INTEGER NOT NULL, seq INTEGER NOT NULL,
+    body TEXT NOT NULL,
+    PRIMARY KEY (run, kind, robot, seq)
+);
+"""
+
+
+class RunStore:
+    """Runs in one SQLite file (``":memory:"`` for tests)."""
+
+    def __init__(self, path: str | Path) -> None:
+        if str(path) != ":memory:":
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(str(path), check_same_thread=False)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.executescript(_SCHEMA)
+        self._db.commit()
+
+    def close(self) -> None:
+        self._db.commit()
+        self._db.close()
+
+    def commit(self) -> None:
+        self._db.commit()
+
+    # -- finished results -------------------------------------------------------------------
+    def put_result(self, result: RunResult, campaign: str = "") -> None:
+        req = result.request
+        self._db.execute(
+            "INSERT OR REPLACE INTO runs(run, campaign, status, field, method, seed, started, result,"
+            " transport) VALUES (?, ?, 'ended', ?, ?, ?, ?, ?, ?)",
+            (
+                req.run,
+                campaign,
+                req.field,
+                req.method,
+                req.seed,
+                result.started.model_dump_json(),
+                json.dumps(result.to_json()),
+                result.transport,
+            ),
+        )
+        self._db.execute("DELETE FROM truth WHERE run = ?", (req.run,))
+        self._db.execute("DELETE FROM records WHERE run = ?", (req.run,))
+        self._db.commit()
+
+    def get_result(self, run: str) -> RunResult | None:
+        row = self._db.execute(
+            "SELECT result FROM runs WHERE run = ? AND status = 'ended'", (run,)
+        ).fetchone()
+        return RunResult.from_json(json.loads(row[0])) if row and row[0] else None
+
+    def results(self, prefix: str = "", campaign: str | None = None) -> list[RunResult]:
+        sql = "SELECT result FROM runs WHERE status = 'ended' AND run LIKE ? ESCAPE '\\'"
+        args: list[Any] = [_like_prefix(prefix)]
+        if campaign is not None:
+            sql += " AND campaign = ?"
+            args.append(campaign)
+        rows = self._db.execute(sql + " ORDER BY run", args).fetchall()
+        return [RunResult.from_json(json.loads(r[0])) for r in rows]
+
+    def runs(self, prefix: str = "") -> list[dict[str, Any]]:
+        rows = self._db.execute(
+            "SELECT run, campaign, status, field, method, seed, transport FROM runs"
+            " WHERE run LIKE ? ESCAPE '\\' ORDER BY run",
+            (_like_prefix(prefix),),
+        ).fetchall()
+        keys = ("run", "campaign", "status", "field", "method", "seed", "transport")
+        return [dict(zip(keys, r, strict=True)) for r in rows]
+
+    # -- runs under way (the tracker service) -----------------------------------------------
+    def begin(self, started: RunStarted, campaign: str = "", transport: str = "zenoh") -> None:
+        req = started.request
+        self._db.execute(
+            "INSERT OR IGNORE INTO runs(run, campaign, status, field, method, seed, started, transport)"
+            " VALUES (?, ?, 'running', ?, ?, ?, ?, ?)",
+            (
+                req.run,
+                campaign,
+                req.field,
+                req.method,
+                req.seed,
+                started.model_dump_json(),
+                transport,
+            ),
+        )
+
+    def status(self, run: str) -> str | None:
+        row = self._db.execute("SELECT status FROM runs WHERE run = ?", (run,)).fetchone()
+        return str(row[0]) if row else None
+
+    def running(self) -> list[RunStarted]:
+        rows = self._db.execute("SELECT started FROM runs WHERE status = 'running'").fetchall()
+        return [RunStarted.model_validate_json(r[0]) for r in rows]
+
+    def add_truth(self, frame: TruthFrame) -> None:
+        self._db.execute(
+            "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)",
+            (frame.run, frame.k, frame.model_dump_json()),
+        )
+
+    def add_record(self, rec: TrackOutRecord | BehaviourEvent | RobotDropped) -> None:
+        # seq makes a duplicate delivery idempotent: a Track-Out by its index, an event by its cycle.
+        seq = rec.index if isinstance(rec, TrackOutRecord) else rec.k
+        self._db.execute(
+            "INSERT OR IGNORE INTO records(run, kind, robot, seq, body) VALUES (?, ?, ?, ?, ?)",
+            (rec.run, rec.kind, rec.robot, seq, rec.model_dump_json()),
+        )
+
+    def end(self, ended: RunEnded, wall_s: float = 0.0) -> RunResult | None:
+        """Assemble the result of a run under way from what was stored, and keep it."""
+        row = self._db.execute(
+            "SELECT started, campaign, transport FROM runs WHERE run = ?", (ended.run,)
+        ).fetchone()
+        if row is None or row[0] is None:
+            return None
+        started = RunStarted.model_validate_json(row[0])
+        traj = TrajectoryBuilder()
+        for (body,) in self._db.execute(
+            "SELECT frame FROM truth WHERE run = ? ORDER BY k", (ended.run,)
+        ):
+            traj.add(TruthFrame.model_validate_json(body))
+        recs = self._db.execute(
+            "SELECT kind, body FROM records WHERE run = ? ORDER BY kind, robot, seq", (ended.run,)
+        ).fetchall()
+        result = RunResult(
+            request=started.request,
+            started=started,
+            trackouts=tuple(
+                TrackOutRecord.model_validate_json(b) for k, b in recs if k == "trackout"
+            ),
+            events=tuple(
+                BehaviourEvent.model_validate_json(b) for k, b in recs if k == "behaviour"
+            ),
+            dropped=tuple(
+                RobotDropped.model_validate_json(b) for k, b in recs if k == "robot_dropped"
+            ),
+            trajectory=traj.build(),
+            collisions=tuple(traj.collisions),
+            ended=ended,
+            wall_s=wall_s,
+            transport=str(row[2]),
+        ).sorted()
+        self.put_result(result, campaign=str(row[1]))
+        return result
+
+
+def _like_prefix(prefix: str) -> str:
+    escaped = prefix.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+    return escaped + "%"
