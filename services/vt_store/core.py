@@ -1,0 +1,324 @@
+"""The pure core of one VT database: a delta-state CRDT with a deterministic FIFO window.
+
+State (ARCHITECTURE "The VT store"; notes/zenoh-python.md section 3.3):
+
+- an insert is immutable: ``InsertRec(id, k, s, s', q0)`` with ``k`` the cycle it was written in;
+- Q updates arrive as *slots*: ``SlotRec(id, actor, seq, k, partial)``, the actor's cumulative
+  contribution to that VT after its write number ``seq``. Merging keeps, per (VT, actor), the record
+  with the larger ``(seq, k, partial)``, so duplicates, reordering and lost intermediate records are
+  harmless, and concurrent actors live in different slots and all count;
+- ``Q = q0 + math.fsum(partials)``: fsum is correctly rounded, so Q does not depend on the order in
+  which slots arrived, bit for bit;
+- the window keeps the ``capacity`` largest ids; ``floor`` is the largest id ever evicted (a join:
+  max). An insert or a slot at or below the floor is ignored everywhere.
+
+Rule for a delta whose insert has not arrived yet: its slot is kept as an *orphan*. It joins the VT
+when the insert arrives and counts from then on; it is dropped, like the insert would be, once the
+floor passes its id. Reads never see orphans. Every replica holding the same records therefore ends
+with the same window, the same Q values and the same digest, whatever the order they arrived in.
+
+Lock-step snapshot rule: a read for cycle ``k`` sees exactly the records of cycles before ``k``.
+Records of cycle ``k`` or later are *held* (a list per cycle, no copy of the state); a read for
+cycle ``k`` first folds the held cycles below ``k`` into the base state. That costs one merge per
+record, once. A read for a cycle below one already folded (only possible without lock-step, e.g.
+robots on wall clocks) is answered from the base state, which then already holds a little more.
+Digest, stats and dumps describe the *canonical* state: everything held folded in (on a copy).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+from services.vt_store.spatial import DEFAULT_CELL_M, GridIndex
+from services.vt_store.types import VT, VTId
+
+DEFAULT_CAPACITY = 200  # N, SPEC 3.6
+
+
+class InsertRec(NamedTuple):
+    id: VTId
+    k: int  # cycle written in
+    sx: float  # start s, m
+    sy: float
+    ex: float  # end s', m
+    ey: float
+    q0: float
+
+
+class SlotRec(NamedTuple):
+    id: VTId
+    actor: str
+    seq: int  # the actor's write number; larger supersedes
+    k: int  # cycle written in
+    partial: float  # the actor's cumulative contribution to Q(id)
+
+
+Slot = tuple[int, int, float]  # (seq, k, partial): compared as a tuple, larger wins
+
+
+@dataclass(slots=True)
+class _Entry:
+    rec: InsertRec
+    slots: dict[str, Slot] = field(default_factory=dict)
+    q: float = 0.0
+
+    def requote(self) -> None:
+        self.q = self.rec.q0 + math.fsum(s[2] for s in self.slots.values())  # Q = q0 + sum
+
+
+@dataclass(frozen=True, slots=True)
+class Changes:
+    """What a merge removed, for the persistence layer to delete."""
+
+    evicted: tuple[VTId, ...] = ()
+    floor: VTId | None = None
+
+
+class Database:
+    """One named database's state (base plus held records), with its spatial index."""
+
+    def __init__(
+        self, name: str, capacity: int = DEFAULT_CAPACITY, *, cell_m: float = DEFAULT_CELL_M
+    ) -> None:
+        if capacity < 1:
+            raise ValueError(f"database {name!r}: capacity must be >= 1, got {capacity}")
+        self.name = name
+        self.capacity = capacity
+        self._cell_m = cell_m
+        self.floor: VTId | None = None
+        self.visible_k = 0  # base holds every record of cycles < visible_k
+        self._entries: dict[VTId, _Entry] = {}
+        self._orphans: dict[VTId, dict[str, Slot]] = {}
+        self._heap: list[VTId] = []  # ids in the window, min first (lazy: may hold evicted ids)
+        self._held: dict[int, list[InsertRec | SlotRec]] = {}
+        self._grid: GridIndex[VTId, _Entry] | None = GridIndex(cell_m)
+        self._evicted: list[VTId] = []
+
+    # -- writing ------------------------------------------------------------------------------
+    def apply(self, inserts: Iterable[InsertRec] = (), slots: Iterable[SlotRec] = ()) -> Changes:
+        """Merge records (any order, duplicates allowed). Records of cycles >= visible_k are held."""
+        for rec in inserts:
+            if rec.k < self.visible_k:
+                self._merge_insert(rec)
+            else:
+                self._held.setdefault(rec.k, []).append(rec)
+        for srec in slots:
+            if srec.k < self.visible_k:
+                self._merge_slot(srec)
+            else:
+                self._held.setdefault(srec.k, []).append(srec)
+        return self._take_changes()
+
+    def apply_floor(self, floor: VTId | None) -> Changes:
+        """Join a floor learnt from another replica: evict everything at or below it."""
+        if floor is not None and (self.floor is None or floor > self.floor):
+            self.floor = floor
+            self._evict_to_floor()
+        return self._take_changes()
+
+    def fold(self, k: int) -> Changes:
+        """Make every record of cycles < k visible (the snapshot of the start of cycle k)."""
+        if k > self.visible_k:
+            for kk in sorted(c for c in self._held if c < k):
+                for rec in self._held.pop(kk):
+                    if isinstance(rec, InsertRec):
+                        self._merge_insert(rec)
+                    else:
+                        self._merge_slot(rec)
+            self.visible_k = k
+        return self._take_changes()
+
+    # -- reading ------------------------------------------------------------------------------
+    def near(self, x: float, y: float, r: float, *, k: int) -> list[VT]:
+        """VTs whose start lies at distance <= r of (x, y) as of the start of cycle k, by id."""
+        self.fold(k)
+        assert self._grid is not None
+        found = sorted(self._grid.within(x, y, r), key=lambda e: e.rec.id)
+        return [_vt(e) for e in found]
+
+    def visible(self) -> list[VT]:
+        """The base window (what a read of cycle visible_k sees), by id."""
+        return [_vt(self._entries[i]) for i in sorted(self._entries)]
+
+    @property
+    def held_count(self) -> int:
+        return sum(len(v) for v in self._held.values())
+
+    # -- the canonical state (everything folded) ----------------------------------------------
+    def canonical(self) -> Database:
+        """A copy with every held record folded in (no index): what digests and dumps describe."""
+        twin = Database(self.name, self.capacity, cell_m=self._cell_m)
+        twin._grid = None
+        twin.floor = self.floor
+        twin.visible_k = self.visible_k
+        twin._entries = {i: _Entry(e.rec, dict(e.slots), e.q) for i, e in self._entries.items()}
+        twin._orphans = {i: dict(s) for i, s in self._orphans.items()}
+        twin._heap = list(self._heap)
+        twin._held = {c: list(v) for c, v in self._held.items()}
+        if twin._held:
+            twin.fold(max(twin._held) + 1)
+        twin._evicted.clear()
+        return twin
+
+    def records(self) -> tuple[list[InsertRec], list[SlotRec]]:
+        """Every record this database holds (base, orphans and held): a full state for a peer."""
+        inserts = [e.rec for e in self._entries.values()]
+        slots = [
+            SlotRec(i, actor, s[0], s[1], s[2])
+            for i, e in self._entries.items()
+            for actor, s in e.slots.items()
+        ]
+        slots += [
+            SlotRec(i, actor, s[0], s[1], s[2])
+            for i, o in self._orphans.items()
+            for actor, s in o.items()
+        ]
+        for recs in self._held.values():
+            for rec in recs:
+                if isinstance(rec, InsertRec):
+                    inserts.append(rec)
+                else:
+                    slots.append(rec)
+        return inserts, slots
+
+    def entries(self) -> list[VT]:
+        """The canonical window, by id."""
+        return self.canonical().visible()
+
+    def digest(self) -> str:
+        """A hash of the canonical state: equal on two replicas iff they hold the same state."""
+        twin = self.canonical()
+        h = hashlib.blake2b(digest_size=16)
+        h.update(f"N={twin.capacity};floor={_id_text(twin.floor)}\n".encode())
+        for i in sorted(twin._entries):
+            e = twin._entries[i]
+            r = e.rec
+            h.update(
+                f"e {_id_text(i)} {r.k} {_hex(r.sx)} {_hex(r.sy)} {_hex(r.ex)} {_hex(r.ey)} "
+                f"{_hex(r.q0)}\n".encode()
+            )
+            _hash_slots(h, e.slots)
+        for i in sorted(twin._orphans):
+            h.update(f"o {_id_text(i)}\n".encode())
+            _hash_slots(h, twin._orphans[i])
+        return h.hexdigest()
+
+    def stats(self) -> dict[str, object]:
+        twin = self.canonical()
+        qs = [e.q for e in twin._entries.values()]
+        return {
+            "db": self.name,
+            "size": len(qs),
+            "capacity": self.capacity,
+            "digest": self.digest(),
+            "q_mean": math.fsum(qs) / len(qs) if qs else 0.0,
+            "q_min": min(qs) if qs else 0.0,
+            "q_max": max(qs) if qs else 0.0,
+            "floor": _id_text(twin.floor) if twin.floor is not None else "",
+            "orphans": len(twin._orphans),
+            "visible_k": self.visible_k,
+            "held": self.held_count,
+        }
+
+    # -- merging ------------------------------------------------------------------------------
+    def _merge_insert(self, rec: InsertRec) -> None:
+        i = rec.id
+        if self.floor is not None and i <= self.floor:
+            self._orphans.pop(i, None)
+            return
+        old = self._entries.get(i)
+        if old is not None:
+            # The same id with other contents is a writer's bug; keep the smaller record so that
+            # every replica keeps the same one whatever the order.
+            if rec < old.rec:
+                self._reindex(old, rec)
+            return
+        entry = _Entry(rec, self._orphans.pop(i, {}))
+        entry.requote()
+        self._entries[i] = entry
+        heapq.heappush(self._heap, i)
+        if self._grid is not None:
+            self._grid.add(i, rec.sx, rec.sy, entry)
+        while len(self._entries) > self.capacity:
+            self._evict_min()
+
+    def _merge_slot(self, rec: SlotRec) -> None:
+        i = rec.id
+        if self.floor is not None and i <= self.floor:
+            return  # a late write to an evicted VT: ignored everywhere
+        entry = self._entries.get(i)
+        slots = entry.slots if entry is not None else self._orphans.setdefault(i, {})
+        new = (rec.seq, rec.k, rec.partial)
+        old = slots.get(rec.actor)
+        if old is None or new > old:
+            slots[rec.actor] = new
+            if entry is not None:
+                entry.requote()
+
+    def _reindex(self, entry: _Entry, rec: InsertRec) -> None:
+        entry.rec = rec
+        entry.requote()
+        if self._grid is not None:
+            self._grid.add(rec.id, rec.sx, rec.sy, entry)
+
+    def _evict_min(self) -> None:
+        while True:
+            i = heapq.heappop(self._heap)
+            if i in self._entries:
+                break
+        self._drop(i)
+        if self.floor is None or i > self.floor:
+            self.floor = i
+        self._drop_orphans()
+
+    def _evict_to_floor(self) -> None:
+        floor = self.floor
+        assert floor is not None
+        while self._heap and self._heap[0] <= floor:
+            i = heapq.heappop(self._heap)
+            if i in self._entries:
+                self._drop(i)
+        self._drop_orphans()
+
+    def _drop(self, i: VTId) -> None:
+        del self._entries[i]
+        if self._grid is not None:
+            self._grid.remove(i)
+        self._evicted.append(i)
+
+    def _drop_orphans(self) -> None:
+        floor = self.floor
+        if self._orphans and floor is not None:
+            for i in [i for i in self._orphans if i <= floor]:
+                del self._orphans[i]
+
+    def _take_changes(self) -> Changes:
+        if not self._evicted:
+            return Changes(floor=self.floor)
+        out = Changes(tuple(self._evicted), self.floor)
+        self._evicted.clear()
+        return out
+
+
+def _vt(e: _Entry) -> VT:
+    r = e.rec
+    return VT(r.id, r.sx, r.sy, r.ex, r.ey, e.q)
+
+
+def _id_text(i: VTId | None) -> str:
+    return "-" if i is None else f"{i.order}:{i.origin}"
+
+
+def _hash_slots(h: hashlib.blake2b, slots: dict[str, Slot]) -> None:
+    for actor in sorted(slots):
+        seq, k, partial = slots[actor]
+        h.update(f"  {actor} {seq} {k} {_hex(partial)}\n".encode())
+
+
+def _hex(v: float) -> str:
+    return float(v).hex()  # exact: two states hash equal only if every bit is equal
