@@ -1,0 +1,35 @@
+"""Rotate-then-drive low-level controller (SPEC 3.3, Motion).
+
+The robot turns in place towards the heading the potential field asks for, at up to the turn
+rate, and drives only once the remaining error can be closed within one cycle; then it drives at
+up to v_max, correcting the small rest of the error on the way (the command is a unicycle
+(v, omega) held for one cycle). A 90 deg turn at 30 deg/s therefore costs six cycles of standing.
+"""
+
+from __future__ import annotations
+
+import math
+
+from services.robot_agent.angles import wrap
+
+
+def rotate_then_drive(
+    heading_rad: float,
+    want_heading_rad: float,
+    want_speed_m_s: float,
+    v_max_m_s: float,
+    turn_rate_rad_s: float,
+    cycle_s: float,
+) -> tuple[float, float]:
+    """(v m/s, omega rad/s) for one cycle."""
+    err = wrap(want_heading_rad - heading_rad)
+    max_turn = turn_rate_rad_s * cycle_s
+    if abs(err) > max_turn:
+        return (0.0, math.copysign(turn_rate_rad_s, err))
+    speed = min(max(want_speed_m_s, 0.0), v_max_m_s) * math.cos(err)
+    return (speed, err / cycle_s)
+
+
+def speed_for_force(force_m: float, v_max_m_s: float, cycle_s: float) -> float:
+    """Speed from the field's magnitude (metres of goal pull): arrive in one cycle, at most v_max."""
+    return min(v_max_m_s, force_m / cycle_s)

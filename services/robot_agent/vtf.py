@@ -1,0 +1,215 @@
+"""VTF: instance-based Q-learning of the Track-Out bias (paper Section 3.1, SPEC 3.4 and 3.5).
+
+Pure functions over the VTs the store returned:
+
+- ``action_biases``: the discrete bias set of Eq. 5.
+- ``estimate``: the LWA Q approximation of Eq. 6 at a state s with wind psi: nearby VTs (start
+  within d_th of s), association of each with the action whose sector holds its end point, and
+  per action the weighted mean of their Q with K(d) = 1/(1 + d), d in metres.
+- ``decide``: policy improvement (Fig. 5 lines 1 to 8): the random branch when the gate is not met,
+  otherwise epsilon-greedy with ties broken at random.
+- ``evaluate``: policy evaluation (Fig. 5 lines 9 to 16): the new VT's Q (Eq. 3, or r on the random
+  branch) and the Eq. 7 changes of the VTs associated with the chosen action, as deltas computed
+  from the Q values read, so concurrent updates from several robots commute in the store.
+
+The heading of action i is theta_i = psi_L + pi + beta_i (SPEC 3.4), so every action points into
+the upwind half-plane of psi_L. Large VT sets (a big N) go through a vectorised path that gives
+the same association and weights as the plain loop (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from services.robot_agent.angles import wrap
+from services.robot_agent.params import AgentParams
+from services.vt_store.types import VT, Delta, VTId
+
+Branch = Literal["greedy", "explore", "random"]
+_VECTOR_MIN = 48  # below this many VTs the plain loop is faster than numpy's overhead
+
+
+def action_biases(n_actions: int, beta_bar_rad: float) -> tuple[float, ...]:
+    """Eq. 5: beta_i = beta_bar - 2*beta_bar/(M-1) * (i-1), i = 1..M (index 0 is i = 1)."""
+    step = 2.0 * beta_bar_rad / (n_actions - 1)
+    return tuple(beta_bar_rad - step * i for i in range(n_actions))
+
+
+@dataclass(frozen=True, slots=True)
+class QEstimate:
+    """Eq. 6 at one state: Q per action and, per action, the associated VTs with their weights."""
+
+    q: tuple[float, ...]
+    members: tuple[tuple[tuple[VTId, float, float], ...], ...]  # per action: (id, weight, Q read)
+    n_nearby: int
+
+    @property
+    def n_associated(self) -> int:
+        return sum(len(m) for m in self.members)
+
+
+def sector_of(dx: float, dy: float, psi_rad: float, params: AgentParams) -> int | None:
+    """Index of the action whose sector holds the displacement (dx, dy) from the apex, or None.
+
+    Sector i: axis psi + pi + beta_i, half-angle beta_bar/(M-1), radius lambda*v_max*cycle.
+    """
+    length = math.hypot(dx, dy)
+    if length <= 0.0 or length > params.sector_radius_m:
+        return None
+    step = 2.0 * params.beta_bar_rad / (params.n_actions - 1)
+    rel = wrap(math.atan2(dy, dx) - (psi_rad + math.pi))  # bias angle of the trail
+    i = round((params.beta_bar_rad - rel) / step)
+    if i < 0 or i >= params.n_actions:
+        return None
+    if abs(rel - (params.beta_bar_rad - step * i)) > step / 2.0 + 1e-12:
+        return None
+    return int(i)
+
+
+def estimate(
+    vts: Sequence[VT], x: float, y: float, psi_rad: float, params: AgentParams
+) -> QEstimate:
+    """Eq. 6 at s = (x, y) with wind direction psi (downwind)."""
+    if len(vts) >= _VECTOR_MIN:
+        return _estimate_vector(vts, x, y, psi_rad, params)
+    buckets: list[list[tuple[VTId, float, float]]] = [[] for _ in range(params.n_actions)]
+    n_nearby = 0
+    for vt in vts:
+        d = math.hypot(vt.sx - x, vt.sy - y)
+        if d > params.d_th_m:
+            continue
+        n_nearby += 1
+        if params.sector_apex == "start":
+            i = sector_of(vt.ex - vt.sx, vt.ey - vt.sy, psi_rad, params)
+        else:
+            i = sector_of(vt.ex - x, vt.ey - y, psi_rad, params)
+        if i is not None:
+            buckets[i].append((vt.id, 1.0 / (1.0 + d), vt.q))
+    return _finish(buckets, n_nearby)
+
+
+def _finish(buckets: list[list[tuple[VTId, float, float]]], n_nearby: int) -> QEstimate:
+    qs: list[float] = []
+    members: list[tuple[tuple[VTId, float, float], ...]] = []
+    for bucket in buckets:
+        total = math.fsum(k for _, k, _ in bucket)
+        weighted = tuple((vid, k / total, q) for vid, k, q in bucket) if bucket else ()
+        # An action with no associated VT has Q = 0, the failure reward (SPEC 3.5).
+        qs.append(math.fsum(w * q for _, w, q in weighted))
+        members.append(weighted)
+    return QEstimate(q=tuple(qs), members=tuple(members), n_nearby=n_nearby)
+
+
+def _estimate_vector(
+    vts: Sequence[VT], x: float, y: float, psi_rad: float, params: AgentParams
+) -> QEstimate:
+    n = len(vts)
+    a = np.empty((n, 5), dtype=np.float64)
+    for j, vt in enumerate(vts):
+        a[j] = (vt.sx, vt.sy, vt.ex, vt.ey, vt.q)
+    d = np.hypot(a[:, 0] - x, a[:, 1] - y)
+    near = np.flatnonzero(d <= params.d_th_m)
+    ax, ay = (a[near, 0], a[near, 1]) if params.sector_apex == "start" else (x, y)
+    dx = a[near, 2] - ax
+    dy = a[near, 3] - ay
+    length = np.hypot(dx, dy)
+    step = 2.0 * params.beta_bar_rad / (params.n_actions - 1)
+    rel = np.arctan2(dy, dx) - (psi_rad + math.pi)
+    rel = np.remainder(rel + math.pi, 2.0 * math.pi) - math.pi  # to [-pi, pi)
+    rel = np.where(rel == -math.pi, math.pi, rel)
+    idx = np.rint((params.beta_bar_rad - rel) / step)
+    ok = (length > 0.0) & (length <= params.sector_radius_m)
+    ok &= (idx >= 0) & (idx < params.n_actions)
+    ok &= np.abs(rel - (params.beta_bar_rad - step * idx)) <= step / 2.0 + 1e-12
+    buckets: list[list[tuple[VTId, float, float]]] = [[] for _ in range(params.n_actions)]
+    for j in np.flatnonzero(ok).tolist():
+        vt = vts[int(near[j])]
+        buckets[int(idx[j])].append((vt.id, 1.0 / (1.0 + float(d[near[j]])), vt.q))
+    return _finish(buckets, int(near.size))
+
+
+def gate_met(est: QEstimate, params: AgentParams) -> bool:
+    """Enough nearby VTs for the epsilon-greedy branch (Fig. 5 line 2, SPEC 3.5 and 3.7).
+
+    [ours] Besides min_nearby VTs within d_th, at least one must be associated with some action:
+    with none, every Q is the failure reward 0 and there is nothing to be greedy about.
+    """
+    return est.n_nearby >= params.min_nearby and est.n_associated >= 1
+
+
+def max_q(est: QEstimate, params: AgentParams) -> float:
+    """max_a' Q(s', a') for Eq. 3 and Eq. 7; 0 where the gate is not met at s' (SPEC 3.5)."""
+    return max(est.q) if gate_met(est, params) else 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    action: int  # 0-based index into action_biases
+    bias_rad: float
+    branch: Branch
+    q: float  # Q(s, a) from Eq. 6 (0 for an action without associated VTs)
+    members: tuple[tuple[VTId, float, float], ...]  # VTs associated with a: (id, weight, Q read)
+    n_nearby: int
+
+
+def decide(est: QEstimate, params: AgentParams, rng: np.random.Generator) -> Decision:
+    """Policy improvement (Fig. 5 lines 1 to 8)."""
+    biases = action_biases(params.n_actions, params.beta_bar_rad)
+    if not gate_met(est, params):
+        i = int(rng.integers(params.n_actions))
+        branch: Branch = "random"
+    elif rng.random() < params.epsilon:
+        i = int(rng.integers(params.n_actions))
+        branch = "explore"
+    else:
+        best = max(est.q)
+        ties = [j for j, q in enumerate(est.q) if q == best]
+        i = ties[int(rng.integers(len(ties)))] if len(ties) > 1 else ties[0]
+        branch = "greedy"
+    return Decision(
+        action=i,
+        bias_rad=biases[i],
+        branch=branch,
+        q=est.q[i],
+        members=est.members[i],
+        n_nearby=est.n_nearby,
+    )
+
+
+def heading(psi_l_rad: float, bias_rad: float) -> float:
+    """VTF heading, fixed for the Track-Out: theta = psi_L + pi + beta (SPEC 3.4)."""
+    return wrap(psi_l_rad + math.pi + bias_rad)
+
+
+def evaluate(
+    decision: Decision,
+    reward: float,
+    max_q_next: float,
+    fresh_q: Mapping[VTId, float] | None,
+    params: AgentParams,
+) -> tuple[float, list[Delta]]:
+    """Policy evaluation (Fig. 5 lines 9 to 16): (u.Q, Eq. 7 deltas).
+
+    ``fresh_q`` holds the Q of the associated VTs as read at the end of the Track-Out (the store may
+    have moved them since the decision, cVTF); a VT missing from it has been evicted and gets no
+    delta. None means: use the values read at the decision.
+    """
+    if decision.branch == "random":
+        return reward, []  # Fig. 5 line 14: u.Q = r
+    target = reward + params.gamma * max_q_next
+    q_new = decision.q + params.alpha * (target - decision.q)  # Eq. 3
+    deltas: list[Delta] = []
+    for vid, w, q_then in decision.members:
+        if fresh_q is None:
+            q_read = q_then
+        elif vid in fresh_q:
+            q_read = fresh_q[vid]
+        else:
+            continue
+        deltas.append(Delta(id=vid, dq=w * params.alpha * (target - q_read)))  # Eq. 7
+    return q_new, deltas

@@ -1,0 +1,38 @@
+import math
+
+import pytest
+
+from services.robot_agent.motion import rotate_then_drive, speed_for_force
+
+RATE = math.radians(30)
+
+
+def test_ninety_degree_turn_costs_six_cycles_then_drives() -> None:
+    heading, cycles = 0.0, 0
+    while True:
+        v, omega = rotate_then_drive(heading, math.pi / 2, 0.15, 0.15, RATE, 0.5)
+        if v > 0:
+            break
+        assert omega == pytest.approx(RATE)
+        heading += omega * 0.5
+        cycles += 1
+    assert cycles == 6
+    assert v == pytest.approx(0.15)
+
+
+def test_turns_the_short_way_across_pi() -> None:
+    v, omega = rotate_then_drive(math.radians(170), math.radians(-170), 0.15, 0.15, RATE, 0.5)
+    # 20 deg to go anticlockwise: more than one cycle's 15 deg, so it rotates in place
+    assert v == 0.0
+    assert omega == pytest.approx(RATE)
+
+
+def test_small_error_drives_and_corrects() -> None:
+    v, omega = rotate_then_drive(0.0, math.radians(10), 1.0, 0.15, RATE, 0.5)
+    assert v == pytest.approx(0.15 * math.cos(math.radians(10)))
+    assert omega == pytest.approx(math.radians(10) / 0.5)
+
+
+def test_speed_for_force() -> None:
+    assert speed_for_force(4.0, 0.15, 0.5) == 0.15
+    assert speed_for_force(0.05, 0.15, 0.5) == pytest.approx(0.1)
