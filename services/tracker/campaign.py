@@ -4,7 +4,7 @@ Run i of every cell uses seed ``base_seed + i``, so method A's run i and method 
 same world (the paired differences rely on it). A campaign is a list of ``Planned`` runs; who runs
 them is a pluggable ``run_one(request) -> RunResult`` (the in-process runner, or run control over
 the bus), executed by ``execute`` on a process or thread pool with a progress bar. Results already
-in the campaign's SQLite store are not run again (an interrupted campaign resumes).
+in the campaign's SQLite store are not run again with ``resume`` (an interrupted campaign resumes).
 """
 
 from __future__ import annotations
@@ -137,11 +137,13 @@ def execute(
     pool: str = "process",
     store: RunStore | None = None,
     campaign: str = "",
+    resume: bool = False,
     progress: bool = True,
     description: str = "runs",
     console: Console | None = None,
 ) -> list[RunResult]:
-    """Run every request (skipping those already in ``store``); results in request order.
+    """Run every request; results in request order. Each result goes into ``store`` as it comes;
+    with ``resume``, requests whose result is already there (same request) are not run again.
 
     ``pool="process"`` needs a picklable ``run_one`` (a module-level function); runs over the bus
     spend their time waiting, so they use ``pool="thread"``.
@@ -149,7 +151,7 @@ def execute(
     done: dict[str, RunResult] = {}
     todo: list[RunRequest] = []
     for req in requests:
-        old = store.get_result(req.run) if store is not None else None
+        old = store.get_result(req.run) if store is not None and resume else None
         if old is not None and old.request == req:
             done[req.run] = old
         else:
@@ -270,3 +272,8 @@ def timed(fn: Callable[[], list[RunResult]]) -> tuple[list[RunResult], float]:
     t0 = time.perf_counter()
     out = fn()
     return out, time.perf_counter() - t0
+
+
+def cell_summary_for(cell: Cell, results: Sequence[RunResult], *, seed: int) -> dict[str, Any]:
+    """The summary.json cell of a list of runs of one cell (``cpt run`` writes one of one run)."""
+    return cell_summary(cell.field, cell.method, [r.metrics() for r in results], seed=seed)

@@ -250,9 +250,7 @@ def trajectory(result: RunResult, path: Path, title: str = "") -> Path:
             2, Line2D([], [], color=OUTCOME_COLOUR["cut"], lw=2.6, label=f"cut ({m.cut})")
         )
     robot_handles, _ = ax.get_legend_handles_labels()
-    ax.legend(
-        handles=list(robot_handles) + handles, fontsize=7, loc="upper right", ncol=2, framealpha=0.8
-    )
+    ax.legend(handles=list(robot_handles) + handles, fontsize=7, loc="best", ncol=2, framealpha=0.8)
     req = result.request
     sr = f"{m.sr:.0%}" if m.sr is not None else "n/a"
     ax.set_title(

@@ -1,0 +1,329 @@
+"""The experiment commands: ``cpt run``, ``cpt campaign``, ``cpt sweep``, ``cpt reproduce``.
+
+``register(subparsers)`` adds them to the ``cpt`` command (deploy/cli.py); ``main`` runs them
+alone (``python -m services.tracker.cli ...``). Every command takes ``--transport inproc|zenoh``,
+``--workers N``, ``--set name=value`` (repeatable) and ``--config FILE.toml``; what they set is
+recorded in every output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, get_args
+
+from rich.console import Console
+
+from protocol.messages import Field_, Method, RunRequest
+from services.tracker import campaign as camp
+from services.tracker import figures, report
+from services.tracker.campaign import Cell, Planned, RunOne
+from services.tracker.overrides import OverrideError, Overrides, from_sets, from_toml
+from services.tracker.records import RunResult
+from services.tracker.storage import RunStore
+from services.tracker.sweep import (
+    REPRODUCE_FIELDS,
+    REPRODUCE_METHODS,
+    REPRODUCE_SWEEPS,
+    parse_values,
+    sweep_cells,
+)
+
+FIELDS: tuple[str, ...] = get_args(Field_)
+METHODS: tuple[str, ...] = get_args(Method)
+
+
+class CommandError(Exception):
+    """A usage problem: printed as one line, exit code 2."""
+
+
+# -- shared options -----------------------------------------------------------------------
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument(
+        "--transport",
+        choices=("inproc", "zenoh"),
+        default="inproc",
+        help="inproc: the cores in this process (fast); zenoh: the services over the bus",
+    )
+    p.add_argument("--workers", type=int, default=1, help="runs at once (default 1)")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a robot-agent (SPEC 3.6), world (SPEC 4) or run setting; repeatable",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE.toml",
+        help="settings from a TOML file (before --set); repeatable",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--connect", default=None, help="zenoh: router endpoint (default: embedded)")
+    p.add_argument("--root", default="cpt", help="zenoh: key root of the deployment")  # fmt: skip
+
+
+def _many(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--runs", type=int, default=10, help="runs per cell (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="run i of every cell uses seed + i")
+    p.add_argument("--name", default=None, help="run-id prefix (default: from the configuration)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep results already in OUT/runs.sqlite for identical requests")  # fmt: skip
+
+
+def _fields(text: str) -> list[Field_]:
+    out = [f.strip() for f in text.split(",") if f.strip()]
+    bad = [f for f in out if f not in FIELDS]
+    if bad or not out:
+        raise CommandError(f"--fields {text!r}: use a comma-separated subset of {','.join(FIELDS)}")
+    return out  # type: ignore[return-value]
+
+
+def _methods(text: str) -> list[Method]:
+    out = [m.strip().lower() for m in text.split(",") if m.strip()]
+    bad = [m for m in out if m not in METHODS]
+    if bad or not out:
+        raise CommandError(f"--methods {text!r}: unknown {bad}; use some of {','.join(METHODS)}")
+    return out  # type: ignore[return-value]
+
+
+def _overrides(args: argparse.Namespace) -> Overrides:
+    out = Overrides()
+    for path in args.config:
+        out = out.merged(from_toml(path))
+    return out.merged(from_sets(args.sets))
+
+
+@contextmanager
+def _transport(args: argparse.Namespace) -> Iterator[tuple[RunOne, str]]:
+    """The run_one callable and the pool kind of the chosen wiring."""
+    if args.transport == "inproc":
+        from services.tracker import inproc
+
+        yield inproc.run, "process"
+        return
+    from services.tracker.bus_runner import bus_transport
+
+    with bus_transport(root=args.root, connect=args.connect) as run_one:
+        yield run_one, "thread"
+
+
+def _validate(requests: Sequence[RunRequest]) -> None:
+    from services.tracker.inproc import RunSetupError, validate
+
+    seen: set[str] = set()
+    for req in requests:
+        sig = json.dumps([req.method, req.params, req.world], sort_keys=True)
+        if sig not in seen:
+            seen.add(sig)
+            try:
+                validate(req)
+            except RunSetupError as exc:
+                raise CommandError(str(exc)) from None
+
+
+def _execute(args: argparse.Namespace, planned: Sequence[Planned], out: Path, name: str,
+             description: str) -> tuple[list[RunResult], float]:  # fmt: skip
+    requests = [p.request for p in planned]
+    _validate(requests)
+    store = RunStore(out / "runs.sqlite")
+    t0 = time.perf_counter()
+    try:
+        with _transport(args) as (run_one, pool):
+            results = camp.execute(
+                requests, run_one, workers=args.workers, pool=pool, store=store, campaign=name,
+                resume=args.resume, progress=not args.no_progress, description=description,
+            )  # fmt: skip
+    finally:
+        store.close()
+    return results, time.perf_counter() - t0
+
+
+def _config(args: argparse.Namespace, command: str, **extra: Any) -> dict[str, Any]:
+    return {"command": command, **extra, "runs": args.runs, "seed": args.seed,
+            "overrides": _overrides(args).to_json(), "transport": args.transport,
+            "workers": args.workers}  # fmt: skip
+
+
+def _name(args: argparse.Namespace, config: dict[str, Any]) -> str:
+    if args.name:
+        return str(args.name)
+    return camp.campaign_name(
+        {k: v for k, v in config.items() if k not in ("transport", "workers")}
+    )
+
+
+# -- commands -----------------------------------------------------------------------------
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    over = _overrides(args)
+    cell = Cell(field=_fields(args.field)[0], method=_methods(args.method)[0])
+    name = args.name or f"run-s{args.seed}"
+    req = camp.make_request(name, cell, 0, args.seed, over)
+    req = req.model_copy(update={"run": f"{name}-{cell.field}-{camp.method_slug(cell.method)}"})
+    _validate([req])
+    with _transport(args) as (run_one, _pool):
+        result = run_one(req)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    m = result.metrics()
+    cell_json = camp.cell_summary_for(cell, [result], seed=args.seed)
+    (out / "run.json").write_text(json.dumps({"metrics": cell_json, **result.to_json()}, indent=1))
+    figures.trajectory(result, out / "trajectory.png")
+    sr = f"{m.sr:.1%}" if m.sr is not None else "n/a"
+    print(f"{req.run}: {result.ended.reason} at {result.ended.t_s:.1f} s; Track-Outs {m.trackouts} "
+          f"(+{m.cut} cut), sr {m.successes}/{m.trackouts} = {sr}, cys {report.fmt(m.cys)}, "
+          f"rdo {report.fmt(m.rdo, 3)}; wall {result.wall_s:.2f} s -> {out}/run.json, "
+          f"{out}/trajectory.png")  # fmt: skip
+    return 0
+
+
+def run_campaign(args: argparse.Namespace, fields: list[Field_], methods: list[Method], out: Path,
+                 title: str = "Campaign") -> dict[str, Any]:  # fmt: skip
+    config = _config(args, "campaign", fields=fields, methods=methods)
+    name = _name(args, config)
+    config["name"] = name
+    cells = [Cell(field=f, method=m) for f in fields for m in methods]
+    planned = camp.plan(name, cells, args.runs, args.seed, _overrides(args))
+    results, wall = _execute(args, planned, out, name, f"campaign {name}")
+    summary = camp.summarize(config, planned, results, seed=args.seed, wall_s=wall,
+                             pairs=camp.default_pairs(methods))  # fmt: skip
+    report.write_outputs(out, summary, results, title=title)
+    return summary
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    summary = run_campaign(args, _fields(args.fields), _methods(args.methods), args.out)
+    _print_cells(summary)
+    print(f"{len(summary['cells'])} cells in {summary['wall_s']:.1f} s -> {args.out}/summary.json, "
+          f"trackouts.csv, report.md, figures/")  # fmt: skip
+    return 0
+
+
+def run_sweep(args: argparse.Namespace, param: str, values: list[Any], fields: list[Field_],
+              methods: list[Method], out: Path, title: str = "") -> dict[str, Any]:  # fmt: skip
+    config = _config(args, "sweep", param=param, values=values, fields=fields, methods=methods)
+    name = _name(args, config)
+    config["name"] = name
+    try:
+        cells = sweep_cells(param, values, fields, methods)
+    except OverrideError as exc:
+        raise CommandError(str(exc)) from None
+    planned = camp.plan(name, cells, args.runs, args.seed, _overrides(args))
+    results, wall = _execute(args, planned, out, name, f"sweep {param}")
+    summary = camp.summarize(config, planned, results, seed=args.seed, wall_s=wall,
+                             pairs=camp.default_pairs(methods))  # fmt: skip
+    labels = {p.request.run: (param, p.cell.value) for p in planned}
+    report.write_outputs(out, summary, results, labels=labels, title=title or f"Sweep of {param}")
+    return summary
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    summary = run_sweep(args, args.param, parse_values(args.values), _fields(args.field),
+                        _methods(args.method), args.out)  # fmt: skip
+    _print_cells(summary)
+    print(f"sweep of {args.param} in {summary['wall_s']:.1f} s -> {args.out}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from services.tracker.reproduction import write_reproduction
+
+    out: Path = args.out
+    t0 = time.perf_counter()
+    main = run_campaign(args, list(REPRODUCE_FIELDS), list(REPRODUCE_METHODS), out / "campaign",
+                        title="Campaign (the paper's Figs. 12 to 15, Table 1)")  # fmt: skip
+    sweeps: dict[str, dict[str, Any]] = {}
+    sweep_args = argparse.Namespace(**{**vars(args), "runs": args.sweep_runs or args.runs})
+    if not args.no_sweeps:
+        for spec in REPRODUCE_SWEEPS:
+            sweeps[spec.param] = run_sweep(
+                sweep_args, spec.param, list(spec.values), list(spec.fields), list(spec.methods),
+                out / f"sweep_{spec.param}", title=f"Sweep of {spec.param} ({spec.figure})",
+            )  # fmt: skip
+    write_reproduction(out, main, sweeps, time.perf_counter() - t0)
+    print(f"reproduction in {time.perf_counter() - t0:.1f} s -> {out}/report.md")
+    return 0
+
+
+def _print_cells(summary: dict[str, Any]) -> None:
+    console = Console()
+    for c in summary["cells"]:
+        tag = f"{c['param']}={c['value']} " if "param" in c else ""
+        console.print(f"{tag}{c['field']} {c['method']:6s} sr {report.fmt(c['sr'], pct=True):>8s} "
+                      f"({c['successes']}/{c['trackouts']})  cys {report.fmt(c['cys_mean'])}  "
+                      f"rdo {report.fmt(c['rdo_mean'], 3)}  greedy {report.fmt(c['greedy_share'], pct=True)}",
+                      highlight=False)  # fmt: skip
+
+
+# -- wiring -------------------------------------------------------------------------------
+
+
+def register(sub: Any) -> None:
+    """Add run, campaign, sweep and reproduce to an argparse sub-parsers object."""
+    p = sub.add_parser("run", help="one run: OUT/run.json and a trajectory figure")
+    p.add_argument("--field", default="S", help="M, S or N")
+    p.add_argument("--method", default="cvtf", help=", ".join(METHODS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--name", default=None, help="run-id prefix")
+    _common(p)
+    p.set_defaults(func=cmd_run, resume=False)
+
+    p = sub.add_parser("campaign", help="fields x methods x runs: summary.json, report.md, figures")
+    p.add_argument("--fields", default="M,S,N")
+    p.add_argument("--methods", default="bus,rbus,vtf,cvtf")
+    _common(p)
+    _many(p)
+    p.set_defaults(func=cmd_campaign)
+
+    p = sub.add_parser("sweep", help="one parameter over values (the paper's Figs. 9 to 11)")
+    p.add_argument("--param", required=True, help="any SPEC 3.6, world or run parameter")
+    p.add_argument("--values", required=True, help="comma-separated values")
+    p.add_argument("--field", default="S", help="field(s), comma-separated")
+    p.add_argument("--method", default="cvtf", help="method(s), comma-separated")
+    _common(p)
+    _many(p)
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("reproduce", help="the paper's evaluation: campaign + sweeps + report")
+    _common(p)
+    _many(p)
+    p.set_defaults(runs=3)
+    p.add_argument(
+        "--sweep-runs", type=int, default=None, help="runs per sweep cell (default --runs)"
+    )
+    p.add_argument("--no-sweeps", action="store_true", help="the campaign only")
+    p.set_defaults(func=cmd_reproduce)
+
+
+def dispatch(args: argparse.Namespace) -> int:
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except (CommandError, OverrideError) as exc:
+        print(f"cpt {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="cpt", description="plume-tracing experiments")
+    sub = parser.add_subparsers(dest="command", required=True)
+    register(sub)
+    return dispatch(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

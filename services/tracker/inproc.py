@@ -1,0 +1,123 @@
+"""The in-process runner (``--transport inproc``): World + one Agent per robot + InprocStore.
+
+The same cores the services run, wired in one process in the order docs/contracts.md fixes for
+both wirings, so the same seed gives the same records as a run over the bus:
+
+    per cycle k, for each robot in id order:
+        reads = {q: store.near(db, q, k=k) for q in agent.reads_for(obs)}   # snapshot before k
+        out = agent.step(obs, reads)
+        store.write(db, out.writes)                                         # visible from k + 1
+    obs, truth = world.step(commands)                                      # until world.ended
+
+VTF uses a private database per robot, ``f"{run}-r{robot}"``; cVTF the run's shared
+``RunStarted.vt_db`` (SPEC 3.4). At the end every agent reports a Track-Out still under way as
+"cut". ``run`` is a module-level function, so a process pool can run it.
+"""
+
+from __future__ import annotations
+
+import time
+
+from protocol.messages import (
+    BehaviourEvent,
+    Command,
+    RunRequest,
+    RunStarted,
+    TrackOutRecord,
+)
+from services.seeding import robot_rng
+from services.tracker.records import RunResult, TrajectoryBuilder
+
+
+class RunSetupError(ValueError):
+    """A request the cores refuse (unknown parameter, bad value): said before any run starts."""
+
+
+def database_for(started: RunStarted, robot: int, shared: bool) -> str:
+    """The VT database a robot reads and writes (SPEC 3.4: cVTF shared, VTF private)."""
+    if shared:
+        if started.vt_db is None:
+            raise RunSetupError(f"run {started.run} is {started.request.method} but has no vt_db")
+        return started.vt_db
+    return f"{started.run}-r{robot}"
+
+
+def validate(request: RunRequest) -> None:
+    """Raise ``RunSetupError`` if the agent or the world would refuse this request's parameters."""
+    from services.robot_agent import AgentParams, ParamError
+    from services.world_sim.params import WorldParams
+
+    try:
+        AgentParams.from_params(request.params, request.method)
+    except ParamError as exc:
+        raise RunSetupError(f"run {request.run}: {exc}") from None
+    try:
+        WorldParams.from_params(request.world)
+    except ValueError as exc:
+        raise RunSetupError(f"run {request.run}: {exc}") from None
+
+
+def run(request: RunRequest) -> RunResult:
+    """Run one request to its end in this process and return everything the tracker would store."""
+    from services.robot_agent import Agent, AgentParams
+    from services.vt_store import InprocStore
+    from services.world_sim.world import World
+
+    t0 = time.perf_counter()
+    world = World(request, sim_id="inproc")
+    started: RunStarted = world.started
+    params = AgentParams.from_params(request.params, request.method)
+    store = InprocStore(capacity=params.fifo_n)
+    agents = {
+        s.robot: Agent(
+            started,
+            s.robot,
+            params,
+            robot_rng(request.seed, s.robot),
+            database_for(started, s.robot, params.shared_db) if params.learns else None,
+        )
+        for s in started.robots
+    }
+    trackouts: list[TrackOutRecord] = []
+    events: list[BehaviourEvent] = []
+    traj = TrajectoryBuilder()
+
+    def collect(items: list[BehaviourEvent | TrackOutRecord]) -> None:
+        for e in items:
+            if isinstance(e, TrackOutRecord):
+                trackouts.append(e)
+            else:
+                events.append(e)
+
+    obs = world.reset()
+    if world.truth is not None:
+        traj.add(world.truth)  # cycle 0: where the robots start
+    while world.ended is None:
+        commands: dict[int, Command] = {}
+        for o in sorted(obs, key=lambda o: o.robot):
+            agent = agents[o.robot]
+            db = agent.db
+            queries = agent.reads_for(o)
+            reads = {q: store.near(db, q.x, q.y, q.r, k=o.k) for q in queries} if db else {}
+            out = agent.step(o, reads)
+            if out.writes is not None and db is not None:
+                store.write(db, out.writes)
+            commands[o.robot] = out.command
+            collect(out.events)
+        obs, truth = world.step(commands)
+        traj.add(truth)
+    ended = world.ended
+    for robot in sorted(agents):
+        collect(agents[robot].finish(ended.k))
+    return RunResult(
+        request=request,
+        started=started,
+        trackouts=tuple(trackouts),
+        events=tuple(events),
+        trajectory=traj.build(),
+        collisions=tuple(traj.collisions),
+        ended=ended,
+        dropped=(),
+        wall_s=time.perf_counter() - t0,
+        transport="inproc",
+    ).sorted()
