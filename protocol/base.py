@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION: Literal[1] = 1
 
 # The lab's valid region (SPEC 4): 7 m along x, 5 m along y, origin at a corner.
 ARENA_X_M = 7.0

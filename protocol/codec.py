@@ -7,6 +7,12 @@ channel expects, or raises ``ProtocolError`` with a reason a person can read. No
 The encoded form is a msgpack map: ``{"kind": ..., "v": 1, <fields>}`` with fields in declaration
 order, floats as float64, nested models as maps. That makes a payload readable by any msgpack
 client (``msgpack.unpackb(sample.payload.to_bytes())``) without our code.
+
+Decoding accepts only maps in that canonical form: each value present must already have the
+field's wire type (an int where a float is declared is fine; a string, a bool or a float where a
+number or an int is declared is not), so pydantic's lax coercions never turn ``"1.5"`` or ``True``
+into a number on the wire, while Python callers may still construct models leniently. Fields
+missing from the map take their defaults (additive evolution within a version).
 """
 
 from __future__ import annotations
@@ -53,8 +59,9 @@ def to_wire(message: BaseModel) -> dict[str, Any]:
 def encode(message: Message) -> bytes:
     payload: bytes = msgpack.packb(to_wire(message), use_bin_type=True)
     if len(payload) > MAX_PAYLOAD_BYTES:
+        kind = getattr(message, "kind", type(message).__name__)
         raise ProtocolError(
-            "oversize", f"{message.kind} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
+            "oversize", f"{kind} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
         )
     return payload
 
@@ -70,9 +77,7 @@ def unpack(data: bytes | bytearray | memoryview) -> Any:
     if len(data) == 0:
         raise ProtocolError("bad_bytes", "payload is empty")
     try:
-        obj = msgpack.unpackb(
-            bytes(data), raw=False, strict_map_key=True, use_list=True
-        )
+        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
     except (msgpack.ExtraData, ValueError, TypeError, msgpack.UnpackException) as exc:
         raise ProtocolError("bad_bytes", f"payload is not one msgpack value: {exc}") from None
     except RecursionError:
@@ -89,7 +94,8 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
         raise ProtocolError("bad_shape", f"payload is a {type(obj).__name__}, not a map")
     kind = obj.get("kind")
     version = obj.get("v")
-    if version != PROTOCOL_VERSION:
+    # type-exact: True == 1 and 1.0 == 1 in Python, but neither is version 1 on the wire
+    if type(version) is not int or version != PROTOCOL_VERSION:
         raise ProtocolError(
             "bad_version",
             f"message of protocol version {version!r}; this build speaks version {PROTOCOL_VERSION}",
@@ -100,11 +106,48 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
         names = ", ".join(sorted(str(k) for k in allowed))
         raise ProtocolError("unknown_kind", f"kind {kind!r} is not one of: {names}")
     try:
-        return model.model_validate(obj)  # type: ignore[return-value]
+        message = model.model_validate(obj)
+        mismatch = _non_canonical(obj, to_wire(message), ())
     except ValidationError as exc:
         raise ProtocolError("invalid", f"{kind}: {_explain(exc)}") from None
     except RecursionError:
         raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+    if mismatch is not None:
+        raise ProtocolError("invalid", f"{kind}: {mismatch}")
+    return message  # type: ignore[return-value]
+
+
+def _non_canonical(wire: Any, value: Any, path: tuple[str, ...]) -> str | None:
+    """Why ``wire`` is not the canonical encoding of the validated ``value``, or None if it is."""
+    where = ".".join(path) or "(message)"
+    if isinstance(wire, dict):
+        if not isinstance(value, dict):
+            return f"{where}: a map is not valid here"
+        for k, v in wire.items():
+            if k not in value:
+                return f"{where}: unexpected key {k!r}"
+            if (why := _non_canonical(v, value[k], (*path, str(k)))) is not None:
+                return why
+        return None
+    if isinstance(wire, list):
+        if not isinstance(value, list | tuple) or len(value) != len(wire):
+            return f"{where}: an array is not valid here"
+        for i, (w, v) in enumerate(zip(wire, value, strict=True)):
+            if (why := _non_canonical(w, v, (*path, str(i)))) is not None:
+                return why
+        return None
+    if type(wire) is int and type(value) is float:
+        return None  # an integral float may be packed as an int by other encoders
+    if type(wire) is not type(value) or wire != value:
+        return (
+            f"{where}: {type(wire).__name__} {_short(wire)} is not a valid {type(value).__name__}"
+        )
+    return None
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _explain(exc: ValidationError) -> str:

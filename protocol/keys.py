@@ -86,13 +86,14 @@ class Keys:
 
     # -- VT store ----------------------------------------------------------------------------
     def vt(self, db: str, *rest: str) -> str:
-        """``<base>/vt/<db>/<rest...>``; ``db`` may be ``*``; the rest are literal chunks."""
+        """``<base>/vt/<db>/<rest...>``; ``db`` may be ``*``; the rest are plain chunks (or ``*``,
+        ``**``); an argument holding ``a/b`` counts as two chunks."""
         head = f"{self.base}/vt/{db if db == '*' else check_id(db, 'database')}"
-        return "/".join([head, *rest])
+        return "/".join([head, *_chunks(rest)])
 
     # -- tracker -----------------------------------------------------------------------------
     def tracker(self, *rest: str) -> str:
-        return "/".join([f"{self.base}/tracker", *rest])
+        return "/".join([f"{self.base}/tracker", *_chunks(rest)])
 
     # -- helpers -----------------------------------------------------------------------------
     @staticmethod
@@ -109,6 +110,12 @@ class Keys:
         if not key.startswith(prefix):
             raise ProtocolError("foreign_key", f"key {key!r} is not under {self.base}")
         return key[len(prefix) :].split("/")
+
+
+def _chunks(parts: tuple[str, ...]) -> list[str]:
+    """Validated key chunks: plain ids or the wildcards ``*`` and ``**``; never empty, ``?`` or ``$``."""
+    chunks = [chunk for part in parts for chunk in str(part).split("/")]
+    return [c if c in ("*", "**") else check_id(c, "key chunk") for c in chunks]
 
 
 DEFAULT_KEYS = Keys()

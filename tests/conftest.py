@@ -1,0 +1,185 @@
+"""Shared fixtures: free ports, a router process, service processes, bus settings for tests.
+
+Reuse them from any test (no import needed, pytest finds them):
+
+- ``free_port()`` (a plain function, import it: ``from conftest import free_port``) and the
+  ``port`` fixture: a free TCP port on 127.0.0.1 (never 7447: others run tests at the same time).
+- ``router``: a ``python -m services.runtime.router`` process on a free port, started once per
+  test and stopped after it; ``router.endpoint`` is ``tcp/127.0.0.1:<port>``.
+- ``bus_settings(endpoint, mode="peer")``: ``SessionSettings`` for a session joined to it.
+- ``spawn``: start ``python -m <module> <args>`` and wait until it logs ``alive`` (its liveliness
+  token is declared); every process is stopped (SIGTERM, then SIGKILL) at teardown.
+
+Option ``--regen-golden`` rewrites ``tests/golden/*.msgpack`` from the examples (deliberately).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from services.runtime import SessionSettings
+
+REPO = Path(__file__).resolve().parent.parent
+GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--regen-golden",
+        action="store_true",
+        default=False,
+        help="rewrite tests/golden/*.msgpack from the current encoder (review the diff!)",
+    )
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (bind to port 0, read, close)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def port() -> int:
+    return free_port()
+
+
+def bus_settings(endpoint: str | None = None, mode: str = "peer", **kw: object) -> SessionSettings:
+    """Loopback settings for a test session; with no endpoint, a peer that connects nowhere."""
+    fields: dict[str, object] = {
+        "mode": mode,
+        "connect": (endpoint,) if endpoint else (),
+        "listen": ("tcp/127.0.0.1:0",) if mode == "peer" else (),
+    }
+    fields.update(kw)
+    return SessionSettings.model_validate(fields)
+
+
+@pytest.fixture(name="bus_settings")
+def _bus_settings() -> Callable[..., SessionSettings]:
+    return bus_settings
+
+
+@dataclass
+class ServiceProcess:
+    """A child ``python -m`` process whose stderr JSON lines are collected by a reader thread."""
+
+    name: str
+    proc: subprocess.Popen[bytes]
+    lines: list[dict[str, object]] = field(default_factory=list)
+    raw: list[str] = field(default_factory=list)
+    _events: queue.Queue[dict[str, object] | None] = field(default_factory=queue.Queue)
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for line in iter(self.proc.stderr.readline, b""):
+            text = line.decode(errors="replace").rstrip()
+            self.raw.append(text)
+            try:
+                rec = json.loads(text)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(rec, dict):
+                self.lines.append(rec)
+                self._events.put(rec)
+        self._events.put(None)
+
+    def wait_log(self, msg: str, timeout_s: float = 15.0) -> dict[str, object]:
+        """Block until the process logs a line with ``msg`` (or fail, showing its stderr)."""
+        for rec in self.lines:
+            if rec.get("msg") == msg:
+                return rec
+        while True:
+            try:
+                item = self._events.get(timeout=timeout_s)
+            except queue.Empty:
+                raise AssertionError(
+                    f"{self.name} did not log {msg!r} within {timeout_s} s:\n{self.stderr()}"
+                ) from None
+            if item is None:
+                raise AssertionError(
+                    f"{self.name} exited ({self.proc.poll()}) before logging {msg!r}:\n{self.stderr()}"
+                )
+            if item.get("msg") == msg:
+                return item
+
+    def stderr(self) -> str:
+        return "\n".join(self.raw[-50:])
+
+    def terminate(self, timeout_s: float = 15.0) -> int:
+        """SIGTERM and wait; returns the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(timeout=timeout_s)
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(timeout=15)
+
+
+def start_process(
+    module: str, *args: str, name: str | None = None, env: dict[str, str] | None = None
+) -> ServiceProcess:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, *args],
+        cwd=REPO,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env={**os.environ, **(env or {})},
+    )
+    sp = ServiceProcess(name or module, proc)
+    threading.Thread(target=sp._read, daemon=True, name=f"stderr {sp.name}").start()
+    return sp
+
+
+@pytest.fixture
+def spawn() -> Iterator[Callable[..., ServiceProcess]]:
+    """``spawn(module, *args, wait_alive=True)`` -> ServiceProcess; all stopped at teardown."""
+    started: list[ServiceProcess] = []
+
+    def _spawn(
+        module: str, *args: str, wait_alive: bool = True, name: str | None = None
+    ) -> ServiceProcess:
+        sp = start_process(module, *args, name=name)
+        started.append(sp)
+        if wait_alive:
+            sp.wait_log("alive")
+        return sp
+
+    yield _spawn
+    for sp in reversed(started):
+        with contextlib.suppress(Exception):
+            sp.terminate(timeout_s=10)
+        with contextlib.suppress(Exception):
+            sp.kill()
+
+
+@dataclass
+class Router:
+    endpoint: str
+    port: int
+    process: ServiceProcess
+
+
+@pytest.fixture
+def router(spawn: Callable[..., ServiceProcess]) -> Router:
+    """A Zenoh router process on a free loopback port, alive before the test starts."""
+    p = free_port()
+    endpoint = f"tcp/127.0.0.1:{p}"
+    sp = spawn("services.runtime.router", "--listen", endpoint, "--id", f"test{p}", name="router")
+    return Router(endpoint, p, sp)

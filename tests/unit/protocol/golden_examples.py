@@ -1,0 +1,140 @@
+"""One fixed example per message kind; its encoding is committed under ``tests/golden/<kind>.msgpack``.
+
+Values are deliberately not the defaults, so a changed default or field order shows up as a
+changed golden file. A new kind needs an entry here and ``pytest --regen-golden`` once.
+"""
+
+from __future__ import annotations
+
+from protocol import (
+    AbortRun,
+    BehaviourEvent,
+    Collision,
+    Command,
+    ErrorReply,
+    Message,
+    Observation,
+    Point,
+    RobotDropped,
+    RobotPose,
+    RobotSetup,
+    RobotTruth,
+    RunAccepted,
+    RunEnded,
+    RunRequest,
+    RunStarted,
+    TrackOutRecord,
+    TruthFrame,
+)
+
+_REQUEST = RunRequest(
+    run="run-7",
+    field="S",
+    method="cvtf",
+    n_robots=3,
+    seed=12345,
+    clock="realtime",
+    time_limit_s=300.0,
+    params={"lambda_": 8, "alpha": 0.25, "greedy": True, "note": "golden"},
+    world={"wind_speed_m_s": 0.4},
+)
+_POSE = RobotPose(robot=2, x=1.25, y=3.5, theta=-1.5707963267948966)
+
+
+def examples() -> dict[str, Message]:
+    """kind -> example message."""
+    items: list[Message] = [
+        _POSE,
+        _REQUEST,
+        RunAccepted(run="run-7", sim="sim0"),
+        RobotSetup(robot=1, start=Point(x=0.5, y=0.5), end=Point(x=6.5, y=4.5)),
+        RunStarted(
+            run="run-7",
+            sim="sim0",
+            request=_REQUEST,
+            source=Point(x=1.0, y=2.5),
+            robots=[
+                RobotSetup(robot=0, start=Point(x=6.0, y=1.0), end=Point(x=6.5, y=0.5)),
+                RobotSetup(robot=1, start=Point(x=6.0, y=2.0), end=Point(x=6.5, y=1.5)),
+            ],
+            cycle_s=0.5,
+            vt_db="run-7-shared",
+        ),
+        AbortRun(run="run-7", reason="operator stop"),
+        RunEnded(
+            run="run-7", k=420, t_s=210.0, reason="timeout", detail="2 robots not home", dropped=[3]
+        ),
+        ErrorReply(code="unknown_run", message="no run named run-9 is active on sim0"),
+        Observation(
+            run="run-7",
+            robot=1,
+            k=17,
+            t_s=8.5,
+            gas=812.0,
+            wind_rel_u=-0.35,
+            wind_rel_v=0.05,
+            own=RobotPose(robot=1, x=4.0, y=2.0, theta=3.0),
+            others=[_POSE],
+        ),
+        Command(run="run-7", robot=1, k=17, v_m_s=0.1, omega_rad_s=-0.5, done=False),
+        RobotTruth(
+            robot=1,
+            x=4.0,
+            y=2.0,
+            theta=3.0,
+            conc=1.5e-3,
+            gas=812.0,
+            wind_u=-0.3,
+            wind_v=0.02,
+            home=False,
+        ),
+        Collision(a=0, b=None, x=6.9, y=2.2),
+        TruthFrame(
+            run="run-7",
+            k=17,
+            t_s=8.5,
+            robots=[
+                RobotTruth(
+                    robot=0, x=5.0, y=1.0, theta=0.1, conc=0.0, gas=50.0, wind_u=-0.3, wind_v=0.0
+                )
+            ],
+            collisions=[Collision(a=0, b=1, x=5.0, y=1.1)],
+            n_puffs=900,
+        ),
+        RobotDropped(run="run-7", robot=3, k=40, reason="liveliness token lost"),
+        BehaviourEvent(
+            run="run-7",
+            robot=1,
+            k=17,
+            t_s=8.5,
+            old="track_in",
+            new="track_out",
+            x=4.0,
+            y=2.0,
+            t_l=4,
+        ),
+        TrackOutRecord(
+            run="run-7",
+            robot=1,
+            index=2,
+            method="cvtf",
+            k_start=17,
+            k_end=41,
+            outcome="success",
+            t_l=6,
+            bias_rad=0.7853981633974483,
+            branch="greedy",
+            sign_flips=0,
+            start=Point(x=4.0, y=2.0),
+            end=Point(x=3.1, y=2.6),
+            source_dist_start_m=3.0,
+            source_dist_end_m=2.1,
+            psi_l_rad=3.1,
+            n_nearby=5,
+            q_chosen=0.42,
+            stored=True,
+        ),
+    ]
+    out = {str(m.model_dump()["kind"]): m for m in items}
+    assert len(out) == len(items), "two examples of one kind"
+    return out
