@@ -57,7 +57,7 @@ def test_store_keeps_results_and_resumes_without_rerunning(tmp_path: Path) -> No
         return fake_run(req)
 
     store = RunStore(tmp_path / "runs.sqlite")
-    again = campaign.execute(reqs, counting, store=store, progress=False)
+    again = campaign.execute(reqs, counting, store=store, resume=True, progress=False)
     assert calls == []
     assert again == first
     assert [r["status"] for r in store.runs("t-M")] == ["ended"] * 4
