@@ -41,7 +41,7 @@ from services.robot_agent.apf import FieldConfig, Obstacle, total_force
 from services.robot_agent.behaviours import Transition, advance
 from services.robot_agent.casting import Casting
 from services.robot_agent.detection import Detector
-from services.robot_agent.motion import rotate_then_drive, speed_for_force
+from services.robot_agent.motion import drive_speed, rotate_then_drive
 from services.robot_agent.params import AgentParams
 from services.robot_agent.trackout import bus_bias, bus_heading
 from services.robot_agent.wind_estimate import WindEstimate, absolute_wind, direction
@@ -397,7 +397,9 @@ class Agent:
         vx, vy = v * math.cos(mid), v * math.sin(mid)
         fx, fy = total_force(p.x, p.y, vx, vy, goal[0], goal[1], self._obstacles(), self.field)
         want = math.atan2(fy, fx)
-        speed = speed_for_force(math.hypot(fx, fy), params.v_max_m_s, params.cycle_s)
+        dist = math.hypot(goal[0] - p.x, goal[1] - p.y)
+        pull = self.field.xi * max(dist, self.field.pull_floor_m)
+        speed = drive_speed(dist, math.hypot(fx, fy) / pull, params.v_max_m_s, params.cycle_s)
         return rotate_then_drive(
             p.theta, want, speed, params.v_max_m_s, params.turn_rate_rad_s, params.cycle_s
         )

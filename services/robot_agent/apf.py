@@ -1,7 +1,9 @@
 """Artificial potential field with moving obstacles, after Ge and Cui 2002 (SPEC 3.3, paper ref. [30]).
 
 The robot is attracted linearly to its goal (F_att = xi * (x_g - x), so Eq. 10's d_big ahead gives
-a strong pull and a near goal a gentle one) and repelled by the other robots and the walls.
+a strong pull; within 1 m of the goal the pull stays at 1 m's worth) and repelled by the other
+robots and the walls. The field gives the heading; the speed is v_max, capped so as not to
+overshoot the goal and scaled down when repulsion cancels most of the pull.
 
 Repulsion from an obstacle O (Ge and Cui 2002, Section 4): with n the unit vector from the robot to
 O, v_ro = (v_robot - v_obs) . n the speed of approach, rho_s the free gap (surface to surface) and
@@ -45,11 +47,23 @@ class FieldConfig:
     eta_robot: float = 0.04  # repulsion gain, m^3: at a 0.1 m gap it matches a 4 m goal pull
     eta_wall: float = 0.004
     a_max_m_s2: float = 0.3
+    xi: float = 1.0  # attraction gain: forces are in metres of goal pull
+    pull_floor_m: float = 1.0
     min_gap_m: float = 0.01  # rho_s - rho_m is clamped here (force bounded, direction kept)
 
 
-def attraction(x: float, y: float, gx: float, gy: float, xi: float = 1.0) -> tuple[float, float]:
-    return (xi * (gx - x), xi * (gy - y))
+def attraction(x: float, y: float, gx: float, gy: float, cfg: FieldConfig) -> tuple[float, float]:
+    """Linear beyond ``pull_floor_m`` of the goal, constant (conic) inside it.
+
+    [ours] A purely linear pull fades near a parking or casting goal until a parked neighbour's
+    repulsion holds the robot short of it; the floor keeps the last stretch reachable.
+    """
+    dx, dy = gx - x, gy - y
+    d = math.hypot(dx, dy)
+    if d <= 1e-12:
+        return (0.0, 0.0)
+    scale = cfg.xi * max(d, cfg.pull_floor_m) / d
+    return (scale * dx, scale * dy)
 
 
 def repulsion(
@@ -115,7 +129,7 @@ def total_force(
     cfg: FieldConfig,
 ) -> tuple[float, float]:
     """Attraction to the goal plus repulsion of the other robots and the walls."""
-    fx, fy = attraction(x, y, gx, gy)
+    fx, fy = attraction(x, y, gx, gy, cfg)
     for obs in others:
         rx, ry = repulsion(x, y, vx, vy, obs, cfg.rho0_robot_m, cfg.eta_robot, cfg)
         fx += rx

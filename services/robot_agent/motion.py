@@ -30,6 +30,7 @@ def rotate_then_drive(
     return (speed, err / cycle_s)
 
 
-def speed_for_force(force_m: float, v_max_m_s: float, cycle_s: float) -> float:
-    """Speed from the field's magnitude (metres of goal pull): arrive in one cycle, at most v_max."""
-    return min(v_max_m_s, force_m / cycle_s)
+def drive_speed(goal_dist_m: float, pull_share: float, v_max_m_s: float, cycle_s: float) -> float:
+    """v_max, but no farther than the goal in one cycle, and scaled by the share of the goal pull
+    that survives the repulsion (``pull_share`` = |F_total| / |F_att|, capped at 1)."""
+    return min(v_max_m_s, goal_dist_m / cycle_s) * min(max(pull_share, 0.0), 1.0)

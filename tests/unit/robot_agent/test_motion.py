@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from services.robot_agent.motion import rotate_then_drive, speed_for_force
+from services.robot_agent.motion import drive_speed, rotate_then_drive
 
 RATE = math.radians(30)
 
@@ -33,6 +33,8 @@ def test_small_error_drives_and_corrects() -> None:
     assert omega == pytest.approx(math.radians(10) / 0.5)
 
 
-def test_speed_for_force() -> None:
-    assert speed_for_force(4.0, 0.15, 0.5) == 0.15
-    assert speed_for_force(0.05, 0.15, 0.5) == pytest.approx(0.1)
+def test_drive_speed() -> None:
+    assert drive_speed(4.0, 1.0, 0.15, 0.5) == 0.15
+    assert drive_speed(0.05, 1.0, 0.15, 0.5) == pytest.approx(0.1)  # do not overshoot the goal
+    assert drive_speed(4.0, 0.5, 0.15, 0.5) == pytest.approx(0.075)  # repulsion eats half the pull
+    assert drive_speed(4.0, 3.0, 0.15, 0.5) == 0.15
