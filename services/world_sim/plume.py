@@ -1,0 +1,142 @@
+"""The ethanol plume: a vectorised filament (puff) model after Farrell et al. 2002 (SPEC 4).
+
+Per physics step dt (pompy's model, with its dispersion flaw fixed):
+- release: N ~ Poisson(rate * dt) new puffs at the source, radius r0;
+- advection by the local wind plus relative dispersion: z += u(z) dt + sigma sqrt(dt) n, n ~ N(0, I2),
+  so the centre's random-walk variance grows as sigma^2 t whatever dt is (pompy scales n by dt);
+- growth: r^2 += gamma dt, i.e. r^2 = r0^2 + gamma t (Farrell's second growth model);
+- removal: puffs that leave the arena (walls and openings are outlets) are deleted.
+Concentration at the sensing plane (the source height) is a sum of isotropic 3-D Gaussians,
+C(x) = sum_i Q / ((2 pi)^1.5 r_i^3) exp(-|x - x_i|^2 / (2 r_i^2)), in ppm.
+
+Puffs live in preallocated arrays (positions complex x + iy) so a step allocates little.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+_DRAW_BLOCK = 256  # steps of release counts drawn at a time
+
+
+class Wind(Protocol):
+    dt_s: float
+
+    def velocity(self, z: np.ndarray) -> np.ndarray: ...
+
+
+class Plume:
+    def __init__(
+        self,
+        source: complex,
+        wind: Wind,
+        rng: np.random.Generator,
+        *,
+        arena_m: tuple[float, float],
+        release_rate_hz: float,
+        r0_m: float,
+        growth_m2_s: float,
+        sigma_m_sqrt_s: float,
+        amount_ppm_m3: float,
+        max_puffs: int,
+    ) -> None:
+        self.source = source
+        self.wind = wind
+        self._rng = rng
+        self._half = (arena_m[0] / 2.0, arena_m[1] / 2.0)
+        self._rate = release_rate_hz
+        self._r0_sq = r0_m * r0_m
+        self._growth = growth_m2_s
+        self._sigma = sigma_m_sqrt_s
+        self._amp = amount_ppm_m3 / (2.0 * math.pi) ** 1.5
+        self.max_puffs = max_puffs
+        cap = 1024
+        self._z = np.zeros(cap, dtype=np.complex128)
+        self._r2 = np.zeros(cap)
+        self.n = 0
+        self.released = 0
+        self.removed = 0
+        self._births = np.zeros(0, dtype=np.int64)
+        self._bi = 0
+
+    # -- state views -----------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        return self._z[: self.n]
+
+    @property
+    def radii_sq(self) -> np.ndarray:
+        return self._r2[: self.n]
+
+    def add_puffs(self, z: np.ndarray, r2: np.ndarray) -> None:
+        """Place puffs directly (tests and warm starts)."""
+        k = len(z)
+        self._reserve(self.n + k)
+        self._z[self.n : self.n + k] = z
+        self._r2[self.n : self.n + k] = r2
+        self.n += k
+        self.released += k
+
+    def _reserve(self, need: int) -> None:
+        if need > len(self._z):
+            cap = max(need, 2 * len(self._z))
+            self._z = np.concatenate([self._z, np.zeros(cap - len(self._z), dtype=np.complex128)])
+            self._r2 = np.concatenate([self._r2, np.zeros(cap - len(self._r2))])
+
+    # -- dynamics --------------------------------------------------------------------------
+    def step(self) -> None:
+        """Advance one physics step of the wind's dt."""
+        dt = self.wind.dt_s
+        n = self.n
+        if n:
+            z = self._z[:n]
+            noise = self._rng.standard_normal(2 * n).view(np.complex128)
+            z += self.wind.velocity(z) * dt + noise * (self._sigma * math.sqrt(dt))
+            self._r2[:n] += self._growth * dt
+            out = (np.abs(z.real - self._half[0]) > self._half[0]) | (
+                np.abs(z.imag - self._half[1]) > self._half[1]
+            )
+            if out.any():
+                keep = ~out
+                m = int(keep.sum())
+                self._z[:m] = z[keep]
+                self._r2[:m] = self._r2[:n][keep]
+                self.removed += n - m
+                self.n = n = m
+        if self._bi >= len(self._births):
+            self._births = self._rng.poisson(self._rate * dt, _DRAW_BLOCK)
+            self._bi = 0
+        k = int(self._births[self._bi])
+        self._bi += 1
+        k = min(k, self.max_puffs - n)
+        if k > 0:
+            self._reserve(n + k)
+            self._z[n : n + k] = self.source
+            self._r2[n : n + k] = self._r0_sq
+            self.n = n + k
+            self.released += k
+
+    # -- readings --------------------------------------------------------------------------
+    def concentration(self, zq: np.ndarray) -> np.ndarray:
+        """Concentration (ppm) at positions ``zq`` (complex, m)."""
+        n = self.n
+        if n == 0:
+            return np.zeros(zq.shape)
+        z = self._z[:n]
+        r2 = self._r2[:n]
+        d = zq[:, None] - z[None, :]
+        d2 = d.real * d.real + d.imag * d.imag
+        w = np.exp(d2 * (-0.5 / r2))
+        amp = self._amp / (r2 * np.sqrt(r2))
+        out: np.ndarray = w @ amp
+        return out
+
+    def concentration_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Concentration on a grid (ny, nx), in row chunks to bound memory."""
+        out = np.zeros((len(ys), len(xs)))
+        for j, y in enumerate(ys):
+            out[j] = self.concentration(xs + 1j * y)
+        return out

@@ -1,0 +1,66 @@
+"""On-board sensors (SPEC 4): the slow metal-oxide gas sensor and the anemometer.
+
+Gas sensor: an asymmetric first-order lag on the true concentration, GADEN-style (plume-models.md
+2.1): y += (c - y) (1 - exp(-dt / tau)), tau = tau_rise while c > y, tau_decay otherwise, updated
+every physics step. It is read through a 10-bit ADC: counts = clip(round(baseline + gain * y +
+noise), 0, 1023), noise ~ N(0, adc_noise_counts^2) added before quantisation. The reading is
+reported as a float number of counts. The default noise std is exactly 1 count: the robot agent's
+default detection margin (SPEC 3.1, 4 counts) is four clean-air sigmas on that basis.
+
+Anemometer: wind relative to the moving robot, relative = wind - robot velocity (world frame,
+SPEC 3.2), with Gaussian noise on its direction (rad) and its speed (m/s), read every cycle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.world_sim.params import WorldParams
+
+ADC_MAX_COUNTS = 1023  # 10 bits
+
+
+class GasSensors:
+    """The gas sensors of all robots of a run (one lag state each)."""
+
+    def __init__(self, p: WorldParams, n: int, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._a_rise = 1.0 - math.exp(-p.dt_s / p.tau_rise_s)
+        self._a_decay = 1.0 - math.exp(-p.dt_s / p.tau_decay_s)
+        self._base = p.adc_baseline_counts
+        self._gain = p.adc_gain_counts_per_ppm
+        self._noise = p.adc_noise_counts
+        self.state_ppm = np.zeros(n)  # the sensor's lagged concentration
+
+    def update(self, conc_ppm: np.ndarray) -> None:
+        """One physics step with the true concentration ``conc_ppm`` at each sensor."""
+        y = self.state_ppm
+        y += (conc_ppm - y) * np.where(conc_ppm > y, self._a_rise, self._a_decay)
+
+    def read(self) -> np.ndarray:
+        """ADC counts (float) of every sensor now."""
+        y = self.state_ppm
+        analog = self._base + self._gain * y + self._noise * self._rng.standard_normal(len(y))
+        return np.clip(np.round(analog), 0.0, ADC_MAX_COUNTS)
+
+    def remove(self, index: int) -> None:
+        self.state_ppm = np.delete(self.state_ppm, index)
+
+
+class Anemometers:
+    def __init__(self, p: WorldParams, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._dir = math.radians(p.anemo_dir_noise_deg)
+        self._speed = p.anemo_speed_noise_m_s
+
+    def read(self, wind: np.ndarray, robot_vel: np.ndarray) -> np.ndarray:
+        """Measured relative wind (complex u + iv, m/s) for true ``wind`` and robot velocities."""
+        rel = wind - robot_vel
+        n = len(rel)
+        noise = self._rng.standard_normal((2, n))
+        speed = np.maximum(np.abs(rel) + self._speed * noise[0], 0.0)
+        angle = np.angle(rel) + self._dir * noise[1]
+        out: np.ndarray = speed * np.exp(1j * angle)
+        return out

@@ -1,0 +1,288 @@
+"""The world core (docs/contracts.md): one run's lab, stepped one 0.5 s control cycle at a time.
+
+Pure: no bus, no clock, no bytes. ``World(request, sim_id)`` builds layout, wind, plume, sensors
+and robot bodies from the request and its seed; ``reset()`` spins the plume up and returns the
+observations of cycle 0; ``step(commands)`` applies each robot's command for cycle k over the
+cycle's physics sub-steps and returns the observations and ground truth of cycle k + 1.
+
+Inside a sub-step (dt = cycle_s / substeps): the plume moves in the wind of time t, the robots
+move, the clock advances, then each gas sensor's lag takes the concentration at its robot.
+
+Random streams (services/seeding.py): the world's SeedSequence is split into five children --
+wind, plume, gas, anemometer, camera -- so, for instance, the plume of a seed does not depend on
+how many robots sample it.
+
+Robots that sent ``done=True`` are parked: they stop, stay in the arena as obstacles, appear in
+the camera and the truth, and get no more observations. A dropped robot (liveliness lost) leaves
+the arena altogether: it is no longer an obstacle, observed or in the truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from protocol.base import Point
+from protocol.messages import (
+    Collision,
+    Command,
+    Observation,
+    RobotDropped,
+    RobotPose,
+    RobotSetup,
+    RobotTruth,
+    RunEnded,
+    RunRequest,
+    RunStarted,
+    TruthFrame,
+)
+from services.seeding import world_seed
+from services.world_sim.camera import Camera
+from services.world_sim.layout import Layout, layout_for_field
+from services.world_sim.params import WorldParams
+from services.world_sim.plume import Plume
+from services.world_sim.robots import Bodies, Contacts
+from services.world_sim.sensors import Anemometers, GasSensors
+from services.world_sim.wind import WindField, build_wind
+
+_WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
+SHARED_DB_METHODS = ("cvtf", "cvtf+")
+
+
+class World:
+    def __init__(self, request: RunRequest, sim_id: str = "sim0") -> None:
+        self.request = request
+        self.params = p = WorldParams.from_params(request.world)
+        self.layout: Layout = layout_for_field(request.field)
+        if 2.0 * p.robot_radius_m > self.layout.grid_pitch_m:
+            raise ValueError(
+                f"robot_radius_m {p.robot_radius_m} too large: start points are "
+                f"{self.layout.grid_pitch_m} m apart"
+            )
+        n = request.n_robots
+        starts, ends = self.layout.robot_points(n)
+        arena = (self.layout.x_m, self.layout.y_m)
+        s_wind, s_plume, s_gas, s_anemo, s_cam = world_seed(request.seed).spawn(5)
+        self.wind: WindField = build_wind(
+            request.field, self.layout, p, np.random.default_rng(s_wind)
+        )
+        self.plume = Plume(
+            complex(*self.layout.source),
+            self.wind,
+            np.random.default_rng(s_plume),
+            arena_m=arena,
+            release_rate_hz=p.release_rate_hz,
+            r0_m=p.puff_r0_m,
+            growth_m2_s=p.puff_growth_m2_s,
+            sigma_m_sqrt_s=p.rel_dispersion_m_sqrt_s,
+            amount_ppm_m3=p.puff_amount_ppm_m3,
+            max_puffs=p.max_puffs,
+        )
+        self.gas = GasSensors(p, n, np.random.default_rng(s_gas))
+        self.anemometers = Anemometers(p, np.random.default_rng(s_anemo))
+        self.camera = Camera(p, arena, np.random.default_rng(s_cam))
+        self.bodies = Bodies(
+            np.array([complex(*s) for s in starts]),
+            np.full(n, self.layout.start_heading_rad),
+            radius_m=p.robot_radius_m,
+            arena_m=arena,
+            v_max_m_s=p.v_max_m_s,
+            turn_rate_rad_s=p.turn_rate_rad_s,
+        )
+        self.ids: list[int] = list(range(n))  # live robots, aligned with the body arrays
+        self._home = np.zeros(n, dtype=bool)
+        self._conc = np.zeros(n)
+        self.dropped: list[int] = []
+        self.k = 0
+        self._reset_done = False
+        self._ended: RunEnded | None = None
+        self.truth: TruthFrame | None = None  # the latest ground truth (cycle k)
+        self.started = RunStarted(
+            run=request.run,
+            sim=sim_id,
+            request=request,
+            source=Point(x=self.layout.source[0], y=self.layout.source[1]),
+            robots=[
+                RobotSetup(robot=i, start=Point(x=s[0], y=s[1]), end=Point(x=e[0], y=e[1]))
+                for i, (s, e) in enumerate(zip(starts, ends, strict=True))
+            ],
+            cycle_s=p.cycle_s,
+            vt_db=request.run if request.method in SHARED_DB_METHODS else None,
+        )
+
+    # -- public API ------------------------------------------------------------------------
+    @property
+    def ended(self) -> RunEnded | None:
+        return self._ended
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.params.cycle_s
+
+    @property
+    def awaiting(self) -> list[int]:
+        """Robots whose command for the current cycle the world needs (live and not parked)."""
+        return [r for r, h in zip(self.ids, self._home.tolist(), strict=True) if not h]
+
+    def reset(self) -> list[Observation]:
+        """Spin the plume up (robots parked at their start points) and return cycle 0's obs."""
+        if self._reset_done:
+            raise RuntimeError("reset() called twice")
+        steps = round(self.params.spin_up_s / self.params.dt_s)
+        for _ in range(steps):
+            self._substep(move=False)
+        self._reset_done = True
+        self.k = 0
+        obs, self.truth = self._sense(Contacts())
+        return obs
+
+    def step(self, commands: dict[int, Command]) -> tuple[list[Observation], TruthFrame]:
+        """Apply cycle k's commands (a missing one keeps the previous); return cycle k + 1."""
+        if not self._reset_done:
+            raise RuntimeError("step() before reset()")
+        if self._ended is not None:
+            raise RuntimeError(f"run {self.request.run} has ended ({self._ended.reason})")
+        index = {r: i for i, r in enumerate(self.ids)}
+        for robot, cmd in commands.items():
+            if robot not in index:
+                raise ValueError(f"robot {robot} is not live in run {self.request.run}")
+            i = index[robot]
+            if self._home[i]:
+                continue
+            if cmd.done:
+                self._home[i] = True
+                self.bodies.command(i, 0.0, 0.0)
+            else:
+                self.bodies.command(i, cmd.v_m_s, cmd.omega_rad_s)
+        p, b = self.params, self.bodies
+        if b.contact_free(p.cycle_s):
+            # The common case: nothing can touch, so the whole cycle's motion is one array op.
+            for z in b.free_trajectory(p.dt_s, p.substeps):
+                self._substep(at=z)
+        else:
+            for _ in range(p.substeps):
+                self._substep(move=True)
+        self.k += 1
+        obs, truth = self._sense(self.bodies.take_contacts())
+        self.truth = truth
+        if self._home.all():
+            self._end("all_home")
+        elif self.t_s >= self.request.time_limit_s - 1e-9:
+            self._end("timeout")
+        return obs, truth
+
+    def drop(self, robot: int, reason: str) -> RobotDropped:
+        """Remove a robot from the run (its agent is gone); the run goes on without it."""
+        if robot not in self.ids:
+            raise ValueError(f"robot {robot} is not live in run {self.request.run}")
+        i = self.ids.index(robot)
+        del self.ids[i]
+        self._home = np.delete(self._home, i)
+        self._conc = np.delete(self._conc, i)
+        self.bodies.remove(i)
+        self.gas.remove(i)
+        self.dropped.append(robot)
+        if self._ended is None:
+            if not self.ids:
+                self._end("no_robots")
+            elif self._reset_done and self._home.all():
+                self._end("all_home")
+        return RobotDropped(run=self.request.run, robot=robot, k=self.k, reason=reason[:4096])
+
+    def abort(self, detail: str, reason: str = "aborted") -> RunEnded:
+        """End the run now (an abort request, or an error in the shell)."""
+        if self._ended is None:
+            self._end(reason, detail)
+        assert self._ended is not None
+        return self._ended
+
+    # -- internals -------------------------------------------------------------------------
+    def _end(self, reason: str, detail: str = "") -> None:
+        self._ended = RunEnded(
+            run=self.request.run,
+            k=self.k,
+            t_s=self.t_s,
+            reason=reason,  # type: ignore[arg-type]
+            detail=detail[:4096],
+            dropped=sorted(self.dropped),
+        )
+
+    def _substep(self, move: bool = False, at: np.ndarray | None = None) -> None:
+        self.plume.step()
+        if move:
+            self.bodies.step(self.params.dt_s)
+        self.wind.advance()
+        self._conc = self.plume.concentration(self.bodies.z if at is None else at)
+        self.gas.update(self._conc)
+
+    def _sense(self, contacts: Contacts) -> tuple[list[Observation], TruthFrame]:
+        run, k, t = self.request.run, self.k, self.t_s
+        b = self.bodies
+        wind = self.wind.velocity(b.z)
+        rel = self.anemometers.read(wind, b.velocity)
+        rel_u = np.clip(rel.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
+        rel_v = np.clip(rel.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
+        gas = self.gas.read().tolist()
+        cx, cy, cth, seen = self.camera.frame(b.z, b.theta)
+        poses: list[RobotPose | None] = [
+            RobotPose(robot=r, x=x, y=y, theta=th) if s else None
+            for r, x, y, th, s in zip(
+                self.ids, cx.tolist(), cy.tolist(), cth.tolist(), seen.tolist(), strict=True
+            )
+        ]
+        seen_poses = [q for q in poses if q is not None]
+        obs = [
+            Observation(
+                run=run,
+                robot=r,
+                k=k,
+                t_s=t,
+                gas=gas[i],
+                wind_rel_u=rel_u[i],
+                wind_rel_v=rel_v[i],
+                own=poses[i],
+                others=[q for q in seen_poses if q.robot != r],
+            )
+            for i, (r, h) in enumerate(zip(self.ids, self._home.tolist(), strict=True))
+            if not h
+        ]
+        wu = np.clip(wind.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
+        wv = np.clip(wind.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
+        truth = TruthFrame(
+            run=run,
+            k=k,
+            t_s=t,
+            robots=[
+                RobotTruth(
+                    robot=r,
+                    x=float(b.z[i].real),
+                    y=float(b.z[i].imag),
+                    theta=float(b.theta[i]),
+                    conc=max(float(self._conc[i]), 0.0),
+                    gas=gas[i],
+                    wind_u=wu[i],
+                    wind_v=wv[i],
+                    home=bool(self._home[i]),
+                )
+                for i, r in enumerate(self.ids)
+            ],
+            # The wire holds 1024 contacts a cycle; more happen only in crowds of hundreds.
+            collisions=(
+                [
+                    Collision(a=self.ids[i], b=self.ids[j], x=z.real, y=z.imag)
+                    for (i, j), z in sorted(contacts.pairs.items())
+                ]
+                + [
+                    Collision(a=self.ids[i], b=None, x=z.real, y=z.imag)
+                    for i, z in sorted(contacts.walls.items())
+                ]
+            )[:1024],
+            n_puffs=min(self.plume.n, 10_000_000),
+        )
+        return obs, truth
+
+
+def heading_error(a: float, b: float) -> float:
+    """Wrapped difference a - b in (-pi, pi]."""
+    return math.remainder(a - b, 2.0 * math.pi)

@@ -1,0 +1,164 @@
+"""The World core API (docs/contracts.md): reset, step, drop, end; determinism by seed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocol.messages import Command, RunRequest
+from services.world_sim.world import World
+
+
+def req(**kw: object) -> RunRequest:
+    base = {
+        "run": "w1",
+        "field": "M",
+        "method": "cvtf",
+        "n_robots": 4,
+        "seed": 7,
+        "world": {"spin_up_s": 20.0},
+    }
+    base.update(kw)
+    return RunRequest.model_validate(base)
+
+
+def cmds(world: World, k: int, v: float = 0.1, w: float = 0.2) -> dict[int, Command]:
+    return {
+        r: Command(run=world.request.run, robot=r, k=k, v_m_s=v, omega_rad_s=w * (r - 1.5))
+        for r in world.awaiting
+    }
+
+
+def play(request: RunRequest, cycles: int = 30) -> list[dict[str, object]]:
+    w = World(request)
+    out = [o.model_dump() for o in w.reset()]
+    for k in range(cycles):
+        obs, truth = w.step(cmds(w, k))
+        out += [o.model_dump() for o in obs] + [truth.model_dump()]
+    return out
+
+
+def test_same_seed_same_run_different_seed_different_run() -> None:
+    for field in "MSN":
+        a = play(req(field=field))
+        assert a == play(req(field=field))
+        assert a != play(req(field=field, seed=8))
+
+
+def test_started_reset_and_step_follow_the_contract() -> None:
+    w = World(req(), sim_id="simA")
+    s = w.started
+    assert s.run == "w1"
+    assert s.sim == "simA"
+    assert s.cycle_s == 0.5
+    assert s.vt_db == "w1"
+    assert (s.source.x, s.source.y) == (1.0, 2.5)
+    assert [r.robot for r in s.robots] == [0, 1, 2, 3]
+    obs = w.reset()
+    assert [o.k for o in obs] == [0] * 4
+    assert [o.robot for o in obs] == [0, 1, 2, 3]
+    assert w.truth is not None
+    assert w.truth.k == 0
+    assert w.truth.n_puffs > 50
+    for o in obs:
+        assert 0 <= o.gas <= 1023
+        assert o.wind_rel_u > 0  # the fan blows along +x past the robots
+    obs, truth = w.step(cmds(w, 0))
+    assert [o.k for o in obs] == [1] * 4
+    assert truth.k == 1
+    assert truth.t_s == 0.5
+    assert World(req(method="vtf")).started.vt_db is None
+
+
+def test_camera_sees_the_others_and_misses_some_frames() -> None:
+    w = World(req(world={"spin_up_s": 0.0, "cam_miss_prob": 0.3}))
+    obs = w.reset()
+    missing = 0
+    for k in range(40):
+        for o in obs:
+            assert o.robot not in [q.robot for q in o.others]
+            missing += o.own is None
+            assert len(o.others) <= 3
+        obs, _ = w.step(cmds(w, k, v=0.0, w=0.0))
+    assert 0.15 < missing / (40 * 4) < 0.45
+
+
+def test_a_missing_command_keeps_the_previous_one() -> None:
+    w = World(req(n_robots=1, world={"spin_up_s": 0.0}))
+    w.reset()
+    _, truth = w.step({0: Command(run="w1", robot=0, k=0, v_m_s=0.1, omega_rad_s=0.0)})
+    x1 = truth.robots[0].x
+    _, truth = w.step({})
+    assert truth.robots[0].x == pytest.approx(x1 - 0.05)  # heading pi, 0.1 m/s for 0.5 s
+
+
+def test_run_ends_when_every_live_robot_is_done_and_drops_are_recorded() -> None:
+    w = World(req())
+    w.reset()
+    dropped = w.drop(3, "liveliness token vanished")
+    assert dropped.robot == 3
+    assert dropped.k == 0
+    done = {
+        r: Command(run="w1", robot=r, k=0, v_m_s=0.0, omega_rad_s=0.0, done=r == 0)
+        for r in w.awaiting
+    }
+    obs, truth = w.step(done)
+    assert [o.robot for o in obs] == [1, 2]  # parked robot 0 gets no more observations
+    assert [t.robot for t in truth.robots] == [0, 1, 2]
+    assert truth.robots[0].home
+    assert w.ended is None
+    w.step(
+        {
+            r: Command(run="w1", robot=r, k=1, v_m_s=0.0, omega_rad_s=0.0, done=True)
+            for r in w.awaiting
+        }
+    )
+    assert w.ended is not None
+    assert w.ended.reason == "all_home"
+    assert w.ended.dropped == [3]
+    with pytest.raises(RuntimeError, match="ended"):
+        w.step({})
+    with pytest.raises(ValueError, match="not live"):
+        w.drop(3, "again")
+
+
+def test_time_limit_and_losing_every_robot_end_the_run() -> None:
+    w = World(req(time_limit_s=2.0, world={"spin_up_s": 0.0}))
+    w.reset()
+    for k in range(4):
+        assert w.ended is None
+        w.step(cmds(w, k))
+    assert w.ended is not None
+    assert w.ended.reason == "timeout"
+    assert w.ended.k == 4
+    w2 = World(req(n_robots=2))
+    w2.reset()
+    w2.drop(0, "x")
+    w2.drop(1, "y")
+    assert w2.ended is not None
+    assert w2.ended.reason == "no_robots"
+
+
+def test_commands_for_unknown_robots_are_refused() -> None:
+    w = World(req(world={"spin_up_s": 0.0}))
+    w.reset()
+    with pytest.raises(ValueError, match="not live"):
+        w.step({9: Command(run="w1", robot=9, k=0, v_m_s=0.0, omega_rad_s=0.0)})
+
+
+def test_plume_reaches_the_start_points_hundreds_near_the_source_tens_far() -> None:
+    # Calibration the robot agent relies on: near the source the sensor reads hundreds of
+    # counts, at the start points (5 m downwind) tens above the baseline, and it varies.
+    w = World(req(n_robots=1, world={"spin_up_s": 60.0}))
+    w.reset()
+    near = w.plume.concentration(np.array([1.5 + 2.5j]))
+    far_reads = []
+    for k in range(240):
+        obs, _ = w.step(cmds(w, k, v=0.0, w=0.0))
+        far_reads.append(obs[0].gas)
+        near = np.append(near, w.plume.concentration(np.array([1.5 + 2.5j])))
+    p = w.params
+    assert p.adc_gain_counts_per_ppm * near.mean() > 100
+    far = np.array(far_reads) - p.adc_baseline_counts
+    assert 5 < far.max() < 200
+    assert far.std() > 2
