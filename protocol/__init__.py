@@ -1,6 +1,7 @@
 """The wire contract: key expressions, message models and the one codec. Pure: no zenoh here."""
 
 from protocol import messages as _messages
+from protocol import vt as vt  # the VT store's messages: importing registers them
 from protocol.base import PROTOCOL_VERSION, Message, Point
 from protocol.codec import decode, encode, register, registered_kinds, to_wire, unpack
 from protocol.errors import ProtocolError

@@ -146,6 +146,11 @@ class Database:
         return [_vt(self._entries[i]) for i in sorted(self._entries)]
 
     @property
+    def size(self) -> int:
+        """VTs in the base window (the canonical size may be larger by held inserts)."""
+        return len(self._entries)
+
+    @property
     def held_count(self) -> int:
         return sum(len(v) for v in self._held.values())
 
@@ -192,7 +197,10 @@ class Database:
 
     def digest(self) -> str:
         """A hash of the canonical state: equal on two replicas iff they hold the same state."""
-        twin = self.canonical()
+        return self.canonical()._own_digest()
+
+    def _own_digest(self) -> str:
+        twin = self
         h = hashlib.blake2b(digest_size=16)
         h.update(f"N={twin.capacity};floor={_id_text(twin.floor)}\n".encode())
         for i in sorted(twin._entries):
@@ -215,7 +223,7 @@ class Database:
             "db": self.name,
             "size": len(qs),
             "capacity": self.capacity,
-            "digest": self.digest(),
+            "digest": twin._own_digest(),
             "q_mean": math.fsum(qs) / len(qs) if qs else 0.0,
             "q_min": min(qs) if qs else 0.0,
             "q_max": max(qs) if qs else 0.0,

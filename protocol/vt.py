@@ -1,0 +1,207 @@
+"""Wire messages of the VT store (keys in ``protocol.keys.Keys.vt``; docs/vt_store.md).
+
+Every key is ``<root>/v1/vt/<db>/<verb>/<replica>``; each replica answers queries on
+``vt/*/<verb>/<its id>``, so a ``*`` in the query selects databases or replicas:
+
+- ``write`` (query, every replica): ``VtWrite`` -> ``VtAck`` | ``ErrorReply``
+- ``near`` (query, one replica): ``VtNear`` (or selector parameters x, y, r[, k]) -> ``VtNearReply``
+- ``stats`` (query): -> ``VtStats``, one per database the replica holds
+- ``dump`` (query): -> ``VtDump`` (in parts)
+- ``sync`` (query, anti-entropy between replicas): -> ``VtState`` (in parts)
+- ``digest`` (pub, every replica, periodically): ``VtDigest``
+
+A write carries the writer's *cumulative* partial per VT with the writer's sequence number (the
+delta-state CRDT of ``services.vt_store.core``), so a duplicate or a retry is harmless.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from protocol.base import Cycle, Finite, Message, Name
+from protocol.codec import register
+
+Order = Annotated[int, Field(ge=0, le=2**62)]
+Seq = Annotated[int, Field(ge=1, le=2**62)]
+Count = Annotated[int, Field(ge=0, le=2**62)]
+Capacity = Annotated[int, Field(ge=1, le=1_000_000)]
+Radius = Annotated[float, Field(ge=0.0, le=1e6)]
+Digest = Annotated[str, Field(pattern=r"^[0-9a-f]{1,64}$")]
+MAX_BATCH_INSERTS = 64
+MAX_BATCH_PARTIALS = 1024
+MAX_PART_RECORDS = 20_000  # records per reply part; a part stays well under the 4 MiB payload cap
+
+
+class Record(BaseModel):
+    """A nested record (a plain map on the wire, no kind)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class VtInsert(Record):
+    """A new VT of the write's cycle: id (order, origin), start s, end s' (m), initial Q."""
+
+    order: Order
+    origin: Name
+    sx: Finite
+    sy: Finite
+    ex: Finite
+    ey: Finite
+    q0: Finite
+
+
+class VtPartial(Record):
+    """The writer's cumulative contribution to the Q of VT (order, origin) after this write."""
+
+    order: Order
+    origin: Name
+    partial: Finite
+
+
+class VtWrite(Message):
+    """One write batch (one Track-Out's worth) of ``actor``, its ``seq``-th, made in cycle ``k``."""
+
+    kind: Literal["vt_write"] = "vt_write"
+    db: Name
+    k: Cycle
+    actor: Name
+    seq: Seq
+    capacity: Capacity = 200  # the database's N; a database keeps the N it was created with
+    inserts: Annotated[list[VtInsert], Field(max_length=MAX_BATCH_INSERTS)] = Field(
+        default_factory=list
+    )
+    partials: Annotated[list[VtPartial], Field(max_length=MAX_BATCH_PARTIALS)] = Field(
+        default_factory=list
+    )
+
+
+class VtAck(Message):
+    """A replica has applied and persisted the write."""
+
+    kind: Literal["vt_ack"] = "vt_ack"
+    db: Name
+    replica: Name
+    actor: Name
+    seq: Seq
+
+
+class VtNear(Message):
+    """VTs whose start lies within r (m) of (x, y) as of the start of cycle k (None: everything)."""
+
+    kind: Literal["vt_near"] = "vt_near"
+    x: Finite
+    y: Finite
+    r: Radius
+    k: Cycle | None = None
+
+
+class VtItem(Record):
+    """A VT as read: id (order, origin), start, end, current Q."""
+
+    order: Order
+    origin: Name
+    sx: Finite
+    sy: Finite
+    ex: Finite
+    ey: Finite
+    q: Finite
+
+
+class VtNearReply(Message):
+    kind: Literal["vt_near_reply"] = "vt_near_reply"
+    db: Name
+    replica: Name
+    k: Cycle | None
+    vts: Annotated[list[VtItem], Field(max_length=MAX_PART_RECORDS)]
+
+
+class VtStats(Message):
+    """One replica's view of one database (the canonical state: every write it holds)."""
+
+    kind: Literal["vt_stats"] = "vt_stats"
+    db: Name
+    replica: Name
+    size: Count
+    capacity: Capacity
+    digest: Digest
+    q_mean: Finite
+    q_min: Finite
+    q_max: Finite
+    floor: Annotated[str, Field(max_length=200)]  # "<order>:<origin>" of the newest evicted VT
+    orphans: Count  # deltas waiting for their insert
+    visible_k: Cycle  # reads of cycles >= this are served
+    held: Count  # records of cycles >= visible_k, not visible yet
+    caught_up: bool
+
+
+class VtDump(Message):
+    kind: Literal["vt_dump"] = "vt_dump"
+    db: Name
+    replica: Name
+    part: Count
+    parts: Count
+    vts: Annotated[list[VtItem], Field(max_length=MAX_PART_RECORDS)]
+
+
+class VtDigest(Message):
+    kind: Literal["vt_digest"] = "vt_digest"
+    db: Name
+    replica: Name
+    digest: Digest
+    size: Count
+    capacity: Capacity
+
+
+class VtInsertRec(Record):
+    order: Order
+    origin: Name
+    k: Cycle
+    sx: Finite
+    sy: Finite
+    ex: Finite
+    ey: Finite
+    q0: Finite
+
+
+class VtSlotRec(Record):
+    order: Order
+    origin: Name
+    actor: Name
+    seq: Seq
+    k: Cycle
+    partial: Finite
+
+
+class VtState(Message):
+    """A replica's full state of one database, in parts, for anti-entropy (a join: any subset of
+    the parts, in any order, is harmless to merge)."""
+
+    kind: Literal["vt_state"] = "vt_state"
+    db: Name
+    replica: Name
+    capacity: Capacity
+    floor_order: Order | None = None
+    floor_origin: Name | None = None
+    part: Count
+    parts: Count
+    inserts: Annotated[list[VtInsertRec], Field(max_length=MAX_PART_RECORDS)] = Field(
+        default_factory=list
+    )
+    slots: Annotated[list[VtSlotRec], Field(max_length=MAX_PART_RECORDS)] = Field(
+        default_factory=list
+    )
+
+
+VT_MESSAGES: tuple[type[Message], ...] = (
+    VtWrite,
+    VtAck,
+    VtNear,
+    VtNearReply,
+    VtStats,
+    VtDump,
+    VtDigest,
+    VtState,
+)
+register(*VT_MESSAGES)

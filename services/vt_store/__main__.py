@@ -1,0 +1,71 @@
+"""``python -m services.vt_store --replica-id r0 [--data runs/vt_store] [bus flags]``: one replica."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from protocol import check_id
+from services.runtime import ServiceContext, add_session_args, run_service, settings_from_args
+from services.vt_store.persist import Persistence
+from services.vt_store.replica import Replica
+
+DEFAULT_DATA_DIR = Path("runs/vt_store")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m services.vt_store",
+        description="A VT store replica: holds, persists and serves every VT database (SPEC 3.5).",
+    )
+    p.add_argument("--replica-id", default=None, help="this replica's id (default: --id), e.g. r0")
+    p.add_argument(
+        "--data",
+        default=None,
+        metavar="PATH",
+        help=f"SQLite file (default {DEFAULT_DATA_DIR}/<replica-id>.sqlite)",
+    )
+    p.add_argument(
+        "--digest-interval-s",
+        type=float,
+        default=0.25,
+        help="how often the replica publishes its digests (anti-entropy), s",
+    )
+    add_session_args(p)
+    return p
+
+
+def cli(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    replica_id = check_id(args.replica_id or args.id, "replica id")
+    data = Path(args.data) if args.data else DEFAULT_DATA_DIR / f"{replica_id}.sqlite"
+    settings = settings_from_args(args)
+
+    async def main(ctx: ServiceContext) -> None:
+        persistence = Persistence(data)
+        try:
+            replica = Replica(
+                replica_id,
+                ctx.bus,
+                persistence,
+                digest_interval_s=args.digest_interval_s,
+                log=ctx.log,
+            )
+            await replica.serve(ctx)
+        finally:
+            persistence.close()
+
+    return run_service(
+        "vt_store",
+        replica_id,
+        main,
+        settings,
+        shutdown_s=5.0,
+        ready="manual",
+        log_level=args.log_level,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

@@ -1,0 +1,210 @@
+"""``BusStore``: the ``AsyncStoreClient`` over Zenoh, for cVTF's shared database.
+
+    async with Bus(settings) as bus, BusStore(bus) as store:      # waits for a live replica
+        vts = await store.near(db, x, y, d_th, k=k)                # from one caught-up replica
+        await store.write(db, WriteBatch(k=k, actor="r2", ...))   # acknowledged by every live one
+
+Writes go to every replica as one query on ``vt/<db>/write/*``; the write returns once the replicas
+the deployment asks for have acknowledged it (``acks=None``: every live replica, as seen through
+their liveliness tokens; ``acks=n``: any n). A write is idempotent (the actor's cumulative partial
+with its sequence number), so it is resent until acknowledged or ``wait_s`` runs out; then it
+raises ``StoreUnavailable`` (the write may have reached some replicas; anti-entropy spreads it).
+
+Reads go to one live replica (live = caught up: a replica holds its token only once it is), the
+same one while it stays alive, another one when it disappears. Reads carry the cycle ``k``, so the
+lock-step snapshot rule holds whichever replica answers.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import zlib
+from types import TracebackType
+
+from protocol import ErrorReply, ProtocolError, decode, encode
+from protocol.vt import VtAck, VtDump, VtNear, VtNearReply, VtStats
+from services.runtime import Bus, Membership
+from services.vt_store.core import DEFAULT_CAPACITY
+from services.vt_store.ledger import Ledger
+from services.vt_store.types import VT, WriteBatch
+from services.vt_store.wire import from_item, write_message
+
+START_HINT = (
+    "start one with: python -m services.vt_store --replica-id r0 --connect <router endpoint>"
+)
+
+
+class StoreUnavailable(ConnectionError):
+    """No (or not enough) VT store replicas answered."""
+
+
+class StoreRefused(ValueError):
+    """A replica refused the request (bad input); nothing changed."""
+
+
+class BusStore:
+    """Implements ``AsyncStoreClient``; use as an async context manager."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        *,
+        acks: int | None = None,
+        prefer: str | None = None,
+        capacity: int = DEFAULT_CAPACITY,
+        timeout_s: float = 2.0,
+        wait_s: float = 10.0,
+        epoch: str = "",
+    ) -> None:
+        if acks is not None and acks < 1:
+            raise ValueError(f"acks must be >= 1 or None (every live replica), got {acks}")
+        self.bus = bus
+        self.keys = bus.keys
+        self.acks = acks
+        self.prefer = prefer
+        self.capacity = capacity
+        self.timeout_s = timeout_s
+        self.wait_s = wait_s
+        self._capacities: dict[str, int] = {}
+        self._ledger = Ledger(epoch)
+        self._stack = contextlib.AsyncExitStack()
+        self._view: Membership | None = None
+        self._reader: str | None = None
+        self._spread = zlib.crc32(bus.zid.encode())
+
+    async def __aenter__(self) -> BusStore:
+        self._view = await self._stack.enter_async_context(
+            self.bus.membership(self.keys.alive_all("vt_store"))
+        )
+        await self.wait_replicas(1)
+        return self
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self._stack.aclose()
+
+    # -- membership ---------------------------------------------------------------------------
+    def replicas(self) -> list[str]:
+        """Ids of the live (caught-up) replicas."""
+        if self._view is None:
+            raise RuntimeError("use BusStore as 'async with BusStore(bus) as store'")
+        return sorted(key.rsplit("/", 1)[-1] for key in self._view.alive)
+
+    async def wait_replicas(self, n: int = 1, timeout_s: float | None = None) -> list[str]:
+        assert self._view is not None
+        try:
+            await self._view.wait_for(
+                lambda alive: len(alive) >= n,
+                timeout_s=self.wait_s if timeout_s is None else timeout_s,
+                what=f"{n} VT store replica(s)",
+            )
+        except TimeoutError as exc:
+            raise StoreUnavailable(f"{exc}; {START_HINT}") from None
+        return self.replicas()
+
+    def create(self, db: str, capacity: int) -> None:
+        """Give ``db`` its own N (carried by every write; a replica refuses a mismatch)."""
+        self._capacities[db] = capacity
+
+    # -- AsyncStoreClient ---------------------------------------------------------------------
+    async def write(self, db: str, batch: WriteBatch) -> None:
+        rec = self._ledger.records(db, batch)  # ValueError before anything is sent
+        payload = encode(write_message(rec, self._capacities.get(db, self.capacity)))
+        key = self.keys.vt(db, "write", "*")
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.wait_s
+        acked: set[str] = set()
+        while True:
+            for r in await self.bus.query(key, payload=payload, timeout_s=self.timeout_s):
+                if r.ok:
+                    acked.add(decode(r.payload, [VtAck]).replica)
+                elif not r.is_timeout:
+                    err = _error(r.payload)
+                    if err.code not in ("shutdown", "internal"):
+                        raise StoreRefused(f"{key}: {err.code}: {err.message}")
+            live = set(self.replicas())
+            if (live and live <= acked) if self.acks is None else len(acked) >= self.acks:
+                return
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
+                raise StoreUnavailable(
+                    f"write of {batch.actor} (cycle {batch.k}) on {key} was acknowledged by "
+                    f"{sorted(acked) or 'no replica'}, not {want} (live: {sorted(live)}) within "
+                    f"{self.wait_s} s; {START_HINT}"
+                )
+            if not live:
+                await self.wait_replicas(1, timeout_s=remaining)
+
+    async def near(self, db: str, x: float, y: float, r: float, *, k: int) -> list[VT]:
+        payload = encode(VtNear(x=x, y=y, r=r, k=k))
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.wait_s
+        tried: list[str] = []
+        while True:
+            for rid in self._read_order():
+                key = self.keys.vt(db, "near", rid)
+                replies = await self.bus.query(key, payload=payload, timeout_s=self.timeout_s)
+                for reply in replies:
+                    if reply.ok:
+                        self._reader = rid
+                        msg = decode(reply.payload, [VtNearReply])
+                        return [from_item(i) for i in msg.vts]
+                    if not reply.is_timeout:
+                        err = _error(reply.payload)
+                        if err.code == "unknown_db":
+                            self._reader = rid
+                            return []  # a caught-up replica has no write for it yet: empty
+                        if err.code not in ("shutdown", "internal"):
+                            raise StoreRefused(f"{key}: {err.code}: {err.message}")
+                tried.append(rid)
+                if self._reader == rid:
+                    self._reader = None
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                raise StoreUnavailable(
+                    f"no VT store replica answered a read on {self.keys.vt(db, 'near', '*')} "
+                    f"within {self.wait_s} s (tried {tried or 'none: no replica is alive'}); "
+                    f"{START_HINT}"
+                )
+            await self.wait_replicas(1, timeout_s=remaining)
+
+    def _read_order(self) -> list[str]:
+        live = self.replicas()
+        if not live:
+            return []
+        first = self._reader if self._reader in live else None
+        if first is None and self.prefer in live:
+            first = self.prefer
+        if first is None:
+            first = live[self._spread % len(live)]  # spread clients over replicas
+        return [first, *(r for r in live if r != first)]
+
+    # -- inspection (people and tools) --------------------------------------------------------
+    async def stats(self, db: str = "*", replica: str = "*") -> list[VtStats]:
+        replies = await self.bus.query(self.keys.vt(db, "stats", replica), timeout_s=self.timeout_s)
+        return sorted(
+            (decode(r.payload, [VtStats]) for r in replies if r.ok),
+            key=lambda s: (s.db, s.replica),
+        )
+
+    async def dump(self, db: str, replica: str | None = None) -> list[VT]:
+        rid = replica or self._read_order()[0] if self.replicas() else replica or "*"
+        replies = await self.bus.query(self.keys.vt(db, "dump", rid), timeout_s=self.timeout_s)
+        parts = [decode(r.payload, [VtDump]) for r in replies if r.ok]
+        first = parts[0].replica if parts else None
+        return [
+            from_item(i)
+            for p in sorted(parts, key=lambda p: p.part)
+            if p.replica == first
+            for i in p.vts
+        ]
+
+
+def _error(payload: bytes) -> ErrorReply:
+    try:
+        return decode(payload, [ErrorReply])
+    except ProtocolError:
+        return ErrorReply(code="unreadable", message=payload[:200].decode("utf-8", "replace"))

@@ -1,0 +1,345 @@
+"""The replica service's shell: the core databases, persisted, on the bus, kept in agreement.
+
+One replica holds every database it is asked about (a write creates it). Per replica id ``<rid>``
+it answers, on ``<root>/v1/vt/*/<verb>/<rid>`` (protocol.vt):
+
+- ``write``: decode, apply to the core, persist (SQLite WAL, one transaction per group of writes
+  waiting), then acknowledge. Writes are idempotent (the CRDT), so a client may retry freely.
+- ``near`` (only once caught up), ``stats``, ``dump``, ``sync``.
+
+Agreement: every ``digest_interval_s`` a replica publishes each database's digest; a replica that
+sees a peer's digest differ from its own on two consecutive digests pulls that peer's state by a
+``sync`` query and merges it (a join, so pulling too much is harmless). On start it loads its
+SQLite file, declares ``write`` (so it misses nothing from now on), pulls the state of every live
+peer, and only then answers reads and declares its liveliness token ``alive/vt_store/<rid>``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import fnmatch
+import logging
+import math
+from typing import Any
+
+from protocol import ProtocolError, decode
+from protocol.vt import VtAck, VtDigest, VtNear, VtNearReply, VtState, VtStats, VtWrite
+from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
+from services.vt_store.core import Database
+from services.vt_store.persist import Persistence
+from services.vt_store.wire import (
+    dump_parts,
+    item,
+    state_parts,
+    state_records,
+    stats_message,
+    write_records,
+)
+
+MAX_GROUP = 1024  # writes committed in one transaction at most
+MISMATCHES_BEFORE_SYNC = 2  # consecutive differing digests from one peer before pulling its state
+
+
+class Replica:
+    def __init__(
+        self,
+        replica_id: str,
+        bus: Bus,
+        persistence: Persistence,
+        *,
+        digest_interval_s: float = 0.25,
+        sync_timeout_s: float = 10.0,
+        log: logging.Logger | None = None,
+    ) -> None:
+        self.id = replica_id
+        self.bus = bus
+        self.keys = bus.keys
+        self.persistence = persistence
+        self.dbs: dict[str, Database] = persistence.load()
+        self.caught_up = False
+        self.digest_interval_s = digest_interval_s
+        self.sync_timeout_s = sync_timeout_s
+        self.log = log or logging.getLogger("cpt.vt_store.replica")
+        self._versions: dict[str, int] = dict.fromkeys(self.dbs, 0)
+        self._digests: dict[str, tuple[int, str]] = {}
+        self._queue: asyncio.Queue[tuple[VtWrite, asyncio.Future[None]]] = asyncio.Queue(
+            maxsize=65_536
+        )
+        self._mismatch: dict[tuple[str, str], int] = {}
+        self.counters = {"writes": 0, "syncs": 0, "bad_digests": 0}
+
+    # -- service lifecycle --------------------------------------------------------------------
+    async def serve(self, ctx: ServiceContext) -> None:
+        k = self.keys
+        async with contextlib.AsyncExitStack() as stack:
+            await stack.enter_async_context(
+                self.bus.queryable(k.vt("*", "write", self.id), self._on_write)
+            )
+            ctx.tg.create_task(self._writer(), name="vt-writer")
+            await stack.enter_async_context(
+                self.bus.queryable(k.vt("*", "stats", self.id), self._on_stats)
+            )
+            await stack.enter_async_context(
+                self.bus.queryable(k.vt("*", "sync", self.id), self._on_sync)
+            )
+            digests = await stack.enter_async_context(
+                self.bus.subscribe(k.vt("*", "digest", "*"), policy="drop_oldest", maxsize=4096)
+            )
+            await self.catch_up()
+            await stack.enter_async_context(
+                self.bus.queryable(k.vt("*", "near", self.id), self._on_near)
+            )
+            await stack.enter_async_context(
+                self.bus.queryable(k.vt("*", "dump", self.id), self._on_dump)
+            )
+            self.caught_up = True
+            ctx.ready()
+            ctx.tg.create_task(self._digest_loop(), name="vt-digests")
+            ctx.tg.create_task(self._listen(digests), name="vt-antientropy")
+            await ctx.stopping.wait()
+
+    async def catch_up(self) -> None:
+        """Pull the state of every live peer (they are caught up: they hold a token)."""
+        alive = await self.bus.alive(self.keys.alive_all("vt_store"))
+        peers = sorted({key.rsplit("/", 1)[-1] for key in alive} - {self.id})
+        for peer in peers:
+            replies = await self.bus.query(
+                self.keys.vt("*", "stats", peer), timeout_s=self.sync_timeout_s
+            )
+            names = set()
+            for r in replies:
+                if r.ok:
+                    with contextlib.suppress(ProtocolError):
+                        names.add(decode(r.payload, [VtStats]).db)
+            for name in sorted(names):
+                await self.sync_from(peer, name)
+        self.log.info(
+            "caught up",
+            extra={"peers": peers, "databases": {n: len(d.entries()) for n, d in self.dbs.items()}},
+        )
+
+    # -- state --------------------------------------------------------------------------------
+    def digest(self, name: str) -> str:
+        version = self._versions.get(name, 0)
+        cached = self._digests.get(name)
+        if cached is None or cached[0] != version:
+            cached = (version, self.dbs[name].digest())
+            self._digests[name] = cached
+        return cached[1]
+
+    def _bump(self, name: str) -> None:
+        self._versions[name] = self._versions.get(name, 0) + 1
+
+    def _database(self, name: str, capacity: int) -> Database:
+        db = self.dbs.get(name)
+        if db is None:
+            db = Database(name, capacity)
+            self.dbs[name] = db
+            self.persistence.ensure_db(name, capacity)
+        elif db.capacity != capacity:
+            raise ProtocolError(
+                "capacity_mismatch",
+                f"database {name!r} has capacity {db.capacity}; this write asks for {capacity}",
+            )
+        return db
+
+    def _apply_write(self, msg: VtWrite) -> None:
+        db = self._database(msg.db, msg.capacity)
+        inserts, slots = write_records(msg)
+        changes = db.apply(inserts, slots)
+        self.persistence.add(msg.db, inserts, slots)
+        if changes.evicted:
+            self.persistence.evict(msg.db, changes.floor)
+        self._bump(msg.db)
+
+    def merge_state(self, msg: VtState) -> None:
+        inserts, slots, floor = state_records(msg)
+        self.persistence.begin()
+        try:
+            db = self._database(msg.db, msg.capacity)
+            db.apply(inserts, slots)
+            db.apply_floor(floor)
+            self.persistence.add(msg.db, inserts, slots)
+            self.persistence.evict(msg.db, db.floor)
+            self.persistence.commit()
+        except BaseException:
+            self.persistence.rollback()
+            raise
+        self._bump(msg.db)
+
+    async def sync_from(self, peer: str, name: str) -> None:
+        replies = await self.bus.query(
+            self.keys.vt(name, "sync", peer), timeout_s=self.sync_timeout_s
+        )
+        for r in replies:
+            if not r.ok:
+                continue
+            try:
+                self.merge_state(decode(r.payload, [VtState]))
+            except ProtocolError as exc:
+                self.log.warning("bad state from peer", extra={"peer": peer, "reason": str(exc)})
+        self.counters["syncs"] += 1
+
+    # -- writes -------------------------------------------------------------------------------
+    async def _on_write(self, q: IncomingQuery) -> None:
+        name = self._concrete(q)
+        msg = decode(q.payload or b"", [VtWrite])
+        if msg.db != name:
+            raise ProtocolError("bad_db", f"write for {msg.db!r} sent on the key of {name!r}")
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        await self._queue.put((msg, fut))
+        await fut
+        q.reply(
+            self.keys.vt(name, "write", self.id),
+            VtAck(db=name, replica=self.id, actor=msg.actor, seq=msg.seq),
+        )
+
+    async def _writer(self) -> None:
+        """Apply and commit writes in groups: one transaction for all that are waiting."""
+        while True:
+            group = [await self._queue.get()]
+            while len(group) < MAX_GROUP and not self._queue.empty():
+                group.append(self._queue.get_nowait())
+            outcomes: list[ProtocolError | None] = []
+            self.persistence.begin()
+            try:
+                for msg, _ in group:
+                    try:
+                        self._apply_write(msg)
+                        outcomes.append(None)
+                    except ProtocolError as exc:
+                        outcomes.append(exc)
+                self.persistence.commit()
+            except Exception as exc:
+                self.persistence.rollback()
+                self.log.exception("write group failed")
+                for _, fut in group:
+                    if not fut.done():
+                        fut.set_exception(exc)
+                continue
+            self.counters["writes"] += len(group)
+            for (_, fut), err in zip(group, outcomes, strict=True):
+                if fut.done():
+                    continue
+                if err is None:
+                    fut.set_result(None)
+                else:
+                    fut.set_exception(err)
+
+    # -- reads --------------------------------------------------------------------------------
+    async def _on_near(self, q: IncomingQuery) -> None:
+        req = _near_request(q)
+        for name in self._matching(q):
+            db = self.dbs[name]
+            if req.k is not None:
+                changes = db.fold(req.k)
+                if changes.evicted:
+                    self.persistence.begin()
+                    self.persistence.evict(name, changes.floor)
+                    self.persistence.commit()
+                vts = db.near(req.x, req.y, req.r, k=req.k)
+            else:  # a person's look: everything held, without advancing the snapshot
+                vts = [v for v in db.entries() if math.hypot(v.sx - req.x, v.sy - req.y) <= req.r]
+            q.reply(
+                self.keys.vt(name, "near", self.id),
+                VtNearReply(db=name, replica=self.id, k=req.k, vts=[item(v) for v in vts]),
+            )
+
+    async def _on_stats(self, q: IncomingQuery) -> None:
+        for name in self._matching(q):
+            q.reply(
+                self.keys.vt(name, "stats", self.id),
+                stats_message(self.dbs[name], self.id, self.caught_up),
+            )
+
+    async def _on_dump(self, q: IncomingQuery) -> None:
+        for name in self._matching(q):
+            for part in dump_parts(self.dbs[name], self.id):
+                q.reply(self.keys.vt(name, "dump", self.id), part)
+
+    async def _on_sync(self, q: IncomingQuery) -> None:
+        for name in self._matching(q):
+            for part in state_parts(self.dbs[name], self.id):
+                q.reply(self.keys.vt(name, "sync", self.id), part)
+
+    # -- anti-entropy -------------------------------------------------------------------------
+    async def _digest_loop(self) -> None:
+        while True:
+            await asyncio.sleep(self.digest_interval_s)  # a period, not a wait for an event
+            for name in list(self.dbs):
+                db = self.dbs[name]
+                await self.bus.publish(
+                    self.keys.vt(name, "digest", self.id),
+                    VtDigest(
+                        db=name,
+                        replica=self.id,
+                        digest=self.digest(name),
+                        size=db.size,
+                        capacity=db.capacity,
+                    ),
+                    reliable=False,
+                    priority="data_low",
+                )
+            for (name, peer), n in list(self._mismatch.items()):
+                if n >= MISMATCHES_BEFORE_SYNC:
+                    del self._mismatch[(name, peer)]
+                    self.log.info("repairing", extra={"db": name, "peer": peer})
+                    await self.sync_from(peer, name)
+
+    async def _listen(self, sub: Subscription) -> None:
+        async for sample in sub:
+            try:
+                msg = decode(sample.payload, [VtDigest])
+            except ProtocolError:
+                self.counters["bad_digests"] += 1
+                continue
+            if msg.replica == self.id:
+                continue
+            key = (msg.db, msg.replica)
+            if msg.db in self.dbs and self.digest(msg.db) == msg.digest:
+                self._mismatch.pop(key, None)
+            else:
+                self._mismatch[key] = self._mismatch.get(key, 0) + 1
+
+    # -- keys ---------------------------------------------------------------------------------
+    def _db_pattern(self, q: IncomingQuery) -> str:
+        chunks = self.keys.chunks_after_base(q.key)
+        pattern = chunks[1] if len(chunks) >= 3 and chunks[0] == "vt" else "*"
+        return "*" if pattern == "**" else pattern.replace("$*", "*")
+
+    def _concrete(self, q: IncomingQuery) -> str:
+        pattern = self._db_pattern(q)
+        if "*" in pattern:
+            raise ProtocolError("bad_db", f"a write names one database, not {pattern!r}")
+        return pattern
+
+    def _matching(self, q: IncomingQuery) -> list[str]:
+        pattern = self._db_pattern(q)
+        if "*" not in pattern:
+            if pattern not in self.dbs:
+                raise ProtocolError(
+                    "unknown_db",
+                    f"replica {self.id} holds no database {pattern!r} "
+                    f"(it holds {len(self.dbs)}: {', '.join(sorted(self.dbs)[:20])})",
+                )
+            return [pattern]
+        return sorted(n for n in self.dbs if fnmatch.fnmatchcase(n, pattern))
+
+
+def _near_request(q: IncomingQuery) -> VtNear:
+    if q.payload:
+        return decode(q.payload, [VtNear])
+    p = q.parameters
+    try:
+        fields: dict[str, Any] = {"x": float(p["x"]), "y": float(p["y"]), "r": float(p["r"])}
+        if "k" in p:
+            fields["k"] = int(p["k"])
+    except (KeyError, ValueError) as exc:
+        raise ProtocolError(
+            "bad_parameters", f"near needs x, y, r (metres) and optionally k: {exc}"
+        ) from None
+    try:
+        return VtNear(**fields)
+    except ValueError as exc:
+        raise ProtocolError("invalid", f"near: {exc}") from None
