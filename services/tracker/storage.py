@@ -105,12 +105,25 @@ class RunStore:
         return [RunResult.from_json(json.loads(r[0])) for r in rows]
 
     def runs(self, prefix: str = "") -> list[dict[str, Any]]:
+        # truth / records: what has been received of a run under way (0 once it has ended).
         rows = self._db.execute(
-            "SELECT run, campaign, status, field, method, seed, transport FROM runs"
+            "SELECT run, campaign, status, field, method, seed, transport,"
+            " (SELECT COUNT(*) FROM truth t WHERE t.run = runs.run),"
+            " (SELECT COUNT(*) FROM records r WHERE r.run = runs.run) FROM runs"
             " WHERE run LIKE ? ESCAPE '\\' ORDER BY run",
             (_like_prefix(prefix),),
         ).fetchall()
-        keys = ("run", "campaign", "status", "field", "method", "seed", "transport")
+        keys = (
+            "run",
+            "campaign",
+            "status",
+            "field",
+            "method",
+            "seed",
+            "transport",
+            "truth",
+            "records",
+        )
         return [dict(zip(keys, r, strict=True)) for r in rows]
 
     # -- runs under way (the tracker service) -----------------------------------------------

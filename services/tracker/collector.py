@@ -1,0 +1,131 @@
+"""The tracker service's core: runs assembled from bus messages, persisted, and queried.
+
+No bus, no bytes, no clock: the shell (``service.py``) decodes messages and hands them here, and
+decides *when* a run that has ended is finalised. A run's end message comes from the simulator
+while the robots' last records (a Track-Out cut by the end) may still be on their way, so the shell
+finalises a run ``grace_s`` after its end; records that arrive before that are part of it.
+
+Queries (key chunks after ``<root>/v1/tracker/``, replies are plain maps for msgpack):
+- ``runs`` or ``runs/<prefix>``: every run known, with its status;
+- ``run/<run>``: the whole RunResult of an ended run (the same JSON as ``run.json``);
+- ``metrics/<run>``: the summary.json cell of that one run;
+- ``summary/<prefix>``: summary.json cells over the ended runs whose id starts with the prefix,
+  one cell per field, method and settings.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+from protocol.errors import ProtocolError
+from protocol.keys import check_id
+from protocol.messages import (
+    BehaviourEvent,
+    RobotDropped,
+    RunEnded,
+    RunStarted,
+    TrackOutRecord,
+    TruthFrame,
+)
+from services.tracker.campaign import VERSION
+from services.tracker.metrics import cell_summary
+from services.tracker.records import RunResult
+from services.tracker.storage import RunStore
+
+
+class Collector:
+    def __init__(self, store: RunStore) -> None:
+        self.store = store
+        self.pending_end: dict[str, RunEnded] = {}  # ended, not yet finalised
+        self.counts = {"announce": 0, "truth": 0, "event": 0, "end": 0, "finalised": 0}
+
+    # -- inputs -----------------------------------------------------------------------------
+    def on_announce(self, started: RunStarted) -> None:
+        self.counts["announce"] += 1
+        self.store.begin(started, transport="zenoh")
+
+    def on_truth(self, msg: TruthFrame | RobotDropped) -> None:
+        self.counts["truth"] += 1
+        if isinstance(msg, TruthFrame):
+            self.store.add_truth(msg)
+        else:
+            self.store.add_record(msg)
+
+    def on_event(self, msg: BehaviourEvent | TrackOutRecord) -> None:
+        self.counts["event"] += 1
+        self.store.add_record(msg)
+
+    def on_end(self, ended: RunEnded) -> bool:
+        """Note the end; True if the shell should schedule ``finalise`` (first time only)."""
+        self.counts["end"] += 1
+        if ended.run in self.pending_end or self.store.status(ended.run) == "ended":
+            return False
+        self.pending_end[ended.run] = ended
+        return True
+
+    def finalise(self, run: str) -> RunResult | None:
+        ended = self.pending_end.pop(run, None)
+        if ended is None:
+            return None
+        result = self.store.end(ended)
+        self.store.commit()
+        if result is not None:
+            self.counts["finalised"] += 1
+        return result
+
+    def recover(self) -> list[str]:
+        """After a restart: runs that were under way (their end may still come)."""
+        return [s.run for s in self.store.running()]
+
+    # -- queries ----------------------------------------------------------------------------
+    def answer(self, chunks: Sequence[str]) -> dict[str, Any]:
+        """Answer the query whose key chunks follow ``tracker/``; ProtocolError if malformed."""
+        if not chunks:
+            raise ProtocolError(
+                "bad_query", "tracker query needs a topic: runs, run, metrics, summary"
+            )
+        topic, rest = chunks[0], list(chunks[1:])
+        if topic == "runs":
+            prefix = check_id(rest[0], "run prefix") if rest else ""
+            return {"runs": self.store.runs(prefix)}
+        if topic in ("run", "metrics"):
+            if len(rest) != 1:
+                raise ProtocolError("bad_query", f"tracker/{topic}/<run> names exactly one run")
+            run = check_id(rest[0], "run")
+            result = self.store.get_result(run)
+            if result is None:
+                status = self.store.status(run)
+                return {
+                    "run": run,
+                    "status": "ending" if run in self.pending_end else status or "unknown",
+                }
+            if topic == "run":
+                return {"run": run, "status": "ended", "result": result.to_json()}
+            m = result.metrics()
+            return {"run": run, "status": "ended", "cell": cell_summary(
+                result.request.field, result.request.method, [m], seed=result.request.seed)}  # fmt: skip
+        if topic == "summary":
+            prefix = check_id(rest[0], "run prefix") if rest else ""
+            return summary_of(self.store.results(prefix))
+        raise ProtocolError(
+            "bad_query", f"unknown tracker topic {topic!r}: runs, run, metrics, summary"
+        )
+
+
+def summary_of(results: Sequence[RunResult], seed: int = 0) -> dict[str, Any]:
+    """Cells over runs grouped by field, method and settings (what a campaign's cell holds)."""
+    groups: dict[str, list[RunResult]] = {}
+    for r in results:
+        req = r.request
+        key = json.dumps(
+            [req.field, req.method, req.params, req.world, req.n_robots], sort_keys=True
+        )
+        groups.setdefault(key, []).append(r)
+    cells = []
+    for rs in groups.values():
+        req = rs[0].request
+        cell = cell_summary(req.field, req.method, [r.metrics() for r in rs], seed=seed)
+        cells.append({**cell, "params": dict(req.params), "world": dict(req.world)})
+    return {"cells": cells, "version": VERSION}

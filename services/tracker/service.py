@@ -1,0 +1,125 @@
+"""The tracker service's shell: bus in, ``Collector`` (SQLite) in the middle, queries out.
+
+Subscribes, for every run, to its announcement, ground truth, robot events and end; stores all of
+it as it arrives (committed every ``commit_s``) so a restart loses nothing received; finalises a
+run ``grace_s`` after its end (the robots' cut Track-Outs come after the simulator's end message)
+and then publishes ``<root>/v1/tracker/ended/<run>`` (a map ``{"run", "status"}``) for whoever
+waits on it. Answers ``<root>/v1/tracker/**`` queries as documented in ``collector.py``; replies
+are msgpack maps readable by any Zenoh client.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from pathlib import Path
+from typing import Any
+
+import msgpack
+
+from protocol.codec import decode
+from protocol.errors import ProtocolError
+from protocol.messages import (
+    BehaviourEvent,
+    RobotDropped,
+    RunEnded,
+    RunStarted,
+    TrackOutRecord,
+    TruthFrame,
+)
+from services.runtime import IncomingQuery, ServiceContext
+from services.tracker.collector import Collector
+from services.tracker.storage import RunStore
+
+DEFAULT_GRACE_S = 1.0  # wall time after a run's end before its records are closed
+DEFAULT_COMMIT_S = 0.5
+
+
+def pack(data: dict[str, Any]) -> bytes:
+    out: bytes = msgpack.packb(data, use_bin_type=True)
+    return out
+
+
+class TrackerService:
+    def __init__(self, ctx: ServiceContext, db_path: Path, grace_s: float, commit_s: float) -> None:
+        self.ctx = ctx
+        self.collector = Collector(RunStore(db_path))
+        self.grace_s = grace_s
+        self.commit_s = commit_s
+        self.bad = 0
+        self._dirty = asyncio.Event()
+
+    async def run(self) -> None:
+        ctx, keys = self.ctx, self.ctx.keys
+        for run in self.collector.recover():
+            ctx.log.info("run under way at restart", extra={"run": run})
+        try:
+            async with (
+                ctx.bus.subscribe(keys.run_announce("*"), policy="block", maxsize=256) as ann,
+                ctx.bus.subscribe(keys.truth("*"), policy="block", maxsize=8192) as truth,
+                ctx.bus.subscribe(keys.event("*", "*"), policy="block", maxsize=8192) as events,
+                ctx.bus.subscribe(keys.run_end("*"), policy="block", maxsize=256) as ends,
+                ctx.bus.queryable(keys.tracker("**"), self._answer),asyncio.TaskGroup() as tg
+            ):
+                tg.create_task(self._consume(ann, (RunStarted,), self._announce))
+                tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
+                tg.create_task(
+                    self._consume(events, (BehaviourEvent, TrackOutRecord), self._event)
+                )
+                tg.create_task(self._consume(ends, (RunEnded,), self._end))
+                tg.create_task(self._committer())
+        finally:
+            self.collector.store.close()
+
+    async def _consume(self, sub: Any, kinds: tuple[type, ...], handle: Any) -> None:
+        async for batch in sub.batches(limit=512):
+            for sample in batch:
+                try:
+                    msg: Any = decode(sample.payload, expect=kinds)
+                except ProtocolError as exc:
+                    self.bad += 1
+                    self.ctx.log.warning("bad message", extra={"key": sample.key, "code": exc.code,
+                                                                "reason": exc.reason, "bad": self.bad})  # fmt: skip
+                    continue
+                handle(msg)
+            self._dirty.set()
+
+    def _announce(self, msg: RunStarted) -> None:
+        self.collector.on_announce(msg)
+
+    def _truth(self, msg: TruthFrame | RobotDropped) -> None:
+        self.collector.on_truth(msg)
+
+    def _event(self, msg: BehaviourEvent | TrackOutRecord) -> None:
+        self.collector.on_event(msg)
+
+    def _end(self, msg: RunEnded) -> None:
+        if self.collector.on_end(msg):
+            self.ctx.tg.create_task(self._finalise_later(msg.run))
+
+    async def _finalise_later(self, run: str) -> None:
+        await asyncio.sleep(self.grace_s)
+        result = self.collector.finalise(run)
+        status = "ended" if result is not None else "unknown"
+        self.ctx.log.info("run finalised", extra={"run": run, "status": status,
+                          "trackouts": len(result.trackouts) if result else 0})  # fmt: skip
+        with contextlib.suppress(Exception):
+            await self.ctx.bus.publish(self.ctx.keys.tracker("ended", run),
+                                       pack({"run": run, "status": status}))  # fmt: skip
+
+    async def _committer(self) -> None:
+        while True:
+            await self._dirty.wait()
+            await asyncio.sleep(self.commit_s)  # batch commits: at most one per commit_s
+            self._dirty.clear()
+            self.collector.store.commit()
+
+    async def _answer(self, q: IncomingQuery) -> None:
+        chunks = self.ctx.keys.chunks_after_base(q.key)
+        if chunks[:1] != ["tracker"]:
+            raise ProtocolError("bad_query", f"{q.key} is not a tracker key")
+        q.reply(q.key, pack(self.collector.answer(chunks[1:])))
+
+
+async def main(ctx: ServiceContext, db_path: Path, grace_s: float, commit_s: float) -> None:
+    await TrackerService(ctx, db_path, grace_s, commit_s).run()

@@ -1,0 +1,134 @@
+"""The tracker service over real Zenoh: a run streamed on the bus comes back whole, survives restarts."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import Router, ServiceProcess, bus_settings
+
+from protocol.codec import unpack
+from protocol.messages import RobotTruth, RunRequest, TruthFrame
+from services.runtime import Bus
+from services.tracker import inproc
+from services.tracker.records import RunResult
+
+pytestmark = pytest.mark.integration
+
+TIMEOUT_S = 10.0
+
+
+def _frames(res: RunResult) -> list[TruthFrame]:
+    """Truth frames carrying the run's (decimated) robot paths."""
+    out = []
+    for i, k in enumerate(res.trajectory.k):
+        robots = [RobotTruth(robot=r, x=pts[i][0], y=pts[i][1], theta=0.0, conc=0.0, gas=0.0,
+                             wind_u=0.0, wind_v=0.0) for r, pts in res.trajectory.xy.items()]  # fmt: skip
+        out.append(TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots,
+                              collisions=[c for kc, c in res.collisions if kc == k]))  # fmt: skip
+    return out
+
+
+async def _ask(bus: Bus, *rest: str) -> dict[str, Any]:
+    replies = await bus.query(bus.keys.tracker(*rest), timeout_s=TIMEOUT_S)
+    ok = [r for r in replies if r.ok]
+    assert ok, f"no answer to tracker/{'/'.join(rest)}: {replies}"
+    data: dict[str, Any] = unpack(ok[0].payload)
+    return data
+
+
+async def _until(bus: Bus, cond: Callable[[dict[str, Any]], bool], *rest: str) -> dict[str, Any]:
+    """Ask again until the answer satisfies ``cond`` (each ask is a bounded wait)."""
+    async with asyncio.timeout(TIMEOUT_S):
+        while True:
+            data = await _ask(bus, *rest)
+            if cond(data):
+                return data
+            await asyncio.sleep(0.05)
+
+
+async def _stream(bus: Bus, res: RunResult, frames: list[TruthFrame]) -> None:
+    k = bus.keys
+    for f in frames:
+        await bus.publish(k.truth(res.run), f)
+    for rec in [*res.trackouts, *res.events]:
+        await bus.publish(k.event(res.run, rec.robot), rec)
+
+
+def _tracker(spawn: Callable[..., ServiceProcess], router: Router, db: Path) -> ServiceProcess:
+    return spawn("services.tracker", "--mode", "client", "--connect", router.endpoint, "--db",
+                 str(db), "--grace-s", "0.2", "--id", "t0")  # fmt: skip
+
+
+async def test_streamed_run_is_stored_whole_and_survives_restarts(
+    router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
+) -> None:
+    res = inproc.run(RunRequest(run="svc-a", field="S", method="cvtf", seed=4, time_limit_s=60.0))
+    assert res.trackouts, "the run should have Track-Outs to check"
+    db = tmp_path / "tracker.sqlite"
+    tracker = _tracker(spawn, router, db)
+    async with Bus(bus_settings(router.endpoint, mode="client")) as bus:
+        k = bus.keys
+        await bus.wait_subscribers(k.run_end(res.run), timeout_s=TIMEOUT_S)
+        await bus.publish(k.run_announce(res.run), res.started)
+        frames = _frames(res)
+        half = len(frames) // 2
+        await _stream(bus, res, frames[:half])
+        await _until(bus, lambda d: d["runs"] and d["runs"][0]["truth"] == half, "runs", res.run)
+
+        # a restart in the middle of the run loses nothing already received
+        assert tracker.terminate() == 0
+        tracker = _tracker(spawn, router, db)
+        await bus.wait_subscribers(k.run_end(res.run), timeout_s=TIMEOUT_S)
+        listed = await _ask(bus, "runs", res.run)
+        assert listed["runs"][0]["status"] == "running"
+        assert listed["runs"][0]["truth"] == half
+
+        async with bus.subscribe(k.tracker("ended", res.run)) as ended:
+            for f in frames[half:]:
+                await bus.publish(k.truth(res.run), f)
+            for rec in [*res.trackouts, *res.events]:
+                await bus.publish(k.event(res.run, rec.robot), rec)
+            await _until(bus, lambda d: d["runs"][0]["truth"] == len(frames), "runs", res.run)
+            await bus.publish(k.run_end(res.run), res.ended)
+            notice = unpack((await ended.get(timeout_s=TIMEOUT_S)).payload)
+        assert notice == {"run": res.run, "status": "ended"}
+
+        got = RunResult.from_json((await _ask(bus, "run", res.run))["result"])
+        assert got.trackouts == res.trackouts
+        assert got.events == res.events
+        assert got.trajectory == res.trajectory
+        assert got.collisions == res.collisions
+        assert got.metrics() == res.metrics()
+
+        # and after a restart once the run has ended
+        assert tracker.terminate() == 0
+        tracker = _tracker(spawn, router, db)
+        await bus.wait_subscribers(k.run_end(res.run), timeout_s=TIMEOUT_S)
+        cell = (await _ask(bus, "metrics", res.run))["cell"]
+        m = res.metrics()
+        assert (cell["trackouts"], cell["successes"], cell["cys_mean"]) == (
+            m.trackouts,
+            m.successes,
+            m.cys,
+        )
+        summary = await _ask(bus, "summary", "svc")
+        assert [c["method"] for c in summary["cells"]] == ["cvtf"]
+
+
+async def test_bad_queries_get_error_replies_and_the_service_keeps_running(
+    router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
+) -> None:
+    _tracker(spawn, router, tmp_path / "t.sqlite")
+    async with Bus(bus_settings(router.endpoint, mode="client")) as bus:
+        await bus.wait_queryables(bus.keys.tracker("runs"), timeout_s=TIMEOUT_S)
+        replies = await bus.query(bus.keys.tracker("nonsense"), timeout_s=TIMEOUT_S)
+        assert len(replies) == 1
+        assert not replies[0].ok
+        assert b"unknown tracker topic" in replies[0].payload
+        await bus.publish(bus.keys.truth("x"), b"\x00garbage")
+        unknown = await _ask(bus, "run", "never-ran")
+        assert unknown == {"run": "never-ran", "status": "unknown"}
