@@ -72,6 +72,15 @@ class Replica:
     # -- service lifecycle --------------------------------------------------------------------
     async def serve(self, ctx: ServiceContext) -> None:
         k = self.keys
+        self.log.info(
+            "loaded",
+            extra={
+                "file": str(self.persistence.path),
+                "records": {
+                    n: len(d.records()[0]) + len(d.records()[1]) for n, d in self.dbs.items()
+                },
+            },
+        )
         async with contextlib.AsyncExitStack() as stack:
             await stack.enter_async_context(
                 self.bus.queryable(k.vt("*", "write", self.id), self._on_write)
