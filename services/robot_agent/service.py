@@ -1,0 +1,299 @@
+"""The robot-agent service: the Zenoh shell around ``Agent`` for one or several robots.
+
+``python -m services.robot_agent --robots 0-3`` hosts robots 0..3 in one process. For each hosted
+robot it holds the liveliness token ``alive/robot/<i>`` (a simulator drops a robot whose token
+vanishes) beside the service's own ``alive/robot_agent/<id>``.
+
+Joining runs: the service subscribes to ``run/*/announce`` and, once subscribed, asks every
+simulator's ``sim/*/runs`` queryable for the runs already going (each reply a ``RunStarted``), so
+it joins a run whether it started before or after this process. For every hosted robot in a
+run it creates an ``Agent`` and a task that answers each ``Observation`` with a ``Command``:
+
+    reads = {q: await store.near(db, q, k=obs.k) for q in agent.reads_for(obs)}
+    step = agent.step(obs, reads)
+    await store.write(db, step.writes)          # acknowledged before the command goes out
+    publish cmd(run, i) <- step.command; publish event(run, i) <- each of step.events
+
+VTF's database is private: an ``InprocStore`` per robot and run (``<run>-r<i>``). cVTF's is the
+run's shared ``RunStarted.vt_db`` through the VT store's bus client (``BusStore``), opened on the
+first cVTF run. A run ends on its ``RunEnded`` (all home, timeout, aborted), when its simulator's
+liveliness token goes away (simulator restarted or crashed), or when the same run name is
+announced anew; then each agent's Track-Out under way is published as a "cut" record. A repeated
+observation (the simulator re-sent cycle k) gets the same command again, not a second step.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+from protocol import ProtocolError, decode
+from protocol.keys import Keys
+from protocol.messages import Command, ErrorReply, Observation, RunEnded, RunStarted
+from services.robot_agent.agent import Agent, Event
+from services.robot_agent.params import AgentParams, ParamError
+from services.runtime import Bus, Membership, ServiceContext, Subscription
+from services.seeding import robot_rng
+from services.vt_store import InprocStore
+from services.vt_store.types import VT, AsyncStoreClient, NearQuery, WriteBatch
+
+ACTIVE_QUERY_TIMEOUT_S = 2.0
+_M = TypeVar("_M", RunStarted, RunEnded, Observation)
+
+
+def parse_robots(text: str) -> list[int]:
+    """``"0-3"``, ``"0,2,5-7"`` -> sorted robot ids; ValueError with the reason otherwise."""
+    out: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise ValueError(f"bad robot range {part!r}: use e.g. 0-3 or 0,2,5-7") from None
+        if a < 0 or b < a or b > 4095:
+            raise ValueError(f"bad robot range {part!r}: ids are 0..4095, low to high")
+        out.update(range(a, b + 1))
+    if not out:
+        raise ValueError("no robots given: use e.g. --robots 0-3")
+    return sorted(out)
+
+
+class _LocalStore:
+    """VTF's private database as an ``AsyncStoreClient`` (in this process, nothing to await)."""
+
+    def __init__(self, capacity: int) -> None:
+        self.store = InprocStore(capacity=capacity)
+
+    async def near(self, db: str, x: float, y: float, r: float, *, k: int) -> list[VT]:
+        return self.store.near(db, x, y, r, k=k)
+
+    async def write(self, db: str, batch: WriteBatch) -> None:
+        self.store.write(db, batch)
+
+
+@dataclass
+class RobotRun:
+    """One hosted robot in one run: its agent, its store and the last command it sent."""
+
+    agent: Agent
+    store: AsyncStoreClient | None
+    db: str | None
+    last_k: int = -1
+    last_cmd: Command | None = None
+    errors: int = 0
+
+    def need_store(self) -> tuple[AsyncStoreClient, str]:
+        if self.store is None or self.db is None:
+            raise RuntimeError(f"robot {self.agent.robot} has no VT store but its method reads one")
+        return self.store, self.db
+
+
+@dataclass
+class _Run:
+    started: RunStarted
+    robots: dict[int, RobotRun]
+    task: asyncio.Task[None] | None = None
+    ended: bool = False
+
+
+@dataclass
+class AgentHost:
+    """The service's state: hosted robots, runs joined, and the stores they use."""
+
+    bus: Bus
+    keys: Keys
+    robots: list[int]
+    log: logging.Logger
+    tg: asyncio.TaskGroup
+    runs: dict[str, _Run] = field(default_factory=dict)
+    bad_messages: int = 0
+    _shared: AsyncStoreClient | None = None
+    _stack: contextlib.AsyncExitStack = field(default_factory=contextlib.AsyncExitStack)
+
+    async def serve(self) -> None:
+        tokens = [self.bus.token(self.keys.alive("robot", str(i))) for i in self.robots]
+        self.log.info("hosting robots", extra={"robots": self.robots})
+        try:
+            async with (
+                self._stack,
+                self.bus.subscribe(self.keys.run_announce("*"), maxsize=256) as announces,
+                self.bus.subscribe(self.keys.run_end("*"), maxsize=256) as ends,
+                self.bus.membership(self.keys.alive_all("world_sim")) as sims,
+            ):
+                self.tg.create_task(self._watch_ends(ends))
+                self.tg.create_task(self._watch_sims(sims))
+                for started in await self._active_runs():
+                    await self.join(started)
+                async for sample in announces:
+                    announced = self._decode(sample.payload, RunStarted, sample.key)
+                    if announced is not None:
+                        await self.join(announced)
+        finally:
+            for t in tokens:
+                t.close()
+
+    def _decode(self, payload: bytes, kind: type[_M], key: str) -> _M | None:
+        try:
+            return decode(payload, [kind])
+        except ProtocolError as exc:
+            self.bad_messages += 1
+            self.log.warning(
+                "bad message", extra={"key": key, "reason": str(exc), "count": self.bad_messages}
+            )
+            return None
+
+    async def _active_runs(self) -> list[RunStarted]:
+        replies = await self.bus.query(self.keys.runs_active("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S)
+        out = []
+        for r in replies:
+            if r.ok:
+                started = self._decode(r.payload, RunStarted, r.key or "runs_active")
+                if started is not None:
+                    out.append(started)
+        return out
+
+    # -- joining and leaving runs -----------------------------------------------------------
+    async def join(self, started: RunStarted) -> None:
+        old = self.runs.get(started.run)
+        if old is not None:
+            if old.started == started:
+                return  # announced again or also listed by runs_active
+            await self.leave(started.run, k=None, why="announced anew")
+        mine = [r.robot for r in started.robots if r.robot in self.robots]
+        if not mine:
+            return
+        try:
+            params = AgentParams.from_params(started.request.params, started.request.method)
+        except ParamError as exc:
+            self.log.error("run refused", extra={"run": started.run, "reason": str(exc)})
+            for i in mine:
+                await self.bus.publish(
+                    self.keys.event(started.run, i),
+                    ErrorReply(code="bad_params", message=str(exc)[:4096]),
+                )
+            return
+        robots: dict[int, RobotRun] = {}
+        for i in mine:
+            store, db = await self._store_for(started, i, params)
+            agent = Agent(started, i, params, robot_rng(started.request.seed, i), db)
+            robots[i] = RobotRun(agent, store, db)
+        run = _Run(started, robots)
+        self.runs[started.run] = run
+        run.task = self.tg.create_task(self._run_robots(run))
+        self.log.info(
+            "joined run",
+            extra={"run": started.run, "sim": started.sim, "method": params.method, "robots": mine},
+        )
+
+    async def _store_for(
+        self, started: RunStarted, robot: int, params: AgentParams
+    ) -> tuple[AsyncStoreClient | None, str | None]:
+        if not params.learns:
+            return None, None
+        if not params.shared_db:
+            return _LocalStore(params.fifo_n), f"{started.run}-r{robot}"
+        db = started.vt_db or started.run
+        if self._shared is None:
+            from services.vt_store.bus_client import BusStore
+
+            self._shared = await self._stack.enter_async_context(BusStore(self.bus))
+        create = getattr(self._shared, "create", None)
+        if create is not None:
+            create(db, params.fifo_n)
+        return self._shared, db
+
+    async def leave(self, run_name: str, k: int | None, why: str) -> None:
+        run = self.runs.pop(run_name, None)
+        if run is None or run.ended:
+            return
+        run.ended = True
+        if run.task is not None:
+            run.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await run.task
+        for i, rr in run.robots.items():
+            end_k = k if k is not None else max(rr.last_k, 0)
+            for e in rr.agent.finish(end_k):
+                await self.bus.publish(self.keys.event(run_name, i), e)
+        self.log.info("left run", extra={"run": run_name, "why": why})
+
+    async def _watch_ends(self, ends: Subscription) -> None:
+        async for sample in ends:
+            ended = self._decode(sample.payload, RunEnded, sample.key)
+            if ended is not None and ended.run in self.runs:
+                await self.leave(ended.run, ended.k, ended.reason)
+
+    async def _watch_sims(self, sims: Membership) -> None:
+        async for ev in sims.events():
+            if ev.kind != "leave":
+                continue
+            sim = ev.key.rsplit("/", 1)[-1]
+            for name, run in list(self.runs.items()):
+                if run.started.sim == sim:
+                    await self.leave(name, k=None, why=f"simulator {sim} went away")
+
+    # -- the control cycle ------------------------------------------------------------------
+    async def _run_robots(self, run: _Run) -> None:
+        async with asyncio.TaskGroup() as tg:
+            for i, rr in run.robots.items():
+                tg.create_task(self._robot_loop(run.started, i, rr))
+
+    async def _robot_loop(self, started: RunStarted, robot: int, rr: RobotRun) -> None:
+        key = self.keys.obs(started.run, robot)
+        async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
+            async for sample in sub:
+                obs = self._decode(sample.payload, Observation, sample.key)
+                if obs is None or obs.robot != robot:
+                    continue
+                await self.answer(started, robot, rr, obs)
+
+    async def answer(self, started: RunStarted, robot: int, rr: RobotRun, obs: Observation) -> None:
+        """One observation -> reads -> step -> write (acknowledged) -> command -> events."""
+        cmd_key = self.keys.cmd(started.run, robot)
+        if obs.k < rr.last_k:
+            return  # stale
+        if obs.k == rr.last_k and rr.last_cmd is not None:
+            await self.bus.publish(cmd_key, rr.last_cmd, express=True)  # the sim asked again
+            return
+        events: list[Event] = []
+        try:
+            queries = rr.agent.reads_for(obs)
+            reads: dict[NearQuery, list[VT]] = {}
+            for q in queries:
+                store, db = rr.need_store()
+                reads[q] = await store.near(db, q.x, q.y, q.r, k=obs.k)
+            step = rr.agent.step(obs, reads)
+            if step.writes is not None:
+                store, db = rr.need_store()
+                await store.write(db, step.writes)
+            cmd = step.command
+            events = step.events
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:
+            # Keep the run going (the simulator waits for every robot): stand still this cycle.
+            rr.errors += 1
+            self.log.exception(
+                "cycle failed", extra={"run": started.run, "robot": robot, "k": obs.k}
+            )
+            cmd = Command(run=started.run, robot=robot, k=obs.k, v_m_s=0.0, omega_rad_s=0.0)
+            await self.bus.publish(
+                self.keys.event(started.run, robot),
+                ErrorReply(code="agent_error", message=f"cycle {obs.k}: {exc}"[:4096]),
+            )
+        rr.last_k, rr.last_cmd = obs.k, cmd
+        await self.bus.publish(cmd_key, cmd, express=True)
+        for e in events:
+            await self.bus.publish(self.keys.event(started.run, robot), e)
+
+
+async def main(ctx: ServiceContext, robots: list[int]) -> None:
+    host = AgentHost(ctx.bus, ctx.keys, robots, ctx.log, ctx.tg)
+    await host.serve()

@@ -1,0 +1,253 @@
+"""The robot-agent service over real Zenoh: ``python -m services.robot_agent --robots 0-3``.
+
+The simulator side here is a lock-step driver around the real ``World`` core (the world_sim
+service's own end-to-end test with this service lives in test_robot_agent_world_sim.py): it holds a
+simulator liveliness token, announces the run, answers ``runs_active``, publishes each cycle's
+observations once the agents' subscribers match, and steps the world when every command is in.
+The agents' results must equal the in-process wiring's for the same seed (docs/contracts.md).
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import pytest
+from conftest import Router, ServiceProcess, bus_settings
+
+from protocol import decode
+from protocol.messages import (
+    BehaviourEvent,
+    Command,
+    ErrorReply,
+    RunEnded,
+    RunRequest,
+    RunStarted,
+    TrackOutRecord,
+)
+from services.robot_agent import Agent, AgentParams
+from services.runtime import Bus, IncomingQuery
+from services.seeding import robot_rng
+from services.vt_store import InprocStore
+from services.world_sim.world import World
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+CYCLE_TIMEOUT_S = 10.0
+
+
+@dataclass
+class Outcome:
+    ended: RunEnded
+    records: list[TrackOutRecord] = field(default_factory=list)
+    behaviours: list[BehaviourEvent] = field(default_factory=list)
+    errors: list[ErrorReply] = field(default_factory=list)
+    robot_collisions: int = 0
+    wall_contacts: int = 0
+
+
+async def drive(
+    bus: Bus,
+    request: RunRequest,
+    *,
+    sim: str = "simt",
+    announce: bool = True,
+    abort_at: int | None = None,
+    on_started: Callable[[RunStarted], None] | None = None,
+    expect: tuple[int, int],
+) -> Outcome:
+    """Run ``request`` in lock-step with the agents on the bus; return what they published."""
+    keys = bus.keys
+    world = World(request, sim_id=sim)
+    started = world.started
+    run = request.run
+    events: asyncio.Queue[object] = asyncio.Queue()
+
+    async def runs_active(q: IncomingQuery) -> None:
+        q.reply(keys.runs_active(sim), started)
+
+    async with (
+        bus.subscribe(keys.cmd(run, "*"), maxsize=4096) as cmds,
+        bus.subscribe(keys.event(run, "*"), maxsize=65536) as evs,
+        bus.queryable(keys.runs_active(sim), runs_active),
+    ):
+
+        async def pump() -> None:
+            async for s in evs:
+                events.put_nowait(decode(s.payload, [BehaviourEvent, TrackOutRecord, ErrorReply]))
+
+        pump_task = asyncio.create_task(pump())
+        try:
+            if on_started is not None:
+                on_started(started)
+            if announce:
+                await bus.publish(keys.run_announce(run), started)
+            for r in started.robots:
+                await bus.wait_subscribers(keys.obs(run, r.robot), timeout_s=CYCLE_TIMEOUT_S)
+            obs = world.reset()
+            out_robot, out_wall = 0, 0
+            while world.ended is None:
+                k = obs[0].k if obs else world.k
+                if abort_at is not None and k >= abort_at:
+                    world.abort("test abort")
+                    break
+                for o in obs:
+                    await bus.publish(keys.obs(run, o.robot), o, express=True)
+                want = {o.robot for o in obs}
+                got: dict[int, Command] = {}
+                async with asyncio.timeout(CYCLE_TIMEOUT_S):
+                    while set(got) != want:
+                        c = decode((await cmds.get()).payload, [Command])
+                        if c.k == k:
+                            got[c.robot] = c
+                obs, truth = world.step(got)
+                out_robot += sum(1 for c in truth.collisions if c.b is not None)
+                out_wall += sum(1 for c in truth.collisions if c.b is None)
+            ended = world.ended
+            assert ended is not None
+            await bus.publish(keys.run_end(run), ended)
+            out = Outcome(ended, robot_collisions=out_robot, wall_contacts=out_wall)
+            await _collect(events, out, expect)
+            return out
+        finally:
+            pump_task.cancel()
+
+
+async def _collect(events: asyncio.Queue[object], out: Outcome, expect: tuple[int, int]) -> None:
+    """Take events until the expected numbers of records and behaviour events are in."""
+    n_records, n_behaviours = expect
+    while len(out.records) < n_records or len(out.behaviours) < n_behaviours:
+        try:
+            async with asyncio.timeout(CYCLE_TIMEOUT_S):
+                e = await events.get()
+        except TimeoutError:
+            raise AssertionError(
+                f"events stopped at {len(out.records)} of {n_records} records and "
+                f"{len(out.behaviours)} of {n_behaviours} behaviour events"
+            ) from None
+        if isinstance(e, TrackOutRecord):
+            out.records.append(e)
+        elif isinstance(e, BehaviourEvent):
+            out.behaviours.append(e)
+        elif isinstance(e, ErrorReply):
+            out.errors.append(e)
+
+
+def inproc(
+    request: RunRequest, abort_at: int | None = None
+) -> tuple[list[TrackOutRecord], list[BehaviourEvent]]:
+    """The same run wired in one process (contracts order), stopped like ``drive`` on an abort."""
+    world = World(request, sim_id="simt")
+    started = world.started
+    params = AgentParams.from_params(request.params, request.method)
+    store = InprocStore(capacity=params.fifo_n)
+    agents = {
+        r.robot: Agent(
+            started, r.robot, params, robot_rng(request.seed, r.robot), f"{request.run}-r{r.robot}"
+        )
+        for r in started.robots
+    }
+    records: list[TrackOutRecord] = []
+    behaviours: list[BehaviourEvent] = []
+    obs = world.reset()
+    while world.ended is None:
+        if abort_at is not None and obs and obs[0].k >= abort_at:
+            world.abort("test abort")
+            break
+        cmds = {}
+        for o in obs:
+            a = agents[o.robot]
+            reads = {q: store.near(a.db or "", q.x, q.y, q.r, k=o.k) for q in a.reads_for(o)}
+            step = a.step(o, reads)
+            if step.writes is not None:
+                store.write(a.db or "", step.writes)
+            cmds[o.robot] = step.command
+            for e in step.events:
+                (records if isinstance(e, TrackOutRecord) else behaviours).append(e)
+        obs, _ = world.step(cmds)
+    assert world.ended is not None
+    for a in agents.values():
+        records.extend(e for e in a.finish(world.ended.k) if isinstance(e, TrackOutRecord))
+    return records, behaviours
+
+
+@pytest.fixture
+def agents(spawn: Callable[..., ServiceProcess], router: Router) -> ServiceProcess:
+    return spawn(
+        "services.robot_agent", "--robots", "0-3", "--connect", router.endpoint, "--id", "ra"
+    )
+
+
+async def _robots_alive(bus: Bus, n: int) -> None:
+    async with bus.membership(bus.keys.alive_all("robot")) as view:
+        await view.wait_for(lambda alive: len(alive) >= n, timeout_s=10.0, what=f"{n} robots")
+
+
+def _key(r: TrackOutRecord) -> tuple[int, int]:
+    return (r.robot, r.index)
+
+
+def _bkey(e: BehaviourEvent) -> tuple[int, int]:
+    return (e.robot, e.k)
+
+
+@pytest.mark.parametrize("method", ["bus", "rbus", "vtf"])
+async def test_four_agents_complete_a_run_in_field_m(
+    router: Router, agents: ServiceProcess, method: str
+) -> None:
+    request = RunRequest(run=f"it-{method}", field="M", method=method, seed=2, time_limit_s=300.0)  # type: ignore[arg-type]
+    records, behaviours = inproc(request)
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        await _robots_alive(bus, 4)
+        sim_token = bus.token(bus.keys.alive("world_sim", "simt"))
+        try:
+            out = await drive(bus, request, expect=(len(records), len(behaviours)))
+        finally:
+            sim_token.close()
+    assert out.ended.reason == "all_home"
+    assert out.errors == []
+    assert out.robot_collisions == 0
+    assert {e.robot for e in out.behaviours if e.old == "wait"} == {0, 1, 2, 3}
+    assert {e.robot for e in out.behaviours if e.new == "done"} == {0, 1, 2, 3}
+    assert Counter(r.outcome for r in out.records)["success"] >= 1
+    # both wirings, same seed: the same Track-Outs and behaviour changes
+    assert sorted(out.records, key=_key) == sorted(records, key=_key)
+    assert sorted(out.behaviours, key=_bkey) == sorted(behaviours, key=_bkey)
+
+
+async def test_late_join_abort_and_next_run(
+    router: Router, spawn: Callable[..., ServiceProcess]
+) -> None:
+    """A run already going when the service starts is joined through runs_active; an abort
+    ends it with "cut" records for Track-Outs under way; the same process then completes the
+    next run."""
+    first = RunRequest(run="it-abort", field="M", method="vtf", seed=3, time_limit_s=300.0)
+    second = RunRequest(run="it-next", field="M", method="bus", seed=4, time_limit_s=300.0)
+    rec1, beh1 = inproc(first, abort_at=60)
+    rec2, beh2 = inproc(second)
+    assert any(r.outcome == "cut" for r in rec1), "pick an abort cycle inside some Track-Out"
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        sim_token = bus.token(bus.keys.alive("world_sim", "simt"))
+        try:
+
+            def start_agents(_: RunStarted) -> None:
+                spawn("services.robot_agent", "--robots", "0-3", "--connect", router.endpoint)
+
+            aborted = await drive(
+                bus,
+                first,
+                announce=False,
+                abort_at=60,
+                on_started=start_agents,
+                expect=(len(rec1), len(beh1)),
+            )
+            nxt = await drive(bus, second, expect=(len(rec2), len(beh2)))
+        finally:
+            sim_token.close()
+    assert aborted.ended.reason == "aborted"
+    assert sorted(aborted.records, key=_key) == sorted(rec1, key=_key)
+    assert nxt.ended.reason == "all_home"
+    assert sorted(nxt.records, key=_key) == sorted(rec2, key=_key)
+    assert nxt.errors == []
