@@ -95,6 +95,10 @@ class Keys:
     def tracker(self, *rest: str) -> str:
         return "/".join([f"{self.base}/tracker", *_chunks(rest)])
 
+    # -- diagnostics (services.runtime.echo, benchmarks, tests) ----------------------------
+    def diag(self, *rest: str) -> str:
+        return "/".join([f"{self.base}/diag", *_chunks(rest)])
+
     # -- helpers -----------------------------------------------------------------------------
     @staticmethod
     def _run(run: str) -> str:

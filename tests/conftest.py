@@ -82,6 +82,7 @@ class ServiceProcess:
     lines: list[dict[str, object]] = field(default_factory=list)
     raw: list[str] = field(default_factory=list)
     _events: queue.Queue[dict[str, object] | None] = field(default_factory=queue.Queue)
+    _reader: threading.Thread | None = None
 
     def _read(self) -> None:
         assert self.proc.stderr is not None
@@ -130,6 +131,14 @@ class ServiceProcess:
             self.proc.kill()
         self.proc.wait(timeout=15)
 
+    def close(self) -> None:
+        """Kill if still running, let the reader reach EOF, close the pipe (no ResourceWarning)."""
+        self.kill()
+        if self._reader is not None:
+            self._reader.join(timeout=15)
+        if self.proc.stderr is not None:
+            self.proc.stderr.close()
+
 
 def start_process(
     module: str, *args: str, name: str | None = None, env: dict[str, str] | None = None
@@ -143,7 +152,8 @@ def start_process(
         env={**os.environ, **(env or {})},
     )
     sp = ServiceProcess(name or module, proc)
-    threading.Thread(target=sp._read, daemon=True, name=f"stderr {sp.name}").start()
+    sp._reader = threading.Thread(target=sp._read, daemon=True, name=f"stderr {sp.name}")
+    sp._reader.start()
     return sp
 
 
@@ -166,7 +176,7 @@ def spawn() -> Iterator[Callable[..., ServiceProcess]]:
         with contextlib.suppress(Exception):
             sp.terminate(timeout_s=10)
         with contextlib.suppress(Exception):
-            sp.kill()
+            sp.close()
 
 
 @dataclass

@@ -403,7 +403,11 @@ class Bus:
         timeout_s: float = 2.0,
         target: Target = "all",
     ) -> list[Reply]:
-        """Ask every matching queryable (``target="all"``) or the best one; return all replies.
+        """Ask the matching queryables and return all their replies.
+
+        ``target``: ``"all"`` every matching queryable; ``"best"`` the nearest queryable declared
+        ``complete`` for the key if there is one, else all (Zenoh's BEST_MATCHING);
+        ``"all_complete"`` every complete one.
 
         Returns when every queryable reached has finished replying, or after ``timeout_s`` (then
         the list ends with Zenoh's ``Timeout`` error reply, ``Reply.is_timeout``). No queryable

@@ -1,7 +1,11 @@
 """Who is alive: a live view over liveliness tokens, with join and leave events.
 
-Built on a liveliness subscriber with history (existing tokens are reported on declaration) plus
-one liveliness snapshot at entry, so ``view.alive`` is complete as soon as the view is entered. A
+Built on a liveliness subscriber declared first (without history) and one liveliness snapshot
+taken after it: every change after the declaration arrives as an event and is applied on top of
+the snapshot in order, so the view converges to the truth whatever the interleaving. (A snapshot
+taken right after declaring a subscriber *with* history comes back empty on zenoh 1.10.2, so
+history is not used.) A session that has just opened may still be receiving declarations from its
+router for a few milliseconds: wait for the members you need (``wait_alive``). A
 crashed process's token disappears when its links close (3-4 ms after a kill, notes 1.5); a hung
 one after about one lease (``SessionSettings.lease_ms``).
 """
@@ -10,7 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncGenerator, AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -35,7 +39,7 @@ class Membership:
     async def _apply(self, event: MembershipEvent) -> None:
         if event.kind == "join":
             if event.key in self.alive:
-                return  # history repeats what the snapshot already reported
+                return  # a change the snapshot already reflects
             self.alive.add(event.key)
         else:
             if event.key not in self.alive:
@@ -52,7 +56,7 @@ class Membership:
                 MembershipEvent("join" if sample.kind == "put" else "leave", sample.key)
             )
 
-    async def events(self) -> AsyncIterator[MembershipEvent]:
+    async def events(self) -> AsyncGenerator[MembershipEvent, None]:
         """Changes from now on (not the members present at entry: read ``alive`` for those)."""
         q: asyncio.Queue[MembershipEvent] = asyncio.Queue()
         self._listeners.append(q)
@@ -92,7 +96,7 @@ async def membership(
 ) -> AsyncIterator[Membership]:
     """``async with membership(bus, bus.keys.alive_all()) as view: view.alive ...``."""
     view = Membership(pattern)
-    async with bus.liveliness_events(pattern, history=True) as sub:
+    async with bus.liveliness_events(pattern, history=False) as sub:
         for key in await bus.alive(pattern, timeout_s=snapshot_timeout_s):
             await view._apply(MembershipEvent("join", key))
         pump = asyncio.create_task(view._pump(sub), name=f"membership {pattern}")

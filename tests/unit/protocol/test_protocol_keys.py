@@ -24,6 +24,7 @@ def test_layout() -> None:
     assert k.vt("db1", "near") == "cpt/v1/vt/db1/near"
     assert k.vt("*", "replica/r2", "stats") == "cpt/v1/vt/*/replica/r2/stats"
     assert k.tracker("runs", "**") == "cpt/v1/tracker/runs/**"
+    assert k.diag("echo", "e1", "ping") == "cpt/v1/diag/echo/e1/ping"
     assert k == DEFAULT_KEYS
 
 
