@@ -24,7 +24,7 @@ def cli(argv: list[str] | None = None) -> int:
         await main(ctx, args.db, args.grace_s, args.commit_s)
 
     return run_service("tracker", args.id, entry, settings_from_args(args), shutdown_s=5.0,
-                       log_level=args.log_level)  # fmt: skip
+                       ready="manual", log_level=args.log_level)  # fmt: skip
 
 
 if __name__ == "__main__":

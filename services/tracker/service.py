@@ -59,17 +59,20 @@ class TrackerService:
                 ctx.bus.subscribe(keys.truth("*"), policy="block", maxsize=8192) as truth,
                 ctx.bus.subscribe(keys.event("*", "*"), policy="block", maxsize=8192) as events,
                 ctx.bus.subscribe(keys.run_end("*"), policy="block", maxsize=256) as ends,
-                ctx.bus.queryable(keys.tracker("**"), self._answer),asyncio.TaskGroup() as tg
+                ctx.bus.queryable(keys.tracker("**"), self._answer),
             ):
-                tg.create_task(self._consume(ann, (RunStarted,), self._announce))
-                tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
-                tg.create_task(
-                    self._consume(events, (BehaviourEvent, TrackOutRecord), self._event)
-                )
-                tg.create_task(self._consume(ends, (RunEnded,), self._end))
-                tg.create_task(self._committer())
+                ctx.ready()  # the liveliness token says: subscribed and answering
+                await self._serve(ann, truth, events, ends)
         finally:
             self.collector.store.close()
+
+    async def _serve(self, ann: Any, truth: Any, events: Any, ends: Any) -> None:
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._consume(ann, (RunStarted,), self._announce))
+            tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
+            tg.create_task(self._consume(events, (BehaviourEvent, TrackOutRecord), self._event))
+            tg.create_task(self._consume(ends, (RunEnded,), self._end))
+            tg.create_task(self._committer())
 
     async def _consume(self, sub: Any, kinds: tuple[type, ...], handle: Any) -> None:
         async for batch in sub.batches(limit=512):
