@@ -26,6 +26,21 @@ from protocol import (
     TrackOutRecord,
     TruthFrame,
 )
+from protocol.vt import (
+    VtAck,
+    VtDigest,
+    VtDump,
+    VtInsert,
+    VtInsertRec,
+    VtItem,
+    VtNear,
+    VtNearReply,
+    VtPartial,
+    VtSlotRec,
+    VtState,
+    VtStats,
+    VtWrite,
+)
 
 _REQUEST = RunRequest(
     run="run-7",
@@ -134,7 +149,62 @@ def examples() -> dict[str, Message]:
             q_chosen=0.42,
             stored=True,
         ),
+        *_vt_examples(),
     ]
     out = {str(m.model_dump()["kind"]): m for m in items}
     assert len(out) == len(items), "two examples of one kind"
     return out
+
+
+def _vt_examples() -> list[Message]:
+    item = VtItem(order=17_000_001, origin="r1", sx=4.0, sy=2.0, ex=3.1, ey=2.6, q=0.42)
+    return [
+        VtWrite(
+            db="run-7-shared",
+            k=41,
+            actor="r1",
+            seq=3,
+            capacity=200,
+            inserts=[
+                VtInsert(order=41_000_001, origin="r1", sx=4.0, sy=2.0, ex=3.1, ey=2.6, q0=0.0)
+            ],
+            partials=[VtPartial(order=17_000_001, origin="r1", partial=0.125)],
+        ),
+        VtAck(db="run-7-shared", replica="vt0", actor="r1", seq=3),
+        VtNear(x=4.0, y=2.0, r=0.5, k=41),
+        VtNearReply(db="run-7-shared", replica="vt1", k=41, vts=[item]),
+        VtStats(
+            db="run-7-shared",
+            replica="vt0",
+            size=12,
+            capacity=200,
+            digest="9f2c",
+            q_mean=0.1,
+            q_min=-0.5,
+            q_max=0.9,
+            floor="3000001:r2",
+            orphans=0,
+            visible_k=41,
+            held=1,
+            caught_up=True,
+        ),
+        VtDump(db="run-7-shared", replica="vt0", part=0, parts=1, vts=[item]),
+        VtDigest(db="run-7-shared", replica="vt2", digest="00ff", size=12, capacity=200),
+        VtState(
+            db="run-7-shared",
+            replica="vt0",
+            capacity=200,
+            floor_order=3_000_001,
+            floor_origin="r2",
+            part=1,
+            parts=2,
+            inserts=[
+                VtInsertRec(
+                    order=41_000_001, origin="r1", k=41, sx=4.0, sy=2.0, ex=3.1, ey=2.6, q0=0.0
+                )
+            ],
+            slots=[
+                VtSlotRec(order=17_000_001, origin="r1", actor="r3", seq=2, k=40, partial=-0.25)
+            ],
+        ),
+    ]
