@@ -39,6 +39,12 @@ from services.tracker.records import RunResult
 from services.tracker.storage import RunStore
 
 RunOne = Callable[[RunRequest], RunResult]
+
+
+class RunControlError(RuntimeError):
+    """A run could not be started, finished or fetched; the message says which and why."""
+
+
 VERSION = "0.1.0"
 
 

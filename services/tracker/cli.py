@@ -313,7 +313,7 @@ def dispatch(args: argparse.Namespace) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
-    except (CommandError, OverrideError) as exc:
+    except (CommandError, OverrideError, camp.RunControlError, ConnectionError) as exc:
         print(f"cpt {args.command}: {exc}", file=sys.stderr)
         return 2
 

@@ -128,9 +128,16 @@ class RunStore:
 
     # -- runs under way (the tracker service) -----------------------------------------------
     def begin(self, started: RunStarted, campaign: str = "", transport: str = "zenoh") -> None:
+        # A run id announced again is a new run of that name (a rerun). An ended run left no
+        # truth or records behind (``put_result`` cleared them), so whatever is there now is the
+        # new run's and stays; a run announced again while under way (its simulator restarted)
+        # starts over.
         req = started.request
+        if self.status(req.run) == "running":
+            self._db.execute("DELETE FROM truth WHERE run = ?", (req.run,))
+            self._db.execute("DELETE FROM records WHERE run = ?", (req.run,))
         self._db.execute(
-            "INSERT OR IGNORE INTO runs(run, campaign, status, field, method, seed, started, transport)"
+            "INSERT OR REPLACE INTO runs(run, campaign, status, field, method, seed, started, transport)"
             " VALUES (?, ?, 'running', ?, ?, ?, ?, ?)",
             (
                 req.run,

@@ -1,0 +1,158 @@
+"""Run control over the bus (``--transport zenoh``): start a run, wait for its end, fetch its record.
+
+For one ``RunRequest``:
+1. subscribe to the tracker's notice ``tracker/ended/<run>``;
+2. query ``run/<run>/start`` with the request (one simulator answers ``RunAccepted``, or an
+   ``ErrorReply`` that is raised as ``RunControlError`` with its reason);
+3. wait for the notice (bounded: the run's time limit plus a margin, wall time);
+4. query ``tracker/run/<run>`` for the whole ``RunResult`` the tracker assembled.
+If the wait is interrupted or times out, the run is aborted (``run/<run>/abort``).
+
+The session and its event loop live in a background thread, so ``run_one`` is a plain blocking
+callable that several worker threads may call at once (``--workers N`` runs N runs at once, each
+under its own id).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import Future
+from typing import Any
+
+from protocol.codec import decode, unpack
+from protocol.errors import ProtocolError
+from protocol.messages import AbortRun, ErrorReply, RunAccepted, RunRequest
+from services.runtime import DEFAULT_ROUTER_ENDPOINT, Bus, SessionSettings
+from services.tracker.campaign import RunControlError
+from services.tracker.records import RunResult
+
+START_TIMEOUT_S = 15.0
+QUERY_TIMEOUT_S = 10.0
+END_MARGIN_S = 120.0  # wall time allowed beyond the run's own time limit (lock-step runs faster)
+REQUIRED = ("world_sim", "tracker", "robot_agent")
+
+
+class BusRunner:
+    """One bus session on a private event loop thread; ``run_one`` is thread-safe and blocking."""
+
+    def __init__(self, settings: SessionSettings) -> None:
+        self.settings = settings
+        self.keys = settings.keys
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(
+            target=self._loop.run_forever, name="bus-runner", daemon=True
+        )
+        self._bus: Bus | None = None
+
+    def __enter__(self) -> BusRunner:
+        self._thread.start()
+        self._call(self._open())
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        with contextlib.suppress(Exception):
+            self._call(self._close())
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=10.0)
+        self._loop.close()
+
+    def _call(self, coro: Any) -> Any:
+        fut: Future[Any] = asyncio.run_coroutine_threadsafe(coro, self._loop)
+        return fut.result()
+
+    async def _open(self) -> None:
+        self._bus = Bus(self.settings)
+        await self._bus.open()
+
+    async def _close(self) -> None:
+        if self._bus is not None:
+            self._bus.close()
+
+    @property
+    def bus(self) -> Bus:
+        assert self._bus is not None, "BusRunner used outside its with block"
+        return self._bus
+
+    def missing_services(self) -> list[str]:
+        return list(self._call(self._missing()))
+
+    async def _missing(self) -> list[str]:
+        alive = {s: bool(await self.bus.alive(self.keys.alive_all(s))) for s in REQUIRED}
+        return [s for s, up in alive.items() if not up]
+
+    def run_one(self, request: RunRequest) -> RunResult:
+        result: RunResult = self._call(self._run(request))
+        return result
+
+    async def _run(self, req: RunRequest) -> RunResult:
+        bus, keys = self.bus, self.keys
+        t0 = time.perf_counter()
+        async with bus.subscribe(keys.tracker("ended", req.run), maxsize=4) as ended:
+            await self._start(req)
+            try:
+                await ended.get(timeout_s=req.time_limit_s + END_MARGIN_S)
+            except BaseException as exc:
+                await self._abort(req.run, f"run control gave up: {type(exc).__name__}")
+                if isinstance(exc, TimeoutError):
+                    raise RunControlError(
+                        f"run {req.run} did not end within {req.time_limit_s + END_MARGIN_S:.0f} s "
+                        "wall time (aborted); are the robot agents and the tracker running?"
+                    ) from None
+                raise
+        data = await self._ask("run", req.run)
+        if data.get("status") != "ended" or "result" not in data:
+            raise RunControlError(f"tracker has no result for run {req.run}: {data}")
+        result = RunResult.from_json(data["result"])
+        return dataclasses.replace(result, wall_s=time.perf_counter() - t0, transport="zenoh")
+
+    async def _start(self, req: RunRequest) -> None:
+        replies = await self.bus.query(
+            self.keys.run_start(req.run), payload=req, timeout_s=START_TIMEOUT_S, target="best"
+        )
+        if not replies:
+            raise RunControlError(
+                f"no world simulator answers {self.keys.run_start(req.run)}; start the services "
+                "(`cpt up`) or use --transport inproc"
+            )
+        reply = replies[0]
+        try:
+            msg = decode(reply.payload, expect=(RunAccepted, ErrorReply))
+        except ProtocolError as exc:
+            raise RunControlError(f"run {req.run}: bad reply to start: {exc.reason}") from None
+        if isinstance(msg, ErrorReply):
+            raise RunControlError(f"run {req.run} refused: {msg.code}: {msg.message}")
+
+    async def _abort(self, run: str, reason: str) -> None:
+        with contextlib.suppress(Exception):
+            await asyncio.shield(self.bus.query(
+                self.keys.run_abort(run), payload=AbortRun(run=run, reason=reason), timeout_s=2.0
+            ))  # fmt: skip
+
+    async def _ask(self, *rest: str) -> dict[str, Any]:
+        replies = await self.bus.query(self.keys.tracker(*rest), timeout_s=QUERY_TIMEOUT_S)
+        ok = [r for r in replies if r.ok]
+        if not ok:
+            raise RunControlError(f"no tracker answered {self.keys.tracker(*rest)}")
+        data: dict[str, Any] = unpack(ok[0].payload)
+        return data
+
+
+@contextlib.contextmanager
+def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[Any]:
+    """``run_one`` over the bus at ``connect`` (default: the local router on 7447)."""
+    settings = SessionSettings(
+        mode="client", connect=(connect or DEFAULT_ROUTER_ENDPOINT,), listen=(), root=root
+    )
+    with BusRunner(settings) as runner:
+        missing = runner.missing_services()
+        if missing:
+            raise RunControlError(
+                f"no {', '.join(missing)} alive on {settings.connect[0]} (root {root}); start the "
+                "services with `cpt up`, or use --transport inproc"
+            )
+        yield runner.run_one
