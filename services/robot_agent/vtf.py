@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from operator import attrgetter
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from services.robot_agent.angles import wrap
 from services.robot_agent.params import AgentParams
@@ -40,17 +42,39 @@ def action_biases(n_actions: int, beta_bar_rad: float) -> tuple[float, ...]:
     return tuple(beta_bar_rad - step * i for i in range(n_actions))
 
 
+Member = tuple[VTId, float, float]  # an associated VT: (id, weight w_ij, Q as read)
+
+
 @dataclass(frozen=True, slots=True)
 class QEstimate:
-    """Eq. 6 at one state: Q per action and, per action, the associated VTs with their weights."""
+    """Eq. 6 at one state: Q per action, and which VTs are associated with each action.
+
+    The members of an action (VT ids with their weights) are built only for the action asked
+    for (the chosen one), so a large neighbourhood costs array work, not Python objects.
+    """
 
     q: tuple[float, ...]
-    members: tuple[tuple[tuple[VTId, float, float], ...], ...]  # per action: (id, weight, Q read)
+    counts: tuple[int, ...]  # VTs associated with each action
     n_nearby: int
+    vts: Sequence[VT] = field(compare=False, repr=False)
+    groups: tuple[Sequence[int] | npt.NDArray[np.intp], ...] = field(
+        compare=False, repr=False
+    )  # per action: into vts
+    kernel: Sequence[float] | npt.NDArray[np.float64] = field(
+        compare=False, repr=False
+    )  # K(d) per VT (0: no action)
 
     @property
     def n_associated(self) -> int:
-        return sum(len(m) for m in self.members)
+        return sum(self.counts)
+
+    def members(self, action: int) -> tuple[Member, ...]:
+        """The VTs associated with ``action`` with their normalised weights (Eq. 6)."""
+        group = [int(j) for j in self.groups[action]]
+        if not group:
+            return ()
+        total = math.fsum(float(self.kernel[j]) for j in group)
+        return tuple((self.vts[j].id, float(self.kernel[j]) / total, self.vts[j].q) for j in group)
 
 
 def sector_of(dx: float, dy: float, psi_rad: float, params: AgentParams) -> int | None:
@@ -77,9 +101,10 @@ def estimate(
     """Eq. 6 at s = (x, y) with wind direction psi (downwind)."""
     if len(vts) >= _VECTOR_MIN:
         return _estimate_vector(vts, x, y, psi_rad, params)
-    buckets: list[list[tuple[VTId, float, float]]] = [[] for _ in range(params.n_actions)]
+    groups: list[list[int]] = [[] for _ in range(params.n_actions)]
+    kernel = [0.0] * len(vts)
     n_nearby = 0
-    for vt in vts:
+    for j, vt in enumerate(vts):
         d = math.hypot(vt.sx - x, vt.sy - y)
         if d > params.d_th_m:
             continue
@@ -89,48 +114,64 @@ def estimate(
         else:
             i = sector_of(vt.ex - x, vt.ey - y, psi_rad, params)
         if i is not None:
-            buckets[i].append((vt.id, 1.0 / (1.0 + d), vt.q))
-    return _finish(buckets, n_nearby)
-
-
-def _finish(buckets: list[list[tuple[VTId, float, float]]], n_nearby: int) -> QEstimate:
-    qs: list[float] = []
-    members: list[tuple[tuple[VTId, float, float], ...]] = []
-    for bucket in buckets:
-        total = math.fsum(k for _, k, _ in bucket)
-        weighted = tuple((vid, k / total, q) for vid, k, q in bucket) if bucket else ()
+            kernel[j] = 1.0 / (1.0 + d)
+            groups[i].append(j)
+    qs = []
+    for group in groups:
+        total = math.fsum(kernel[j] for j in group)
         # An action with no associated VT has Q = 0, the failure reward (SPEC 3.5).
-        qs.append(math.fsum(w * q for _, w, q in weighted))
-        members.append(weighted)
-    return QEstimate(q=tuple(qs), members=tuple(members), n_nearby=n_nearby)
+        qs.append(math.fsum(kernel[j] / total * vts[j].q for j in group) if group else 0.0)
+    return QEstimate(
+        q=tuple(qs),
+        counts=tuple(len(g) for g in groups),
+        n_nearby=n_nearby,
+        vts=vts,
+        groups=tuple(groups),
+        kernel=kernel,
+    )
+
+
+_FIELDS = attrgetter("sx", "sy", "ex", "ey", "q")
 
 
 def _estimate_vector(
     vts: Sequence[VT], x: float, y: float, psi_rad: float, params: AgentParams
 ) -> QEstimate:
-    n = len(vts)
-    a = np.empty((n, 5), dtype=np.float64)
-    for j, vt in enumerate(vts):
-        a[j] = (vt.sx, vt.sy, vt.ex, vt.ey, vt.q)
+    """The same as the loop, as array operations (a big database: thousands of nearby VTs)."""
+    m = params.n_actions
+    a = np.array(list(map(_FIELDS, vts)), dtype=np.float64)
     d = np.hypot(a[:, 0] - x, a[:, 1] - y)
-    near = np.flatnonzero(d <= params.d_th_m)
-    ax, ay = (a[near, 0], a[near, 1]) if params.sector_apex == "start" else (x, y)
-    dx = a[near, 2] - ax
-    dy = a[near, 3] - ay
+    near = d <= params.d_th_m
+    ax, ay = (a[:, 0], a[:, 1]) if params.sector_apex == "start" else (x, y)
+    dx = a[:, 2] - ax
+    dy = a[:, 3] - ay
     length = np.hypot(dx, dy)
-    step = 2.0 * params.beta_bar_rad / (params.n_actions - 1)
+    step = 2.0 * params.beta_bar_rad / (m - 1)
     rel = np.arctan2(dy, dx) - (psi_rad + math.pi)
     rel = np.remainder(rel + math.pi, 2.0 * math.pi) - math.pi  # to [-pi, pi)
     rel = np.where(rel == -math.pi, math.pi, rel)
     idx = np.rint((params.beta_bar_rad - rel) / step)
-    ok = (length > 0.0) & (length <= params.sector_radius_m)
-    ok &= (idx >= 0) & (idx < params.n_actions)
+    ok = near & (length > 0.0) & (length <= params.sector_radius_m)
+    ok &= (idx >= 0) & (idx < m)
     ok &= np.abs(rel - (params.beta_bar_rad - step * idx)) <= step / 2.0 + 1e-12
-    buckets: list[list[tuple[VTId, float, float]]] = [[] for _ in range(params.n_actions)]
-    for j in np.flatnonzero(ok).tolist():
-        vt = vts[int(near[j])]
-        buckets[int(idx[j])].append((vt.id, 1.0 / (1.0 + float(d[near[j]])), vt.q))
-    return _finish(buckets, int(near.size))
+    kernel = np.where(ok, 1.0 / (1.0 + d), 0.0)
+    act = np.where(ok, idx, 0).astype(np.intp)
+    totals = np.bincount(act, weights=kernel, minlength=m)
+    counts = np.bincount(act[ok], minlength=m)
+    safe = np.where(totals > 0.0, totals, 1.0)
+    w = kernel / safe[act]
+    qs = np.where(counts > 0, np.bincount(act, weights=w * a[:, 4], minlength=m), 0.0)
+    where = np.flatnonzero(ok)
+    order = where[np.argsort(act[where], kind="stable")]
+    groups = tuple(np.split(order, np.cumsum(counts)[:-1]))
+    return QEstimate(
+        q=tuple(qs.tolist()),
+        counts=tuple(counts.tolist()),
+        n_nearby=int(near.sum()),
+        vts=vts,
+        groups=groups,
+        kernel=kernel,
+    )
 
 
 def gate_met(est: QEstimate, params: AgentParams) -> bool:
@@ -153,7 +194,7 @@ class Decision:
     bias_rad: float
     branch: Branch
     q: float  # Q(s, a) from Eq. 6 (0 for an action without associated VTs)
-    members: tuple[tuple[VTId, float, float], ...]  # VTs associated with a: (id, weight, Q read)
+    members: tuple[Member, ...]  # VTs associated with a: (id, weight, Q read)
     n_nearby: int
 
 
@@ -176,7 +217,7 @@ def decide(est: QEstimate, params: AgentParams, rng: np.random.Generator) -> Dec
         bias_rad=biases[i],
         branch=branch,
         q=est.q[i],
-        members=est.members[i],
+        members=est.members(i),
         n_nearby=est.n_nearby,
     )
 

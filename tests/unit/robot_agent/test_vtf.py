@@ -71,8 +71,8 @@ def test_eq6_weights_and_association_on_a_hand_built_set() -> None:
     est = vtf.estimate(hand_db(), 3.0, 2.5, 0.0, P)
     assert est.n_nearby == 4  # A, B, C, E
     assert est.n_associated == 3
-    ids3 = [m[0].order for m in est.members[3]]
-    w3 = [m[1] for m in est.members[3]]
+    ids3 = [m[0].order for m in est.members(3)]
+    w3 = [m[1] for m in est.members(3)]
     assert ids3 == [1, 2]
     # K = 1/(1+d): 1/1.1 and 1/1.3, normalised: 1.3/2.4 and 1.1/2.4
     assert w3 == pytest.approx([1.3 / 2.4, 1.1 / 2.4])
@@ -85,7 +85,7 @@ def test_query_apex_judges_ends_from_s() -> None:
     vt = VT(VTId(1, "r0"), 3.4, 2.5, 3.1, 2.55, 5.0)  # own direction ~ 170 deg: bias -9.5 deg
     start = vtf.estimate([vt], 3.0, 2.5, 0.0, P)
     query = vtf.estimate([vt], 3.0, 2.5, 0.0, dataclasses.replace(P, sector_apex="query"))
-    assert [len(m) for m in start.members] == [0, 0, 0, 0, 1, 0, 0, 0]
+    assert list(start.counts) == [0, 0, 0, 0, 1, 0, 0, 0]
     assert query.n_associated == 0  # seen from s the end lies downwind
 
 
@@ -199,17 +199,20 @@ def test_vtf_heading_never_points_downwind(
 def test_vector_path_equals_the_loop(db: list[VT], psi: float, apex: str) -> None:
     params = dataclasses.replace(P, sector_apex=apex)  # type: ignore[arg-type]
     many = db * (1 + vtf._VECTOR_MIN // max(1, len(db)))
-    buckets: list[list] = [[] for _ in range(8)]
-    n = 0
-    for vt in many:  # the plain loop, forced
-        est1 = vtf.estimate([vt], 3.0, 2.5, psi, params)
-        n += est1.n_nearby
-        for i, m in enumerate(est1.members):
-            buckets[i].extend(
-                (vid, 1.0 / (1.0 + math.hypot(vt.sx - 3.0, vt.sy - 2.5)), q) for vid, _, q in m
-            )
-    loop = vtf._finish(buckets, n)
     vec = vtf.estimate(many, 3.0, 2.5, psi, params)
-    assert vec.n_nearby == loop.n_nearby
-    assert [len(m) for m in vec.members] == [len(m) for m in loop.members]
-    assert vec.q == pytest.approx(loop.q)
+    # the plain loop over chunks too small for the vector path, merged by hand
+    size = vtf._VECTOR_MIN - 1
+    parts = [
+        vtf.estimate(many[i : i + size], 3.0, 2.5, psi, params) for i in range(0, len(many), size)
+    ]
+    assert vec.n_nearby == sum(p.n_nearby for p in parts)
+    assert list(vec.counts) == [sum(p.counts[i] for p in parts) for i in range(8)]
+    for i in range(8):
+        loop_ids = sorted((vid, q) for p in parts for vid, _, q in p.members(i))
+        assert sorted((vid, q) for vid, _, q in vec.members(i)) == loop_ids
+        weights = [w for _, w, _ in vec.members(i)]
+        assert sum(weights) == pytest.approx(1.0 if vec.counts[i] else 0.0)
+        if vec.counts[i]:
+            assert vec.q[i] == pytest.approx(sum(w * q for _, w, q in vec.members(i)), abs=1e-9)
+        else:
+            assert vec.q[i] == 0.0
