@@ -20,12 +20,13 @@ from typing import Protocol
 import numpy as np
 
 _DRAW_BLOCK = 256  # steps of release counts drawn at a time
+_NORMAL_BLOCK = 1 << 16  # random-walk normals drawn at a time (one call instead of one a step)
 
 
 class Wind(Protocol):
     dt_s: float
 
-    def velocity(self, z: np.ndarray) -> np.ndarray: ...
+    def velocity(self, z: np.ndarray, scale: float = 1.0) -> np.ndarray: ...
 
 
 class Plume:
@@ -55,12 +56,23 @@ class Plume:
         self.max_puffs = max_puffs
         cap = 1024
         self._z = np.zeros(cap, dtype=np.complex128)
-        self._r2 = np.zeros(cap)
+        # r^2 = r0^2 + gamma (t - t_birth) is kept as c = r^2 - gamma t, so growing every puff
+        # costs nothing per step: r^2 = c + gamma t whenever a concentration is needed.
+        self._c = np.zeros(cap)
+        self.t_s = 0.0  # the plume's own clock
         self.n = 0
         self.released = 0
         self.removed = 0
         self._births = np.zeros(0, dtype=np.int64)
         self._bi = 0
+        self._normals = np.zeros(0)
+        self._ni = 0
+        # Snapshots of the puffs after each step of a cycle, so that the concentration at the
+        # sensors for all the cycle's steps is one batch of array operations (``record``).
+        self._rec_z = np.zeros((0, 0), dtype=np.complex128)
+        self._rec_c = np.zeros((0, 0))
+        self._rec_t: list[float] = []
+        self._rec_n: list[int] = []
 
     # -- state views -----------------------------------------------------------------------
     @property
@@ -69,14 +81,15 @@ class Plume:
 
     @property
     def radii_sq(self) -> np.ndarray:
-        return self._r2[: self.n]
+        out: np.ndarray = self._c[: self.n] + self._growth * self.t_s
+        return out
 
     def add_puffs(self, z: np.ndarray, r2: np.ndarray) -> None:
         """Place puffs directly (tests and warm starts)."""
         k = len(z)
         self._reserve(self.n + k)
         self._z[self.n : self.n + k] = z
-        self._r2[self.n : self.n + k] = r2
+        self._c[self.n : self.n + k] = r2 - self._growth * self.t_s
         self.n += k
         self.released += k
 
@@ -84,28 +97,31 @@ class Plume:
         if need > len(self._z):
             cap = max(need, 2 * len(self._z))
             self._z = np.concatenate([self._z, np.zeros(cap - len(self._z), dtype=np.complex128)])
-            self._r2 = np.concatenate([self._r2, np.zeros(cap - len(self._r2))])
+            self._c = np.concatenate([self._c, np.zeros(cap - len(self._c))])
 
     # -- dynamics --------------------------------------------------------------------------
-    def step(self) -> None:
-        """Advance one physics step of the wind's dt."""
+    def step(self, prune: bool = True) -> None:
+        """Advance one physics step of the wind's dt; ``prune``: remove puffs outside the arena.
+
+        The world prunes once per control cycle (the puffs that crossed a wall during the
+        cycle count for at most its remaining sub-steps); every step by default.
+        """
         dt = self.wind.dt_s
+        self.t_s += dt
         n = self.n
         if n:
             z = self._z[:n]
-            noise = self._rng.standard_normal(2 * n).view(np.complex128)
-            z += self.wind.velocity(z) * dt + noise * (self._sigma * math.sqrt(dt))
-            self._r2[:n] += self._growth * dt
-            out = (np.abs(z.real - self._half[0]) > self._half[0]) | (
-                np.abs(z.imag - self._half[1]) > self._half[1]
-            )
-            if out.any():
-                keep = ~out
-                m = int(keep.sum())
-                self._z[:m] = z[keep]
-                self._r2[:m] = self._r2[:n][keep]
-                self.removed += n - m
-                self.n = n = m
+            if self._ni + 2 * n > len(self._normals):
+                # Drawn ahead and pre-scaled to the step's displacement std sigma sqrt(dt).
+                self._normals = self._rng.standard_normal(max(_NORMAL_BLOCK, 2 * n))
+                self._normals *= self._sigma * math.sqrt(dt)
+                self._ni = 0
+            noise = self._normals[self._ni : self._ni + 2 * n].view(np.complex128)
+            self._ni += 2 * n
+            z += self.wind.velocity(z, dt)
+            z += noise
+            if prune:
+                n = self._prune()
         if self._bi >= len(self._births):
             self._births = self._rng.poisson(self._rate * dt, _DRAW_BLOCK)
             self._bi = 0
@@ -115,9 +131,24 @@ class Plume:
         if k > 0:
             self._reserve(n + k)
             self._z[n : n + k] = self.source
-            self._r2[n : n + k] = self._r0_sq
+            self._c[n : n + k] = self._r0_sq - self._growth * self.t_s
             self.n = n + k
             self.released += k
+
+    def _prune(self) -> int:
+        n = self.n
+        z = self._z[:n]
+        out = (np.abs(z.real - self._half[0]) > self._half[0]) | (
+            np.abs(z.imag - self._half[1]) > self._half[1]
+        )
+        if out.any():
+            keep = ~out
+            m = int(keep.sum())
+            self._z[:m] = z[keep]
+            self._c[:m] = self._c[:n][keep]
+            self.removed += n - m
+            self.n = m
+        return self.n
 
     # -- readings --------------------------------------------------------------------------
     def concentration(self, zq: np.ndarray) -> np.ndarray:
@@ -126,12 +157,57 @@ class Plume:
         if n == 0:
             return np.zeros(zq.shape)
         z = self._z[:n]
-        r2 = self._r2[:n]
+        r2 = self.radii_sq
         d = zq[:, None] - z[None, :]
         d2 = d.real * d.real + d.imag * d.imag
         w = np.exp(d2 * (-0.5 / r2))
         amp = self._amp / (r2 * np.sqrt(r2))
         out: np.ndarray = w @ amp
+        return out
+
+    def begin_record(self, steps: int) -> None:
+        """Start recording the puffs after each of the next ``steps`` steps."""
+        cap = max(len(self._z), 1)
+        if self._rec_z.shape[0] < steps or self._rec_z.shape[1] < cap:
+            self._rec_z = np.zeros((steps, cap), dtype=np.complex128)
+            self._rec_c = np.full((steps, cap), np.inf)
+        else:
+            width = max(self._rec_n, default=0)
+            self._rec_c[:, :width] = np.inf  # absent puffs: infinite radius, zero amplitude
+        self._rec_n = []
+        self._rec_t = []
+
+    def record(self) -> None:
+        """Snapshot the puffs now (after a step) as the next recorded row."""
+        row, n = len(self._rec_n), self.n
+        if n > self._rec_z.shape[1]:
+            grow = max(n, 2 * self._rec_z.shape[1])
+            rows = self._rec_z.shape[0]
+            self._rec_z = np.concatenate(
+                [self._rec_z, np.zeros((rows, grow - self._rec_z.shape[1]), dtype=np.complex128)],
+                axis=1,
+            )
+            self._rec_c = np.concatenate(
+                [self._rec_c, np.full((rows, grow - self._rec_c.shape[1]), np.inf)], axis=1
+            )
+        self._rec_z[row, :n] = self._z[:n]
+        self._rec_c[row, :n] = self._c[:n]
+        self._rec_n.append(n)
+        self._rec_t.append(self.t_s)
+
+    def recorded_concentration(self, zq: np.ndarray) -> np.ndarray:
+        """Concentration (ppm), shape (steps, m), at ``zq[s]`` among the puffs of recorded step s."""
+        rows = len(self._rec_n)
+        width = max(self._rec_n, default=0)
+        if width == 0:
+            return np.zeros(zq.shape)
+        z = self._rec_z[:rows, :width]
+        r2 = self._rec_c[:rows, :width] + self._growth * np.array(self._rec_t)[:, None]
+        d = zq[:, :, None] - z[:, None, :]
+        d2 = d.real * d.real + d.imag * d.imag
+        w = np.exp(d2 * (-0.5 / r2)[:, None, :])
+        amp = self._amp / (r2 * np.sqrt(r2))
+        out: np.ndarray = np.matmul(w, amp[:, :, None])[:, :, 0]
         return out
 
     def concentration_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

@@ -63,24 +63,23 @@ class Bodies:
             setattr(self, name, np.delete(getattr(self, name), index))
 
     def contact_free(self, horizon_s: float) -> bool:
-        """True if no robot can touch a wall or another robot within ``horizon_s``."""
-        reach = float(np.abs(self.v).max(initial=0.0)) * horizon_s
-        if reach == 0.0:
+        """True if no moving robot can touch a wall or another robot within ``horizon_s``."""
+        reach = np.abs(self.v) * horizon_s
+        if not reach.any():
             return True
         x, y = self.z.real, self.z.imag
         if (
-            x.min() - self._lo <= reach
-            or self._hi[0] - x.max() <= reach
-            or y.min() - self._lo <= reach
-            or self._hi[1] - y.max() <= reach
+            (x - self._lo <= reach).any()
+            or (self._hi[0] - x <= reach).any()
+            or (y - self._lo <= reach).any()
+            or (self._hi[1] - y <= reach).any()
         ):
             return False
         if len(self.z) < 2:
             return True
-        d = self.z[:, None] - self.z[None, :]
-        d2 = d.real * d.real + d.imag * d.imag
-        np.fill_diagonal(d2, np.inf)
-        return bool(d2.min() > (2.0 * self.radius_m + 2.0 * reach) ** 2)
+        d = np.abs(self.z[:, None] - self.z[None, :]) - (reach[:, None] + reach[None, :])
+        np.fill_diagonal(d, np.inf)
+        return bool(d.min() > 2.0 * self.radius_m)
 
     def free_trajectory(self, dt_s: float, steps: int) -> np.ndarray:
         """Move ``steps`` physics steps at once (caller checked ``contact_free``).

@@ -39,6 +39,11 @@ class GasSensors:
         y = self.state_ppm
         y += (conc_ppm - y) * np.where(conc_ppm > y, self._a_rise, self._a_decay)
 
+    def update_many(self, conc_ppm: np.ndarray) -> None:
+        """Consecutive physics steps, one row of ``conc_ppm`` (steps, n) each."""
+        for row in conc_ppm:
+            self.update(row)
+
     def read(self) -> np.ndarray:
         """ADC counts (float) of every sensor now."""
         y = self.state_ppm

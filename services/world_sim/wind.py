@@ -96,6 +96,8 @@ class WindField:
         self.max_age_s = max(float(j.travel_time_s(np.array([reach_m]))[0]) for j in jets)
         self._keep = math.ceil(self.max_age_s / dt_s) + 2
         self._hist = np.zeros((len(jets), self._keep + 4 * _BLOCK), dtype=np.complex128)
+        # _dhist[:, i] = _hist[:, i + 1] - _hist[:, i]: interpolation with one gather less.
+        self._dhist = np.zeros_like(self._hist)
         self._filled = 0  # emissions generated so far in _hist (indices < _filled)
         self._offset = 0  # global step number of _hist[:, 0]
         self._ou_state = np.zeros((len(jets), 2))  # direction, speed OU states per jet
@@ -116,6 +118,7 @@ class WindField:
             # Keep only what a lookup can still reach; shift it to the front.
             drop = max(0, (self.n - self._offset) - self._keep)
             self._hist[:, : self._filled - drop] = self._hist[:, drop : self._filled]
+            self._dhist[:, : self._filled - drop] = self._dhist[:, drop : self._filled]
             self._filled -= drop
             self._offset += drop
         steps = self._offset + self._filled + np.arange(count)
@@ -141,7 +144,9 @@ class WindField:
             self._hist[j, self._filled : self._filled + count] = factor * np.exp(
                 1j * (angle + d + shared)
             )
+        lo = max(self._filled - 1, 0)
         self._filled += count
+        self._dhist[:, lo : self._filled - 1] = np.diff(self._hist[:, lo : self._filled], axis=1)
 
     def advance(self) -> None:
         self.n += 1
@@ -149,33 +154,36 @@ class WindField:
         if self.n - self._offset + 1 >= self._filled:
             self._generate(_BLOCK)
 
-    def _jet_velocity(self, j: int, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(wind of jet j at z, distance s): U(s) times the emission of tau(s) ago, interpolated."""
+    def _jet_velocity(self, j: int, z: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """(scale x wind of jet j at z, distance s): U(s) times the emission of tau(s) ago."""
         jet = self.jets[j]
         s = np.abs(z - jet.at)
         inv = 1.0 / (jet.speed_m_s * self.dt_s)
+        now = float(self.n - self._offset)
         if jet.decay_length_m > 0.0:
-            half_l = 0.5 / jet.decay_length_m
             # tau / dt = s (1 + s / 2L) / (U0 dt); ages beyond the kept past read its oldest.
-            pos = np.maximum((self.n - self._offset) - s * (1.0 + s * half_l) * inv, 0.0)
-            speed: np.ndarray | float = jet.speed_m_s / (1.0 + s * (1.0 / jet.decay_length_m))
+            pos = np.maximum(now - s * (s * (0.5 / jet.decay_length_m * inv) + inv), 0.0)
+            speed: np.ndarray | float = (scale * jet.speed_m_s) / (
+                1.0 + s * (1.0 / jet.decay_length_m)
+            )
         else:
-            pos = np.maximum((self.n - self._offset) - s * inv, 0.0)
-            speed = jet.speed_m_s
+            pos = np.maximum(now - s * inv, 0.0)
+            speed = scale * jet.speed_m_s
         i0 = pos.astype(np.intp)
-        h = self._hist[j]
-        e0 = h[i0]
-        out: np.ndarray = speed * (e0 + (pos - i0) * (h[i0 + 1] - e0))
+        out: np.ndarray = speed * (self._hist[j][i0] + (pos - i0) * self._dhist[j][i0])
         return out, s
 
-    def velocity(self, z: np.ndarray) -> np.ndarray:
-        """Wind (u + iv, m/s) at positions ``z`` (complex, m) at the current time."""
+    def velocity(self, z: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """Wind (u + iv, m/s) at positions ``z`` (complex, m) now, times ``scale``.
+
+        ``scale = dt`` gives the displacement of one step at the cost of no extra operation.
+        """
         if len(self.jets) == 1:
-            return self._jet_velocity(0, z)[0]
+            return self._jet_velocity(0, z, scale)[0]
         total = np.zeros(z.shape, dtype=np.complex128)
         wsum = np.zeros(z.shape)
         for j in range(len(self.jets)):
-            u, s = self._jet_velocity(j, z)
+            u, s = self._jet_velocity(j, z, scale)
             w = 1.0 / (s + _MIX_LENGTH_M)
             total += w * u
             wsum += w

@@ -130,8 +130,9 @@ class World:
         if self._reset_done:
             raise RuntimeError("reset() called twice")
         steps = round(self.params.spin_up_s / self.params.dt_s)
-        for _ in range(steps):
-            self._substep(move=False)
+        chunk = self.params.substeps
+        for start in range(0, steps, chunk):
+            self._physics(min(chunk, steps - start), move=False)
         self._reset_done = True
         self.k = 0
         obs, self.truth = self._sense(Contacts())
@@ -155,14 +156,7 @@ class World:
                 self.bodies.command(i, 0.0, 0.0)
             else:
                 self.bodies.command(i, cmd.v_m_s, cmd.omega_rad_s)
-        p, b = self.params, self.bodies
-        if b.contact_free(p.cycle_s):
-            # The common case: nothing can touch, so the whole cycle's motion is one array op.
-            for z in b.free_trajectory(p.dt_s, p.substeps):
-                self._substep(at=z)
-        else:
-            for _ in range(p.substeps):
-                self._substep(move=True)
+        self._physics(self.params.substeps, move=True)
         self.k += 1
         obs, truth = self._sense(self.bodies.take_contacts())
         self.truth = truth
@@ -208,15 +202,41 @@ class World:
             dropped=sorted(self.dropped),
         )
 
-    def _substep(self, move: bool = False, at: np.ndarray | None = None) -> None:
-        self.plume.step()
-        if move:
-            self.bodies.step(self.params.dt_s)
-        self.wind.advance()
-        self._conc = self.plume.concentration(self.bodies.z if at is None else at)
-        self.gas.update(self._conc)
+    def _physics(self, steps: int, move: bool) -> None:
+        """``steps`` physics sub-steps: plume, robots, clock, then the gas sensors' lag.
+
+        Puffs that left the arena are removed at the cycle's last step (plume.step's ``prune``).
+        The sensors' concentrations of all the steps are computed at the end in one batch, from
+        the recorded puffs and the robots' positions of each step (same result, fewer calls).
+        """
+        dt, b, plume = self.params.dt_s, self.bodies, self.plume
+        plume.begin_record(steps)
+        free = not move or b.contact_free(steps * dt)
+        if free:
+            # The common case: nothing can touch, so the motion of all steps is one array op.
+            traj = b.free_trajectory(dt, steps) if move else np.broadcast_to(b.z, (steps, len(b)))
+            for i in range(steps):
+                plume.step(prune=i == steps - 1)
+                self.wind.advance()
+                plume.record()
+        else:
+            rows = []
+            for i in range(steps):
+                plume.step(prune=i == steps - 1)
+                b.step(dt)
+                rows.append(b.z)
+                self.wind.advance()
+                plume.record()
+            traj = np.array(rows)
+        conc = plume.recorded_concentration(traj)
+        self.gas.update_many(conc)
+        self._conc = conc[-1]
 
     def _sense(self, contacts: Contacts) -> tuple[list[Observation], TruthFrame]:
+        """This cycle's observations and truth. Built with ``model_construct`` (no validation:
+        a quarter of a 4-robot run's time otherwise): every value is bounded by construction
+        (clipped winds and camera fixes, ADC range, wrapped angles, bodies inside the walls),
+        and tests/unit/world_sim/test_world.py validates every message of whole runs."""
         run, k, t = self.request.run, self.k, self.t_s
         b = self.bodies
         wind = self.wind.velocity(b.z)
@@ -226,14 +246,14 @@ class World:
         gas = self.gas.read().tolist()
         cx, cy, cth, seen = self.camera.frame(b.z, b.theta)
         poses: list[RobotPose | None] = [
-            RobotPose(robot=r, x=x, y=y, theta=th) if s else None
+            RobotPose.model_construct(robot=r, x=x, y=y, theta=th) if s else None
             for r, x, y, th, s in zip(
                 self.ids, cx.tolist(), cy.tolist(), cth.tolist(), seen.tolist(), strict=True
             )
         ]
         seen_poses = [q for q in poses if q is not None]
         obs = [
-            Observation(
+            Observation.model_construct(
                 run=run,
                 robot=r,
                 k=k,
@@ -249,12 +269,12 @@ class World:
         ]
         wu = np.clip(wind.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
         wv = np.clip(wind.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
-        truth = TruthFrame(
+        truth = TruthFrame.model_construct(
             run=run,
             k=k,
             t_s=t,
             robots=[
-                RobotTruth(
+                RobotTruth.model_construct(
                     robot=r,
                     x=float(b.z[i].real),
                     y=float(b.z[i].imag),
@@ -270,11 +290,11 @@ class World:
             # The wire holds 1024 contacts a cycle; more happen only in crowds of hundreds.
             collisions=(
                 [
-                    Collision(a=self.ids[i], b=self.ids[j], x=z.real, y=z.imag)
+                    Collision.model_construct(a=self.ids[i], b=self.ids[j], x=z.real, y=z.imag)
                     for (i, j), z in sorted(contacts.pairs.items())
                 ]
                 + [
-                    Collision(a=self.ids[i], b=None, x=z.real, y=z.imag)
+                    Collision.model_construct(a=self.ids[i], b=None, x=z.real, y=z.imag)
                     for i, z in sorted(contacts.walls.items())
                 ]
             )[:1024],

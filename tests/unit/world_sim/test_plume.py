@@ -15,8 +15,8 @@ class ConstantWind:
         self.u = u
         self.dt_s = dt_s
 
-    def velocity(self, z: np.ndarray) -> np.ndarray:
-        return np.full(z.shape, self.u, dtype=np.complex128)
+    def velocity(self, z: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        return np.full(z.shape, self.u * scale, dtype=np.complex128)
 
 
 def make_plume(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from protocol.base import Message
 from protocol.messages import Command, RunRequest
 from services.world_sim.world import World
 
@@ -162,3 +163,21 @@ def test_plume_reaches_the_start_points_hundreds_near_the_source_tens_far() -> N
     far = np.array(far_reads) - p.adc_baseline_counts
     assert 5 < far.max() < 200
     assert far.std() > 2
+
+
+@pytest.mark.parametrize("field", ["M", "S", "N"])
+def test_every_message_of_a_crowded_run_is_valid_on_the_wire(field: str) -> None:
+    # The world builds its messages without validation (speed); here every one of them goes
+    # through the codec and must come back equal, collisions and camera misses included.
+    from protocol.codec import decode, encode
+
+    w = World(req(field=field, n_robots=16, world={"spin_up_s": 10.0, "cam_miss_prob": 0.2}))
+    messages: list[Message] = [w.started, *w.reset()]
+    collisions = 0
+    for k in range(60):
+        obs, truth = w.step(cmds(w, k, v=0.15, w=1.0))
+        messages += [*obs, truth]
+        collisions += len(truth.collisions)
+    assert collisions > 0
+    for m in messages:
+        assert decode(encode(m), [type(m)]) == m
