@@ -18,10 +18,16 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import os
+import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import Future
+from pathlib import Path
 from typing import Any
 
 from protocol.codec import decode, unpack
@@ -35,6 +41,7 @@ START_TIMEOUT_S = 15.0
 QUERY_TIMEOUT_S = 10.0
 END_MARGIN_S = 120.0  # wall time allowed beyond the run's own time limit (lock-step runs faster)
 REQUIRED = ("world_sim", "tracker", "robot_agent")
+EMBEDDED_READY_S = 120.0  # the whole deployment alive (world spin-up is per run, not here)
 
 
 class BusRunner:
@@ -143,16 +150,81 @@ class BusRunner:
 
 
 @contextlib.contextmanager
-def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[Any]:
-    """``run_one`` over the bus at ``connect`` (default: the local router on 7447)."""
-    settings = SessionSettings(
-        mode="client", connect=(connect or DEFAULT_ROUTER_ENDPOINT,), listen=(), root=root
-    )
-    with BusRunner(settings) as runner:
-        missing = runner.missing_services()
-        if missing:
+def embedded_deployment(root: str, log_dir: Path) -> Iterator[str]:
+    """``cpt up`` as a child process on a free loopback port; yields its router endpoint.
+
+    A private port, so a command never collides with a deployment someone else runs on 7447.
+    """
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "deploy", "up", "--router", endpoint, "--root", root,
+           "--log-dir", str(log_dir), "--id", f"embedded-{os.getpid()}"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    ready = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line.rstrip())
+            if line.startswith("ready:"):
+                ready.set()
+        ready.set()  # ended: wake the waiter, which checks the exit code
+
+    threading.Thread(target=read, daemon=True, name="embedded-deploy").start()
+    try:
+        if not ready.wait(EMBEDDED_READY_S) or proc.poll() is not None:
+            tail = "\n".join(lines[-15:])
             raise RunControlError(
-                f"no {', '.join(missing)} alive on {settings.connect[0]} (root {root}); start the "
-                "services with `cpt up`, or use --transport inproc"
+                f"the embedded deployment did not come up ({' '.join(cmd)}):\n{tail}"
             )
+        yield endpoint
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _settings(root: str, endpoint: str) -> SessionSettings:
+    return SessionSettings(mode="client", connect=(endpoint,), listen=(), root=root)
+
+
+@contextlib.contextmanager
+def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[Any]:
+    """``run_one`` over the bus at ``connect``; without it, over the local deployment on 7447 if
+    one is running there with every service, else over an embedded deployment started for this
+    command (and stopped after it)."""
+    if connect is not None:
+        with BusRunner(_settings(root, connect)) as direct:
+            _require(direct, connect, root)
+            yield direct.run_one
+        return
+    with contextlib.ExitStack() as stack:
+        runner: BusRunner | None = None
+        try:
+            runner = stack.enter_context(BusRunner(_settings(root, DEFAULT_ROUTER_ENDPOINT)))
+            if runner.missing_services():
+                runner = None
+        except ConnectionError:
+            runner = None
+        if runner is None:
+            stack.close()
+            endpoint = stack.enter_context(embedded_deployment(root, Path(".cpt/logs/embedded")))
+            runner = stack.enter_context(BusRunner(_settings(root, endpoint)))
+            _require(runner, endpoint, root)
         yield runner.run_one
+
+
+def _require(runner: BusRunner, endpoint: str, root: str) -> None:
+    missing = runner.missing_services()
+    if missing:
+        raise RunControlError(
+            f"no {', '.join(missing)} alive on {endpoint} (root {root}); start the services "
+            "with `cpt up`, or use --transport inproc"
+        )

@@ -280,14 +280,14 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--name", default=None, help="run-id prefix")
     _common(p)
-    p.set_defaults(func=cmd_run, resume=False)
+    p.set_defaults(func=_guarded(cmd_run), resume=False)
 
     p = sub.add_parser("campaign", help="fields x methods x runs: summary.json, report.md, figures")
     p.add_argument("--fields", default="M,S,N")
     p.add_argument("--methods", default="bus,rbus,vtf,cvtf")
     _common(p)
     _many(p)
-    p.set_defaults(func=cmd_campaign)
+    p.set_defaults(func=_guarded(cmd_campaign))
 
     p = sub.add_parser("sweep", help="one parameter over values (the paper's Figs. 9 to 11)")
     p.add_argument("--param", required=True, help="any SPEC 3.6, world or run parameter")
@@ -296,7 +296,7 @@ def register(sub: Any) -> None:
     p.add_argument("--method", default="cvtf", help="method(s), comma-separated")
     _common(p)
     _many(p)
-    p.set_defaults(func=cmd_sweep)
+    p.set_defaults(func=_guarded(cmd_sweep))
 
     p = sub.add_parser("reproduce", help="the paper's evaluation: campaign + sweeps + report")
     _common(p)
@@ -306,16 +306,25 @@ def register(sub: Any) -> None:
         "--sweep-runs", type=int, default=None, help="runs per sweep cell (default --runs)"
     )
     p.add_argument("--no-sweeps", action="store_true", help="the campaign only")
-    p.set_defaults(func=cmd_reproduce)
+    p.set_defaults(func=_guarded(cmd_reproduce))
+
+
+def _guarded(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """Usage and run-control problems become one line on stderr and exit code 2, no traceback."""
+
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return func(args)
+        except (CommandError, OverrideError, camp.RunControlError, ConnectionError) as exc:
+            print(f"cpt {args.command}: {exc}", file=sys.stderr)
+            return 2
+
+    return run
 
 
 def dispatch(args: argparse.Namespace) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
-    try:
-        return func(args)
-    except (CommandError, OverrideError, camp.RunControlError, ConnectionError) as exc:
-        print(f"cpt {args.command}: {exc}", file=sys.stderr)
-        return 2
+    return func(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
