@@ -7,8 +7,9 @@ Reuse them from any test (no import needed, pytest finds them):
 - ``router``: a ``python -m services.runtime.router`` process on a free port, started once per
   test and stopped after it; ``router.endpoint`` is ``tcp/127.0.0.1:<port>``.
 - ``bus_settings(endpoint, mode="peer")``: ``SessionSettings`` for a session joined to it.
-- ``spawn``: start ``python -m <module> <args>`` and wait until it logs ``alive`` (its liveliness
-  token is declared); every process is stopped (SIGTERM, then SIGKILL) at teardown.
+- ``spawn``: start ``python -m <module> <args>`` (``cwd=`` optional) and wait until it logs
+  ``alive`` (its liveliness token is declared); ``wait_alive=False`` to skip; every process is
+  stopped (SIGTERM, then SIGKILL) at teardown. ``sp.wait_log("msg")`` waits for a log line.
 
 Option ``--regen-golden`` rewrites ``tests/golden/*.msgpack`` from the examples (deliberately).
 """
@@ -24,6 +25,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,24 +100,34 @@ class ServiceProcess:
                 self._events.put(rec)
         self._events.put(None)
 
-    def wait_log(self, msg: str, timeout_s: float = 15.0) -> dict[str, object]:
-        """Block until the process logs a line with ``msg`` (or fail, showing its stderr)."""
-        for rec in self.lines:
-            if rec.get("msg") == msg:
-                return rec
+    def wait_log(
+        self, msg: str, timeout_s: float = 30.0, *, count: int = 1, **fields: object
+    ) -> dict[str, object]:
+        """Block until the process has logged ``count`` lines with ``msg`` (and these ``fields``);
+        return the last of them. Fails, showing its stderr, on timeout or exit."""
+
+        def matches(rec: dict[str, object]) -> bool:
+            return rec.get("msg") == msg and all(rec.get(k) == v for k, v in fields.items())
+
+        deadline = time.monotonic() + timeout_s
         while True:
+            found = [rec for rec in list(self.lines) if matches(rec)]
+            if len(found) >= count:
+                return found[count - 1]
             try:
-                item = self._events.get(timeout=timeout_s)
+                item = self._events.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
                 raise AssertionError(
-                    f"{self.name} did not log {msg!r} within {timeout_s} s:\n{self.stderr()}"
+                    f"{self.name} did not log {msg!r} {fields or ''} x{count} within {timeout_s} s:\n{self.stderr()}"
                 ) from None
             if item is None:
+                self._events.put(None)  # keep the end marker for later waits
+                found = [rec for rec in list(self.lines) if matches(rec)]
+                if len(found) >= count:
+                    return found[count - 1]
                 raise AssertionError(
-                    f"{self.name} exited ({self.proc.poll()}) before logging {msg!r}:\n{self.stderr()}"
+                    f"{self.name} exited ({self.proc.poll()}) before logging {msg!r} x{count}:\n{self.stderr()}"
                 )
-            if item.get("msg") == msg:
-                return item
 
     def stderr(self) -> str:
         return "\n".join(self.raw[-50:])
@@ -141,11 +153,15 @@ class ServiceProcess:
 
 
 def start_process(
-    module: str, *args: str, name: str | None = None, env: dict[str, str] | None = None
+    module: str,
+    *args: str,
+    name: str | None = None,
+    env: dict[str, str] | None = None,
+    cwd: Path | None = None,
 ) -> ServiceProcess:
     proc = subprocess.Popen(
         [sys.executable, "-m", module, *args],
-        cwd=REPO,
+        cwd=cwd or REPO,
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -163,9 +179,13 @@ def spawn() -> Iterator[Callable[..., ServiceProcess]]:
     started: list[ServiceProcess] = []
 
     def _spawn(
-        module: str, *args: str, wait_alive: bool = True, name: str | None = None
+        module: str,
+        *args: str,
+        wait_alive: bool = True,
+        name: str | None = None,
+        cwd: Path | None = None,
     ) -> ServiceProcess:
-        sp = start_process(module, *args, name=name)
+        sp = start_process(module, *args, name=name, cwd=cwd)
         started.append(sp)
         if wait_alive:
             sp.wait_log("alive")

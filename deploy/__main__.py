@@ -1,0 +1,7 @@
+"""``python -m deploy ...`` is ``cpt ...``."""
+
+import sys
+
+from deploy.cli import main
+
+sys.exit(main())

@@ -1,0 +1,245 @@
+"""The supervisor behind ``cpt up``: child processes, readiness by liveliness, restarts, stop.
+
+Each instance of the deployment is one ``python -m <module>`` child whose stdout and stderr go to
+``<log_dir>/<service>-<id>.log``. A child counts as running once its liveliness token
+``<root>/v1/alive/<service>/<id>`` is seen on the bus (not when the process exists). A child that
+exits is restarted after an exponential backoff (0.5 s doubling to 30 s, reset once it has run
+for a minute); after five failures in a row the whole deployment stops with an error rather
+than flapping forever. Stopping sends SIGTERM to every service, then to the router, and SIGKILL
+to whatever outlives its shutdown bound. Children run in their own sessions (a terminal's Ctrl-C
+reaches only the supervisor); if the supervisor itself is SIGKILLed they keep running and show
+in ``cpt status``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from deploy.deployment import ROUTER, Deployment, Instance
+from services.runtime import Membership, ServiceContext
+
+BACKOFF_FIRST_S = 0.5
+BACKOFF_MAX_S = 30.0
+HEALTHY_AFTER_S = 60.0  # a child that ran this long starts its backoff from the beginning again
+MAX_FAILURES = 5  # consecutive failures before the deployment gives up
+KILL_MARGIN_S = 3.0  # beyond a child's shutdown_s before SIGKILL
+
+
+class DeployFailed(RuntimeError):
+    """A child cannot be kept running; the message says which and where its log is."""
+
+
+@dataclass
+class Child:
+    inst: Instance
+    argv: list[str]
+    log_path: Path
+    key: str
+    proc: asyncio.subprocess.Process | None = None
+    started_at: float = 0.0
+    starts: int = 0
+    failures: int = 0
+    first_alive: asyncio.Event = field(default_factory=asyncio.Event)
+    failed: BaseException | None = None
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc is not None else None
+
+
+class Supervisor:
+    def __init__(
+        self, d: Deployment, ctx: ServiceContext, log_dir: Path, say: Callable[[str], None]
+    ) -> None:
+        self.d = d
+        self.ctx = ctx
+        self.log_dir = log_dir
+        self.say = say
+        self.stopping = False
+        self.children = [
+            Child(
+                inst,
+                inst.argv(d),
+                log_dir / f"{inst.service}-{inst.instance}.log",
+                ctx.keys.alive(inst.service, inst.instance),
+            )
+            for inst in d.instances()
+        ]
+
+    # -- the whole deployment ---------------------------------------------------------------
+    async def run(self, ready: Callable[[list[Child]], None]) -> None:
+        """Start everything, call ``ready`` once all are alive, keep them running until cancelled."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            async with self.ctx.bus.membership() as view, asyncio.TaskGroup() as tg:
+                routers = [c for c in self.children if c.inst.service == ROUTER]
+                others = [c for c in self.children if c.inst.service != ROUTER]
+                for group in (routers, others):
+                    for c in group:
+                        tg.create_task(self._keep(c, view), name=f"keep {c.inst.label}")
+                    await self._wait_first_alive(group)
+                ready(self.children)
+        finally:
+            self.stopping = True
+            await self.stop_all()
+
+    async def _wait_first_alive(self, group: list[Child]) -> None:
+        for c in group:
+            await c.first_alive.wait()
+            if c.failed is not None:
+                raise DeployFailed(str(c.failed))
+
+    # -- one child ----------------------------------------------------------------------------
+    async def _keep(self, c: Child, view: Membership) -> None:
+        backoff = BACKOFF_FIRST_S
+        while not self.stopping:
+            await self._start(c)
+            became_alive = await self._await_alive(c, view)
+            code: int | None
+            if became_alive:
+                if not c.first_alive.is_set():
+                    c.first_alive.set()
+                code = await self._proc(c).wait()
+            else:
+                code = self._proc(c).returncode
+                if code is None:  # alive never seen within the bound: end it, count a failure
+                    self.say(
+                        f"{c.inst.label} did not come alive within {c.inst.spec.ready_timeout_s} s; stopping it"
+                    )
+                    code = await self._terminate(c)
+            if self.stopping:
+                return
+            ran_s = time.monotonic() - c.started_at
+            c.failures = 0 if ran_s >= HEALTHY_AFTER_S else c.failures + 1
+            if ran_s >= HEALTHY_AFTER_S:
+                backoff = BACKOFF_FIRST_S
+            tail = _tail(c.log_path)
+            self.ctx.log.warning(
+                "child exited",
+                extra={
+                    "child": c.inst.label,
+                    "code": code,
+                    "ran_s": round(ran_s, 2),
+                    "log": str(c.log_path),
+                },
+            )
+            if not c.inst.spec.restart:
+                self.say(f"{c.inst.label} exited with code {code}; restart is off for it")
+                c.first_alive.set()
+                return
+            if c.failures >= MAX_FAILURES:
+                c.failed = DeployFailed(
+                    f"{c.inst.label} failed {c.failures} times in a row (last exit code {code}); "
+                    f"see {c.log_path}:\n{tail}"
+                )
+                c.first_alive.set()
+                raise c.failed
+            self.say(
+                f"{c.inst.label} exited with code {code} after {ran_s:.1f} s; restarting in {backoff:.1f} s (log {c.log_path})"
+            )
+            with contextlib.suppress(TimeoutError):
+                await view.wait_gone(c.key, timeout_s=2.0)
+            await asyncio.sleep(backoff)  # the backoff itself: a deliberate wait, not a poll
+            backoff = min(backoff * 2, BACKOFF_MAX_S)
+
+    async def _start(self, c: Child) -> None:
+        env = {**os.environ, **c.inst.spec.env, "PYTHONUNBUFFERED": "1"}
+        with c.log_path.open("ab") as log:
+            log.write(
+                f"\n=== cpt up: start {c.starts + 1} of {c.inst.label}: python -m {' '.join(c.argv)}\n".encode()
+            )
+            log.flush()
+            c.proc = await asyncio.create_subprocess_exec(
+                sys.executable,
+                "-m",
+                *c.argv,
+                stdin=asyncio.subprocess.DEVNULL,
+                stdout=log,
+                stderr=log,
+                env=env,
+                # Own session: a Ctrl-C in the terminal reaches only the supervisor, which then
+                # stops the services before the router, each exactly once.
+                start_new_session=True,
+            )
+        c.starts += 1
+        c.started_at = time.monotonic()
+        self.ctx.log.info(
+            "child started", extra={"child": c.inst.label, "pid": c.proc.pid, "start": c.starts}
+        )
+
+    async def _await_alive(self, c: Child, view: Membership) -> bool:
+        """True once the child's token is seen; False if it exits first or the bound passes."""
+        alive = asyncio.ensure_future(view.wait_alive(c.key, timeout_s=c.inst.spec.ready_timeout_s))
+        exited = asyncio.ensure_future(self._proc(c).wait())
+        try:
+            await asyncio.wait({alive, exited}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for t in (alive, exited):
+                t.cancel()
+            await asyncio.gather(alive, exited, return_exceptions=True)
+        ok = alive.done() and not alive.cancelled() and alive.exception() is None
+        if ok:
+            self.ctx.log.info(
+                "child alive", extra={"child": c.inst.label, "pid": c.pid, "token": c.key}
+            )
+        return ok and self._proc(c).returncode is None
+
+    @staticmethod
+    def _proc(c: Child) -> asyncio.subprocess.Process:
+        assert c.proc is not None
+        return c.proc
+
+    async def _terminate(self, c: Child) -> int:
+        proc = self._proc(c)
+        if proc.returncode is None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGTERM)
+            try:
+                async with asyncio.timeout(c.inst.spec.shutdown_s + KILL_MARGIN_S):
+                    await proc.wait()
+            except TimeoutError:
+                self.say(f"{c.inst.label} (pid {proc.pid}) outlived its shutdown bound; killing it")
+                with contextlib.suppress(ProcessLookupError):
+                    proc.kill()
+                await proc.wait()
+        assert proc.returncode is not None
+        return proc.returncode
+
+    async def stop_all(self) -> None:
+        """SIGTERM the services (together), then the router; SIGKILL any that overrun."""
+        running = [c for c in self.children if c.proc is not None and c.proc.returncode is None]
+        for group in (
+            [c for c in running if c.inst.service != ROUTER],
+            [c for c in running if c.inst.service == ROUTER],
+        ):
+            codes = await asyncio.gather(*(self._terminate(c) for c in group))
+            for c, code in zip(group, codes, strict=True):
+                self.ctx.log.info("child stopped", extra={"child": c.inst.label, "code": code})
+
+
+def _tail(path: Path, lines: int = 12) -> str:
+    try:
+        text = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return "(no log)"
+    return "\n".join("    " + t for t in text[-lines:])
+
+
+def table(children: list[Child], d: Deployment) -> str:
+    rows = [("SERVICE", "ID", "PID", "TOKEN", "LOG")]
+    rows += [
+        (c.inst.service, c.inst.instance, str(c.pid), c.key, str(c.log_path)) for c in children
+    ]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        "  " + "  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in rows
+    ]
+    return "\n".join(lines)

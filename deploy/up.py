@@ -1,0 +1,167 @@
+"""``cpt up``: start a deployment (default: everything on this machine) and keep it running.
+
+    cpt up                                   # the default one-machine deployment
+    cpt up --router tcp/127.0.0.1:7500       # the same on another port
+    cpt up --only robot_agent --connect tcp/10.0.0.5:7447 --robots 4-7   # join another machine
+
+Ctrl-C (or SIGTERM) stops every child and exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import socket
+import sys
+from pathlib import Path
+
+from deploy.deployment import DEFAULT_FILE, Deployment, DeploymentError, load, override
+from deploy.supervisor import KILL_MARGIN_S, Child, Supervisor, table
+from services.runtime import (
+    ServiceContext,
+    SessionSettings,
+    add_session_args,
+    run_service,
+    settings_from_args,
+)
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "up",
+        help="start a deployment and keep it running",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--deployment",
+        "-f",
+        default=None,
+        metavar="FILE",
+        help=f"deployment TOML (default {DEFAULT_FILE})",
+    )
+    p.add_argument(
+        "--only",
+        action="append",
+        default=None,
+        metavar="SERVICE",
+        help="start only these services (repeatable, comma list)",
+    )
+    p.add_argument(
+        "--connect",
+        default=None,
+        metavar="ENDPOINT",
+        help="join the router at ENDPOINT instead of starting one (services run as clients)",
+    )
+    p.add_argument(
+        "--router",
+        default=None,
+        metavar="ENDPOINT",
+        help="the router endpoint to start and use (default from the file, tcp/127.0.0.1:7447)",
+    )
+    p.add_argument("--root", default=None, help="key root (default from the file, cpt)")
+    p.add_argument(
+        "--mode", choices=["peer", "client"], default=None, help="session mode of the services"
+    )
+    p.add_argument(
+        "--robots",
+        default=None,
+        metavar="IDS",
+        help="robot ids the robot_agent hosts, e.g. 0-3 or 4-7 or 0,2",
+    )
+    p.add_argument(
+        "--count",
+        action="append",
+        default=None,
+        metavar="SERVICE=N",
+        help="run N instances of SERVICE (e.g. vt_store=3)",
+    )
+    p.add_argument(
+        "--log-dir", default=".cpt/logs", help="where each child's log goes (default .cpt/logs)"
+    )
+    p.add_argument(
+        "--id", default=None, help="this supervisor's instance id (default deploy-<host>)"
+    )
+    p.add_argument("--dry-run", action="store_true", help="print the command lines and exit")
+    p.add_argument("--log-level", default="INFO")
+    p.set_defaults(func=run)
+
+
+def build(args: argparse.Namespace) -> Deployment:
+    only = [s.strip() for v in args.only or [] for s in v.split(",") if s.strip()] or None
+    counts: dict[str, int] = {}
+    for item in args.count or []:
+        name, sep, n = item.partition("=")
+        if not sep or not n.isdigit():
+            raise DeploymentError(f"--count expects SERVICE=N, got {item!r}")
+        counts[name] = int(n)
+    return override(
+        load(args.deployment),
+        only=only,
+        router=args.router,
+        connect=args.connect,
+        root=args.root,
+        mode=args.mode,
+        robots=args.robots,
+        counts=counts,
+    )
+
+
+def supervisor_settings(d: Deployment) -> SessionSettings:
+    """The supervisor's own session: like its children's, so it sees what they see."""
+    bus = d.deployment
+    argv = [
+        "--mode",
+        bus.mode,
+        "--connect",
+        bus.router,
+        "--root",
+        bus.root,
+        *d.security.flags(router=False),
+    ]
+    argv += ["--listen", "tcp/127.0.0.1:0" if bus.mode == "peer" else "none"]
+    p = argparse.ArgumentParser()
+    add_session_args(p)
+    return settings_from_args(p.parse_args(argv))
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        d = build(args)
+    except DeploymentError as exc:
+        print(f"cpt up: {exc}", file=sys.stderr)
+        return 2
+    if not d.services:
+        print(
+            "cpt up: nothing to start (empty deployment or --only matched nothing)", file=sys.stderr
+        )
+        return 2
+    if args.dry_run:
+        for inst in d.instances():
+            print(f"{inst.label}: python -m {' '.join(inst.argv(d))}")
+        return 0
+    log_dir = Path(args.log_dir).resolve()
+    sup_id = args.id or "deploy-" + re.sub(r"[^A-Za-z0-9_-]", "-", socket.gethostname())[:50]
+
+    async def main(ctx: ServiceContext) -> None:
+        sup = Supervisor(d, ctx, log_dir, _say)
+        n = len(sup.children)
+        _say(
+            f"cpt up: starting {n} processes on {d.deployment.router} (root {d.deployment.root}); logs in {log_dir}"
+        )
+
+        def ready(children: list[Child]) -> None:
+            _say(table(children, d))
+            _say(f"ready: {n} processes alive on {d.deployment.router} (Ctrl-C stops them all)")
+            ctx.log.info("ready", extra={"processes": n, "router": d.deployment.router})
+
+        await sup.run(ready)
+
+    bound = max(s.shutdown_s for s in d.services.values()) * 2 + 2 * KILL_MARGIN_S
+    return run_service(
+        "deploy", sup_id, main, supervisor_settings(d), shutdown_s=bound, log_level=args.log_level
+    )
