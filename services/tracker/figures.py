@@ -115,7 +115,8 @@ def _grouped_bars(
     ax.set_ylim(0.0, 1.12)
     ax.set_ylabel("success rate sr")
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, ncol=min(len(methods), 4), loc="upper right", frameon=False)
+    if ax.get_legend_handles_labels()[0]:  # no bar at all: no Track-Out in any cell
+        ax.legend(fontsize=8, ncol=min(len(methods), 4), loc="upper right", frameon=False)
 
 
 def sr_bars(cells: Sequence[Mapping[str, Any]], path: Path, title: str = "") -> Path:

@@ -160,18 +160,21 @@ def write_reproduction(out: Path, campaign: Mapping[str, Any], sweeps: Mapping[s
              "## The paper's findings (SPEC 5) against ours", "",
              "| finding | ours | verdict |", "|---|---|---|"]  # fmt: skip
     lines += [f"| {a} | {b} | {c} |" for a, b, c in findings(campaign)]
-    lines += [
-        "",
-        "## sr beside the paper's",
-        "",
-        "| field | method | ours | paper |",
-        "|---|---|---|---|",
-    ]
+    lines += ["", "## sr beside the paper's (controls and variants of SPEC 3.7 included)", "",
+              "| field | method | ours (succ/total) | 95 % CI | greedy share | paper |",
+              "|---|---|---|---|---|---|"]  # fmt: skip
     for c in campaign["cells"]:
-        if c["method"] in ("bus", "rbus", "vtf", "cvtf"):
-            lines.append(f"| {c['field']} | {c['method']} | {fmt(c['sr'], pct=True)} "
-                         f"({c['successes']}/{c['trackouts']}) | "
-                         f"{fmt(PAPER_SR.get((c['field'], c['method'])), pct=True)} |")  # fmt: skip
+        ci = c["sr_ci95"]
+        lines.append(f"| {c['field']} | {c['method']} | {fmt(c['sr'], pct=True)} "
+                     f"({c['successes']}/{c['trackouts']}) | "
+                     f"{'–' if ci is None else f'{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %'} | "
+                     f"{fmt(c['greedy_share'], pct=True)} | "
+                     f"{fmt(PAPER_SR.get((c['field'], c['method'])), pct=True)} |")  # fmt: skip
+    lines += ["", "Greedy share: the fraction of a learning method's Track-Outs whose heading came "
+              "from the epsilon-greedy branch; the rest were uniformly random because fewer than "
+              "min_nearby VTs lay near the Track-Out's start (SPEC 3.5). Where it is near 0, VTF and "
+              "cVTF are a random bias, and any difference to BUS is the bias distribution's, not "
+              "learning's."]  # fmt: skip
     lines += ["", "## rdo beside Table 1", "", "| field | method | ours (mean / median) | left out | paper |",
               "|---|---|---|---|---|"]  # fmt: skip
     for c in campaign["cells"]:

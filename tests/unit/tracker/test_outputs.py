@@ -210,3 +210,17 @@ def test_sweep_outputs(tmp_path: Path) -> None:
 def test_planning_refuses_an_unknown_field() -> None:
     with pytest.raises(ValueError, match="field"):
         campaign.plan("x", [Cell(field="Q", method="bus")], 1, 0, Overrides())  # type: ignore[arg-type]
+
+
+def test_figures_of_cells_without_any_trackout_draw_without_warnings(tmp_path: Path) -> None:
+    from services.tracker import figures
+    from services.tracker.metrics import cell_summary, run_metrics
+
+    empty = run_metrics("e", 0, [], collisions=0, end_reason="timeout")
+    cells = [cell_summary("S", m, [empty]) for m in ("bus", "stay")]
+    figures.sr_bars(cells, tmp_path / "sr.png")
+    figures.cys_boxes(cells, tmp_path / "cys.png")
+    figures.sweep_bars(
+        [{**c, "param": "lambda", "value": 10} for c in cells], tmp_path / "sw.png", "lambda"
+    )
+    assert all((tmp_path / n).stat().st_size > 1000 for n in ("sr.png", "cys.png", "sw.png"))
