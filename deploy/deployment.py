@@ -210,6 +210,7 @@ def override(
     *,
     only: list[str] | None = None,
     router: str | None = None,
+    router_listen: list[str] | None = None,
     connect: str | None = None,
     root: str | None = None,
     mode: str | None = None,
@@ -223,6 +224,8 @@ def override(
     if router is not None:
         bus["router"] = router
         bus["router_listen"] = None
+    if router_listen:
+        bus["router_listen"] = list(router_listen)
     if connect is not None:
         bus["router"] = connect
         bus["mode"] = mode or "client"

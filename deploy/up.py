@@ -59,6 +59,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="ENDPOINT",
         help="the router endpoint to start and use (default from the file, tcp/127.0.0.1:7447)",
     )
+    p.add_argument(
+        "--router-listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="what the router listens on, e.g. tcp/0.0.0.0:7447 to accept other machines (repeatable)",
+    )
     p.add_argument("--root", default=None, help="key root (default from the file, cpt)")
     p.add_argument(
         "--mode", choices=["peer", "client"], default=None, help="session mode of the services"
@@ -99,6 +106,7 @@ def build(args: argparse.Namespace) -> Deployment:
         load(args.deployment),
         only=only,
         router=args.router,
+        router_listen=args.router_listen,
         connect=args.connect,
         root=args.root,
         mode=args.mode,
