@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -36,6 +37,9 @@ from services.tracker.sweep import (
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
+# The issue asks for zenoh as the default once the whole system runs over the bus; until the world
+# simulator service exists, in process is the wiring that works everywhere.
+DEFAULT_TRANSPORT = "inproc"
 
 
 class CommandError(Exception):
@@ -53,7 +57,7 @@ def _common(p: argparse.ArgumentParser) -> None:
         default="inproc",
         help="inproc: the cores in this process (fast); zenoh: the services over the bus",
     )
-    p.add_argument("--workers", type=int, default=1, help="runs at once (default 1)")
+    p.add_argument("--workers", type=int, default=1, help="runs at once (default %(default)s)")
     p.add_argument(
         "--set",
         dest="sets",
@@ -76,7 +80,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _many(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--runs", type=int, default=10, help="runs per cell (default 10)")
+    p.add_argument("--runs", type=int, default=10, help="runs per cell (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="run i of every cell uses seed + i")
     p.add_argument("--name", default=None, help="run-id prefix (default: from the configuration)")
     p.add_argument("--resume", action="store_true",
@@ -301,7 +305,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser("reproduce", help="the paper's evaluation: campaign + sweeps + report")
     _common(p)
     _many(p)
-    p.set_defaults(runs=3)
+    p.set_defaults(runs=3, workers=min(2, os.cpu_count() or 1))
     p.add_argument(
         "--sweep-runs", type=int, default=None, help="runs per sweep cell (default --runs)"
     )
