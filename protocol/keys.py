@@ -55,11 +55,12 @@ class Keys:
         return f"{self.base}/alive/{check_id(service, 'service') if service else '*'}/*"
 
     # -- run control (queries answered by a world simulator) ---------------------------------
-    def run_start(self, run: str) -> str:
-        return f"{self.base}/run/{check_id(run, 'run')}/start"
+    def run_start(self, run: str = "*") -> str:
+        """``*``: the simulator's queryable for every run's start."""
+        return f"{self.base}/run/{self._run(run)}/start"
 
-    def run_abort(self, run: str) -> str:
-        return f"{self.base}/run/{check_id(run, 'run')}/abort"
+    def run_abort(self, run: str = "*") -> str:
+        return f"{self.base}/run/{self._run(run)}/abort"
 
     def runs_active(self, sim: str = "*") -> str:
         """Queryable of a simulator listing the runs it is running now (late-joining agents)."""
