@@ -8,6 +8,7 @@ both wirings, so the same seed gives the same records as a run over the bus:
         out = agent.step(obs, reads)
         store.write(db, out.writes)                                         # visible from k + 1
     obs, truth = world.step(commands)                                      # until world.ended
+    then agent.finish(ended.k) for every agent (the last cycle's observations are not stepped)
 
 VTF uses a private database per robot, ``f"{run}-r{robot}"``; cVTF the run's shared
 ``RunStarted.vt_db`` (SPEC 3.4). At the end every agent reports a Track-Out still under way as
@@ -21,6 +22,7 @@ import time
 from protocol.messages import (
     BehaviourEvent,
     Command,
+    Observation,
     RunRequest,
     RunStarted,
     TrackOutRecord,
@@ -89,10 +91,7 @@ def run(request: RunRequest) -> RunResult:
             else:
                 events.append(e)
 
-    obs = world.reset()
-    if world.truth is not None:
-        traj.add(world.truth)  # cycle 0: where the robots start
-    while world.ended is None:
+    def cycle(obs: list[Observation]) -> dict[int, Command]:
         commands: dict[int, Command] = {}
         for o in sorted(obs, key=lambda o: o.robot):
             agent = agents[o.robot]
@@ -104,8 +103,18 @@ def run(request: RunRequest) -> RunResult:
                 store.write(db, out.writes)
             commands[o.robot] = out.command
             collect(out.events)
-        obs, truth = world.step(commands)
+        return commands
+
+    obs = world.reset()
+    if world.truth is not None:
+        traj.add(world.truth)  # cycle 0: where the robots start
+    while world.ended is None:
+        obs, truth = world.step(cycle(obs))
         traj.add(truth)
+    # The last cycle's observations (of cycle ended.k) are not stepped: no command is wanted for
+    # them, and the agents report a Track-Out under way as cut at ended.k (``finish``). Over the
+    # bus the same holds only if the simulator does not publish them, or the agents do not step
+    # them before the end message (see the tracker's notes on the acceptance test).
     ended = world.ended
     for robot in sorted(agents):
         collect(agents[robot].finish(ended.k))
