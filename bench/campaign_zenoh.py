@@ -3,19 +3,23 @@ the same campaign in process, and whether their summary cells agree.
 
     .venv/bin/python bench/campaign_zenoh.py [--workers 2] [--runs 10] [--connect tcp/HOST:PORT]
 
-Without --connect the command uses the local deployment on 7447 if it is complete, else starts an
-embedded one for the run (``cpt up`` on a free port). Aim (issue 6): within 3x of in process.
+Without --connect the benchmark starts its own deployment (``cpt up`` on a free port: the default
+deployment file, plus a world simulator if that file has none yet) and stops it afterwards.
+Aim (issue 6): within 3x of in process.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import tempfile
 import time
 from pathlib import Path
 
+from deploy.deployment import DEFAULT_FILE
 from services.tracker import cli
+from services.tracker.bus_runner import embedded_deployment
 
 
 def campaign(out: Path, transport: str, workers: int, runs: int, connect: str | None) -> float:
@@ -31,6 +35,15 @@ def campaign(out: Path, transport: str, workers: int, runs: int, connect: str | 
     return time.perf_counter() - t0
 
 
+def deployment_with_world(base: Path) -> Path:
+    text = DEFAULT_FILE.read_text()
+    if "[services.world_sim]" not in text:
+        text += '\n[services.world_sim]\nmodule = "services.world_sim"\nids = ["sim0"]\n'
+    path = base / "deployment.toml"
+    path.write_text(text)
+    return path
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--workers", type=int, default=2)
@@ -38,9 +51,14 @@ def main() -> None:
     p.add_argument("--connect", default=None)
     args = p.parse_args()
     base = Path(tempfile.mkdtemp(prefix="cpt-bench-zenoh-"))
-    walls = {
-        t: campaign(base / t, t, args.workers, args.runs, args.connect) for t in ("inproc", "zenoh")
-    }
+    with contextlib.ExitStack() as stack:
+        connect = args.connect
+        if connect is None:
+            deployment = deployment_with_world(base)
+            connect = stack.enter_context(embedded_deployment("cpt", base / "logs", deployment))
+        walls = {
+            t: campaign(base / t, t, args.workers, args.runs, connect) for t in ("inproc", "zenoh")
+        }
     s = {t: json.loads((base / t / "summary.json").read_text()) for t in walls}
     n = sum(c["runs"] for c in s["inproc"]["cells"])
     for t, w in walls.items():

@@ -150,7 +150,7 @@ class BusRunner:
 
 
 @contextlib.contextmanager
-def embedded_deployment(root: str, log_dir: Path) -> Iterator[str]:
+def embedded_deployment(root: str, log_dir: Path, deployment: Path | None = None) -> Iterator[str]:
     """``cpt up`` as a child process on a free loopback port; yields its router endpoint.
 
     A private port, so a command never collides with a deployment someone else runs on 7447.
@@ -161,6 +161,8 @@ def embedded_deployment(root: str, log_dir: Path) -> Iterator[str]:
     log_dir.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "deploy", "up", "--router", endpoint, "--root", root,
            "--log-dir", str(log_dir), "--id", f"embedded-{os.getpid()}"]  # fmt: skip
+    if deployment is not None:
+        cmd += ["--deployment", str(deployment)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     ready = threading.Event()
