@@ -35,12 +35,14 @@ from protocol.keys import Keys
 from protocol.messages import Command, ErrorReply, Observation, RunEnded, RunStarted
 from services.robot_agent.agent import Agent, Event
 from services.robot_agent.params import AgentParams, ParamError
-from services.runtime import Bus, Membership, ServiceContext, Subscription
+from services.runtime import Bus, ServiceContext, Subscription
 from services.seeding import robot_rng
 from services.vt_store import InprocStore
 from services.vt_store.types import VT, AsyncStoreClient, NearQuery, WriteBatch
 
 ACTIVE_QUERY_TIMEOUT_S = 2.0
+SHARED_STORE_ATTEMPTS = 4
+SHARED_STORE_WAIT_S = 3.0  # per attempt; also the bus client's deadline for a write's acks
 _M = TypeVar("_M", RunStarted, RunEnded, Observation)
 
 
@@ -125,7 +127,7 @@ class AgentHost:
                 self._stack,
                 self.bus.subscribe(self.keys.run_announce("*"), maxsize=256) as announces,
                 self.bus.subscribe(self.keys.run_end("*"), maxsize=256) as ends,
-                self.bus.membership(self.keys.alive_all("world_sim")) as sims,
+                self.bus.liveliness_events(self.keys.alive_all("world_sim")) as sims,
             ):
                 self.tg.create_task(self._watch_ends(ends))
                 self.tg.create_task(self._watch_sims(sims))
@@ -180,10 +182,19 @@ class AgentHost:
                 )
             return
         robots: dict[int, RobotRun] = {}
-        for i in mine:
-            store, db = await self._store_for(started, i, params)
-            agent = Agent(started, i, params, robot_rng(started.request.seed, i), db)
-            robots[i] = RobotRun(agent, store, db)
+        try:
+            for i in mine:
+                store, db = await self._store_for(started, i, params)
+                agent = Agent(started, i, params, robot_rng(started.request.seed, i), db)
+                robots[i] = RobotRun(agent, store, db)
+        except (ConnectionError, ValueError) as exc:
+            self.log.error("cannot join run", extra={"run": started.run, "reason": str(exc)})
+            for i in mine:
+                await self.bus.publish(
+                    self.keys.event(started.run, i),
+                    ErrorReply(code="store_unavailable", message=str(exc)[:4096]),
+                )
+            return
         run = _Run(started, robots)
         self.runs[started.run] = run
         run.task = self.tg.create_task(self._run_robots(run))
@@ -201,13 +212,32 @@ class AgentHost:
             return _LocalStore(params.fifo_n), f"{started.run}-r{robot}"
         db = started.vt_db or started.run
         if self._shared is None:
-            from services.vt_store.bus_client import BusStore
-
-            self._shared = await self._stack.enter_async_context(BusStore(self.bus))
+            self._shared = await self._open_shared_store()
         create = getattr(self._shared, "create", None)
         if create is not None:
             create(db, params.fifo_n)
         return self._shared, db
+
+    async def _open_shared_store(self) -> AsyncStoreClient:
+        """The VT store's bus client, opened once (it waits for a live replica).
+
+        [ours] Its wait for a replica rests on a liveliness snapshot, which zenoh 1.10 sometimes
+        answers incompletely; a fresh attempt takes a fresh snapshot, so try a few times.
+        """
+        from services.vt_store.bus_client import BusStore, StoreUnavailable
+
+        for attempt in range(1, SHARED_STORE_ATTEMPTS + 1):
+            try:
+                return await self._stack.enter_async_context(
+                    BusStore(self.bus, wait_s=SHARED_STORE_WAIT_S)
+                )
+            except StoreUnavailable as exc:
+                if attempt == SHARED_STORE_ATTEMPTS:
+                    raise
+                self.log.warning(
+                    "no VT store replica yet", extra={"attempt": attempt, "why": str(exc)}
+                )
+        raise AssertionError("unreachable")
 
     async def leave(self, run_name: str, k: int | None, why: str) -> None:
         run = self.runs.pop(run_name, None)
@@ -230,11 +260,16 @@ class AgentHost:
             if ended is not None and ended.run in self.runs:
                 await self.leave(ended.run, ended.k, ended.reason)
 
-    async def _watch_sims(self, sims: Membership) -> None:
-        async for ev in sims.events():
-            if ev.kind != "leave":
+    async def _watch_sims(self, sims: Subscription) -> None:
+        """End the runs of a simulator whose liveliness token went away (restart or crash).
+
+        A liveliness subscription with history, not a snapshot: zenoh 1.10 sometimes answers a
+        liveliness snapshot incompletely, and a missed member's leave would go unseen.
+        """
+        async for sample in sims:
+            if sample.kind != "delete":
                 continue
-            sim = ev.key.rsplit("/", 1)[-1]
+            sim = sample.key.rsplit("/", 1)[-1]
             for name, run in list(self.runs.items()):
                 if run.started.sim == sim:
                     await self.leave(name, k=None, why=f"simulator {sim} went away")

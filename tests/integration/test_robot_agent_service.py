@@ -13,6 +13,7 @@ import asyncio
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import pytest
 from conftest import Router, ServiceProcess, bus_settings
@@ -35,7 +36,7 @@ from services.world_sim.world import World
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
-CYCLE_TIMEOUT_S = 10.0
+CYCLE_TIMEOUT_S = 20.0
 
 
 @dataclass
@@ -145,7 +146,11 @@ def inproc(
     store = InprocStore(capacity=params.fifo_n)
     agents = {
         r.robot: Agent(
-            started, r.robot, params, robot_rng(request.seed, r.robot), f"{request.run}-r{r.robot}"
+            started,
+            r.robot,
+            params,
+            robot_rng(request.seed, r.robot),
+            (started.vt_db if params.shared_db else None) or f"{request.run}-r{r.robot}",
         )
         for r in started.robots
     }
@@ -181,8 +186,13 @@ def agents(spawn: Callable[..., ServiceProcess], router: Router) -> ServiceProce
 
 
 async def _robots_alive(bus: Bus, n: int) -> None:
-    async with bus.membership(bus.keys.alive_all("robot")) as view:
-        await view.wait_for(lambda alive: len(alive) >= n, timeout_s=10.0, what=f"{n} robots")
+    """Wait for n robot tokens (a subscription with history: liveliness snapshots can miss some)."""
+    seen: set[str] = set()
+    async with bus.liveliness_events(bus.keys.alive_all("robot")) as sub, asyncio.timeout(10.0):
+        while len(seen) < n:
+            s = await sub.get()
+            if s.kind == "put":
+                seen.add(s.key)
 
 
 def _key(r: TrackOutRecord) -> tuple[int, int]:
@@ -215,6 +225,37 @@ async def test_four_agents_complete_a_run_in_field_m(
     # both wirings, same seed: the same Track-Outs and behaviour changes
     assert sorted(out.records, key=_key) == sorted(records, key=_key)
     assert sorted(out.behaviours, key=_bkey) == sorted(behaviours, key=_bkey)
+
+
+async def test_cvtf_plus_shares_one_database_over_the_bus(
+    router: Router, agents: ServiceProcess, spawn: Callable[..., ServiceProcess], tmp_path: Path
+) -> None:
+    """cVTF+ (greedy as soon as one VT is associated): the shared database lives in a VT store
+    replica process; reads, Eq. 7 deltas and inserts go over the bus, and the run equals the
+    in-process one, greedy Track-Outs included."""
+    spawn(
+        "services.vt_store",
+        "--replica-id",
+        "r0",
+        "--connect",
+        router.endpoint,
+        "--data",
+        str(tmp_path / "r0.sqlite"),
+        name="vt_store r0",
+    )
+    request = RunRequest(run="it-cvtf", field="M", method="cvtf+", seed=2, time_limit_s=300.0)
+    records, behaviours = inproc(request)
+    assert any(r.branch == "greedy" for r in records)
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        await _robots_alive(bus, 4)
+        sim_token = bus.token(bus.keys.alive("world_sim", "simt"))
+        try:
+            out = await drive(bus, request, expect=(len(records), len(behaviours)))
+        finally:
+            sim_token.close()
+    assert out.ended.reason == "all_home"
+    assert out.errors == []
+    assert sorted(out.records, key=_key) == sorted(records, key=_key)
 
 
 async def test_late_join_abort_and_next_run(
