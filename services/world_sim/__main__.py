@@ -1,0 +1,70 @@
+"""``python -m services.world_sim [--connect tcp/127.0.0.1:7447] [--id sim0] ...``
+
+The world simulator service (``services.world_sim.service``). Session flags are the runtime's
+(``--connect``, ``--listen``, ``--mode``, ``--root``, ``--id``, TLS and auth); ``--id`` is the
+simulator's name in ``RunStarted.sim`` and its token ``alive/world_sim/<id>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+
+from services.runtime import add_session_args, run_service, settings_from_args
+from services.world_sim.service import SimSettings, main
+
+
+def cli(argv: list[str] | None = None) -> int:
+    d = SimSettings()
+    p = argparse.ArgumentParser(
+        prog="python -m services.world_sim",
+        description="World simulator (SPEC 4): runs named runs, lock-step or real time.",
+    )
+    p.add_argument(
+        "--join-timeout-s",
+        type=float,
+        default=d.join_timeout_s,
+        help="wait this long for a run's robot tokens, then drop the missing ones",
+    )
+    p.add_argument(
+        "--subscriber-timeout-s",
+        type=float,
+        default=d.subscriber_timeout_s,
+        help="wait this long for each robot's observation subscriber after announcing",
+    )
+    p.add_argument(
+        "--resend-s",
+        type=float,
+        default=d.resend_s,
+        help="lock-step: re-send an observation whose command is missing this long",
+    )
+    p.add_argument(
+        "--cycle-timeout-s",
+        type=float,
+        default=d.cycle_timeout_s,
+        help="lock-step: drop a robot whose command is missing this long",
+    )
+    p.add_argument("--max-runs", type=int, default=d.max_runs, help="runs at once (default 64)")
+    add_session_args(p)
+    args = p.parse_args(argv)
+    settings = SimSettings(
+        join_timeout_s=args.join_timeout_s,
+        subscriber_timeout_s=args.subscriber_timeout_s,
+        resend_s=args.resend_s,
+        cycle_timeout_s=args.cycle_timeout_s,
+        max_runs=args.max_runs,
+    )
+    return run_service(
+        "world_sim",
+        args.id,
+        functools.partial(main, settings=settings),
+        settings_from_args(args),
+        shutdown_s=5.0,
+        log_level=args.log_level,
+        ready="manual",  # the token once the queryables are declared (service.Simulator.serve)
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(cli())
