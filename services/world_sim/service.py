@@ -218,11 +218,7 @@ class Simulator:
                 await self._await_robots(run, st)
                 await self.bus.publish(self.keys.run_announce(run), w.started)
                 st.announced = True
-                for robot in w.awaiting:
-                    with contextlib.suppress(TimeoutError):
-                        await self.bus.wait_subscribers(
-                            self.keys.obs(run, robot), timeout_s=self.settings.subscriber_timeout_s
-                        )
+                await self._await_subscribers(run, w.awaiting)
                 truth = w.truth
                 while True:
                     await self._emit(run, st, obs, truth)
@@ -288,6 +284,20 @@ class Simulator:
         for r in list(w.ids):
             if self.keys.alive("robot", str(r)) not in view.alive:
                 await self._drop(run, st, r, f"no liveliness token alive/robot/{r} at the start")
+
+    async def _await_subscribers(self, run: str, robots: list[int]) -> None:
+        """Wait, all at once and bounded, for each robot's observation subscriber (Zenoh keeps
+        nothing for a subscriber declared later; a missed observation is re-sent anyway)."""
+
+        async def one(robot: int) -> None:
+            with contextlib.suppress(TimeoutError):
+                await self.bus.wait_subscribers(
+                    self.keys.obs(run, robot), timeout_s=self.settings.subscriber_timeout_s
+                )
+
+        async with asyncio.TaskGroup() as tg:
+            for robot in robots:
+                tg.create_task(one(robot))
 
     async def _drop(self, run: str, st: RunState, robot: int, reason: str) -> None:
         if robot not in st.world.ids:

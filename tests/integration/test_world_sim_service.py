@@ -17,6 +17,7 @@ from conftest import Router, ServiceProcess, bus_settings
 
 from protocol import decode
 from protocol.messages import (
+    AbortRun,
     Command,
     ErrorReply,
     Observation,
@@ -30,6 +31,10 @@ from protocol.messages import (
 from services.runtime import Bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
+
+
+class _Skip(Exception):
+    """Raised by an ``on_obs`` hook: this robot does not answer this observation."""
 
 
 def start_sim(spawn: Callable[..., ServiceProcess], router: Router, *extra: str) -> ServiceProcess:
@@ -94,7 +99,10 @@ async def play(
                 o = decode(sample.payload, [Observation])
                 seen[o.robot].append(o.k)
                 if on_obs is not None:
-                    on_obs(o)
+                    try:
+                        on_obs(o)
+                    except _Skip:
+                        continue
                 cmd = Command(run=req.run, robot=o.robot, k=o.k, v_m_s=0.1, omega_rad_s=0.1)
                 await bus.publish(keys.cmd(req.run, o.robot), cmd)
 
@@ -182,3 +190,45 @@ async def test_missing_and_vanishing_robots_are_dropped_and_the_run_goes_on(
     assert max(seen[2]) < 9  # no observations once dropped
     last = [t for t in truth if isinstance(t, TruthFrame)][-1]
     assert [r.robot for r in last.robots] == [0, 1]
+
+
+async def test_two_runs_at_once_realtime_keeps_going_without_an_answer_and_abort(
+    router: Router, spawn: Callable[..., ServiceProcess]
+) -> None:
+    sim = start_sim(spawn, router)
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        tokens = [bus.token(bus.keys.alive("robot", str(i))) for i in range(4)]
+        silent = 3  # answers nothing: real time goes on with its last (no) command
+
+        def on_obs(o: Observation) -> None:
+            if o.robot == silent:
+                raise _Skip
+
+        realtime = request("rt", clock="realtime", time_limit_s=3.0)
+        long_run = request("long", time_limit_s=600.0)
+        async with bus.subscribe(bus.keys.run_end("long")) as long_end:
+            accepted = await start(bus, long_run)
+            assert isinstance(accepted, RunAccepted)
+            again = await start(bus, long_run)
+            assert isinstance(again, ErrorReply)
+            assert again.code == "run_exists"
+            _, seen, truth, ended = await play(bus, realtime, [0, 1, 2, 3], on_obs)
+            # The lock-step run "long" has waited for its robots all along; abort it.
+            replies = await bus.query(
+                bus.keys.run_abort("long"),
+                payload=AbortRun(run="long", reason="test over"),
+                timeout_s=5.0,
+            )
+            aborted = decode(replies[0].payload, [RunEnded])
+            published = decode((await long_end.get(timeout_s=10.0)).payload, [RunEnded])
+        for t in tokens:
+            t.close()
+    assert ended.reason == "timeout"
+    assert ended.k == 6
+    assert ended.dropped == []  # silence is no reason to drop a robot in real time
+    assert seen[silent] == list(range(6))
+    assert [f.k for f in truth if isinstance(f, TruthFrame)] == list(range(7))
+    assert aborted.reason == "aborted"
+    assert aborted.detail == "test over"
+    assert published == aborted
+    assert sim.terminate() == 0
