@@ -78,9 +78,13 @@ class WorldParams:
     cam_miss_prob: float = _p(0.02, "1", "chance a robot's fix is missing in a frame", 0.0, 1.0)
     # -- robots ----------------------------------------------------------------------------
     robot_radius_m: float = _p(0.15, "m", "robot disc radius", 0.01, 0.5)
-    v_max_m_s: float = _p(0.15, "m/s", "speed bound |v| (SPEC 3.6)", 0.0, 5.0)
+    v_max_m_s: float = _p(0.15, "m/s", "speed bound on abs(v) (SPEC 3.6)", 0.0, 5.0)
     turn_rate_deg_s: float = _p(
-        30.0, "deg/s", "turn-rate bound |omega|; 0, inf or 'instant' = unbounded", 0.0, math.inf
+        30.0,
+        "deg/s",
+        "turn-rate bound on abs(omega); 0, inf or 'instant' = unbounded",
+        0.0,
+        math.inf,
     )
 
     @property

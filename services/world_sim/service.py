@@ -21,8 +21,8 @@ its command is missing, and a robot silent for ``--cycle-timeout-s`` is dropped.
 steps every ``cycle_s`` of wall time with the newest command of each robot (a late one keeps the
 previous). A robot whose token vanishes is dropped at once (``RobotDropped``), in both clocks.
 
-Bad payloads (undecodable, wrong run, robot not in the run) are refused with a logged, counted
-reason and never change a run.
+Bad payloads (undecodable, wrong run or channel, robot not in the run, a cycle ahead of the next)
+are refused with a logged, counted reason and never change a run.
 """
 
 from __future__ import annotations
@@ -331,6 +331,9 @@ class Simulator:
                 continue
             if cmd.k < st.world.k:
                 continue  # a late answer to a re-sent observation
+            if cmd.k > st.world.k + 1:
+                self.reject("wrong_cycle", f"k {cmd.k} while at {st.world.k}", sample.key)
+                continue
             st.commands.setdefault(cmd.k, {})[cmd.robot] = cmd
             prev = st.latest.get(cmd.robot)
             if prev is None or cmd.k >= prev.k:

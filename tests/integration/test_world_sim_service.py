@@ -141,6 +141,14 @@ async def test_lockstep_run_with_four_dummy_robots(
         def on_obs(o: Observation) -> None:
             if o.k == 2 and o.robot == 0:
                 asyncio.get_running_loop().create_task(ask_active())
+            if o.k == 1 and o.robot == 1:
+                asyncio.get_running_loop().create_task(send_junk())
+
+        async def send_junk() -> None:
+            # Junk and a command for a robot not in the run: refused, counted, the run goes on.
+            await bus.publish(bus.keys.cmd("r1", 1), b"\xc1")
+            stray = Command(run="r1", robot=7, k=1, v_m_s=0.1, omega_rad_s=0.0)
+            await bus.publish(bus.keys.cmd("r1", 7), stray)
 
         async def ask_active() -> None:
             replies = await bus.query(bus.keys.runs_active("*"), timeout_s=5.0)
@@ -163,6 +171,8 @@ async def test_lockstep_run_with_four_dummy_robots(
     first, last = frames[0].robots[0], frames[-1].robots[0]
     assert abs(first.x - last.x) + abs(first.y - last.y) > 0.3
     assert [a.run for a in active] == ["r1"]
+    sim.wait_log("rejected", reason="bad_bytes")
+    sim.wait_log("rejected", reason="not_in_run")
     assert sim.terminate() == 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,3 +66,9 @@ def test_controlled_layout_matches_spec() -> None:
     assert all(j.at[1] == 0.0 for j in nat.jets)
     assert nat.source[1] < 1.0
     assert np.mean([y for _, y in nat.starts]) > 3.0
+
+
+def test_the_docs_list_every_parameter_as_the_code_defines_it() -> None:
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "world_sim.md").read_text("utf-8")
+    for row in param_table().splitlines()[2:]:
+        assert row in doc, f"docs/world_sim.md is out of date: {row}"
