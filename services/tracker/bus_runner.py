@@ -26,7 +26,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from concurrent.futures import Future
+from concurrent.futures import Future, wait
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +55,8 @@ class BusRunner:
             target=self._loop.run_forever, name="bus-runner", daemon=True
         )
         self._bus: Bus | None = None
+        self._lock = threading.Lock()
+        self._runs: set[Future[RunResult]] = set()
 
     def __enter__(self) -> BusRunner:
         self._thread.start()
@@ -93,8 +95,22 @@ class BusRunner:
         return [s for s, up in alive.items() if not up]
 
     def run_one(self, request: RunRequest) -> RunResult:
-        result: RunResult = self._call(self._run(request))
-        return result
+        fut: Future[RunResult] = asyncio.run_coroutine_threadsafe(self._run(request), self._loop)
+        with self._lock:
+            self._runs.add(fut)
+        try:
+            return fut.result()
+        finally:
+            with self._lock:
+                self._runs.discard(fut)
+
+    def cancel_all(self, timeout_s: float = 5.0) -> None:
+        """Interrupted (Ctrl-C): cancel the runs under way, which aborts each one on the bus."""
+        with self._lock:
+            runs = list(self._runs)
+        for fut in runs:
+            fut.cancel()
+        wait(runs, timeout=timeout_s)
 
     async def _run(self, req: RunRequest) -> RunResult:
         bus, keys = self.bus, self.keys
@@ -198,14 +214,14 @@ def _settings(root: str, endpoint: str) -> SessionSettings:
 
 
 @contextlib.contextmanager
-def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[Any]:
-    """``run_one`` over the bus at ``connect``; without it, over the local deployment on 7447 if
+def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[BusRunner]:
+    """A ``BusRunner`` (``run_one``, ``cancel_all``) over the bus at ``connect``; without it, over the local deployment on 7447 if
     one is running there with every service, else over an embedded deployment started for this
     command (and stopped after it)."""
     if connect is not None:
         with BusRunner(_settings(root, connect)) as direct:
             _require(direct, connect, root)
-            yield direct.run_one
+            yield direct
         return
     with contextlib.ExitStack() as stack:
         runner: BusRunner | None = None
@@ -220,7 +236,7 @@ def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[Any
             endpoint = stack.enter_context(embedded_deployment(root, Path(".cpt/logs/embedded")))
             runner = stack.enter_context(BusRunner(_settings(root, endpoint)))
             _require(runner, endpoint, root)
-        yield runner.run_one
+        yield runner
 
 
 def _require(runner: BusRunner, endpoint: str, root: str) -> None:

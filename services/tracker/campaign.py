@@ -147,6 +147,7 @@ def execute(
     progress: bool = True,
     description: str = "runs",
     console: Console | None = None,
+    on_interrupt: Callable[[], None] | None = None,
 ) -> list[RunResult]:
     """Run every request; results in request order. Each result goes into ``store`` as it comes;
     with ``resume``, requests whose result is already there (same request) are not run again.
@@ -175,23 +176,43 @@ def execute(
     if bar is not None:
         bar.start()
     try:
-        if workers <= 1 or len(todo) <= 1:
-            for req in todo:
-                finished(run_one(req))
-        else:
-            with _executor(pool, min(workers, len(todo))) as ex:
-                futures = [ex.submit(run_one, req) for req in todo]
-                try:
-                    for fut in as_completed(futures):
-                        finished(fut.result())
-                except BaseException:
-                    for fut in futures:
-                        fut.cancel()
-                    raise
+        _run_all(todo, run_one, workers, pool, finished, on_interrupt)
     finally:
         if bar is not None:
             bar.stop()
     return [done[req.run] for req in requests]
+
+
+def _run_all(
+    todo: Sequence[RunRequest],
+    run_one: RunOne,
+    workers: int,
+    pool: str,
+    finished: Callable[[RunResult], None],
+    on_interrupt: Callable[[], None] | None,
+) -> None:
+    # On Ctrl-C (or a failed run) ``on_interrupt`` runs before the pool is left, since leaving
+    # it waits for the runs under way: over the bus it aborts them, so the wait is short.
+    if workers <= 1 or len(todo) <= 1:
+        try:
+            for req in todo:
+                finished(run_one(req))
+        except KeyboardInterrupt:
+            if on_interrupt is not None:
+                on_interrupt()
+            raise
+        return
+    with _executor(pool, min(workers, len(todo))) as ex:
+        futures = [ex.submit(run_one, req) for req in todo]
+        try:
+            for fut in as_completed(futures):
+                finished(fut.result())
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            if on_interrupt is not None:
+                on_interrupt()
+            raise
 
 
 def _executor(pool: str, workers: int) -> Executor:

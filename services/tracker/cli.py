@@ -111,17 +111,17 @@ def _overrides(args: argparse.Namespace) -> Overrides:
 
 
 @contextmanager
-def _transport(args: argparse.Namespace) -> Iterator[tuple[RunOne, str]]:
-    """The run_one callable and the pool kind of the chosen wiring."""
+def _transport(args: argparse.Namespace) -> Iterator[tuple[RunOne, str, Callable[[], None] | None]]:
+    """The run_one callable, the pool kind and the interrupt handler of the chosen wiring."""
     if args.transport == "inproc":
         from services.tracker import inproc
 
-        yield inproc.run, "process"
+        yield inproc.run, "process", None
         return
     from services.tracker.bus_runner import bus_transport
 
-    with bus_transport(root=args.root, connect=args.connect) as run_one:
-        yield run_one, "thread"
+    with bus_transport(root=args.root, connect=args.connect) as runner:
+        yield runner.run_one, "thread", runner.cancel_all
 
 
 def _validate(requests: Sequence[RunRequest]) -> None:
@@ -145,10 +145,11 @@ def _execute(args: argparse.Namespace, planned: Sequence[Planned], out: Path, na
     store = RunStore(out / "runs.sqlite")
     t0 = time.perf_counter()
     try:
-        with _transport(args) as (run_one, pool):
+        with _transport(args) as (run_one, pool, on_interrupt):
             results = camp.execute(
                 requests, run_one, workers=args.workers, pool=pool, store=store, campaign=name,
                 resume=args.resume, progress=not args.no_progress, description=description,
+                on_interrupt=on_interrupt,
             )  # fmt: skip
     finally:
         store.close()
@@ -179,8 +180,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     req = camp.make_request(name, cell, 0, args.seed, over)
     req = req.model_copy(update={"run": f"{name}-{cell.field}-{camp.method_slug(cell.method)}"})
     _validate([req])
-    with _transport(args) as (run_one, _pool):
-        result = run_one(req)
+    with _transport(args) as (run_one, _pool, on_interrupt):
+        try:
+            result = run_one(req)
+        except KeyboardInterrupt:
+            if on_interrupt is not None:
+                on_interrupt()
+            raise
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     m = result.metrics()

@@ -58,6 +58,12 @@ async def _stream(bus: Bus, res: RunResult, frames: list[TruthFrame]) -> None:
         await bus.publish(k.event(res.run, rec.robot), rec)
 
 
+async def _wait_ready(bus: Bus, run: str) -> None:
+    """The tracker's subscriptions and queryable have reached this session (through the router)."""
+    await bus.wait_subscribers(bus.keys.run_end(run), timeout_s=TIMEOUT_S)
+    await bus.wait_queryables(bus.keys.tracker("runs", run), timeout_s=TIMEOUT_S)
+
+
 def _tracker(spawn: Callable[..., ServiceProcess], router: Router, db: Path) -> ServiceProcess:
     return spawn("services.tracker", "--mode", "client", "--connect", router.endpoint, "--db",
                  str(db), "--grace-s", "0.2", "--id", "t0")  # fmt: skip
@@ -72,7 +78,7 @@ async def test_streamed_run_is_stored_whole_and_survives_restarts(
     tracker = _tracker(spawn, router, db)
     async with Bus(bus_settings(router.endpoint, mode="client")) as bus:
         k = bus.keys
-        await bus.wait_subscribers(k.run_end(res.run), timeout_s=TIMEOUT_S)
+        await _wait_ready(bus, res.run)
         await bus.publish(k.run_announce(res.run), res.started)
         frames = _frames(res)
         half = len(frames) // 2
@@ -82,7 +88,7 @@ async def test_streamed_run_is_stored_whole_and_survives_restarts(
         # a restart in the middle of the run loses nothing already received
         assert tracker.terminate() == 0
         tracker = _tracker(spawn, router, db)
-        await bus.wait_subscribers(k.run_end(res.run), timeout_s=TIMEOUT_S)
+        await _wait_ready(bus, res.run)
         listed = await _ask(bus, "runs", res.run)
         assert listed["runs"][0]["status"] == "running"
         assert listed["runs"][0]["truth"] == half
@@ -107,7 +113,7 @@ async def test_streamed_run_is_stored_whole_and_survives_restarts(
         # and after a restart once the run has ended
         assert tracker.terminate() == 0
         tracker = _tracker(spawn, router, db)
-        await bus.wait_subscribers(k.run_end(res.run), timeout_s=TIMEOUT_S)
+        await _wait_ready(bus, res.run)
         cell = (await _ask(bus, "metrics", res.run))["cell"]
         m = res.metrics()
         assert (cell["trackouts"], cell["successes"], cell["cys_mean"]) == (
