@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from agent_runs import behaviour_key, inproc, record_key, robots_alive
 from conftest import Router, ServiceProcess, bus_settings
 
 from protocol import decode
@@ -28,10 +29,7 @@ from protocol.messages import (
     RunStarted,
     TrackOutRecord,
 )
-from services.robot_agent import Agent, AgentParams
 from services.runtime import Bus, IncomingQuery
-from services.seeding import robot_rng
-from services.vt_store import InprocStore
 from services.world_sim.world import World
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
@@ -136,71 +134,11 @@ async def _collect(events: asyncio.Queue[object], out: Outcome, expect: tuple[in
             out.errors.append(e)
 
 
-def inproc(
-    request: RunRequest, abort_at: int | None = None
-) -> tuple[list[TrackOutRecord], list[BehaviourEvent]]:
-    """The same run wired in one process (contracts order), stopped like ``drive`` on an abort."""
-    world = World(request, sim_id="simt")
-    started = world.started
-    params = AgentParams.from_params(request.params, request.method)
-    store = InprocStore(capacity=params.fifo_n)
-    agents = {
-        r.robot: Agent(
-            started,
-            r.robot,
-            params,
-            robot_rng(request.seed, r.robot),
-            (started.vt_db if params.shared_db else None) or f"{request.run}-r{r.robot}",
-        )
-        for r in started.robots
-    }
-    records: list[TrackOutRecord] = []
-    behaviours: list[BehaviourEvent] = []
-    obs = world.reset()
-    while world.ended is None:
-        if abort_at is not None and obs and obs[0].k >= abort_at:
-            world.abort("test abort")
-            break
-        cmds = {}
-        for o in obs:
-            a = agents[o.robot]
-            reads = {q: store.near(a.db or "", q.x, q.y, q.r, k=o.k) for q in a.reads_for(o)}
-            step = a.step(o, reads)
-            if step.writes is not None:
-                store.write(a.db or "", step.writes)
-            cmds[o.robot] = step.command
-            for e in step.events:
-                (records if isinstance(e, TrackOutRecord) else behaviours).append(e)
-        obs, _ = world.step(cmds)
-    assert world.ended is not None
-    for a in agents.values():
-        records.extend(e for e in a.finish(world.ended.k) if isinstance(e, TrackOutRecord))
-    return records, behaviours
-
-
 @pytest.fixture
 def agents(spawn: Callable[..., ServiceProcess], router: Router) -> ServiceProcess:
     return spawn(
         "services.robot_agent", "--robots", "0-3", "--connect", router.endpoint, "--id", "ra"
     )
-
-
-async def _robots_alive(bus: Bus, n: int) -> None:
-    """Wait for n robot tokens (a subscription with history: liveliness snapshots can miss some)."""
-    seen: set[str] = set()
-    async with bus.liveliness_events(bus.keys.alive_all("robot")) as sub, asyncio.timeout(10.0):
-        while len(seen) < n:
-            s = await sub.get()
-            if s.kind == "put":
-                seen.add(s.key)
-
-
-def _key(r: TrackOutRecord) -> tuple[int, int]:
-    return (r.robot, r.index)
-
-
-def _bkey(e: BehaviourEvent) -> tuple[int, int]:
-    return (e.robot, e.k)
 
 
 @pytest.mark.parametrize("method", ["bus", "rbus", "vtf"])
@@ -210,7 +148,7 @@ async def test_four_agents_complete_a_run_in_field_m(
     request = RunRequest(run=f"it-{method}", field="M", method=method, seed=2, time_limit_s=300.0)  # type: ignore[arg-type]
     records, behaviours = inproc(request)
     async with Bus(bus_settings(router.endpoint)) as bus:
-        await _robots_alive(bus, 4)
+        await robots_alive(bus, 4)
         sim_token = bus.token(bus.keys.alive("world_sim", "simt"))
         try:
             out = await drive(bus, request, expect=(len(records), len(behaviours)))
@@ -223,8 +161,8 @@ async def test_four_agents_complete_a_run_in_field_m(
     assert {e.robot for e in out.behaviours if e.new == "done"} == {0, 1, 2, 3}
     assert Counter(r.outcome for r in out.records)["success"] >= 1
     # both wirings, same seed: the same Track-Outs and behaviour changes
-    assert sorted(out.records, key=_key) == sorted(records, key=_key)
-    assert sorted(out.behaviours, key=_bkey) == sorted(behaviours, key=_bkey)
+    assert sorted(out.records, key=record_key) == sorted(records, key=record_key)
+    assert sorted(out.behaviours, key=behaviour_key) == sorted(behaviours, key=behaviour_key)
 
 
 async def test_cvtf_plus_shares_one_database_over_the_bus(
@@ -247,7 +185,7 @@ async def test_cvtf_plus_shares_one_database_over_the_bus(
     records, behaviours = inproc(request)
     assert any(r.branch == "greedy" for r in records)
     async with Bus(bus_settings(router.endpoint)) as bus:
-        await _robots_alive(bus, 4)
+        await robots_alive(bus, 4)
         sim_token = bus.token(bus.keys.alive("world_sim", "simt"))
         try:
             out = await drive(bus, request, expect=(len(records), len(behaviours)))
@@ -255,7 +193,7 @@ async def test_cvtf_plus_shares_one_database_over_the_bus(
             sim_token.close()
     assert out.ended.reason == "all_home"
     assert out.errors == []
-    assert sorted(out.records, key=_key) == sorted(records, key=_key)
+    assert sorted(out.records, key=record_key) == sorted(records, key=record_key)
 
 
 async def test_late_join_abort_and_next_run(
@@ -288,7 +226,7 @@ async def test_late_join_abort_and_next_run(
         finally:
             sim_token.close()
     assert aborted.ended.reason == "aborted"
-    assert sorted(aborted.records, key=_key) == sorted(rec1, key=_key)
+    assert sorted(aborted.records, key=record_key) == sorted(rec1, key=record_key)
     assert nxt.ended.reason == "all_home"
-    assert sorted(nxt.records, key=_key) == sorted(rec2, key=_key)
+    assert sorted(nxt.records, key=record_key) == sorted(rec2, key=record_key)
     assert nxt.errors == []
