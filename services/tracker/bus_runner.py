@@ -87,6 +87,15 @@ class BusRunner:
         assert self._bus is not None, "BusRunner used outside its with block"
         return self._bus
 
+    def wait_routes(self, timeout_s: float = START_TIMEOUT_S) -> None:
+        """Until the simulator's and the tracker's queryables have reached this session (a token
+        can be seen before the router has propagated a queryable declared at the same time)."""
+        self._call(self._wait_routes(timeout_s))
+
+    async def _wait_routes(self, timeout_s: float) -> None:
+        await self.bus.wait_queryables(self.keys.run_start("probe"), timeout_s=timeout_s)
+        await self.bus.wait_queryables(self.keys.tracker("runs"), timeout_s=timeout_s)
+
     def missing_services(self) -> list[str]:
         return list(self._call(self._missing()))
 
@@ -236,6 +245,8 @@ def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[Bus
             endpoint = stack.enter_context(embedded_deployment(root, Path(".cpt/logs/embedded")))
             runner = stack.enter_context(BusRunner(_settings(root, endpoint)))
             _require(runner, endpoint, root)
+        else:
+            runner.wait_routes()
         yield runner
 
 
@@ -246,3 +257,4 @@ def _require(runner: BusRunner, endpoint: str, root: str) -> None:
             f"no {', '.join(missing)} alive on {endpoint} (root {root}); start the services "
             "with `cpt up`, or use --transport inproc"
         )
+    runner.wait_routes()
