@@ -192,3 +192,23 @@ def test_robot_not_in_setup() -> None:
     run = setup("bus")
     with pytest.raises(ValueError, match="robot 9"):
         Agent(run, 9, AgentParams(), np.random.default_rng(0), None)
+
+
+def test_reads_for_is_pure() -> None:
+    """Asking twice, or not at all, changes nothing: the same steps follow."""
+    a, b = make("vtf"), make("vtf")
+    for k, g in enumerate(RISE):
+        o = obs(k, g, 6.0, 1.0)
+        qa = a.reads_for(o)
+        assert a.reads_for(o) == qa
+        sa = a.step(o, {q: [] for q in qa})
+        sb = b.step(o, {q: [] for q in b.reads_for(o)})
+        assert sa == sb
+
+
+def test_run_timing_comes_from_the_run() -> None:
+    run = setup("vtf")
+    run = run.model_copy(update={"cycle_s": 0.25})
+    agent = Agent(run, 0, AgentParams(), np.random.default_rng(0), "db")
+    assert agent.params.cycle_s == 0.25
+    assert agent.params.sector_radius_m == pytest.approx(18 * 0.15 * 0.25)
