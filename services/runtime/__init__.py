@@ -30,7 +30,7 @@ from services.runtime.bus import (
     zenoh_config,
 )
 from services.runtime.logs import configure_logging
-from services.runtime.membership import Membership, MembershipEvent, membership
+from services.runtime.membership import EventStream, Membership, MembershipEvent, membership
 from services.runtime.service import (
     EXIT_FAILED,
     EXIT_OK,
@@ -57,6 +57,7 @@ __all__ = [
     "AuthSettings",
     "Bridge",
     "Bus",
+    "EventStream",
     "Handler",
     "IncomingQuery",
     "Main",

@@ -82,7 +82,7 @@ def zenoh_config(settings: SessionSettings) -> zenoh.Config:
     return config
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen dataclass costs 3x per construction, per sample
 class Sample:
     """One received publication. ``kind`` is ``put`` or ``delete`` (liveliness: join / leave)."""
 
@@ -105,12 +105,11 @@ class Reply:
         return not self.ok and self.payload == b"Timeout"
 
 
+_DELETE = zenoh.SampleKind.DELETE
+
+
 def _to_sample(s: zenoh.Sample) -> Sample:
-    return Sample(
-        str(s.key_expr),
-        s.payload.to_bytes(),
-        "delete" if s.kind == zenoh.SampleKind.DELETE else "put",
-    )
+    return Sample(str(s.key_expr), s.payload.to_bytes(), "delete" if s.kind == _DELETE else "put")
 
 
 def _to_reply(r: zenoh.Reply) -> Reply:
@@ -132,8 +131,11 @@ class Subscription:
         return self
 
     async def __anext__(self) -> Sample:
+        bridge = self._bridge
+        if bridge._buf:  # fast path: no second coroutine per sample
+            return bridge._take()
         try:
-            return await self._bridge.get()
+            return await bridge.get()
         except EOFError:
             raise StopAsyncIteration from None
 
@@ -489,14 +491,19 @@ class Bus:
             tasks.add(task)
             task.add_done_callback(tasks.discard)
 
-        def on_query(q: zenoh.Query) -> None:  # zenoh's thread: hand over, nothing else
+        def on_query(q: zenoh.Query) -> None:  # zenoh's network thread: hand over, nothing else
             try:
                 loop.call_soon_threadsafe(spawn, q)
             except RuntimeError:
                 with contextlib.suppress(Exception):
                     q.drop()
 
-        qbl = self.session.declare_queryable(key, on_query, complete=complete)
+        # indirect=False: called on Zenoh's own thread, skipping the hop through a Python
+        # callback thread (one thread wake-up less per query). Safe because on_query only
+        # schedules, and every blocking zenoh call releases the GIL.
+        qbl = self.session.declare_queryable(
+            key, zenoh.handlers.Callback(on_query, indirect=False), complete=complete
+        )
         try:
             yield
         finally:

@@ -1,11 +1,12 @@
 """Who is alive: a live view over liveliness tokens, with join and leave events.
 
-Built on a liveliness subscriber declared first (without history) and one liveliness snapshot
-taken after it: every change after the declaration arrives as an event and is applied on top of
-the snapshot in order, so the view converges to the truth whatever the interleaving. (A snapshot
-taken right after declaring a subscriber *with* history comes back empty on zenoh 1.10.2, so
-history is not used.) A session that has just opened may still be receiving declarations from its
-router for a few milliseconds: wait for the members you need (``wait_alive``). A
+Built on a liveliness subscriber with history, declared first, plus one liveliness snapshot taken
+after it; their union seeds ``alive`` and every later change is applied in order, so the view
+converges whatever the interleaving. Both are needed on zenoh 1.10.2: a snapshot taken right after
+declaring a history subscriber often comes back empty, and a session that has just opened (a
+peer still setting up its direct links) learns of existing tokens over the next milliseconds,
+which the history subscriber reports. So right after opening a session, wait for the members
+you need (``wait_alive``) rather than reading ``alive`` once. A
 crashed process's token disappears when its links close (3-4 ms after a kill, notes 1.5); a hung
 one after about one lease (``SessionSettings.lease_ms``).
 """
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import AsyncGenerator, AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -25,6 +26,26 @@ from services.runtime.bus import Bus, Subscription
 class MembershipEvent:
     kind: Literal["join", "leave"]
     key: str
+
+
+class EventStream:
+    """Join/leave events of one listener: ``async for ev in view.events(): ...``."""
+
+    def __init__(
+        self, queue: asyncio.Queue[MembershipEvent], listeners: list[asyncio.Queue[MembershipEvent]]
+    ) -> None:
+        self._queue = queue
+        self._listeners = listeners
+
+    def __aiter__(self) -> EventStream:
+        return self
+
+    async def __anext__(self) -> MembershipEvent:
+        return await self._queue.get()
+
+    async def aclose(self) -> None:
+        if self._queue in self._listeners:
+            self._listeners.remove(self._queue)
 
 
 class Membership:
@@ -56,15 +77,13 @@ class Membership:
                 MembershipEvent("join" if sample.kind == "put" else "leave", sample.key)
             )
 
-    async def events(self) -> AsyncGenerator[MembershipEvent, None]:
-        """Changes from now on (not the members present at entry: read ``alive`` for those)."""
+    def events(self) -> EventStream:
+        """Changes from this call on (not the members present at entry: read ``alive`` for
+        those). The stream is registered here, not at its first ``anext``, so no change that
+        happens in between is missed. ``aclose()`` it (or leave the view) when done."""
         q: asyncio.Queue[MembershipEvent] = asyncio.Queue()
         self._listeners.append(q)
-        try:
-            while True:
-                yield await q.get()
-        finally:
-            self._listeners.remove(q)
+        return EventStream(q, self._listeners)
 
     async def wait_for(
         self,
@@ -96,7 +115,7 @@ async def membership(
 ) -> AsyncIterator[Membership]:
     """``async with membership(bus, bus.keys.alive_all()) as view: view.alive ...``."""
     view = Membership(pattern)
-    async with bus.liveliness_events(pattern, history=False) as sub:
+    async with bus.liveliness_events(pattern, history=True) as sub:
         for key in await bus.alive(pattern, timeout_s=snapshot_timeout_s):
             await view._apply(MembershipEvent("join", key))
         pump = asyncio.create_task(view._pump(sub), name=f"membership {pattern}")

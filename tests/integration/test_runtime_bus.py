@@ -184,9 +184,12 @@ async def test_slow_queryable_times_out_with_a_timeout_reply(pair: tuple[Bus, Bu
 async def test_membership_join_and_leave(pair: tuple[Bus, Bus]) -> None:
     a, b = pair
     k1, k2 = a.keys.alive("robot_agent", 1), a.keys.alive("robot_agent", 2)
-    early = a.token(k1)  # alive before the view exists: must be in view.alive at once
+    early = a.token(k1)  # alive before the view exists: must be found by its snapshot
     try:
         async with b.membership(b.keys.alive_all("robot_agent")) as view:
+            # b opened a moment ago and may still be learning a's declarations; without the
+            # snapshot (the subscriber has no history) k1 would never appear at all
+            await view.wait_alive(k1, timeout_s=5)
             assert view.alive == {k1}
             events = view.events()
             nxt = asyncio.ensure_future(anext(events))

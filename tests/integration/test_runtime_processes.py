@@ -96,7 +96,7 @@ async def test_killed_process_leaves_the_membership_view_within_a_second(
         victim_key = bus.keys.alive("echo", "victim")
         await view.wait_alive(victim_key, timeout_s=10)
         await view.wait_alive(bus.keys.alive("echo", "survivor"), timeout_s=10)
-        assert bus.keys.alive("router", f"test{router.port}") in view.alive
+        await view.wait_alive(bus.keys.alive("router", f"test{router.port}"), timeout_s=10)
         victim.proc.send_signal(signal.SIGKILL)
         await view.wait_gone(victim_key, timeout_s=1.0)  # the bound
         assert bus.keys.alive("echo", "survivor") in view.alive
