@@ -70,8 +70,8 @@ class Plume:
         # Snapshots of the puffs after each step of a cycle, so that the concentration at the
         # sensors for all the cycle's steps is one batch of array operations (``record``).
         self._rec_z = np.zeros((0, 0), dtype=np.complex128)
-        self._rec_c = np.zeros((0, 0))
         self._rec_t: list[float] = []
+        self._rec_start = 0
         self._rec_n: list[int] = []
 
     # -- state views -----------------------------------------------------------------------
@@ -103,8 +103,9 @@ class Plume:
     def step(self, prune: bool = True) -> None:
         """Advance one physics step of the wind's dt; ``prune``: remove puffs outside the arena.
 
-        The world prunes once per control cycle (the puffs that crossed a wall during the
-        cycle count for at most its remaining sub-steps); every step by default.
+        The world calls ``prune()`` itself once per control cycle, at its start (a puff that
+        crossed a wall counts for at most the rest of that cycle) and steps with
+        ``prune=False``; within a cycle puffs are then only appended, which the recording uses.
         """
         dt = self.wind.dt_s
         self.t_s += dt
@@ -121,7 +122,7 @@ class Plume:
             z += self.wind.velocity(z, dt)
             z += noise
             if prune:
-                n = self._prune()
+                n = self.prune()
         if self._bi >= len(self._births):
             self._births = self._rng.poisson(self._rate * dt, _DRAW_BLOCK)
             self._bi = 0
@@ -135,7 +136,8 @@ class Plume:
             self.n = n + k
             self.released += k
 
-    def _prune(self) -> int:
+    def prune(self) -> int:
+        """Remove the puffs outside the arena; return how many are left."""
         n = self.n
         z = self._z[:n]
         out = (np.abs(z.real - self._half[0]) > self._half[0]) | (
@@ -170,12 +172,9 @@ class Plume:
         cap = max(len(self._z), 1)
         if self._rec_z.shape[0] < steps or self._rec_z.shape[1] < cap:
             self._rec_z = np.zeros((steps, cap), dtype=np.complex128)
-            self._rec_c = np.full((steps, cap), np.inf)
-        else:
-            width = max(self._rec_n, default=0)
-            self._rec_c[:, :width] = np.inf  # absent puffs: infinite radius, zero amplitude
         self._rec_n = []
         self._rec_t = []
+        self._rec_start = self.removed  # no puff may be removed while recording
 
     def record(self) -> None:
         """Snapshot the puffs now (after a step) as the next recorded row."""
@@ -187,11 +186,7 @@ class Plume:
                 [self._rec_z, np.zeros((rows, grow - self._rec_z.shape[1]), dtype=np.complex128)],
                 axis=1,
             )
-            self._rec_c = np.concatenate(
-                [self._rec_c, np.full((rows, grow - self._rec_c.shape[1]), np.inf)], axis=1
-            )
         self._rec_z[row, :n] = self._z[:n]
-        self._rec_c[row, :n] = self._c[:n]
         self._rec_n.append(n)
         self._rec_t.append(self.t_s)
 
@@ -201,8 +196,14 @@ class Plume:
         width = max(self._rec_n, default=0)
         if width == 0:
             return np.zeros(zq.shape)
+        if self.removed != self._rec_start:
+            raise RuntimeError("puffs were pruned while recording: the rows would not line up")
         z = self._rec_z[:rows, :width]
-        r2 = self._rec_c[:rows, :width] + self._growth * np.array(self._rec_t)[:, None]
+        # Puffs are only appended during a recording, so one c array serves every row; the
+        # puffs born after row s get an infinite radius there (zero amplitude).
+        r2 = self._c[:width] + self._growth * np.array(self._rec_t)[:, None]
+        absent = np.arange(width) >= np.array(self._rec_n)[:, None]
+        r2[absent] = np.inf
         d = zq[:, :, None] - z[:, None, :]
         d2 = d.real * d.real + d.imag * d.imag
         w = np.exp(d2 * (-0.5 / r2)[:, None, :])

@@ -41,8 +41,16 @@ class GasSensors:
 
     def update_many(self, conc_ppm: np.ndarray) -> None:
         """Consecutive physics steps, one row of ``conc_ppm`` (steps, n) each."""
-        for row in conc_ppm:
-            self.update(row)
+        if len(self.state_ppm) > 16:
+            for row in conc_ppm:
+                self.update(row)
+            return
+        # A few robots: plain floats beat numpy's per-call cost; the same arithmetic as update().
+        ys = self.state_ppm.tolist()
+        rise, decay = self._a_rise, self._a_decay
+        for row in conc_ppm.tolist():
+            ys = [y + (c - y) * (rise if c > y else decay) for y, c in zip(ys, row, strict=True)]
+        self.state_ppm[:] = ys
 
     def read(self) -> np.ndarray:
         """ADC counts (float) of every sensor now."""

@@ -205,24 +205,25 @@ class World:
     def _physics(self, steps: int, move: bool) -> None:
         """``steps`` physics sub-steps: plume, robots, clock, then the gas sensors' lag.
 
-        Puffs that left the arena are removed at the cycle's last step (plume.step's ``prune``).
+        Puffs that left the arena are removed once, before the first step.
         The sensors' concentrations of all the steps are computed at the end in one batch, from
         the recorded puffs and the robots' positions of each step (same result, fewer calls).
         """
         dt, b, plume = self.params.dt_s, self.bodies, self.plume
+        plume.prune()
         plume.begin_record(steps)
         free = not move or b.contact_free(steps * dt)
         if free:
             # The common case: nothing can touch, so the motion of all steps is one array op.
             traj = b.free_trajectory(dt, steps) if move else np.broadcast_to(b.z, (steps, len(b)))
-            for i in range(steps):
-                plume.step(prune=i == steps - 1)
+            for _ in range(steps):
+                plume.step(prune=False)
                 self.wind.advance()
                 plume.record()
         else:
             rows = []
-            for i in range(steps):
-                plume.step(prune=i == steps - 1)
+            for _ in range(steps):
+                plume.step(prune=False)
                 b.step(dt)
                 rows.append(b.z)
                 self.wind.advance()
