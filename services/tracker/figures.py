@@ -159,13 +159,14 @@ def cys_boxes(cells: Sequence[Mapping[str, Any]], path: Path, title: str = "") -
         for patch, m in zip(box["boxes"], methods, strict=True):
             patch.set_facecolor(METHOD_COLOUR.get(m, "#cccccc"))
             patch.set_alpha(0.6)
-        ax.set_xticks(range(1, len(labels) + 1), labels, rotation=30, fontsize=8)
+        # the mean under each box, in its tick label (as the paper writes it at the bottom)
+        ticks = [
+            f"{lab}\n{'–' if mean is None else f'{mean:.2f}'}"
+            for lab, mean in zip(labels, means, strict=True)
+        ]
+        ax.set_xticks(range(1, len(labels) + 1), ticks, fontsize=8)
         ax.set_title(f"{f} group")
         ax.grid(axis="y", alpha=0.3)
-        lo = ax.get_ylim()[0]
-        for i, mean in enumerate(means, start=1):
-            if mean is not None:
-                ax.text(i, lo, f"{mean:.2f}", ha="center", va="bottom", fontsize=7)
     axes[0][0].set_ylabel("cys (cycles per successful Track-Out)")
     fig.suptitle(
         title or "Time-efficiency cys per run (whiskers 1.0 IQR; mean at the bottom)", fontsize=10
@@ -197,7 +198,7 @@ def sweep_bars(cells: Sequence[Mapping[str, Any]], path: Path, param: str, title
 def trajectory(result: RunResult, path: Path, title: str = "") -> Path:
     """Figs. 13 to 15: paths per robot, Track-Outs highlighted by outcome, source, start, end."""
     traj = result.trajectory
-    fig, ax = plt.subplots(figsize=(7.0, 5.4))
+    fig, ax = plt.subplots(figsize=(7.0, 6.3))
     ax.set_xlim(0.0, ARENA_X_M)
     ax.set_ylim(0.0, ARENA_Y_M)
     ax.set_aspect("equal")
@@ -251,7 +252,15 @@ def trajectory(result: RunResult, path: Path, title: str = "") -> Path:
             2, Line2D([], [], color=OUTCOME_COLOUR["cut"], lw=2.6, label=f"cut ({m.cut})")
         )
     robot_handles, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=list(robot_handles) + handles, fontsize=7, loc="best", ncol=2, framealpha=0.8)
+    # below the arena, so it never hides a path, a start or an end point
+    ax.legend(
+        handles=list(robot_handles) + handles,
+        fontsize=7,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.11),
+        ncol=5,
+        frameon=False,
+    )
     req = result.request
     sr = f"{m.sr:.0%}" if m.sr is not None else "n/a"
     ax.set_title(
