@@ -75,6 +75,14 @@ class Collector:
             self.counts["finalised"] += 1
         return result
 
+    def close_lost(self, run: str, detail: str) -> RunResult | None:
+        """A run recorded as under way whose simulator no longer runs it (its end passed while
+        the tracker was down): close it with what was received, reason "error"."""
+        last = self.store.last_truth(run)
+        k, t_s = (last.k, last.t_s) if last is not None else (0, 0.0)
+        self.pending_end[run] = RunEnded(run=run, k=k, t_s=t_s, reason="error", detail=detail)
+        return self.finalise(run)
+
     def recover(self) -> list[str]:
         """After a restart: runs that were under way (their end may still come)."""
         return [s.run for s in self.store.running()]

@@ -51,8 +51,6 @@ class TrackerService:
 
     async def run(self) -> None:
         ctx, keys = self.ctx, self.ctx.keys
-        for run in self.collector.recover():
-            ctx.log.info("run under way at restart", extra={"run": run})
         try:
             async with (
                 ctx.bus.subscribe(keys.run_announce("*"), policy="block", maxsize=256) as ann,
@@ -62,9 +60,35 @@ class TrackerService:
                 ctx.bus.queryable(keys.tracker("**"), self._answer),
             ):
                 ctx.ready()  # the liveliness token says: subscribed and answering
+                await self._recover()
                 await self._serve(ann, truth, events, ends)
         finally:
             self.collector.store.close()
+
+    async def _recover(self) -> None:
+        """Runs under way when the tracker stopped: keep those a simulator still runs (their end
+        will come), close the others with what was received."""
+        waiting = self.collector.recover()
+        if not waiting:
+            return
+        if not await self.ctx.bus.alive(self.ctx.keys.alive_all("world_sim")):
+            for run in waiting:  # nobody to ask: their ends may still come
+                self.ctx.log.info("run under way at restart", extra={"run": run})
+            return
+        active: set[str] = set()
+        replies = await self.ctx.bus.query(self.ctx.keys.runs_active("*"), timeout_s=2.0)
+        for r in replies:
+            if r.ok:
+                with contextlib.suppress(ProtocolError):
+                    active.add(decode(r.payload, expect=(RunStarted,)).run)
+        for run in waiting:
+            if run in active:
+                self.ctx.log.info("run under way at restart", extra={"run": run})
+            else:
+                self.collector.close_lost(run, "the run ended while the tracker was down")
+                self.ctx.log.warning(
+                    "run closed at restart: its end was missed", extra={"run": run}
+                )
 
     async def _serve(self, ann: Any, truth: Any, events: Any, ends: Any) -> None:
         async with asyncio.TaskGroup() as tg:

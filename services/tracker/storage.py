@@ -158,6 +158,12 @@ class RunStore:
         rows = self._db.execute("SELECT started FROM runs WHERE status = 'running'").fetchall()
         return [RunStarted.model_validate_json(r[0]) for r in rows]
 
+    def last_truth(self, run: str) -> TruthFrame | None:
+        row = self._db.execute(
+            "SELECT frame FROM truth WHERE run = ? ORDER BY k DESC LIMIT 1", (run,)
+        ).fetchone()
+        return TruthFrame.model_validate_json(row[0]) if row else None
+
     def add_truth(self, frame: TruthFrame) -> None:
         self._db.execute(
             "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)",

@@ -224,3 +224,25 @@ def test_figures_of_cells_without_any_trackout_draw_without_warnings(tmp_path: P
         [{**c, "param": "lambda", "value": 10} for c in cells], tmp_path / "sw.png", "lambda"
     )
     assert all((tmp_path / n).stat().st_size > 1000 for n in ("sr.png", "cys.png", "sw.png"))
+
+
+def test_collector_closes_a_run_whose_end_was_missed(tmp_path: Path) -> None:
+    from services.tracker.collector import Collector
+
+    res = fake_run(_plan()[0].request)
+    col = Collector(RunStore(tmp_path / "c.sqlite"))
+    col.on_announce(res.started)
+    for k in res.trajectory.k[:10]:
+        robots = [RobotTruth(robot=r, x=pts[k][0], y=pts[k][1], theta=0.0, conc=0.0, gas=0.0,
+                             wind_u=0.0, wind_v=0.0) for r, pts in res.trajectory.xy.items()]  # fmt: skip
+        col.on_truth(TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots))
+    for rec in res.trackouts[:2]:
+        col.on_event(rec)
+    assert col.recover() == [res.run]
+    got = col.close_lost(res.run, "missed")
+    assert got is not None
+    assert (got.ended.reason, got.ended.k, got.ended.detail) == ("error", 9, "missed")
+    assert len(got.trackouts) == 2
+    assert col.recover() == []
+    assert col.answer(["metrics", res.run])["status"] == "ended"
+    assert col.on_end(res.ended) is False  # a late end of a closed run changes nothing
