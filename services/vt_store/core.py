@@ -18,7 +18,7 @@ floor passes its id. Reads never see orphans. Every replica holding the same rec
 with the same window, the same Q values and the same digest, whatever the order they arrived in.
 
 Lock-step snapshot rule: a read for cycle ``k`` sees exactly the records of cycles before ``k``.
-Records of cycle ``k`` or later are *held* (a list per cycle, no copy of the state); a read for
+Records of cycle ``k`` or later are *held* (joined per cycle, no copy of the state); a read for
 cycle ``k`` first folds the held cycles below ``k`` into the base state. That costs one merge per
 record, once. A read for a cycle below one already folded (only possible without lock-step, e.g.
 robots on wall clocks) is answered from the base state, which then already holds a little more.
@@ -71,6 +71,28 @@ class _Entry:
         self.q = self.rec.q0 + math.fsum(s[2] for s in self.slots.values())  # Q = q0 + sum
 
 
+@dataclass(slots=True)
+class _Held:
+    """The records of one cycle not visible yet, already joined: a duplicate adds nothing."""
+
+    inserts: dict[VTId, InsertRec] = field(default_factory=dict)
+    slots: dict[tuple[VTId, str], SlotRec] = field(default_factory=dict)
+
+    def add_insert(self, rec: InsertRec) -> None:
+        old = self.inserts.get(rec.id)
+        if old is None or rec < old:
+            self.inserts[rec.id] = rec
+
+    def add_slot(self, rec: SlotRec) -> None:
+        key = (rec.id, rec.actor)
+        old = self.slots.get(key)
+        if old is None or (rec.seq, rec.k, rec.partial) > (old.seq, old.k, old.partial):
+            self.slots[key] = rec
+
+    def copy(self) -> _Held:
+        return _Held(dict(self.inserts), dict(self.slots))
+
+
 @dataclass(frozen=True, slots=True)
 class Changes:
     """What a merge removed, for the persistence layer to delete."""
@@ -95,7 +117,7 @@ class Database:
         self._entries: dict[VTId, _Entry] = {}
         self._orphans: dict[VTId, dict[str, Slot]] = {}
         self._heap: list[VTId] = []  # ids in the window, min first (lazy: may hold evicted ids)
-        self._held: dict[int, list[InsertRec | SlotRec]] = {}
+        self._held: dict[int, _Held] = {}
         self._grid: GridIndex[VTId, _Entry] | None = GridIndex(cell_m)
         self._evicted: list[VTId] = []
 
@@ -106,13 +128,19 @@ class Database:
             if rec.k < self.visible_k:
                 self._merge_insert(rec)
             else:
-                self._held.setdefault(rec.k, []).append(rec)
+                self._hold(rec.k).add_insert(rec)
         for srec in slots:
             if srec.k < self.visible_k:
                 self._merge_slot(srec)
             else:
-                self._held.setdefault(srec.k, []).append(srec)
+                self._hold(srec.k).add_slot(srec)
         return self._take_changes()
+
+    def _hold(self, k: int) -> _Held:
+        held = self._held.get(k)
+        if held is None:
+            held = self._held[k] = _Held()
+        return held
 
     def apply_floor(self, floor: VTId | None) -> Changes:
         """Join a floor learnt from another replica: evict everything at or below it."""
@@ -125,11 +153,11 @@ class Database:
         """Make every record of cycles < k visible (the snapshot of the start of cycle k)."""
         if k > self.visible_k:
             for kk in sorted(c for c in self._held if c < k):
-                for rec in self._held.pop(kk):
-                    if isinstance(rec, InsertRec):
-                        self._merge_insert(rec)
-                    else:
-                        self._merge_slot(rec)
+                held = self._held.pop(kk)
+                for rec in held.inserts.values():
+                    self._merge_insert(rec)
+                for srec in held.slots.values():
+                    self._merge_slot(srec)
             self.visible_k = k
         return self._take_changes()
 
@@ -152,7 +180,7 @@ class Database:
 
     @property
     def held_count(self) -> int:
-        return sum(len(v) for v in self._held.values())
+        return sum(len(h.inserts) + len(h.slots) for h in self._held.values())
 
     # -- the canonical state (everything folded) ----------------------------------------------
     def canonical(self) -> Database:
@@ -164,7 +192,7 @@ class Database:
         twin._entries = {i: _Entry(e.rec, dict(e.slots), e.q) for i, e in self._entries.items()}
         twin._orphans = {i: dict(s) for i, s in self._orphans.items()}
         twin._heap = list(self._heap)
-        twin._held = {c: list(v) for c, v in self._held.items()}
+        twin._held = {c: h.copy() for c, h in self._held.items()}
         if twin._held:
             twin.fold(max(twin._held) + 1)
         twin._evicted.clear()
@@ -183,12 +211,9 @@ class Database:
             for i, o in self._orphans.items()
             for actor, s in o.items()
         ]
-        for recs in self._held.values():
-            for rec in recs:
-                if isinstance(rec, InsertRec):
-                    inserts.append(rec)
-                else:
-                    slots.append(rec)
+        for held in self._held.values():
+            inserts += held.inserts.values()
+            slots += held.slots.values()
         return inserts, slots
 
     def entries(self) -> list[VT]:

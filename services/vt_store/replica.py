@@ -7,9 +7,11 @@ it answers, on ``<root>/v1/vt/*/<verb>/<rid>`` (protocol.vt):
   waiting), then acknowledge. Writes are idempotent (the CRDT), so a client may retry freely.
 - ``near`` (only once caught up), ``stats``, ``dump``, ``sync``.
 
-Agreement: every ``digest_interval_s`` a replica publishes each database's digest; a replica that
-sees a peer's digest differ from its own on two consecutive digests pulls that peer's state by a
-``sync`` query and merges it (a join, so pulling too much is harmless). On start it loads its
+Agreement: every ``digest_interval_s`` a replica publishes the digest of each quiet database (a
+busy one every BUSY_DIGEST_S); a replica that sees a peer's digest differ from its own while
+neither changed since the previous tick (or for UNSETTLED_BEFORE_SYNC ticks) pulls that peer's
+state by a ``sync`` query and merges it (a join, so pulling too much is harmless), at most once
+per SYNC_GAP_S per peer. On start it loads its
 SQLite file, declares ``write`` (so it misses nothing from now on), pulls the state of every live
 peer, and only then answers reads and declares its liveliness token ``alive/vt_store/<rid>``.
 """
@@ -38,7 +40,12 @@ from services.vt_store.wire import (
 )
 
 MAX_GROUP = 1024  # writes committed in one transaction at most
-MISMATCHES_BEFORE_SYNC = 2  # consecutive differing digests from one peer before pulling its state
+# Differing digests from one peer before pulling its state even though the two keep changing.
+UNSETTLED_BEFORE_SYNC = 12
+BUSY_DIGEST_S = 2.0  # a database being written to publishes its digest this often, s
+# At most one pull per (database, peer) in this many seconds: under a steady stream of writes the
+# digests differ all the time only because they are taken at different instants.
+SYNC_GAP_S = 1.0
 
 
 class Replica:
@@ -67,7 +74,10 @@ class Replica:
             maxsize=65_536
         )
         self._mismatch: dict[tuple[str, str], int] = {}
-        self.counters = {"writes": 0, "syncs": 0, "bad_digests": 0}
+        self._last_sync: dict[tuple[str, str], float] = {}
+        self._peer_digests: dict[tuple[str, str], str] = {}  # latest digest heard per peer
+        self._due: set[tuple[str, str]] = set()
+        self.counters = {"writes": 0, "syncs": 0, "sync_failures": 0, "bad_digests": 0}
 
     # -- service lifecycle --------------------------------------------------------------------
     async def serve(self, ctx: ServiceContext) -> None:
@@ -274,27 +284,67 @@ class Replica:
 
     # -- anti-entropy -------------------------------------------------------------------------
     async def _digest_loop(self) -> None:
+        """Publish the digest of every quiet database; pull from peers that settled elsewhere.
+
+        A database written to since the last tick is busy: its digest would be stale before it
+        arrived, so it is published only every BUSY_DIGEST_S. A pull is due when a peer's digest
+        differs from ours and neither changed since the previous tick (or after UNSETTLED_BEFORE_SYNC
+        differing ticks), at most once per SYNC_GAP_S per (database, peer).
+        """
+        loop = asyncio.get_running_loop()
+        last_version: dict[str, int] = {}
+        last_sent: dict[str, float] = {}
+        last_seen: dict[tuple[str, str], tuple[str, str]] = {}
         while True:
             await asyncio.sleep(self.digest_interval_s)  # a period, not a wait for an event
+            now = loop.time()
             for name in list(self.dbs):
+                version = self._versions.get(name, 0)
+                quiet = last_version.get(name) == version
+                last_version[name] = version
+                if not quiet and now - last_sent.get(name, -1e9) < BUSY_DIGEST_S:
+                    continue
+                last_sent[name] = now
+                mine = self.digest(name)
                 db = self.dbs[name]
                 await self.bus.publish(
                     self.keys.vt(name, "digest", self.id),
                     VtDigest(
-                        db=name,
-                        replica=self.id,
-                        digest=self.digest(name),
-                        size=db.size,
-                        capacity=db.capacity,
+                        db=name, replica=self.id, digest=mine, size=db.size, capacity=db.capacity
                     ),
                     reliable=False,
                     priority="data_low",
                 )
-            for (name, peer), n in list(self._mismatch.items()):
-                if n >= MISMATCHES_BEFORE_SYNC:
-                    del self._mismatch[(name, peer)]
-                    self.log.info("repairing", extra={"db": name, "peer": peer})
+                for (pname, peer), theirs in list(self._peer_digests.items()):
+                    if pname != name:
+                        continue
+                    key = (name, peer)
+                    if theirs == mine:
+                        self._mismatch.pop(key, None)
+                        continue
+                    settled = quiet and last_seen.get(key) == (theirs, mine)
+                    last_seen[key] = (theirs, mine)
+                    n = self._mismatch[key] = self._mismatch.get(key, 0) + 1
+                    if settled or n >= UNSETTLED_BEFORE_SYNC:
+                        self._due.add(key)
+            # Databases only a peer holds: pull them.
+            for name, peer in list(self._peer_digests):
+                if name not in self.dbs:
+                    self._due.add((name, peer))
+            for key in sorted(self._due):
+                if now - self._last_sync.get(key, -1e9) < SYNC_GAP_S:
+                    continue
+                self._due.discard(key)
+                self._mismatch.pop(key, None)
+                self._peer_digests.pop(key, None)  # the peer's next digest says what is left
+                self._last_sync[key] = now
+                name, peer = key
+                self.log.debug("repairing", extra={"db": name, "peer": peer})
+                try:
                     await self.sync_from(peer, name)
+                except Exception:  # a peer gone mid-sync: its next digest tries again
+                    self.counters["sync_failures"] += 1
+                    self.log.exception("repair failed", extra={"db": name, "peer": peer})
 
     async def _listen(self, sub: Subscription) -> None:
         async for sample in sub:
@@ -303,13 +353,8 @@ class Replica:
             except ProtocolError:
                 self.counters["bad_digests"] += 1
                 continue
-            if msg.replica == self.id:
-                continue
-            key = (msg.db, msg.replica)
-            if msg.db in self.dbs and self.digest(msg.db) == msg.digest:
-                self._mismatch.pop(key, None)
-            else:
-                self._mismatch[key] = self._mismatch.get(key, 0) + 1
+            if msg.replica != self.id:
+                self._peer_digests[(msg.db, msg.replica)] = msg.digest
 
     # -- keys ---------------------------------------------------------------------------------
     def _db_pattern(self, q: IncomingQuery) -> str:

@@ -133,3 +133,16 @@ def test_capacity_per_database() -> None:
     with pytest.raises(ValueError, match="capacity"):
         store.create("small", capacity=2)
     assert store.databases() == ["big", "small"]
+
+
+def test_held_records_are_joined_so_repeated_syncs_do_not_grow_the_state() -> None:
+    db = Database("d", 10)
+    vid = VTId(1, "r0")
+    recs = ([InsertRec(vid, 5, 0.0, 0.0, 1.0, 0.0, 0.0)], [SlotRec(vid, "a", 1, 5, 0.5)])
+    db.apply(*recs)
+    once = db.held_count
+    for _ in range(5):
+        ins, slots = db.records()
+        db.apply(ins, slots)
+    assert db.held_count == once == 2
+    assert [v.q for v in db.near(0, 0, 1, k=6)] == [0.5]

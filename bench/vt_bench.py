@@ -1,0 +1,268 @@
+"""VT store benchmark: prints figures (no assertions). ``.venv/bin/python bench/vt_bench.py``.
+
+In process: the cost of a near-query (r = d_th = 0.45 m) at N = 200, 10,000 and 100,000 VTs spread
+over the 7 x 5 m arena. Over the bus (a router and three replica processes on loopback, plus the
+runtime's echo service for the bare Zenoh query round trip, all measured in the same run):
+
+- p50/p99 of a near-query and of an acknowledged write batch (1 insert + 50 deltas, acked by all 3);
+- write batches per second sustained by one replica (the other two stopped), 10,000 batches of
+  1 insert + 2 deltas from concurrent writers;
+- the time a restarted replica takes to converge (same digest) after missing those 10,000 writes.
+
+``--quick`` shrinks the counts (a smoke run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from services.runtime import Bus, SessionSettings  # noqa: E402
+from services.vt_store import Delta, InprocStore, Insert, WriteBatch, vt_id  # noqa: E402
+from services.vt_store.bus_client import BusStore  # noqa: E402
+
+D_TH_M = 0.45
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs), q))
+
+
+def fmt_us(xs: list[float]) -> str:
+    return f"p50 {pct(xs, 50) * 1e6:8.0f} us   p99 {pct(xs, 99) * 1e6:8.0f} us   (n={len(xs)})"
+
+
+# -- in process ---------------------------------------------------------------------------------
+def inproc(n_queries: int) -> None:
+    print("in process: near-query, r = 0.45 m, VTs uniform over 7 x 5 m")
+    rng = np.random.default_rng(1)
+    for n in (200, 10_000, 100_000):
+        store = InprocStore(capacity=n)
+        xs = rng.uniform(0, 7, n)
+        ys = rng.uniform(0, 5, n)
+        t0 = time.perf_counter()
+        for i in range(n):
+            k, robot = divmod(i, 4)
+            ins = Insert(vt_id(k, robot, f"r{robot}"), xs[i], ys[i], xs[i] + 0.2, ys[i], 1.0)
+            store.write("b", WriteBatch(k=k, actor=f"r{robot}", inserts=[ins]))
+        fill_s = time.perf_counter() - t0
+        kq = n // 4 + 1
+        store.near("b", 3.5, 2.5, D_TH_M, k=kq)  # folds the held records once
+        qx = rng.uniform(0, 7, n_queries)
+        qy = rng.uniform(0, 5, n_queries)
+        times, found = [], 0
+        for i in range(n_queries):
+            t = time.perf_counter()
+            found += len(store.near("b", qx[i], qy[i], D_TH_M, k=kq))
+            times.append(time.perf_counter() - t)
+        print(
+            f"  N = {n:>7,}: {fmt_us(times)}   mean {np.mean(times) * 1e6:7.0f} us, "
+            f"{found / n_queries:6.1f} VTs returned; insert {fill_s / n * 1e6:.1f} us/VT"
+        )
+
+
+# -- processes ----------------------------------------------------------------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Proc:
+    def __init__(self, *args: str) -> None:
+        self.args = args
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", *args],
+            cwd=REPO,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
+        self.alive = threading.Event()
+        self.t_alive = 0.0
+        self.lines: list[bytes] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.p.stderr is not None
+        for line in iter(self.p.stderr.readline, b""):
+            self.lines.append(line)
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if rec.get("msg") == "alive":
+                self.t_alive = time.perf_counter()
+                self.alive.set()
+
+    def wait_alive(self, timeout_s: float = 20.0) -> None:
+        if not self.alive.wait(timeout_s):
+            raise RuntimeError(f"{' '.join(self.args)} did not come alive in {timeout_s} s")
+
+    def stop(self, sig: int = signal.SIGTERM) -> None:
+        if self.p.poll() is None:
+            self.p.send_signal(sig)
+        self.p.wait(timeout=15)
+
+
+def replica(rid: str, ep: str, data: Path) -> Proc:
+    return Proc(
+        "services.vt_store", "--replica-id", rid, "--connect", ep,
+        "--data", str(data / f"{rid}.sqlite"), "--log-level", "INFO",
+        *os.environ.get("VT_BENCH_REPLICA_ARGS", "").split(),
+    )  # fmt: skip
+
+
+async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flood: int) -> None:
+    settings = SessionSettings(mode="peer", connect=(ep,), listen=("tcp/127.0.0.1:0",))
+    async with Bus(settings) as bus, BusStore(bus, timeout_s=5.0, wait_s=30.0) as store:
+        await store.wait_replicas(3)
+        ping = bus.keys.diag("echo", "vtbench", "ping")
+        await bus.wait_queryables(ping, timeout_s=10)
+        rng = np.random.default_rng(2)
+
+        # Setup: N = 200 VTs, then the measured loops.
+        for k in range(50):
+            for robot in range(4):
+                x, y = rng.uniform(0, 7), rng.uniform(0, 5)
+                ins = Insert(vt_id(k, robot, f"r{robot}"), x, y, x + 0.2, y, 1.0)
+                await store.write("bench", WriteBatch(k=k, actor=f"r{robot}", inserts=[ins]))
+        ids = [vt_id(k, r, f"r{r}") for k in range(50) for r in range(4)]
+        for _ in range(50):  # warm-up
+            await bus.query(ping, payload=b"x" * 64)
+            await store.near("bench", 3.5, 2.5, D_TH_M, k=50)
+
+        bare, near, write = [], [], []
+        for _ in range(n):
+            t = time.perf_counter()
+            await bus.query(ping, payload=b"x" * 64)
+            bare.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            await store.near("bench", rng.uniform(0, 7), rng.uniform(0, 5), D_TH_M, k=50)
+            near.append(time.perf_counter() - t)
+        for i in range(n):
+            k = 50 + i
+            x, y = rng.uniform(0, 7), rng.uniform(0, 5)
+            ins = Insert(vt_id(k, 0, "r0"), x, y, x + 0.2, y, 1.0)
+            deltas = [Delta(ids[int(j)], 0.01) for j in rng.integers(0, len(ids), 50)]
+            t = time.perf_counter()
+            await store.write("bench", WriteBatch(k=k, actor="r0", inserts=[ins], deltas=deltas))
+            write.append(time.perf_counter() - t)
+        print("over the bus (router + 3 replicas + echo, loopback, one client session):")
+        print(f"  bare query round trip (echo) : {fmt_us(bare)}")
+        print(
+            f"  near-query (N = 200, r=0.45) : {fmt_us(near)}   {pct(near, 50) / pct(bare, 50):.2f}x bare p50"
+        )
+        print(f"  write 1 insert + 50 deltas   : {fmt_us(write)}   acked by 3 replicas")
+
+        # One replica alone: stop the other two, flood it.
+        procs["r1"].stop(signal.SIGKILL)
+        procs["r2"].stop(signal.SIGKILL)
+        await store.wait_replicas(1)
+        async with asyncio.timeout(10):
+            while len(store.replicas()) > 1:
+                await asyncio.sleep(0.01)
+        flood_db = "flood"
+        store.create(flood_db, 2 * n_flood)
+        writers = 32
+        per = n_flood // writers
+        t0 = time.perf_counter()
+
+        async def writer(w: int) -> None:
+            for i in range(per):
+                k = i
+                vid = vt_id(k, w, f"w{w}")
+                ins = Insert(vid, (w % 7) + 0.1, 2.0, (w % 7) + 0.3, 2.0, 1.0)
+                prev = vt_id(k - 1, w, f"w{w}") if k else vid
+                await store.write(
+                    flood_db,
+                    WriteBatch(
+                        k=k,
+                        actor=f"w{w}",
+                        inserts=[ins],
+                        deltas=[Delta(prev, 0.5), Delta(vid, 0.1)],
+                    ),
+                )
+
+        await asyncio.gather(*(writer(w) for w in range(writers)))
+        flood_s = time.perf_counter() - t0
+        total = per * writers
+        print(
+            f"  one replica, {writers} concurrent writers: {total:,} write batches "
+            f"(1 insert + 2 deltas) in {flood_s:.2f} s = {total / flood_s:,.0f} writes/s acknowledged"
+        )
+
+        # Restart r1: it missed all of the flood.
+        t_start = time.perf_counter()
+        procs["r1"] = replica("r1", ep, data)
+        target = next(s.digest for s in await store.stats(flood_db, "r0"))
+        async with asyncio.timeout(120):
+            while True:
+                got = [s for s in await store.stats(flood_db, "r1") if s.caught_up]
+                if got and got[0].digest == target:
+                    break
+                await asyncio.sleep(0.005)
+        t_conv = time.perf_counter()
+        procs["r1"].wait_alive()
+        if os.environ.get("VT_BENCH_DEBUG"):
+            print(b"".join(x for x in procs["r1"].lines if b"bad query" not in x).decode()[-6000:])
+        print(
+            f"  restarted replica after missing {total:,} writes: caught up (token) "
+            f"{procs['r1'].t_alive - t_start:.2f} s, same digest {t_conv - t_start:.2f} s after "
+            f"the process was started (includes Python start-up and imports)"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    n = 300 if args.quick else 2000
+    n_flood = 2000 if args.quick else 10_000
+    if not args.quick:
+        inproc(1000)
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    procs: dict[str, Proc] = {}
+    with tempfile.TemporaryDirectory(prefix="vt_bench") as tmp:
+        data = Path(tmp)
+        try:
+            procs["router"] = Proc("services.runtime.router", "--listen", ep, "--id", f"b{port}")
+            procs["router"].wait_alive()
+            procs["echo"] = Proc("services.runtime.echo", "--id", "vtbench", "--connect", ep)
+            for rid in ("r0", "r1", "r2"):
+                procs[rid] = replica(rid, ep, data)
+            for p in procs.values():
+                p.wait_alive()
+            asyncio.run(bus_figures(ep, data, procs, n, n_flood))
+        except BaseException:
+            for name, p in procs.items():
+                tail = [ln for ln in p.lines if b"bad query" not in ln][-8:]
+                print(f"--- {name}:", b"".join(tail).decode()[-4000:], file=sys.stderr)
+            raise
+        finally:
+            for name, p in reversed(list(procs.items())):
+                try:
+                    p.stop()
+                except Exception as exc:  # report and go on stopping the rest
+                    print(f"stopping {name}: {exc}", file=sys.stderr)
+    print(f"(cores: {os.cpu_count()}; every process shares them)")
+
+
+if __name__ == "__main__":
+    main()
