@@ -89,6 +89,9 @@ class RobotRun:
     db: str | None
     last_k: int = -1
     last_cmd: Command | None = None
+    # Held while a cycle is answered, so that the run's end waits for the cycle's events to go
+    # out before the robot's task is cancelled.
+    busy: asyncio.Lock = field(default_factory=asyncio.Lock)
     errors: int = 0
 
     def need_store(self) -> tuple[AsyncStoreClient, str]:
@@ -152,6 +155,12 @@ class AgentHost:
             return None
 
     async def _active_runs(self) -> list[RunStarted]:
+        # A query sent right after the session opens can miss queryables whose declarations
+        # have not reached it yet: wait (bounded) for a simulator's; none may be running.
+        with contextlib.suppress(TimeoutError):
+            await self.bus.wait_queryables(
+                self.keys.runs_active("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S
+            )
         replies = await self.bus.query(self.keys.runs_active("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S)
         out = []
         for r in replies:
@@ -244,6 +253,8 @@ class AgentHost:
         if run is None or run.ended:
             return
         run.ended = True
+        for rr in run.robots.values():
+            await rr.busy.acquire()  # never released: the run is over
         if run.task is not None:
             run.task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -287,7 +298,8 @@ class AgentHost:
                 obs = self._decode(sample.payload, Observation, sample.key)
                 if obs is None or obs.robot != robot:
                     continue
-                await self.answer(started, robot, rr, obs)
+                async with rr.busy:
+                    await self.answer(started, robot, rr, obs)
 
     async def answer(self, started: RunStarted, robot: int, rr: RobotRun, obs: Observation) -> None:
         """One observation -> reads -> step -> write (acknowledged) -> command -> events."""
