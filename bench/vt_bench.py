@@ -37,6 +37,9 @@ from services.vt_store import Delta, InprocStore, Insert, WriteBatch, vt_id  # n
 from services.vt_store.bus_client import BusStore  # noqa: E402
 
 D_TH_M = 0.45
+FLOOD_PROCS = 3  # writer processes
+FLOOD_TASKS = 16  # concurrent writes in each
+FLOOD_CAPACITY = 40_000  # the flood's database keeps every VT: a restart must fetch them all
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -170,41 +173,32 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         )
         print(f"  write 1 insert + 50 deltas   : {fmt_us(write)}   acked by 3 replicas")
 
-        # One replica alone: stop the other two, flood it.
+        # One replica alone: stop the other two, flood it from several writer processes.
         procs["r1"].stop(signal.SIGKILL)
         procs["r2"].stop(signal.SIGKILL)
-        await store.wait_replicas(1)
-        async with asyncio.timeout(10):
-            while len(store.replicas()) > 1:
-                await asyncio.sleep(0.01)
+        async with bus.membership(bus.keys.alive_all("vt_store")) as view:
+            for rid in ("r1", "r2"):
+                await view.wait_gone(bus.keys.alive("vt_store", rid), timeout_s=10)
         flood_db = "flood"
-        store.create(flood_db, 2 * n_flood)
-        writers = 32
-        per = n_flood // writers
+        per_proc = n_flood // FLOOD_PROCS
         t0 = time.perf_counter()
-
-        async def writer(w: int) -> None:
-            for i in range(per):
-                k = i
-                vid = vt_id(k, w, f"w{w}")
-                ins = Insert(vid, (w % 7) + 0.1, 2.0, (w % 7) + 0.3, 2.0, 1.0)
-                prev = vt_id(k - 1, w, f"w{w}") if k else vid
-                await store.write(
-                    flood_db,
-                    WriteBatch(
-                        k=k,
-                        actor=f"w{w}",
-                        inserts=[ins],
-                        deltas=[Delta(prev, 0.5), Delta(vid, 0.1)],
-                    ),
-                )
-
-        await asyncio.gather(*(writer(w) for w in range(writers)))
-        flood_s = time.perf_counter() - t0
-        total = per * writers
+        writers = [
+            await asyncio.create_subprocess_exec(
+                sys.executable, __file__, "--writer", str(i), "--connect", ep,
+                "--count", str(per_proc), "--db", flood_db,
+                cwd=REPO, stdout=asyncio.subprocess.PIPE,
+            )
+            for i in range(FLOOD_PROCS)
+        ]  # fmt: skip
+        outs = await asyncio.gather(*(w.communicate() for w in writers))
+        reports = [json.loads(out) for out, _ in outs]
+        total = sum(r["n"] for r in reports)
+        # The total over the whole span (first writer's start to last writer's end): conservative.
+        span = max(r["t1"] for r in reports) - min(r["t0"] for r in reports)
         print(
-            f"  one replica, {writers} concurrent writers: {total:,} write batches "
-            f"(1 insert + 2 deltas) in {flood_s:.2f} s = {total / flood_s:,.0f} writes/s acknowledged"
+            f"  one replica, {FLOOD_PROCS} writer processes x {FLOOD_TASKS} concurrent writes: "
+            f"{total:,} write batches (1 insert + 2 deltas) in {span:.2f} s = "
+            f"{total / span:,.0f} writes/s acknowledged (wall {time.perf_counter() - t0:.1f} s)"
         )
 
         # Restart r1: it missed all of the flood.
@@ -228,10 +222,40 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         )
 
 
+async def flood_writer(index: int, ep: str, count: int, db: str) -> dict[str, float]:
+    """One writer process: FLOOD_TASKS concurrent robots writing count batches in all."""
+    settings = SessionSettings(mode="peer", connect=(ep,), listen=("tcp/127.0.0.1:0",))
+    async with Bus(settings) as bus, BusStore(bus, capacity=FLOOD_CAPACITY, wait_s=60.0) as store:
+        per = count // FLOOD_TASKS
+
+        async def robot(j: int) -> None:
+            actor = f"p{index}w{j}"
+            robot_no = index * FLOOD_TASKS + j
+            for k in range(per):
+                vid = vt_id(k, robot_no, actor)
+                prev = vt_id(k - 1, robot_no, actor) if k else vid
+                ins = Insert(vid, 1.0 + (robot_no % 5), 2.0, 1.2 + (robot_no % 5), 2.0, 1.0)
+                batch = WriteBatch(
+                    k=k, actor=actor, inserts=[ins], deltas=[Delta(prev, 0.5), Delta(vid, 0.1)]
+                )
+                await store.write(db, batch)
+
+        t0 = time.time()
+        await asyncio.gather(*(robot(j) for j in range(FLOOD_TASKS)))
+        return {"n": per * FLOOD_TASKS, "t0": t0, "t1": time.time()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--writer", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--connect", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--count", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--db", default="flood", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.writer is not None:
+        print(json.dumps(asyncio.run(flood_writer(args.writer, args.connect, args.count, args.db))))
+        return
     n = 300 if args.quick else 2000
     n_flood = 2000 if args.quick else 10_000
     if not args.quick:

@@ -55,7 +55,7 @@ class BusStore:
         capacity: int = DEFAULT_CAPACITY,
         timeout_s: float = 2.0,
         wait_s: float = 10.0,
-        epoch: str = "",
+        epoch: str | None = None,
     ) -> None:
         if acks is not None and acks < 1:
             raise ValueError(f"acks must be >= 1 or None (every live replica), got {acks}")
@@ -67,7 +67,10 @@ class BusStore:
         self.timeout_s = timeout_s
         self.wait_s = wait_s
         self._capacities: dict[str, int] = {}
-        self._ledger = Ledger(epoch)
+        # The actor's slots are named <actor>-<epoch>: a restarted client (a fresh ledger, seq
+        # from 1 again) must not write under its old name, or replicas would keep the old, larger
+        # seq and ignore it. The session's zid is unique per process start.
+        self._ledger = Ledger(bus.zid[:12] if epoch is None else epoch)
         self._stack = contextlib.AsyncExitStack()
         self._view: Membership | None = None
         self._reader: str | None = None

@@ -20,7 +20,8 @@ with the same window, the same Q values and the same digest, whatever the order 
 Lock-step snapshot rule: a read for cycle ``k`` sees exactly the records of cycles before ``k``.
 Records of cycle ``k`` or later are *held* (joined per cycle, no copy of the state); a read for
 cycle ``k`` first folds the held cycles below ``k`` into the base state. That costs one merge per
-record, once. A read for a cycle below one already folded (only possible without lock-step, e.g.
+record, once. A write of cycle ``k`` may fold too (the clients do): in lock-step, a robot writing
+in cycle ``k`` means every robot has finished its reads of the cycles before ``k``. A read for a cycle below one already folded (only possible without lock-step, e.g.
 robots on wall clocks) is answered from the base state, which then already holds a little more.
 Digest, stats and dumps describe the *canonical* state: everything held folded in (on a copy).
 """
@@ -99,6 +100,7 @@ class Changes:
 
     evicted: tuple[VTId, ...] = ()
     floor: VTId | None = None
+    superseded: tuple[tuple[VTId, str, int], ...] = ()  # (VT, actor, seq) records replaced
 
 
 class Database:
@@ -120,6 +122,7 @@ class Database:
         self._held: dict[int, _Held] = {}
         self._grid: GridIndex[VTId, _Entry] | None = GridIndex(cell_m)
         self._evicted: list[VTId] = []
+        self._superseded: list[tuple[VTId, str, int]] = []
 
     # -- writing ------------------------------------------------------------------------------
     def apply(self, inserts: Iterable[InsertRec] = (), slots: Iterable[SlotRec] = ()) -> Changes:
@@ -196,6 +199,7 @@ class Database:
         if twin._held:
             twin.fold(max(twin._held) + 1)
         twin._evicted.clear()
+        twin._superseded.clear()
         return twin
 
     def records(self) -> tuple[list[InsertRec], list[SlotRec]]:
@@ -292,6 +296,10 @@ class Database:
             slots[rec.actor] = new
             if entry is not None:
                 entry.requote()
+            if old is not None and old[0] != new[0]:
+                self._superseded.append((i, rec.actor, old[0]))
+        elif new[0] != old[0]:
+            self._superseded.append((i, rec.actor, new[0]))
 
     def _reindex(self, entry: _Entry, rec: InsertRec) -> None:
         entry.rec = rec
@@ -331,10 +339,11 @@ class Database:
                 del self._orphans[i]
 
     def _take_changes(self) -> Changes:
-        if not self._evicted:
+        if not self._evicted and not self._superseded:
             return Changes(floor=self.floor)
-        out = Changes(tuple(self._evicted), self.floor)
+        out = Changes(tuple(self._evicted), self.floor, tuple(self._superseded))
         self._evicted.clear()
+        self._superseded.clear()
         return out
 
 

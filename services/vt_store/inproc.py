@@ -49,7 +49,9 @@ class InprocStore:
 
     def write(self, db: str, batch: WriteBatch) -> None:
         rec = self._ledger.records(db, batch)  # raises before anything changes
-        self.database(db).apply(rec.inserts, rec.slots)
+        target = self.database(db)
+        target.fold(batch.k)  # every read of the cycles before k is done (as in a replica)
+        target.apply(rec.inserts, rec.slots)
 
     def databases(self) -> list[str]:
         return sorted(self._dbs)

@@ -4,8 +4,9 @@ Tables hold the CRDT's records, so replaying them is the merge itself and idempo
 
 - ``dbs(name, capacity, floor_order, floor_origin)``
 - ``inserts(db, ord, origin, k, sx, sy, ex, ey, q0)``, one row per VT id
-- ``slots(db, ord, origin, actor, seq, k, partial)``, one row per (VT, actor, seq): the whole history
-  a snapshot read of a past cycle may need; rows of evicted VTs are deleted with them.
+- ``slots(db, ord, origin, actor, seq, k, partial)``, one row per (VT, actor, seq) still needed: the
+  held history a snapshot read may need; a row is deleted once a newer record of the same (VT,
+  actor) is visible, and with its VT when that is evicted.
 
 ``synchronous=NORMAL`` in WAL mode survives a crash of the process (``kill -9``) after commit; an OS
 crash may lose the last commits, which anti-entropy refills from the other replicas. Each group of
@@ -18,7 +19,7 @@ import sqlite3
 from collections.abc import Iterable
 from pathlib import Path
 
-from services.vt_store.core import Database, InsertRec, SlotRec
+from services.vt_store.core import Changes, Database, InsertRec, SlotRec
 from services.vt_store.spatial import DEFAULT_CELL_M
 from services.vt_store.types import VTId
 
@@ -102,6 +103,16 @@ class Persistence:
             "INSERT OR IGNORE INTO slots VALUES (?, ?, ?, ?, ?, ?, ?)",
             [(db, s.id.order, s.id.origin, s.actor, s.seq, s.k, s.partial) for s in slots],
         )
+
+    def record_changes(self, db: str, changes: Changes) -> None:
+        """Delete what a merge made obsolete: evicted VTs, slot records a newer one replaced."""
+        if changes.evicted:
+            self.evict(db, changes.floor)
+        if changes.superseded:
+            self._conn.executemany(
+                "DELETE FROM slots WHERE db=? AND ord=? AND origin=? AND actor=? AND seq=?",
+                [(db, i.order, i.origin, actor, seq) for i, actor, seq in changes.superseded],
+            )
 
     def evict(self, db: str, floor: VTId | None) -> None:
         """Forget every record at or below the floor (ids compare as (order, origin))."""

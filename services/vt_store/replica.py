@@ -166,10 +166,12 @@ class Replica:
     def _apply_write(self, msg: VtWrite) -> None:
         db = self._database(msg.db, msg.capacity)
         inserts, slots = write_records(msg)
+        # A write of cycle k means every read of the cycles before k is done (lock-step): fold
+        # them, so that a replica nobody reads from does not hold a whole run's records.
+        self.persistence.record_changes(msg.db, db.fold(msg.k))
         changes = db.apply(inserts, slots)
         self.persistence.add(msg.db, inserts, slots)
-        if changes.evicted:
-            self.persistence.evict(msg.db, changes.floor)
+        self.persistence.record_changes(msg.db, changes)
         self._bump(msg.db)
 
     def merge_state(self, msg: VtState) -> None:
@@ -177,9 +179,10 @@ class Replica:
         self.persistence.begin()
         try:
             db = self._database(msg.db, msg.capacity)
-            db.apply(inserts, slots)
+            changes = db.apply(inserts, slots)
             db.apply_floor(floor)
             self.persistence.add(msg.db, inserts, slots)
+            self.persistence.record_changes(msg.db, changes)
             self.persistence.evict(msg.db, db.floor)
             self.persistence.commit()
         except BaseException:
@@ -253,9 +256,9 @@ class Replica:
             db = self.dbs[name]
             if req.k is not None:
                 changes = db.fold(req.k)
-                if changes.evicted:
+                if changes.evicted or changes.superseded:
                     self.persistence.begin()
-                    self.persistence.evict(name, changes.floor)
+                    self.persistence.record_changes(name, changes)
                     self.persistence.commit()
                 vts = db.near(req.x, req.y, req.r, k=req.k)
             else:  # a person's look: everything held, without advancing the snapshot
