@@ -28,6 +28,7 @@ from services.tracker.overrides import OverrideError, Overrides, from_sets, from
 from services.tracker.records import RunResult
 from services.tracker.storage import RunStore
 from services.tracker.sweep import (
+    DECIDING_SWEEPS,
     REPRODUCE_FIELDS,
     REPRODUCE_METHODS,
     REPRODUCE_SWEEPS,
@@ -259,7 +260,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     sweeps: dict[str, dict[str, Any]] = {}
     sweep_args = argparse.Namespace(**{**vars(args), "runs": args.sweep_runs or args.runs})
     if not args.no_sweeps:
-        for spec in REPRODUCE_SWEEPS:
+        for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
             sweeps[spec.param] = run_sweep(
                 sweep_args, spec.param, list(spec.values), list(spec.fields), list(spec.methods),
                 out / f"sweep_{spec.param}", title=f"Sweep of {spec.param} ({spec.figure})",
@@ -316,6 +317,9 @@ def register(sub: Any) -> None:
         "--sweep-runs", type=int, default=None, help="runs per sweep cell (default --runs)"
     )
     p.add_argument("--no-sweeps", action="store_true", help="the campaign only")
+    p.add_argument("--extra-sweeps", action="store_true",
+                   help="also sweep what decides the outcome (SPEC 5): fan period, turn rate, "
+                        "min_nearby, detection margin, each against the controls")  # fmt: skip
     p.set_defaults(func=_guarded(cmd_reproduce))
 
 

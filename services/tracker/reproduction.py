@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from services.tracker.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR, fmt
-from services.tracker.sweep import REPRODUCE_SWEEPS
+from services.tracker.sweep import ALL_SWEEPS
 
 PAPER_CHOSEN = {"lambda": 18, "delta": 0.5, "epsilon": 0.01, "gamma": 0.9, "alpha": 0.5}
 
@@ -133,8 +133,9 @@ def findings(summary: Mapping[str, Any]) -> list[tuple[str, str, str]]:
 
 
 def _sweep_lines(param: str, summary: Mapping[str, Any]) -> list[str]:
-    spec = next(s for s in REPRODUCE_SWEEPS if s.param == param)
-    lines = [f"### {param} ({spec.figure}; the paper chose {PAPER_CHOSEN.get(param)})", "",
+    spec = next(s for s in ALL_SWEEPS if s.param == param)
+    chosen = f"; the paper chose {PAPER_CHOSEN[param]}" if param in PAPER_CHOSEN else ""
+    lines = [f"### {param} ({spec.figure}{chosen})", "",
              "| value | field | method | sr (succ/total) | sr 95 % CI | cys mean | greedy share |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for c in summary["cells"]:
@@ -186,7 +187,7 @@ def write_reproduction(out: Path, campaign: Mapping[str, Any], sweeps: Mapping[s
               "[campaign/report.md](campaign/report.md).", "",
               "![sr](campaign/figures/sr.png)", "", "![cys](campaign/figures/cys.png)", ""]  # fmt: skip
     if sweeps:
-        lines += ["## Parameter sweeps (Figs. 9 to 11)", ""]
+        lines += ["## Parameter sweeps (Figs. 9 to 11, then what decides the outcome)", ""]
         for param, s in sweeps.items():
             lines += _sweep_lines(param, s)
     (out / "report.md").write_text("\n".join(lines))
