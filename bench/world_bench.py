@@ -116,8 +116,11 @@ def pompy_step_cost(n_puffs: int, steps: int, repeats: int) -> tuple[float, floa
     return _best(block, repeats) / steps, float(np.mean(counts))
 
 
-def run_rate(n_robots: int, sim_s: float) -> tuple[float, float, int]:
-    """(simulated s per wall s, wall s, collisions) of a World run with a fixed command pattern."""
+def run_rate(n_robots: int, sim_s: float) -> tuple[float, float, float, int]:
+    """(simulated s per wall s, wall s, CPU s, collisions) of a World run with fixed commands.
+
+    CPU time (this process only) beside wall time: on a shared machine the wall time also
+    counts the other processes' turns."""
     w = World(
         RunRequest(
             run="bench", field="M", method="stay", n_robots=n_robots, seed=2, time_limit_s=sim_s
@@ -125,7 +128,7 @@ def run_rate(n_robots: int, sim_s: float) -> tuple[float, float, int]:
     )
     w.reset()
     collisions = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     while w.ended is None:
         k = w.k
         # Every robot shuttles 1 m back and forth along its heading at 0.05 m/s, weaving a
@@ -143,8 +146,8 @@ def run_rate(n_robots: int, sim_s: float) -> tuple[float, float, int]:
         }
         _, truth = w.step(cmds)
         collisions += len(truth.collisions)
-    wall = time.perf_counter() - t0
-    return sim_s / wall, wall, collisions
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return sim_s / wall, wall, cpu, collisions
 
 
 def main() -> None:
@@ -162,10 +165,10 @@ def main() -> None:
     print("whole World runs (10 sub-steps per 0.5 s cycle, messages included)")
     for n in (4, 16, 64, 256):
         sim_s = 600.0 if n == 4 else (120.0 if args.quick else 300.0) / (1 + n // 64)
-        rate, wall, coll = run_rate(n, sim_s)
+        rate, wall, cpu, coll = run_rate(n, sim_s)
         print(
             f"  {n:4d} robots: {rate:8.0f} sim s / wall s   ({sim_s:.0f} s simulated in"
-            f" {wall:.2f} s, {coll} contacts)"
+            f" {wall:.2f} s wall, {cpu:.2f} s CPU, {coll} contacts)"
         )
 
 

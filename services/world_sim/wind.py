@@ -102,6 +102,17 @@ class WindField:
         self._offset = 0  # global step number of _hist[:, 0]
         self._ou_state = np.zeros((len(jets), 2))  # direction, speed OU states per jet
         self._shared_state = 0.0
+        # Per jet: position, 1/(U0 dt), 1/(2L U0 dt), 1/L (0: no decay), U0.
+        self._consts = [
+            (
+                j.at,
+                1.0 / (j.speed_m_s * dt_s),
+                (0.5 / j.decay_length_m if j.decay_length_m > 0 else 0.0) / (j.speed_m_s * dt_s),
+                1.0 / j.decay_length_m if j.decay_length_m > 0 else 0.0,
+                j.speed_m_s,
+            )
+            for j in jets
+        ]
         self.n = 0  # global step number of "now"
         # Pre-fill: the room was already ventilated for max_age before anything starts.
         self.n = -self._keep
@@ -156,21 +167,27 @@ class WindField:
 
     def _jet_velocity(self, j: int, z: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
         """(scale x wind of jet j at z, distance s): U(s) times the emission of tau(s) ago."""
-        jet = self.jets[j]
-        s = np.abs(z - jet.at)
-        inv = 1.0 / (jet.speed_m_s * self.dt_s)
-        now = float(self.n - self._offset)
-        if jet.decay_length_m > 0.0:
-            # tau / dt = s (1 + s / 2L) / (U0 dt); ages beyond the kept past read its oldest.
-            pos = np.maximum(now - s * (s * (0.5 / jet.decay_length_m * inv) + inv), 0.0)
-            speed: np.ndarray | float = (scale * jet.speed_m_s) / (
-                1.0 + s * (1.0 / jet.decay_length_m)
-            )
-        else:
-            pos = np.maximum(now - s * inv, 0.0)
-            speed = scale * jet.speed_m_s
+        at, inv, quad, inv_l, u0 = self._consts[j]
+        s = np.abs(z - at)
+        # Fractional history index of the emission tau(s) ago: tau / dt = s (1 + s/2L) / (U0 dt)
+        # (in-place operations: this runs for every puff at every step).
+        pos = s * quad
+        pos += inv
+        pos *= s
+        np.subtract(float(self.n - self._offset), pos, out=pos)
+        np.maximum(pos, 0.0, out=pos)  # ages beyond the kept past read its oldest
         i0 = pos.astype(np.intp)
-        out: np.ndarray = speed * (self._hist[j][i0] + (pos - i0) * self._dhist[j][i0])
+        pos -= i0
+        out: np.ndarray = self._dhist[j][i0]
+        out *= pos
+        out += self._hist[j][i0]
+        if inv_l > 0.0:
+            speed = s * inv_l
+            speed += 1.0
+            np.divide(scale * u0, speed, out=speed)
+            out *= speed
+        else:
+            out *= scale * u0
         return out, s
 
     def velocity(self, z: np.ndarray, scale: float = 1.0) -> np.ndarray:
