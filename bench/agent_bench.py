@@ -4,9 +4,10 @@
 
 1. Policy improvement + evaluation per Track-Out (SPEC 3.5) with N VTs in the database, spread
    uniformly over the 7 m x 5 m lab (N = 200 and N = 100,000): at the start, Eq. 6 at s and the
-   epsilon-greedy decision; at the end, Eq. 6 at s' for max Q', the Eq. 3 and Eq. 7 updates. Timed
-   twice: the agent's own work on the VTs the store returned ("core"), and with the in-process
-   store's near-queries included ("with store"; three queries per Track-Out).
+   epsilon-greedy decision; at the end, Eq. 6 at s' for max Q', the Eq. 3 and Eq. 7 updates (cVTF
+   also takes the current Q of the VTs the decision used from a second read at s). Timed twice:
+   the agent's own work on the VTs the store returned ("core"), and with the in-process store's
+   near-queries included ("with store": two queries per Track-Out for VTF, three for cVTF).
 2. The Agent's cost per cycle (reads_for + step) inside real closed-loop runs of field M with four
    robots (the World's own cost excluded), for BUS and VTF.
 """
@@ -54,7 +55,9 @@ def fill(store: InprocStore, db: str, n: int, rng: np.random.Generator) -> None:
         store.write(db, WriteBatch(k=n, actor="fill", inserts=batch))
 
 
-def trackout_costs(n: int, trials: int) -> tuple[list[float], list[float], float]:
+def trackout_costs(
+    n: int, trials: int
+) -> tuple[dict[str, list[float]], dict[str, list[float]], float]:
     rng = np.random.default_rng(n)
     store = InprocStore(capacity=n)
     db = f"bench{n}"
@@ -66,26 +69,32 @@ def trackout_costs(n: int, trials: int) -> tuple[list[float], list[float], float
     near_e = [store.near(db, x, y, P.d_th_m, k=k) for x, y in ends]
     dec_rng = np.random.default_rng(1)
 
-    def one(i: int, reads_s: list, reads_e: list, reads_s2: list) -> None:
+    def one(i: int, reads_s: list, reads_e: list, reads_s2: list | None) -> None:
         (x, y), (ex, ey) = points[i], ends[i]
         d = vtf.decide(vtf.estimate(reads_s, x, y, 0.05, P), P, dec_rng)
         mq = vtf.max_q(vtf.estimate(reads_e, ex, ey, 0.1, P), P)
-        vtf.evaluate(d, 8.0, mq, {vt.id: vt.q for vt in reads_s2}, P)
+        fresh = None
+        if reads_s2 is not None:  # cVTF: the current Q of the VTs the decision used
+            used = {vid for vid, _, _ in d.members}
+            fresh = {vt.id: vt.q for vt in reads_s2 if vt.id in used}
+        vtf.evaluate(d, 8.0, mq, fresh, P)
 
-    core = []
-    for i in range(trials):
-        t0 = time.perf_counter()
-        one(i, near_s[i], near_e[i], near_s[i])
-        core.append(time.perf_counter() - t0)
-    full = []
-    for i in range(trials):
-        (x, y), (ex, ey) = points[i], ends[i]
-        t0 = time.perf_counter()
-        rs = store.near(db, x, y, P.d_th_m, k=k)
-        re = store.near(db, ex, ey, P.d_th_m, k=k)
-        rs2 = store.near(db, x, y, P.d_th_m, k=k)
-        one(i, rs, re, rs2)
-        full.append(time.perf_counter() - t0)
+    core = {"vtf": [], "cvtf": []}
+    full = {"vtf": [], "cvtf": []}
+    for shared in (False, True):
+        name = "cvtf" if shared else "vtf"
+        for i in range(trials):
+            t0 = time.perf_counter()
+            one(i, near_s[i], near_e[i], near_s[i] if shared else None)
+            core[name].append(time.perf_counter() - t0)
+        for i in range(trials):
+            (x, y), (ex, ey) = points[i], ends[i]
+            t0 = time.perf_counter()
+            rs = store.near(db, x, y, P.d_th_m, k=k)
+            re = store.near(db, ex, ey, P.d_th_m, k=k)
+            rs2 = store.near(db, x, y, P.d_th_m, k=k) if shared else None
+            one(i, rs, re, rs2)
+            full[name].append(time.perf_counter() - t0)
     nearby = statistics.mean(len(r) for r in near_s)
     return core, full, nearby
 
@@ -131,8 +140,9 @@ def main() -> None:
     for n, trials in ((200, 2000), (100_000, 300)):
         core, full, nearby = trackout_costs(n, trials)
         print(f"  N = {n:>7}  ({nearby:7.1f} VTs within d_th on average, {trials} Track-Outs)")
-        print(f"    core        {us(core)}")
-        print(f"    with store  {us(full)}")
+        for name in ("vtf", "cvtf"):
+            print(f"    {name:4s} core        {us(core[name])}")
+            print(f"    {name:4s} with store  {us(full[name])}")
     print("Agent cost per cycle (reads_for + step + store), field M, 4 robots, 3 runs")
     for method in ("bus", "vtf"):
         c = cycle_costs(method, range(3))

@@ -8,8 +8,9 @@ Per cycle, in both wirings (docs/contracts.md):
     send(out.command); publish(out.events)
 
 ``reads_for`` asks for the VTs within d_th of s when a VTF Track-Out starts this cycle, and for
-those within d_th of s' (for max Q') and of s (the current Q of the VTs the decision used, for
-Eq. 7) when an epsilon-greedy Track-Out ends. At the end of a run call ``finish(k)`` to get the
+those within d_th of s' (for max Q') when an epsilon-greedy Track-Out ends; with a shared
+database (cVTF) also for those within d_th of s again (the current Q of the VTs the decision
+used, for Eq. 7, since other robots may have moved them). At the end of a run call ``finish(k)`` to get the
 record of a Track-Out that was cut short.
 
 Own pose: the camera fix, or dead reckoning from the previous command when the camera missed a
@@ -163,7 +164,9 @@ class Agent:
             return []
         r = self.params.d_th_m
         qs = [NearQuery(p.x, p.y, r)]
-        if (to.sx, to.sy) != (p.x, p.y):
+        # A shared database (cVTF) may have moved the Q of the VTs the decision used: read them
+        # again for Eq. 7. A private one cannot have changed since the decision.
+        if self.params.shared_db and (to.sx, to.sy) != (p.x, p.y):
             qs.append(NearQuery(to.sx, to.sy, r))
         return qs
 
@@ -320,8 +323,10 @@ class Agent:
             qs = self._end_queries(p)
             est_next = vtf.estimate(reads[qs[0]], p.x, p.y, p.psi, params)
             max_next = vtf.max_q(est_next, params)
-            near_s = reads[qs[1]] if len(qs) > 1 else reads[qs[0]]
-            fresh = {vt.id: vt.q for vt in near_s}
+            if params.shared_db:
+                near_s = reads[qs[1]] if len(qs) > 1 else reads[qs[0]]
+                used = {vid for vid, _, _ in decision.members}
+                fresh = {vt.id: vt.q for vt in near_s if vt.id in used}
         q_new, deltas = vtf.evaluate(decision, reward, max_next, fresh, params)
         stored = success or params.store_failures
         inserts = (

@@ -212,3 +212,18 @@ def test_run_timing_comes_from_the_run() -> None:
     agent = Agent(run, 0, AgentParams(), np.random.default_rng(0), "db")
     assert agent.params.cycle_s == 0.25
     assert agent.params.sector_radius_m == pytest.approx(18 * 0.15 * 0.25)
+
+
+def test_private_database_reads_only_s_prime_at_the_end() -> None:
+    agent = make("vtf+", {"epsilon": 0.0})
+    a = math.pi + math.radians(12.857)
+    vt = VT(VTId(7, "r0"), 6.1, 1.0, 6.1 + 0.3 * math.cos(a), 1.0 + 0.3 * math.sin(a), 9.0)
+    feed(agent, RISE[:6], reads={NearQuery(6.0, 1.0, 0.45): [vt]})
+    o = obs(6, 140.0, 5.5, 1.2)
+    qs = agent.reads_for(o)
+    assert qs == [NearQuery(5.5, 1.2, 0.45)]  # nobody else writes a private database
+    step = agent.step(o, {qs[0]: []})
+    assert step.writes is not None
+    assert [(d.id, d.dq) for d in step.writes.deltas] == [
+        (VTId(7, "r0"), pytest.approx(0.5 * (14.0 - 9.0)))
+    ]
