@@ -253,6 +253,14 @@ class World:
             )
         ]
         seen_poses = [q for q in poses if q is not None]
+        # Where robot i's own fix sits in seen_poses (-1: missed), so "the others" is two slices.
+        at = np.cumsum([q is not None for q in poses]) - 1
+        slot = [int(at[i]) if q is not None else -1 for i, q in enumerate(poses)]
+
+        def others(i: int) -> list[RobotPose]:
+            j = slot[i]
+            return seen_poses[:] if j < 0 else seen_poses[:j] + seen_poses[j + 1 :]
+
         obs = [
             Observation.model_construct(
                 run=run,
@@ -263,7 +271,7 @@ class World:
                 wind_rel_u=rel_u[i],
                 wind_rel_v=rel_v[i],
                 own=poses[i],
-                others=[q for q in seen_poses if q.robot != r],
+                others=others(i),
             )
             for i, (r, h) in enumerate(zip(self.ids, self._home.tolist(), strict=True))
             if not h
