@@ -1,0 +1,72 @@
+"""cVTF in lock-step over Zenoh gives the same run with one, two or three VT store replicas, and
+when a replica is killed during the run: the snapshot rule makes the answer independent of which
+replica serves a read, and acknowledged writes survive on the others."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from agent_runs import behaviour_key, inproc, record_key, robots_alive
+from conftest import Router, ServiceProcess, bus_settings
+from test_robot_agent_world_sim import run_over_bus
+
+from protocol import ProtocolError, decode
+from protocol.messages import RunRequest
+from protocol.vt import VtDigest
+from services.runtime import Bus
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+
+@pytest.mark.parametrize(("n_replicas", "kill"), [(1, False), (2, False), (3, False), (3, True)])
+async def test_cvtf_run_is_the_same_whatever_the_replicas(
+    spawn: Callable[..., ServiceProcess],
+    router: Router,
+    tmp_path: Path,
+    n_replicas: int,
+    kill: bool,
+) -> None:
+    replicas = {
+        f"r{i}": spawn(
+            "services.vt_store", "--replica-id", f"r{i}", "--connect", router.endpoint,
+            "--data", str(tmp_path / f"r{i}.sqlite"), "--digest-interval-s", "0.1",
+            name=f"vt_store r{i}",
+        )
+        for i in range(n_replicas)
+    }  # fmt: skip
+    spawn("services.world_sim", "--connect", router.endpoint, "--id", "simw", name="world_sim")
+    spawn("services.robot_agent", "--robots", "0-3", "--connect", router.endpoint, "--id", "ra")
+    request = RunRequest(
+        run=f"cv{n_replicas}{'k' if kill else ''}", field="M", method="cvtf+", seed=3
+    )
+    ref_records, ref_behaviours = inproc(request)
+    assert any(r.stored for r in ref_records)  # the shared database is used
+
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        await robots_alive(bus, 4)
+        killed = asyncio.Event()
+
+        async def kill_when_used() -> None:
+            # Kill r0 once it holds a VT of this run (its digest says so): mid-run, mid-use.
+            async with bus.subscribe(bus.keys.vt("*", "digest", "r0"), maxsize=1024) as sub:
+                async for s in sub:
+                    with contextlib.suppress(ProtocolError):
+                        if decode(s.payload, [VtDigest]).size >= 1:
+                            replicas["r0"].proc.kill()
+                            killed.set()
+                            return
+
+        async with asyncio.TaskGroup() as tg:
+            killer = tg.create_task(kill_when_used()) if kill else None
+            ended, records, behaviours, _ = await run_over_bus(
+                bus, request, (len(ref_records), len(ref_behaviours))
+            )
+            if killer is not None:
+                assert killed.is_set(), "the run ended before r0 held a VT"
+    assert ended.reason == "all_home"
+    assert sorted(records, key=record_key) == sorted(ref_records, key=record_key)
+    assert sorted(behaviours, key=behaviour_key) == sorted(ref_behaviours, key=behaviour_key)
