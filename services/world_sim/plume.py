@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 _DRAW_BLOCK = 256  # steps of release counts drawn at a time
+_KERNEL_CUT = -25.0  # exponent below which a Gaussian puff's contribution is taken as 0
 _NORMAL_BLOCK = 1 << 16  # random-walk normals drawn at a time (one call instead of one a step)
 
 
@@ -206,9 +207,14 @@ class Plume:
         r2[absent] = np.inf
         d = zq[:, :, None] - z[:, None, :]
         d2 = d.real * d.real + d.imag * d.imag
-        w = np.exp(d2 * (-0.5 / r2)[:, None, :])
+        expo = (d2 * (-0.5 / r2)[:, None, :]).ravel()
+        # Most sensor-puff pairs are many radii apart: exp() only where the kernel is above
+        # e^-25 (below 1e-7 ppm for any puff of this model), zero elsewhere.
+        near = np.flatnonzero(expo > _KERNEL_CUT)
+        w = np.zeros(expo.shape)
+        w[near] = np.exp(expo[near])
         amp = self._amp / (r2 * np.sqrt(r2))
-        out: np.ndarray = np.matmul(w, amp[:, :, None])[:, :, 0]
+        out: np.ndarray = np.matmul(w.reshape(d2.shape), amp[:, :, None])[:, :, 0]
         return out
 
     def concentration_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
