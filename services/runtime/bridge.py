@@ -72,6 +72,29 @@ class Bridge(Generic[T]):
             self._pending = True
             self._wake()
 
+    def put_many(self, items: list[T]) -> None:
+        """Append a batch (``block`` policy): waits for room as needed, one wake-up per batch."""
+        if self._closed:
+            return
+        if len(self._buf) + len(items) > self._maxsize and self._policy == "block":
+            for item in items:  # slow path: room for one at a time
+                self.put(item)
+            return
+        if self._policy == "drop_oldest":
+            overflow = len(self._buf) + len(items) - self._maxsize
+            for _ in range(max(0, overflow)):
+                try:
+                    self._buf.popleft()
+                    self.dropped += 1
+                except IndexError:
+                    items = items[1:]
+                    self.dropped += 1
+        self._buf.extend(items)
+        self.received += len(items)
+        if not self._pending:
+            self._pending = True
+            self._wake()
+
     def _wake(self) -> None:
         with contextlib.suppress(RuntimeError):  # the loop is closed: shutting down
             self._loop.call_soon_threadsafe(self._event.set)

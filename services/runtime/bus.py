@@ -19,6 +19,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import threading
 from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from dataclasses import dataclass
 from types import TracebackType
@@ -381,19 +382,37 @@ class Bus:
     async def subscribe(
         self, key: str, *, policy: Policy = "block", maxsize: int = 1024
     ) -> AsyncIterator[Subscription]:
-        """Subscribe to ``key`` (may contain ``*``/``**``) with a bounded queue and a policy."""
+        """Subscribe to ``key`` (may contain ``*``/``**``) with a bounded queue and a policy.
+
+        ``block``: samples queue in a Zenoh FIFO channel drained by one thread in batches (one
+        GIL hand-over and one loop wake-up per batch, not per sample); a full queue holds
+        Zenoh's receive path. ``drop_oldest``: a callback into a deque that drops the oldest.
+        """
         bridge: Bridge[Sample] = Bridge(self._running_loop(), policy=policy, maxsize=maxsize)
+        if policy == "drop_oldest":
 
-        def on_sample(s: zenoh.Sample) -> None:
-            bridge.put(_to_sample(s))
+            def on_sample(s: zenoh.Sample) -> None:
+                bridge.put(_to_sample(s))
 
-        sub = self.session.declare_subscriber(key, on_sample)
+            sub: Any = self.session.declare_subscriber(key, on_sample)
+            drainer = None
+        else:
+            sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(maxsize))
+            drainer = threading.Thread(
+                target=_drain,
+                args=(sub.handler, bridge, min(maxsize, 1024)),
+                daemon=True,
+                name=f"sub {key}",
+            )
+            drainer.start()
         try:
             yield Subscription(bridge, key)
         finally:
             bridge.close()
             with contextlib.suppress(Exception):
-                sub.undeclare()
+                sub.undeclare()  # closes the channel: the drainer's recv() returns at once
+            if drainer is not None:
+                await asyncio.to_thread(drainer.join, 5.0)
 
     # -- query --------------------------------------------------------------------------------
     async def query(
@@ -570,6 +589,22 @@ class Bus:
         from services.runtime.membership import membership
 
         return membership(self, pattern or self.keys.alive_all())
+
+
+def _drain(handler: Any, bridge: Bridge[Sample], batch_max: int) -> None:
+    """Thread body: block in recv() without the GIL, then take what else is queued, hand over."""
+    while True:
+        try:
+            first = handler.recv()
+        except Exception:  # ZError: the channel closed (undeclared or session closed)
+            return
+        batch = [_to_sample(first)]
+        while len(batch) < batch_max:
+            nxt = handler.try_recv()
+            if nxt is None:
+                break
+            batch.append(_to_sample(nxt))
+        bridge.put_many(batch)
 
 
 def _reply_err(q: zenoh.Query, err: ErrorReply) -> None:

@@ -98,3 +98,24 @@ def test_bad_arguments() -> None:
             Bridge(loop, policy="newest", maxsize=1)  # type: ignore[arg-type]
     finally:
         loop.close()
+
+
+async def test_put_many_keeps_order_bounds_and_policies() -> None:
+    loop = asyncio.get_running_loop()
+    dropping: Bridge[int] = Bridge(loop, policy="drop_oldest", maxsize=4)
+    dropping.put_many([1, 2, 3])
+    dropping.put_many([4, 5, 6])
+    assert dropping.get_nowait_batch(10) == [3, 4, 5, 6]
+    assert dropping.dropped == 2
+    blocking: Bridge[int] = Bridge(loop, policy="block", maxsize=3)
+
+    def produce() -> None:
+        for i in range(0, 50, 5):
+            blocking.put_many(list(range(i, i + 5)))
+
+    t = threading.Thread(target=produce)
+    t.start()
+    got = [await asyncio.wait_for(blocking.get(), 10) for _ in range(50)]
+    t.join(10)
+    assert got == list(range(50))
+    assert blocking.dropped == 0
