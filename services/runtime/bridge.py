@@ -1,8 +1,10 @@
 """The thread-to-asyncio bridge under every subscription: a bounded deque with coalesced wake-ups.
 
-zenoh-python calls a subscriber's callback on its own Python thread. The callback only appends to
-a deque and, if no wake-up is pending, schedules exactly one ``loop.call_soon_threadsafe`` (one
-self-pipe write per burst, not per sample: per-sample wake-ups measured 3-6x slower, notes 1.6).
+A foreign thread (zenoh-python's callback thread for ``drop_oldest`` subscriptions, or the
+subscription's own drain thread, which hands over whole batches with ``put_many``, for ``block``)
+appends to a deque and, if no wake-up is pending, schedules exactly one
+``loop.call_soon_threadsafe`` (one self-pipe write per burst, not per sample: per-sample wake-ups
+measured 3-6x slower, notes 1.6).
 When the deque is full the channel's policy decides:
 
 - ``drop_oldest``: the oldest item goes (poses: only the newest matters); drops are counted.
