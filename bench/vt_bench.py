@@ -80,6 +80,12 @@ def inproc(n_queries: int) -> None:
 
 
 # -- processes ----------------------------------------------------------------------------------
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds a process has used (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -151,6 +157,7 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
             await store.near("bench", 3.5, 2.5, D_TH_M, k=50)
 
         bare, near, write = [], [], []
+        echo_cpu0 = cpu_s(procs["echo"].p.pid)
         for _ in range(n):
             t = time.perf_counter()
             await bus.query(ping, payload=b"x" * 64)
@@ -158,6 +165,7 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
             t = time.perf_counter()
             await store.near("bench", rng.uniform(0, 7), rng.uniform(0, 5), D_TH_M, k=50)
             near.append(time.perf_counter() - t)
+        echo_cpu = (cpu_s(procs["echo"].p.pid) - echo_cpu0) / n
         for i in range(n):
             k = 50 + i
             x, y = rng.uniform(0, 7), rng.uniform(0, 5)
@@ -167,7 +175,10 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
             await store.write("bench", WriteBatch(k=k, actor="r0", inserts=[ins], deltas=deltas))
             write.append(time.perf_counter() - t)
         print("over the bus (router + 3 replicas + echo, loopback, one client session):")
-        print(f"  bare query round trip (echo) : {fmt_us(bare)}")
+        print(
+            f"  bare query round trip (echo) : {fmt_us(bare)}   "
+            f"echo CPU {echo_cpu * 1e6:.0f} us/query"
+        )
         print(
             f"  near-query (N = 200, r=0.45) : {fmt_us(near)}   {pct(near, 50) / pct(bare, 50):.2f}x bare p50"
         )
@@ -176,11 +187,10 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         # One replica alone: stop the other two, flood it from several writer processes.
         procs["r1"].stop(signal.SIGKILL)
         procs["r2"].stop(signal.SIGKILL)
-        async with bus.membership(bus.keys.alive_all("vt_store")) as view:
-            for rid in ("r1", "r2"):
-                await view.wait_gone(bus.keys.alive("vt_store", rid), timeout_s=10)
+        await store.wait_until(lambda live: live == ["r0"], timeout_s=10, what="r1, r2 leaving")
         flood_db = "flood"
         per_proc = n_flood // FLOOD_PROCS
+        cpu0 = cpu_s(procs["r0"].p.pid)
         t0 = time.perf_counter()
         writers = [
             await asyncio.create_subprocess_exec(
@@ -193,12 +203,17 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         outs = await asyncio.gather(*(w.communicate() for w in writers))
         reports = [json.loads(out) for out, _ in outs]
         total = sum(r["n"] for r in reports)
+        cpu_per_write = (cpu_s(procs["r0"].p.pid) - cpu0) / total
         # The total over the whole span (first writer's start to last writer's end): conservative.
         span = max(r["t1"] for r in reports) - min(r["t0"] for r in reports)
         print(
             f"  one replica, {FLOOD_PROCS} writer processes x {FLOOD_TASKS} concurrent writes: "
             f"{total:,} write batches (1 insert + 2 deltas) in {span:.2f} s = "
             f"{total / span:,.0f} writes/s acknowledged (wall {time.perf_counter() - t0:.1f} s)"
+        )
+        print(
+            f"  the replica's own CPU per write: {cpu_per_write * 1e6:.0f} us "
+            f"(= {1 / cpu_per_write:,.0f} writes/s per core it has to itself)"
         )
 
         # Restart r1: it missed all of the flood.

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import zlib
+from collections.abc import Callable
 from types import TracebackType
 
 from protocol import ErrorReply, ProtocolError, decode, encode
@@ -105,6 +106,18 @@ class BusStore:
             )
         except TimeoutError as exc:
             raise StoreUnavailable(f"{exc}; {START_HINT}") from None
+        return self.replicas()
+
+    async def wait_until(
+        self, predicate: Callable[[list[str]], bool], *, timeout_s: float, what: str
+    ) -> list[str]:
+        """Wait until ``predicate(live replica ids)`` holds (TimeoutError naming ``what``)."""
+        assert self._view is not None
+        await self._view.wait_for(
+            lambda alive: predicate(sorted(k.rsplit("/", 1)[-1] for k in alive)),
+            timeout_s=timeout_s,
+            what=what,
+        )
         return self.replicas()
 
     def create(self, db: str, capacity: int) -> None:
