@@ -120,9 +120,17 @@ class Replica:
 
     async def catch_up(self) -> None:
         """Pull the state of every live peer (they are caught up: they hold a token)."""
-        alive = await self.bus.alive(self.keys.alive_all("vt_store"))
-        peers = sorted({key.rsplit("/", 1)[-1] for key in alive} - {self.id})
+        peers = sorted(await self._settled_peers())
         for peer in peers:
+            try:
+                # A just-opened session may see a peer's token before it can route to the
+                # peer's queryables; a query sent then would find nothing to pull.
+                await self.bus.wait_queryables(
+                    self.keys.vt("*", "sync", peer), timeout_s=self.sync_timeout_s
+                )
+            except TimeoutError:
+                self.log.warning("peer unreachable: not pulled", extra={"peer": peer})
+                continue
             replies = await self.bus.query(
                 self.keys.vt("*", "stats", peer), timeout_s=self.sync_timeout_s
             )
@@ -137,6 +145,20 @@ class Replica:
             "caught up",
             extra={"peers": peers, "databases": {n: len(d.entries()) for n, d in self.dbs.items()}},
         )
+
+    async def _settled_peers(self, settle_s: float = 0.1, timeout_s: float = 3.0) -> set[str]:
+        """The other live replicas, once two liveliness snapshots settle_s apart agree (a fresh
+        session's first snapshot can miss tokens)."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        pattern = self.keys.alive_all("vt_store")
+        last: set[str] | None = None
+        while True:
+            now = {key.rsplit("/", 1)[-1] for key in await self.bus.alive(pattern)} - {self.id}
+            if now == last or loop.time() >= deadline:
+                return now
+            last = now
+            await asyncio.sleep(settle_s)  # tokens still propagating: no event tells when done
 
     # -- state --------------------------------------------------------------------------------
     def digest(self, name: str) -> str:
