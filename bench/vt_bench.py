@@ -26,6 +26,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -189,41 +190,41 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         procs["r2"].stop(signal.SIGKILL)
         await store.wait_until(lambda live: live == ["r0"], timeout_s=10, what="r1, r2 leaving")
         flood_db = "flood"
-        per_proc = n_flood // FLOOD_PROCS
-        cpu0 = cpu_s(procs["r0"].p.pid)
-        t0 = time.perf_counter()
-        writers = [
-            await asyncio.create_subprocess_exec(
-                sys.executable, __file__, "--writer", str(i), "--connect", ep,
-                "--count", str(per_proc), "--db", flood_db,
-                cwd=REPO, stdout=asyncio.subprocess.PIPE,
+        total = 0
+        for writes, count in (("query", n_flood // 3), ("pubsub", n_flood)):
+            per_proc = count // FLOOD_PROCS
+            cpu0 = cpu_s(procs["r0"].p.pid)
+            t0 = time.perf_counter()
+            writers = [
+                await asyncio.create_subprocess_exec(
+                    sys.executable, __file__, "--writer", str(i), "--connect", ep,
+                    "--count", str(per_proc), "--db", f"{flood_db}-{writes}", "--writes", writes,
+                    cwd=REPO, stdout=asyncio.subprocess.PIPE,
+                )
+                for i in range(FLOOD_PROCS)
+            ]  # fmt: skip
+            outs = await asyncio.gather(*(w.communicate() for w in writers))
+            reports = [json.loads(out) for out, _ in outs]
+            n_done = sum(r["n"] for r in reports)
+            total += n_done
+            cpu_per_write = (cpu_s(procs["r0"].p.pid) - cpu0) / n_done
+            # The total over the whole span (first writer's start to last writer's end).
+            span = max(r["t1"] for r in reports) - min(r["t0"] for r in reports)
+            print(
+                f"  one replica, writes={writes}, {FLOOD_PROCS} writer processes x {FLOOD_TASKS} "
+                f"concurrent: {n_done:,} batches (1 insert + 2 deltas) in {span:.2f} s = "
+                f"{n_done / span:,.0f} writes/s acked (wall {time.perf_counter() - t0:.1f} s); "
+                f"replica CPU {cpu_per_write * 1e6:.0f} us/write"
             )
-            for i in range(FLOOD_PROCS)
-        ]  # fmt: skip
-        outs = await asyncio.gather(*(w.communicate() for w in writers))
-        reports = [json.loads(out) for out, _ in outs]
-        total = sum(r["n"] for r in reports)
-        cpu_per_write = (cpu_s(procs["r0"].p.pid) - cpu0) / total
-        # The total over the whole span (first writer's start to last writer's end): conservative.
-        span = max(r["t1"] for r in reports) - min(r["t0"] for r in reports)
-        print(
-            f"  one replica, {FLOOD_PROCS} writer processes x {FLOOD_TASKS} concurrent writes: "
-            f"{total:,} write batches (1 insert + 2 deltas) in {span:.2f} s = "
-            f"{total / span:,.0f} writes/s acknowledged (wall {time.perf_counter() - t0:.1f} s)"
-        )
-        print(
-            f"  the replica's own CPU per write: {cpu_per_write * 1e6:.0f} us "
-            f"(= {1 / cpu_per_write:,.0f} writes/s per core it has to itself)"
-        )
 
         # Restart r1: it missed all of the flood.
         t_start = time.perf_counter()
         procs["r1"] = replica("r1", ep, data)
-        target = next(s.digest for s in await store.stats(flood_db, "r0"))
+        target = {s.db: s.digest for s in await store.stats("*", "r0")}
         async with asyncio.timeout(120):
-            while True:
-                got = [s for s in await store.stats(flood_db, "r1") if s.caught_up]
-                if got and got[0].digest == target:
+            while True:  # poll r1's answers: every database's digest equal to r0's
+                got = {s.db: s.digest for s in await store.stats("*", "r1") if s.caught_up}
+                if got == target:
                     break
                 await asyncio.sleep(0.005)
         t_conv = time.perf_counter()
@@ -237,10 +238,15 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         )
 
 
-async def flood_writer(index: int, ep: str, count: int, db: str) -> dict[str, float]:
+async def flood_writer(
+    index: int, ep: str, count: int, db: str, writes: Literal["query", "pubsub"]
+) -> dict[str, float]:
     """One writer process: FLOOD_TASKS concurrent robots writing count batches in all."""
     settings = SessionSettings(mode="peer", connect=(ep,), listen=("tcp/127.0.0.1:0",))
-    async with Bus(settings) as bus, BusStore(bus, capacity=FLOOD_CAPACITY, wait_s=60.0) as store:
+    async with (
+        Bus(settings) as bus,
+        BusStore(bus, capacity=FLOOD_CAPACITY, wait_s=60.0, writes=writes) as store,
+    ):
         per = count // FLOOD_TASKS
 
         async def robot(j: int) -> None:
@@ -267,9 +273,18 @@ def main() -> None:
     ap.add_argument("--connect", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--count", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--db", default="flood", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--writes", default="query", choices=("query", "pubsub"), help=argparse.SUPPRESS
+    )
     args = ap.parse_args()
     if args.writer is not None:
-        print(json.dumps(asyncio.run(flood_writer(args.writer, args.connect, args.count, args.db))))
+        print(
+            json.dumps(
+                asyncio.run(
+                    flood_writer(args.writer, args.connect, args.count, args.db, args.writes)
+                )
+            )
+        )
         return
     n = 300 if args.quick else 2000
     n_flood = 2000 if args.quick else 10_000

@@ -4,9 +4,12 @@
         vts = await store.near(db, x, y, d_th, k=k)                # from one caught-up replica
         await store.write(db, WriteBatch(k=k, actor="r2", ...))   # acknowledged by every live one
 
-Writes go to every replica as one query on ``vt/<db>/write/*``; the write returns once the replicas
-the deployment asks for have acknowledged it (``acks=None``: every live replica, as seen through
-their liveliness tokens; ``acks=n``: any n). A write is idempotent (the actor's cumulative partial
+Writes go to every replica as one query on ``vt/<db>/write/*`` (``writes="query"``, the default),
+or are published on ``vt/<db>/ops/<actor>`` with blocking congestion control and acknowledged on
+``vt/<db>/ack/<actor>`` (``writes="pubsub"``: far cheaper per write; a write not acknowledged
+within ``resend_s`` continues on the query path, which also reports refusals). The write returns
+once the replicas the deployment asks for have acknowledged it (``acks=None``: every live
+replica, as seen through their liveliness tokens; ``acks=n``: any n). A write is idempotent (the actor's cumulative partial
 with its sequence number), so it is resent until acknowledged or ``wait_s`` runs out; then it
 raises ``StoreUnavailable`` (the write may have reached some replicas; anti-entropy spreads it).
 
@@ -22,10 +25,11 @@ import contextlib
 import zlib
 from collections.abc import Callable
 from types import TracebackType
+from typing import Literal
 
 from protocol import ErrorReply, ProtocolError, decode, encode
 from protocol.vt import VtAck, VtDump, VtNear, VtNearReply, VtStats
-from services.runtime import Bus, Membership
+from services.runtime import Bus, Membership, Subscription
 from services.vt_store.core import DEFAULT_CAPACITY
 from services.vt_store.ledger import Ledger
 from services.vt_store.types import VT, WriteBatch
@@ -57,6 +61,8 @@ class BusStore:
         timeout_s: float = 2.0,
         wait_s: float = 10.0,
         epoch: str | None = None,
+        writes: Literal["query", "pubsub"] = "query",
+        resend_s: float = 0.5,
     ) -> None:
         if acks is not None and acks < 1:
             raise ValueError(f"acks must be >= 1 or None (every live replica), got {acks}")
@@ -76,11 +82,20 @@ class BusStore:
         self._view: Membership | None = None
         self._reader: str | None = None
         self._spread = zlib.crc32(bus.zid.encode())
+        self.writes = writes
+        self.resend_s = resend_s
+        self._pending: dict[tuple[str, str, int], _Pending] = {}
 
     async def __aenter__(self) -> BusStore:
         self._view = await self._stack.enter_async_context(
             self.bus.membership(self.keys.alive_all("vt_store"))
         )
+        if self.writes == "pubsub":
+            acks = await self._stack.enter_async_context(
+                self.bus.subscribe(self.keys.vt("*", "ack", "*"), policy="block", maxsize=65_536)
+            )
+            pump = asyncio.create_task(self._take_acks(acks), name="vt-acks")
+            self._stack.push_async_callback(_cancel, pump)
         await self.wait_replicas(1)
         return self
 
@@ -128,10 +143,46 @@ class BusStore:
     async def write(self, db: str, batch: WriteBatch) -> None:
         rec = self._ledger.records(db, batch)  # ValueError before anything is sent
         payload = encode(write_message(rec, self._capacities.get(db, self.capacity)))
+        acked: set[str] = set()
+        if self.writes == "pubsub":
+            pending = self._pending[(db, rec.actor, rec.seq)] = _Pending(acked)
+            try:
+                await self.bus.publish(self.keys.vt(db, "ops", rec.actor), payload)
+                while not self._enough(acked):
+                    pending.event.clear()
+                    try:
+                        async with asyncio.timeout(self.resend_s):
+                            await pending.event.wait()
+                    except TimeoutError:
+                        break  # not acknowledged in time: the query path resends and says why
+                else:
+                    return
+            finally:
+                del self._pending[(db, rec.actor, rec.seq)]
+        await self._write_by_query(db, batch, payload, acked)
+
+    def _enough(self, acked: set[str]) -> bool:
+        live = set(self.replicas())
+        return bool(live) and live <= acked if self.acks is None else len(acked) >= self.acks
+
+    async def _take_acks(self, sub: Subscription) -> None:
+        async for batch in sub.batches():
+            for sample in batch:
+                try:
+                    ack = decode(sample.payload, [VtAck])
+                except ProtocolError:
+                    continue
+                pending = self._pending.get((ack.db, ack.actor, ack.seq))
+                if pending is not None:
+                    pending.acked.add(ack.replica)
+                    pending.event.set()
+
+    async def _write_by_query(
+        self, db: str, batch: WriteBatch, payload: bytes, acked: set[str]
+    ) -> None:
         key = self.keys.vt(db, "write", "*")
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.wait_s
-        acked: set[str] = set()
         while True:
             for r in await self.bus.query(key, payload=payload, timeout_s=self.timeout_s):
                 if r.ok:
@@ -140,9 +191,9 @@ class BusStore:
                     err = _error(r.payload)
                     if err.code not in ("shutdown", "internal"):
                         raise StoreRefused(f"{key}: {err.code}: {err.message}")
-            live = set(self.replicas())
-            if (live and live <= acked) if self.acks is None else len(acked) >= self.acks:
+            if self._enough(acked):
                 return
+            live = set(self.replicas())
             remaining = deadline - loop.time()
             if remaining <= 0:
                 want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
@@ -217,6 +268,22 @@ class BusStore:
             if p.replica == first
             for i in p.vts
         ]
+
+
+class _Pending:
+    """A published write waiting for acknowledgements."""
+
+    __slots__ = ("acked", "event")
+
+    def __init__(self, acked: set[str]) -> None:
+        self.acked = acked
+        self.event = asyncio.Event()
+
+
+async def _cancel(task: asyncio.Task[None]) -> None:
+    task.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
 
 
 def _error(payload: bytes) -> ErrorReply:

@@ -3,8 +3,9 @@
 One replica holds every database it is asked about (a write creates it). Per replica id ``<rid>``
 it answers, on ``<root>/v1/vt/*/<verb>/<rid>`` (protocol.vt):
 
-- ``write``: decode, apply to the core, persist (SQLite WAL, one transaction per group of writes
-  waiting), then acknowledge. Writes are idempotent (the CRDT), so a client may retry freely.
+- ``write`` (query) and ``ops/<actor>`` (pub/sub, acknowledged on ``ack/<actor>``): decode, apply
+  to the core, persist (SQLite WAL, one transaction per group of writes waiting), then acknowledge.
+  Writes are idempotent (the CRDT), so a client may resend freely, on either path.
 - ``near`` (only once caught up), ``stats``, ``dump``, ``sync``.
 
 Agreement: every ``digest_interval_s`` a replica publishes the digest of each quiet database (a
@@ -77,7 +78,9 @@ class Replica:
         self._last_sync: dict[tuple[str, str], float] = {}
         self._peer_digests: dict[tuple[str, str], str] = {}  # latest digest heard per peer
         self._due: set[tuple[str, str]] = set()
-        self.counters = {"writes": 0, "syncs": 0, "sync_failures": 0, "bad_digests": 0}
+        self.counters = {
+            "writes": 0, "syncs": 0, "sync_failures": 0, "bad_digests": 0, "bad_ops": 0
+        }  # fmt: skip
 
     # -- service lifecycle --------------------------------------------------------------------
     async def serve(self, ctx: ServiceContext) -> None:
@@ -96,6 +99,10 @@ class Replica:
                 self.bus.queryable(k.vt("*", "write", self.id), self._on_write)
             )
             ctx.tg.create_task(self._writer(), name="vt-writer")
+            ops = await stack.enter_async_context(
+                self.bus.subscribe(k.vt("*", "ops", "*"), policy="block", maxsize=65_536)
+            )
+            ctx.tg.create_task(self._ops(ops), name="vt-ops")
             await stack.enter_async_context(
                 self.bus.queryable(k.vt("*", "stats", self.id), self._on_stats)
             )
@@ -239,30 +246,38 @@ class Replica:
             VtAck(db=name, replica=self.id, actor=msg.actor, seq=msg.seq),
         )
 
+    def _commit(self, msgs: list[VtWrite]) -> list[ProtocolError | None]:
+        """Apply writes and commit them in one transaction; per write None or why it was refused."""
+        outcomes: list[ProtocolError | None] = []
+        self.persistence.begin()
+        try:
+            for msg in msgs:
+                try:
+                    self._apply_write(msg)
+                    outcomes.append(None)
+                except ProtocolError as exc:
+                    outcomes.append(exc)
+            self.persistence.commit()
+        except BaseException:
+            self.persistence.rollback()
+            raise
+        self.counters["writes"] += len(msgs)
+        return outcomes
+
     async def _writer(self) -> None:
-        """Apply and commit writes in groups: one transaction for all that are waiting."""
+        """Apply and commit the queried writes in groups: one transaction for all waiting."""
         while True:
             group = [await self._queue.get()]
             while len(group) < MAX_GROUP and not self._queue.empty():
                 group.append(self._queue.get_nowait())
-            outcomes: list[ProtocolError | None] = []
-            self.persistence.begin()
             try:
-                for msg, _ in group:
-                    try:
-                        self._apply_write(msg)
-                        outcomes.append(None)
-                    except ProtocolError as exc:
-                        outcomes.append(exc)
-                self.persistence.commit()
+                outcomes = self._commit([msg for msg, _ in group])
             except Exception as exc:
-                self.persistence.rollback()
                 self.log.exception("write group failed")
                 for _, fut in group:
                     if not fut.done():
                         fut.set_exception(exc)
                 continue
-            self.counters["writes"] += len(group)
             for (_, fut), err in zip(group, outcomes, strict=True):
                 if fut.done():
                     continue
@@ -270,6 +285,35 @@ class Replica:
                     fut.set_result(None)
                 else:
                     fut.set_exception(err)
+
+    async def _ops(self, sub: Subscription) -> None:
+        """Published writes (``vt/<db>/ops/<actor>``): commit each batch received together, then
+        acknowledge each write on ``vt/<db>/ack/<actor>``. A refused one gets no ack: the writer
+        falls back to the query, whose reply says why."""
+        async for batch in sub.batches(limit=MAX_GROUP):
+            msgs = []
+            for sample in batch:
+                try:
+                    msg = decode(sample.payload, [VtWrite])
+                    chunks = self.keys.chunks_after_base(sample.key)
+                    if chunks[1:2] != [msg.db]:
+                        raise ProtocolError("bad_db", f"write for {msg.db!r} on {sample.key}")
+                except ProtocolError as exc:
+                    self.counters["bad_ops"] += 1
+                    self.log.warning("bad write published", extra={"reason": str(exc)})
+                    continue
+                msgs.append(msg)
+            try:
+                outcomes = self._commit(msgs)
+            except Exception:
+                self.log.exception("write group failed")
+                continue
+            for msg, err in zip(msgs, outcomes, strict=True):
+                if err is None:
+                    await self.bus.publish(
+                        self.keys.vt(msg.db, "ack", msg.actor),
+                        VtAck(db=msg.db, replica=self.id, actor=msg.actor, seq=msg.seq),
+                    )
 
     # -- reads --------------------------------------------------------------------------------
     async def _on_near(self, q: IncomingQuery) -> None:

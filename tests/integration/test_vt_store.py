@@ -102,13 +102,13 @@ async def _converged(store: BusStore, db: str, n: int, timeout_s: float = 30.0) 
             await asyncio.sleep(0.05)  # polling the replicas' answers: there is no event to await
 
 
-async def _robots(endpoint: str, stack: list[Bus]) -> list[Robot]:
+async def _robots(endpoint: str, stack: list[Bus], writes: str = "query") -> list[Robot]:
     robots = []
     for i in range(N_ROBOTS):
         bus = Bus(bus_settings(endpoint))
         await bus.open()
         stack.append(bus)
-        store = BusStore(bus, capacity=CAPACITY)
+        store = BusStore(bus, capacity=CAPACITY, writes=writes)  # type: ignore[arg-type]
         await store.__aenter__()
         await store.wait_replicas(len(REPLICAS))
         robots.append(Robot(i, store))
@@ -128,12 +128,13 @@ async def _check_all_replicas(store: BusStore, db: str, expected: dict[VTId, flo
         assert got == expected, f"replica {rid} differs from the acknowledged writes"
 
 
+@pytest.mark.parametrize("writes", ["query", "pubsub"])
 def test_burst_of_concurrent_writes_converges_with_nothing_lost(
-    router: Router, replicas: dict[str, ServiceProcess]
+    router: Router, replicas: dict[str, ServiceProcess], writes: str
 ) -> None:
     async def run() -> None:
         buses: list[Bus] = []
-        robots = await _robots(router.endpoint, buses)
+        robots = await _robots(router.endpoint, buses, writes)
         try:
             await _burst(robots, "burst", range(30))
             await _converged(robots[0].store, "burst", len(REPLICAS))
@@ -144,15 +145,17 @@ def test_burst_of_concurrent_writes_converges_with_nothing_lost(
     asyncio.run(run())
 
 
+@pytest.mark.parametrize("writes", ["query", "pubsub"])
 def test_replica_killed_mid_burst_restarts_and_converges(
     router: Router,
     replicas: dict[str, ServiceProcess],
     spawn: Callable[..., ServiceProcess],
     tmp_path: Path,
+    writes: str,
 ) -> None:
     async def run() -> None:
         buses: list[Bus] = []
-        robots = await _robots(router.endpoint, buses)
+        robots = await _robots(router.endpoint, buses, writes)
         try:
             await _burst(robots, "crash", range(10))
             replicas["r1"].proc.kill()  # SIGKILL: no shutdown code runs
@@ -245,6 +248,21 @@ def test_bad_input_at_every_key_is_refused_and_changes_nothing(
             assert replies
             assert all(not r.ok for r in replies)
             assert {s.digest for s in await store.stats("bad")} == {before}
+            assert {s.db for s in await store.stats()} == {"bad"}
+
+            # The published path has no reply: bad writes there are dropped; a good write sent
+            # after them by the same session is acknowledged only once they were all handled.
+            for payload in (b"\xc1garbage", _nan_write(), encode(VtNear(x=1, y=1, r=1, k=0))):
+                await bus.publish(k.vt("bad", "ops", "r0"), payload)
+            await bus.publish(k.vt("other", "ops", "r0"), _nan_write())
+            pub = BusStore(bus, writes="pubsub")
+            async with pub:
+                vid2 = vt_id(1, 1, "r1")
+                await pub.write(
+                    "bad", WriteBatch(k=1, actor="r1", inserts=[Insert(vid2, 1, 1, 1, 1, 0.5)])
+                )
+            for rid in REPLICAS:
+                assert [v.q for v in await store.dump("bad", replica=rid)] == [0.5, 0.5]
             assert {s.db for s in await store.stats()} == {"bad"}
 
     asyncio.run(run())
