@@ -149,13 +149,12 @@ def _estimate_vector(
     dy = ey - ay
     length = np.hypot(dx, dy)
     step = 2.0 * params.beta_bar_rad / (m - 1)
-    rel = np.arctan2(dy, dx) - (psi_rad + math.pi)
-    rel = np.remainder(rel + math.pi, 2.0 * math.pi) - math.pi  # to [-pi, pi)
-    rel = np.where(rel == -math.pi, math.pi, rel)
-    idx = np.rint((params.beta_bar_rad - rel) / step)
+    # The trail's bias angle: its direction measured from upwind (psi + pi), in (-pi, pi].
+    c, s = math.cos(psi_rad + math.pi), math.sin(psi_rad + math.pi)
+    rel = np.arctan2(dy * c - dx * s, dx * c + dy * s)
+    idx = np.rint((params.beta_bar_rad - rel) / step)  # the nearest axis is within step / 2
     ok = near & (length > 0.0) & (length <= params.sector_radius_m)
     ok &= (idx >= 0) & (idx < m)
-    ok &= np.abs(rel - (params.beta_bar_rad - step * idx)) <= step / 2.0 + 1e-12
     kernel = np.where(ok, 1.0 / (1.0 + d), 0.0)
     act = np.where(ok, idx, 0).astype(np.intp)
     totals = np.bincount(act, weights=kernel, minlength=m)
