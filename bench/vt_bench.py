@@ -221,6 +221,7 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         t_start = time.perf_counter()
         procs["r1"] = replica("r1", ep, data)
         target = {s.db: s.digest for s in await store.stats("*", "r0")}
+        await store.wait_until(lambda live: "r1" in live, timeout_s=120, what="r1 caught up")
         async with asyncio.timeout(120):
             while True:  # poll r1's answers: every database's digest equal to r0's
                 got = {s.db: s.digest for s in await store.stats("*", "r1") if s.caught_up}

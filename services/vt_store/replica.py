@@ -71,6 +71,7 @@ class Replica:
         self.log = log or logging.getLogger("cpt.vt_store.replica")
         self._versions: dict[str, int] = dict.fromkeys(self.dbs, 0)
         self._digests: dict[str, tuple[int, str]] = {}
+        self._stats_cache: dict[str, tuple[int, VtStats]] = {}
         self._queue: asyncio.Queue[tuple[VtWrite, asyncio.Future[None]]] = asyncio.Queue(
             maxsize=65_536
         )
@@ -174,6 +175,16 @@ class Replica:
         if cached is None or cached[0] != version:
             cached = (version, self.dbs[name].digest())
             self._digests[name] = cached
+        return cached[1]
+
+    def _stats(self, name: str) -> VtStats:
+        """The database's stats, computed once per change (a canonical copy costs O(N))."""
+        version = self._versions.get(name, 0)
+        cached = self._stats_cache.get(name)
+        if cached is None or cached[0] != version or cached[1].caught_up != self.caught_up:
+            msg = stats_message(self.dbs[name], self.id, self.caught_up)
+            self._digests[name] = (version, msg.digest)
+            cached = self._stats_cache[name] = (version, msg)
         return cached[1]
 
     def _bump(self, name: str) -> None:
@@ -336,10 +347,7 @@ class Replica:
 
     async def _on_stats(self, q: IncomingQuery) -> None:
         for name in self._matching(q):
-            q.reply(
-                self.keys.vt(name, "stats", self.id),
-                stats_message(self.dbs[name], self.id, self.caught_up),
-            )
+            q.reply(self.keys.vt(name, "stats", self.id), self._stats(name))
 
     async def _on_dump(self, q: IncomingQuery) -> None:
         for name in self._matching(q):
