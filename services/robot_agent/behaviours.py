@@ -9,7 +9,8 @@ T_L counts the cycles since the last detection (0 in a cycle with a detection).
   with failure when T_L passes lambda (reaches lambda + 1): then reacquire, or track_in if that very
   cycle is a detection.
 - reacquire (T_L > lambda): casting until a detection, then track_in.
-- home: once within d_th of the source (from any behaviour but wait); a Track-Out under way is cut.
+- home: once within d_th of the source (from any behaviour but wait); a Track-Out under way ends
+  there: success with a detection in that cycle, else cut.
   At the end point: done.
 
 ``advance`` is pure so that the agent can ask, before the store is read, whether this cycle starts
@@ -55,8 +56,16 @@ def advance(
         return Transition("track_in", 0) if detected else Transition("wait", t_l)
     t_next = 0 if detected else t_l + 1
     if at_source:
-        cut: Ending | None = "cut" if behaviour == "track_out" else None
-        return Transition("home", t_next, end_trackout=cut, t_l_reached=t_l + 1 if cut else 0)
+        if behaviour != "track_out":
+            return Transition("home", t_next)
+        # A Track-Out that reaches the source ends there. With a detection in that cycle it is
+        # a re-contact like any other (success within lambda); without one it is cut (neither
+        # success nor failure, left out of sr and reported apart).
+        reached = t_l + 1
+        ending: Ending = "cut"
+        if detected:
+            ending = "success" if reached <= lambda_cycles else "failure"
+        return Transition("home", t_next, end_trackout=ending, t_l_reached=reached)
     if behaviour == "track_in":
         if t_next >= 3:
             return Transition("track_out", t_next, start_trackout=True)

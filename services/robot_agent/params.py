@@ -4,7 +4,7 @@ A run's ``RunRequest.params`` is a flat map of scalars; ``AgentParams.from_param
 turns it into this frozen record and refuses unknown names and bad values with a message that says
 what is allowed. Angles travel in degrees on the wire (``*_deg``) and are kept in radians here.
 The method names the Track-Out strategy and sets what SPEC 3.7 ties to it (vtf+ / cvtf+:
-``min_nearby = 1`` unless the request sets it).
+``min_nearby = 1`` counted over associated VTs, unless the request sets them).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from typing import Literal, get_args
 
 Method = Literal["bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+"]
 SectorApex = Literal["start", "query"]
+GateOn = Literal["nearby", "associated"]
 VTF_METHODS: frozenset[str] = frozenset({"vtf", "cvtf", "vtf+", "cvtf+"})
 SHARED_METHODS: frozenset[str] = frozenset({"cvtf", "cvtf+"})
 
@@ -38,6 +39,9 @@ class AgentParams:
     beta_bar_rad: float = math.pi / 2  # bias bound beta_bar (SPEC 3.4: 90 deg)
     fifo_n: int = 200  # N, FIFO size of the VT database
     min_nearby: int = 8  # VTs within d_th of s needed for the epsilon-greedy branch (default M)
+    # What min_nearby counts (Fig. 5 line 2): VTs within d_th of s (vtf, cvtf: SPEC 3.5), or VTs
+    # associated with some action (vtf+, cvtf+: "as soon as one VT is associated", SPEC 3.7).
+    gate_on: GateOn = "nearby"
     sector_apex: SectorApex = "start"  # apex of the association sector: the VT's start or s
     store_failures: bool = False  # also push failed Track-Outs (r = 0) into the database
     bus_bias_rad: float = math.radians(10.0)  # |beta| of BUS / rBUS (Eq. 1, Eq. 9)
@@ -93,6 +97,8 @@ class AgentParams:
         if "min_nearby" not in params:
             n_actions = values.get("n_actions", _DEFAULT_M)
             values["min_nearby"] = 1 if method in ("vtf+", "cvtf+") else n_actions
+        if "gate_on" not in params:
+            values["gate_on"] = "associated" if method in ("vtf+", "cvtf+") else "nearby"
         out = cls(**values)  # type: ignore[arg-type]
         out.check()
         return out
@@ -118,10 +124,14 @@ class AgentParams:
         need(self.fifo_n >= 1, "N must be >= 1")
         need(self.min_nearby >= 1, "min_nearby must be >= 1")
         need(self.sector_apex in get_args(SectorApex), "sector_apex must be 'start' or 'query'")
+        need(self.gate_on in get_args(GateOn), "gate_on must be 'nearby' or 'associated'")
         need(0.0 <= self.bus_bias_rad <= math.pi / 2, "bus_bias_deg must be in [0, 90]")
         need(self.detection_margin >= 0.0, "detection_margin must be >= 0")
         need(0.0 < self.v_max_m_s <= 1.0, "v_max_m_s must be in (0, 1]")
-        need(0.0 < self.turn_rate_rad_s <= math.radians(720), "turn_rate_deg_s must be in (0, 720]")
+        need(
+            0.0 < self.turn_rate_rad_s <= math.radians(720) or math.isinf(self.turn_rate_rad_s),
+            "turn_rate_deg_s must be in (0, 720], or 'instant'",
+        )
         for name in ("d_th_m", "d_big_m", "d_ss_m", "robot_radius_m", "goal_tol_m"):
             need(getattr(self, name) > 0.0, f"{name} must be > 0")
         need(1 <= self.wind_samples <= 100, "wind_samples must be in [1, 100]")
@@ -156,6 +166,15 @@ def _degrees(raw: object) -> float:
     return math.radians(_number(raw))
 
 
+def _turn_rate(raw: object) -> float:
+    """deg/s -> rad/s; 0, inf or "instant" mean instant turning (as the world reads it)."""
+    if isinstance(raw, str) and raw.strip().lower() in ("instant", "inf"):
+        return math.inf
+    if isinstance(raw, int | float) and not isinstance(raw, bool) and (raw == 0 or math.isinf(raw)):
+        return math.inf
+    return _degrees(raw)
+
+
 def _flag(raw: object) -> bool:
     if not isinstance(raw, bool):
         raise TypeError("expected true or false")
@@ -180,11 +199,12 @@ _WIRE: dict[str, tuple[str, Callable[[object], object]]] = {
     "N": ("fifo_n", _integer),
     "min_nearby": ("min_nearby", _integer),
     "sector_apex": ("sector_apex", _text),
+    "gate_on": ("gate_on", _text),
     "store_failures": ("store_failures", _flag),
     "bus_bias_deg": ("bus_bias_rad", _degrees),
     "detection_margin": ("detection_margin", _number),
     "v_max_m_s": ("v_max_m_s", _number),
-    "turn_rate_deg_s": ("turn_rate_rad_s", _degrees),
+    "turn_rate_deg_s": ("turn_rate_rad_s", _turn_rate),
     "d_th_m": ("d_th_m", _number),
     "d_big_m": ("d_big_m", _number),
     "d_ss_m": ("d_ss_m", _number),

@@ -176,12 +176,14 @@ def _estimate_vector(
 
 
 def gate_met(est: QEstimate, params: AgentParams) -> bool:
-    """Enough nearby VTs for the epsilon-greedy branch (Fig. 5 line 2, SPEC 3.5 and 3.7).
+    """Enough VTs for the epsilon-greedy branch (Fig. 5 line 2, SPEC 3.5 and 3.7).
 
-    [ours] Besides min_nearby VTs within d_th, at least one must be associated with some action:
-    with none, every Q is the failure reward 0 and there is nothing to be greedy about.
+    vtf / cvtf count the VTs within d_th of s (SPEC 3.5: "fewer than M nearby" -> random), even
+    when none of them is associated with an action (then every Q is 0 and the greedy choice is a
+    random tie-break, still counted as greedy); vtf+ / cvtf+ count associated VTs (SPEC 3.7).
     """
-    return est.n_nearby >= params.min_nearby and est.n_associated >= 1
+    count = est.n_nearby if params.gate_on == "nearby" else est.n_associated
+    return count >= params.min_nearby
 
 
 def max_q(est: QEstimate, params: AgentParams) -> float:

@@ -1,7 +1,8 @@
 """Robot bodies: unicycle discs with bounded speed and turn rate that walls and robots block.
 
 A command (v, omega) is held for a cycle; the world clips v to [-v_max, v_max] and omega to the
-turn-rate bound (unbounded when turning is instant) and integrates it every physics step:
+turn-rate bound and integrates it every physics step (with instant turning the cycle's whole
+turn omega * cycle_s is applied at the start of the cycle):
 theta += omega dt, then the disc moves v dt along the mid-step heading.
 
 Contacts (never ignored, SPEC 4): a disc that would cross a wall is stopped at the wall (it slides
@@ -36,6 +37,7 @@ class Bodies:
         arena_m: tuple[float, float],
         v_max_m_s: float,
         turn_rate_rad_s: float,
+        cycle_s: float = 0.5,
     ) -> None:
         self.z = np.asarray(z, dtype=np.complex128).copy()
         self.theta = np.asarray(theta, dtype=float).copy()
@@ -44,6 +46,7 @@ class Bodies:
         self._hi = (arena_m[0] - radius_m, arena_m[1] - radius_m)
         self.v_max_m_s = v_max_m_s
         self.turn_rate_rad_s = turn_rate_rad_s
+        self.cycle_s = cycle_s
         n = len(self.z)
         self.v = np.zeros(n)
         self.omega = np.zeros(n)
@@ -56,7 +59,15 @@ class Bodies:
     def command(self, index: int, v_m_s: float, omega_rad_s: float) -> None:
         self.v[index] = min(max(v_m_s, -self.v_max_m_s), self.v_max_m_s)
         w = self.turn_rate_rad_s
-        self.omega[index] = omega_rad_s if math.isinf(w) else min(max(omega_rad_s, -w), w)
+        if math.isinf(w):
+            # Instant turning (the paper's "ideal rotating", Section 5.2): the whole turn of the
+            # cycle happens at its start, then the disc drives straight along the new heading.
+            self.theta[index] = math.remainder(
+                self.theta[index] + omega_rad_s * self.cycle_s, math.tau
+            )
+            self.omega[index] = 0.0
+        else:
+            self.omega[index] = min(max(omega_rad_s, -w), w)
 
     def remove(self, index: int) -> None:
         for name in ("z", "theta", "v", "omega", "velocity"):

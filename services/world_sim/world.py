@@ -89,6 +89,7 @@ class World:
             arena_m=arena,
             v_max_m_s=p.v_max_m_s,
             turn_rate_rad_s=p.turn_rate_rad_s,
+            cycle_s=p.cycle_s,
         )
         self.ids: list[int] = list(range(n))  # live robots, aligned with the body arrays
         self._home = np.zeros(n, dtype=bool)

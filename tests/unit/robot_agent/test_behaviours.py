@@ -66,3 +66,12 @@ def test_home_cuts_a_track_out_and_parks() -> None:
     assert advance("home", 1, False, False, False, LAM).new == "home"
     assert advance("home", 1, False, False, True, LAM).new == "done"
     assert advance("wait", 0, False, True, False, LAM).new == "wait"
+
+
+def test_a_detection_on_reaching_the_source_ends_the_track_out_as_a_success() -> None:
+    # Otherwise methods that reach the source mid-Track-Out (BUS heads nearly upwind) would lose
+    # their re-contacts from sr's numerator and denominator alike.
+    tr = advance("track_out", 5, True, at_source=True, at_end=False, lambda_cycles=LAM)
+    assert (tr.new, tr.end_trackout, tr.t_l_reached) == ("home", "success", 6)
+    late = advance("track_out", LAM, True, at_source=True, at_end=False, lambda_cycles=LAM)
+    assert (late.end_trackout, late.t_l_reached) == ("failure", LAM + 1)

@@ -38,3 +38,16 @@ def test_drive_speed() -> None:
     assert drive_speed(0.05, 1.0, 0.15, 0.5) == pytest.approx(0.1)  # do not overshoot the goal
     assert drive_speed(4.0, 0.5, 0.15, 0.5) == pytest.approx(0.075)  # repulsion eats half the pull
     assert drive_speed(4.0, 3.0, 0.15, 0.5) == 0.15
+
+
+def test_instant_turn_rate_drives_at_once_along_the_wanted_heading() -> None:
+    v, omega = rotate_then_drive(0.0, math.pi / 2, 0.15, 0.15, math.inf, 0.5)
+    assert v == pytest.approx(0.15)
+    assert omega == pytest.approx((math.pi / 2) / 0.5)
+
+
+def test_instant_is_a_valid_turn_rate_parameter() -> None:
+    from services.robot_agent.params import AgentParams
+
+    for raw in ("instant", 0, math.inf):
+        assert math.isinf(AgentParams.from_params({"turn_rate_deg_s": raw}, "bus").turn_rate_rad_s)

@@ -134,15 +134,26 @@ def test_gate_not_met_is_the_random_branch_and_q_is_r() -> None:
     assert vtf.max_q(vtf.estimate(hand_db(), 3.0, 2.5, 0.0, P), P) == 0.0
 
 
-def test_nearby_but_none_associated_is_random() -> None:
-    params = dataclasses.replace(P, min_nearby=1)
+def test_nearby_but_none_associated_gates_on_what_min_nearby_counts() -> None:
     only_downwind = [trail(1, 3.0, 2.5, 180.0, 5.0)]
-    assert (
-        vtf.decide(
-            vtf.estimate(only_downwind, 3.0, 2.5, 0.0, params), params, np.random.default_rng(0)
-        ).branch
-        == "random"
-    )
+    # vtf counts nearby VTs (SPEC 3.5): the gate is met, every Q is 0, the tie-break is greedy.
+    by_nearby = dataclasses.replace(P, min_nearby=1, epsilon=0.0, gate_on="nearby")
+    est = vtf.estimate(only_downwind, 3.0, 2.5, 0.0, by_nearby)
+    assert est.q == (0.0,) * by_nearby.n_actions
+    assert vtf.decide(est, by_nearby, np.random.default_rng(0)).branch == "greedy"
+    # vtf+ counts associated VTs (SPEC 3.7): none is associated, so the random branch.
+    by_assoc = dataclasses.replace(by_nearby, gate_on="associated")
+    est = vtf.estimate(only_downwind, 3.0, 2.5, 0.0, by_assoc)
+    assert vtf.decide(est, by_assoc, np.random.default_rng(0)).branch == "random"
+
+
+def test_vtf_plus_gates_on_associated_vts_by_default() -> None:
+    from services.robot_agent.params import AgentParams
+
+    plus = AgentParams.from_params({}, "vtf+")
+    assert (plus.min_nearby, plus.gate_on) == (1, "associated")
+    plain = AgentParams.from_params({}, "cvtf")
+    assert (plain.min_nearby, plain.gate_on) == (8, "nearby")
 
 
 def test_epsilon_one_explores() -> None:

@@ -165,3 +165,22 @@ def test_free_trajectory_matches_stepwise_integration() -> None:
         assert np.allclose(traj[j], b.z, atol=1e-12)
     assert np.allclose(a.theta, b.theta)
     assert np.allclose(a.velocity, b.velocity)
+
+
+def test_instant_turn_happens_at_the_cycle_start_then_drives_straight() -> None:
+    # With instant turning the whole cycle's turn comes first, so a 90 deg turn plus full speed
+    # moves the disc v * cycle straight along the new heading (no arc).
+    b = Bodies(
+        np.array([3 + 2.5j]),
+        np.array([0.0]),
+        radius_m=0.15,
+        arena_m=(7, 5),
+        v_max_m_s=0.15,
+        turn_rate_rad_s=math.inf,
+        cycle_s=0.5,
+    )
+    b.command(0, 0.15, math.radians(90) / 0.5)
+    for _ in range(10):
+        b.step(0.05)
+    assert abs(b.theta[0] - math.pi / 2) < 1e-12
+    assert abs(b.z[0] - (3 + 2.575j)) < 1e-12
