@@ -38,9 +38,9 @@ from services.tracker.sweep import (
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
-# The issue asks for zenoh as the default once the whole system runs over the bus; until the world
-# simulator service exists, in process is the wiring that works everywhere.
-DEFAULT_TRANSPORT = "inproc"
+# The default is the services over the bus (issue 6); `--transport inproc` wires the same cores in
+# one process for speed.
+DEFAULT_TRANSPORT = "zenoh"
 
 
 class CommandError(Exception):

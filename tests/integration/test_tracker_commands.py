@@ -9,7 +9,7 @@ import pytest
 
 from services.tracker import cli
 
-SHORT = ["--set", "time_limit_s=40", "--no-progress"]
+SHORT = ["--set", "time_limit_s=40", "--no-progress", "--transport", "inproc"]
 
 
 def test_campaign_with_two_workers_equals_one_worker(tmp_path: Path) -> None:

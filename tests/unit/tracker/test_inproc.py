@@ -61,7 +61,7 @@ def test_a_bad_parameter_is_refused_before_running() -> None:
 
 def test_cpt_run_writes_run_json_and_a_trajectory(tmp_path: Path) -> None:
     code = cli.main(["run", "--field", "M", "--method", "vtf+", "--seed", "2", "--out", str(tmp_path),
-                     "--set", f"time_limit_s={SHORT_S}", "--set", "fan_period_s=12"])  # fmt: skip
+                     "--set", f"time_limit_s={SHORT_S}", "--set", "fan_period_s=12", "--transport", "inproc"])  # fmt: skip
     assert code == 0
     data = (tmp_path / "run.json").read_text()
     assert '"fan_period_s": 12' in data
@@ -71,6 +71,6 @@ def test_cpt_run_writes_run_json_and_a_trajectory(tmp_path: Path) -> None:
 def test_cpt_refuses_an_unknown_setting_with_exit_code_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code = cli.main(["run", "--out", str(tmp_path), "--set", "lamda=10"])
+    code = cli.main(["run", "--out", str(tmp_path), "--set", "lamda=10", "--transport", "inproc"])
     assert code == 2
     assert "unknown parameter 'lamda'" in capsys.readouterr().err
