@@ -3,7 +3,8 @@
 One frame per control cycle gives each robot a fix (x, y with ``cam_pos_noise_m`` std per axis,
 heading with ``cam_heading_noise_deg`` std) or, with probability ``cam_miss_prob``, no fix at all:
 that robot is then absent from every observation of the cycle (its own ``own`` is None).
-Fixes are clipped to the wire's arena margin so an honest noisy pose is always a valid message.
+Each robot's fix draws from its own generator (one per robot index, spawned from the world's
+camera stream), so adding robots does not change robot 0's fixes. Fixes are clipped to the wire's arena margin so an honest noisy pose is always a valid message.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ from services.world_sim.params import WorldParams
 
 class Camera:
     def __init__(
-        self, p: WorldParams, arena_m: tuple[float, float], rng: np.random.Generator
+        self, p: WorldParams, arena_m: tuple[float, float], rngs: list[np.random.Generator]
     ) -> None:
-        self._rng = rng
+        self._rngs = list(rngs)
         self._pos = p.cam_pos_noise_m
         self._head = math.radians(p.cam_heading_noise_deg)
         self._miss = p.cam_miss_prob
@@ -31,10 +32,13 @@ class Camera:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, theta, seen) of one frame for robots at ``z`` (complex) heading ``theta``."""
         n = len(z)
-        noise = self._rng.standard_normal((3, n))
-        seen = self._rng.random(n) >= self._miss
+        noise = np.array([g.standard_normal(3) for g in self._rngs]).T.reshape(3, n)
+        seen = np.array([g.random() for g in self._rngs]).reshape(n) >= self._miss
         m = ARENA_MARGIN_M * 0.9
         x = np.clip(z.real + self._pos * noise[0], -m, self._arena[0] + m)
         y = np.clip(z.imag + self._pos * noise[1], -m, self._arena[1] + m)
         th = np.angle(np.exp(1j * (theta + self._head * noise[2])))
         return x, y, th, seen
+
+    def remove(self, index: int) -> None:
+        del self._rngs[index]

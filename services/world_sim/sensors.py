@@ -9,6 +9,10 @@ default detection margin (SPEC 3.1, 4 counts) is four clean-air sigmas on that b
 
 Anemometer: wind relative to the moving robot, relative = wind - robot velocity (world frame,
 SPEC 3.2), with Gaussian noise on its direction (rad) and its speed (m/s), read every cycle.
+
+Every robot's sensors draw from their own generator (``robot_streams``: children of the world's
+gas or anemometer stream, one per robot index), so robot i's noise does not depend on how many
+robots the run has.
 """
 
 from __future__ import annotations
@@ -22,11 +26,17 @@ from services.world_sim.params import WorldParams
 ADC_MAX_COUNTS = 1023  # 10 bits
 
 
+def robot_streams(seq: np.random.SeedSequence, n: int) -> list[np.random.Generator]:
+    """One generator per robot, spawned from ``seq``: child i is the same whatever ``n``."""
+    return [np.random.default_rng(child) for child in seq.spawn(n)]
+
+
 class GasSensors:
     """The gas sensors of all robots of a run (one lag state each)."""
 
-    def __init__(self, p: WorldParams, n: int, rng: np.random.Generator) -> None:
-        self._rng = rng
+    def __init__(self, p: WorldParams, rngs: list[np.random.Generator]) -> None:
+        self._rngs = list(rngs)
+        n = len(self._rngs)
         self._a_rise = 1.0 - math.exp(-p.dt_s / p.tau_rise_s)
         self._a_decay = 1.0 - math.exp(-p.dt_s / p.tau_decay_s)
         self._base = p.adc_baseline_counts
@@ -55,25 +65,29 @@ class GasSensors:
     def read(self) -> np.ndarray:
         """ADC counts (float) of every sensor now."""
         y = self.state_ppm
-        analog = self._base + self._gain * y + self._noise * self._rng.standard_normal(len(y))
+        draws = np.array([g.standard_normal() for g in self._rngs])
+        analog = self._base + self._gain * y + self._noise * draws
         return np.clip(np.round(analog), 0.0, ADC_MAX_COUNTS)
 
     def remove(self, index: int) -> None:
         self.state_ppm = np.delete(self.state_ppm, index)
+        del self._rngs[index]
 
 
 class Anemometers:
-    def __init__(self, p: WorldParams, rng: np.random.Generator) -> None:
-        self._rng = rng
+    def __init__(self, p: WorldParams, rngs: list[np.random.Generator]) -> None:
+        self._rngs = list(rngs)
         self._dir = math.radians(p.anemo_dir_noise_deg)
         self._speed = p.anemo_speed_noise_m_s
 
     def read(self, wind: np.ndarray, robot_vel: np.ndarray) -> np.ndarray:
         """Measured relative wind (complex u + iv, m/s) for true ``wind`` and robot velocities."""
         rel = wind - robot_vel
-        n = len(rel)
-        noise = self._rng.standard_normal((2, n))
+        noise = np.array([g.standard_normal(2) for g in self._rngs]).T.reshape(2, len(rel))
         speed = np.maximum(np.abs(rel) + self._speed * noise[0], 0.0)
         angle = np.angle(rel) + self._dir * noise[1]
         out: np.ndarray = speed * np.exp(1j * angle)
         return out
+
+    def remove(self, index: int) -> None:
+        del self._rngs[index]

@@ -43,7 +43,7 @@ from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.plume import Plume
 from services.world_sim.robots import Bodies, Contacts
-from services.world_sim.sensors import Anemometers, GasSensors
+from services.world_sim.sensors import Anemometers, GasSensors, robot_streams
 from services.world_sim.wind import WindField, build_wind
 
 _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
@@ -79,9 +79,11 @@ class World:
             amount_ppm_m3=p.puff_amount_ppm_m3,
             max_puffs=p.max_puffs,
         )
-        self.gas = GasSensors(p, n, np.random.default_rng(s_gas))
-        self.anemometers = Anemometers(p, np.random.default_rng(s_anemo))
-        self.camera = Camera(p, arena, np.random.default_rng(s_cam))
+        # One stream per robot (children of the gas, anemometer and camera streams): robot i's
+        # noise does not depend on the number of robots.
+        self.gas = GasSensors(p, robot_streams(s_gas, n))
+        self.anemometers = Anemometers(p, robot_streams(s_anemo, n))
+        self.camera = Camera(p, arena, robot_streams(s_cam, n))
         self.bodies = Bodies(
             np.array([complex(*s) for s in starts]),
             np.full(n, self.layout.start_heading_rad),
@@ -177,6 +179,8 @@ class World:
         self._conc = np.delete(self._conc, i)
         self.bodies.remove(i)
         self.gas.remove(i)
+        self.anemometers.remove(i)
+        self.camera.remove(i)
         self.dropped.append(robot)
         if self._ended is None:
             if not self.ids:
