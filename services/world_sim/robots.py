@@ -6,9 +6,10 @@ turn omega * cycle_s is applied at the start of the cycle):
 theta += omega dt, then the disc moves v dt along the mid-step heading.
 
 Contacts (never ignored, SPEC 4): a disc that would cross a wall is stopped at the wall (it slides
-along it) and a wall collision is recorded; discs that would overlap keep their previous position
-for that step (they block each other), iterated until no pair overlaps, and the pair's collision is
-recorded. Positions before a step never overlap, so the result never does either.
+along it) and a wall collision is recorded; a disc that would overlap another moves as far as it can along its path (time of
+impact) and slides along the contact tangent with the rest of its motion (sliding contact, no
+friction, no push), and the pair's collision is recorded. Positions before a step never overlap
+and every move keeps them apart, so the result never overlaps either.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+_PASSES = 3  # rounds of moves for discs blocked by a disc that moves later in the same step
+_SKIN_M = 1e-9  # contact distance margin (m): rounding never makes an overlap
 
 
 @dataclass
@@ -124,32 +128,91 @@ class Bodies:
             for i in np.flatnonzero(hit):
                 self.contacts.walls.setdefault(int(i), complex(new[i]))
         if len(new) > 1:
-            new = self._block(old, new)
+            new = self._resolve(old, new)
         self.velocity = (new - old) / dt_s
         self.z = new
 
-    def _block(self, old: np.ndarray, new: np.ndarray) -> np.ndarray:
-        moved = new != old
-        limit = (2.0 * self.radius_m) ** 2
-        while True:
-            cand = np.flatnonzero(moved)
-            if len(cand) == 0:
-                return new
-            # Only pairs with a mover can newly overlap.
-            d = new[cand][:, None] - new[None, :]
-            d2 = d.real * d.real + d.imag * d.imag
-            d2[np.arange(len(cand)), cand] = np.inf
-            ia, jb = np.nonzero(d2 < limit)
-            if len(ia) == 0:
-                return new
-            a, b = cand[ia], jb
-            for i, j in zip(a.tolist(), b.tolist(), strict=True):
-                key = (min(i, j), max(i, j))
-                self.contacts.pairs.setdefault(key, complex((new[i] + new[j]) / 2))
-            stop = np.unique(np.concatenate([a, b]))
-            new = new.copy()
-            new[stop] = old[stop]
-            moved[stop] = False
+    def _resolve(self, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+        """Move every disc towards ``new`` without ever overlapping another; contacts slide.
+
+        Discs that cannot meet anyone this step (prefilter on the swept reach) move at once.
+        The others move one after the other against the others' current positions: each goes
+        as far as it can along its path (time of impact), then the rest of its motion is
+        projected onto the contact tangent and it slides as far as that allows (a second time
+        of impact); a disc blocked this way tries again after the others have moved (up to
+        ``_PASSES`` passes), so a follower keeps up with a leader moving away. Every contact is
+        recorded. Each move starts and ends at non-overlapping positions, so none ever overlaps.
+        """
+        disp = new - old
+        reach = np.abs(disp)
+        gap = np.abs(old[:, None] - old[None, :]) - (reach[:, None] + reach[None, :])
+        np.fill_diagonal(gap, np.inf)
+        near = np.flatnonzero((gap <= 2.0 * self.radius_m).any(axis=1) & (reach > 0.0))
+        if len(near) == 0:
+            return new
+        z = new.copy()
+        z[near] = old[near]
+        rest = {int(i): complex(disp[i]) for i in near}
+        for _ in range(_PASSES):
+            blocked: dict[int, complex] = {}
+            for i, d in rest.items():
+                left = self._move_one(z, i, d)
+                if left != 0.0:
+                    blocked[i] = left
+            if not blocked or blocked == rest:
+                break
+            rest = blocked
+        return z
+
+    def _move_one(self, z: np.ndarray, i: int, d: complex) -> complex:
+        """Move disc i of ``z`` (in place) by up to ``d``, sliding on contact; returns what is left."""
+        for _slide in range(2):
+            t, j = self._impact(z, i, d)
+            z[i] += t * d
+            if j < 0:
+                return 0.0
+            a, b = (i, j) if i < j else (j, i)
+            self.contacts.pairs.setdefault((a, b), complex((z[i] + z[j]) / 2))
+            left = (1.0 - t) * d
+            # Slide: keep the part of the remaining motion along the contact tangent.
+            normal = (z[i] - z[j]) / abs(z[i] - z[j])
+            along = (left * normal.conjugate()).real
+            if along >= 0.0:  # moving away already: nothing blocks it but later impacts
+                d = left
+                continue
+            tangent = left - along * normal
+            target = z[i] + tangent
+            x = min(max(target.real, self._lo), self._hi[0])
+            y = min(max(target.imag, self._lo), self._hi[1])
+            d = complex(x, y) - z[i]
+            if abs(d) < 1e-12:
+                return left
+        return d
+
+    def _impact(self, z: np.ndarray, i: int, d: complex) -> tuple[float, int]:
+        """(fraction of ``d`` disc i can travel, the disc it touches or -1)."""
+        a = d.real * d.real + d.imag * d.imag
+        if a == 0.0:
+            return 0.0, -1
+        rel = z[i] - z
+        lim = 2.0 * self.radius_m + _SKIN_M
+        c = rel.real * rel.real + rel.imag * rel.imag - lim * lim
+        b = 2.0 * (rel.real * d.real + rel.imag * d.imag)
+        disc = b * b - 4.0 * a * c
+        c[i] = np.inf
+        # Approaching at all (a tangent slide from contact has b = 0 up to rounding: not blocked).
+        closing = b < -1e-9 * math.sqrt(a)
+        hit = closing & (disc >= 0.0)
+        if not hit.any():
+            return 1.0, -1
+        t = np.full(len(z), np.inf)
+        t[hit] = (-b[hit] - np.sqrt(disc[hit])) / (2.0 * a)
+        t[hit & (c <= 0.0)] = 0.0  # touching and approaching
+        t[i] = np.inf
+        j = int(np.argmin(t))
+        if t[j] >= 1.0:
+            return 1.0, -1
+        return max(float(t[j]), 0.0), j
 
     def take_contacts(self) -> Contacts:
         out, self.contacts = self.contacts, Contacts()

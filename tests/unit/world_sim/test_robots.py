@@ -184,3 +184,44 @@ def test_instant_turn_happens_at_the_cycle_start_then_drives_straight() -> None:
         b.step(0.05)
     assert abs(b.theta[0] - math.pi / 2) < 1e-12
     assert abs(b.z[0] - (3 + 2.575j)) < 1e-12
+
+
+def _pair(z0: complex, z1: complex) -> Bodies:
+    return Bodies(
+        np.array([z0, z1]),
+        np.array([0.0, 0.0]),
+        radius_m=0.15,
+        arena_m=(7, 5),
+        v_max_m_s=0.15,
+        turn_rate_rad_s=math.radians(30),
+    )
+
+
+def test_a_follower_keeps_up_with_a_slower_leader_moving_away() -> None:
+    # Follower (0) at full speed right behind a leader (1) driving away at 0.05 m/s: contact
+    # resolution must let the follower advance at the leader's speed, not freeze it.
+    b = _pair(2.0 + 2.5j, 2.3 + 2.5j)
+    b.command(0, 0.15, 0.0)
+    b.command(1, 0.05, 0.0)
+    for _ in range(200):  # 10 s
+        b.step(0.05)
+        assert abs(b.z[0] - b.z[1]) >= 0.3 - 1e-12
+    assert abs(b.z[1] - (2.8 + 2.5j)) < 1e-9
+    assert b.z[0].real > 2.8 - 0.3 - 0.01  # stayed in contact, moved 0.49 m of the leader's 0.5
+    assert abs(b.velocity[0] - 0.05) < 1e-6
+    assert (0, 1) in b.take_contacts().pairs
+
+
+def test_a_glancing_contact_with_a_still_disc_slides_past() -> None:
+    # Mover (0) aimed 0.2 m off the centre of a parked disc (1): it touches, slides along the
+    # tangent and gets past instead of being blocked for good.
+    b = _pair(2.0 + 2.3j, 3.0 + 2.5j)
+    b.command(0, 0.15, 0.0)
+    touched = False
+    for _ in range(300):  # 15 s, 2.25 m of travel
+        b.step(0.05)
+        assert abs(b.z[0] - b.z[1]) >= 0.3 - 1e-12
+        touched |= (0, 1) in b.take_contacts().pairs
+    assert touched
+    assert b.z[0].real > 3.5
+    assert b.z[1] == 3.0 + 2.5j
