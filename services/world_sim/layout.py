@@ -5,15 +5,21 @@ ventilated one (door and window in the y = 0 wall). The layout file lists four s
 points (the paper's four robots). Runs with more robots get derived points, deterministically from
 the layout data alone:
 
+- end points: the listed ones, then the layout's ``extra_ends`` in order (a single row along the
+  walls, ``end_pitch_m`` apart: two radii plus d_th plus 5 cm, so a parked robot never repels or
+  boxes in one arriving at its neighbour's place and every end point is reachable from the room
+  whatever the others' state), then lattice nodes of pitch ``end_pitch_m`` inside the end zones
+  (nearest a zone's centre first, zones in turn) one pitch from every start and end point. When
+  those are full, a robot's end point is its own start point (it parks where it began).
 - start points: the listed ones first, then the nodes of a square lattice of pitch
-  ``grid_pitch_m`` (anchored at the start zone's lower-left corner), first those inside the start
-  zone, then the rest of the arena, each group ordered by distance to the start zone's centre
-  (ties by x, then y), nodes inside an end zone last. Nodes closer than ``wall_margin_m`` to a
-  wall, within ``source_keepout_m`` of the source, or closer than one pitch to an already chosen
-  point (start, or listed end) are skipped.
-- end points: the listed ones, then lattice nodes inside the end zones (nearest a zone's centre
-  first, zones taken in turn), skipping nodes within one pitch of any start or chosen end point.
-  When the end zones are full, a robot's end point is its own start point (it parks where it began).
+  ``start_pitch_m`` (the listed starts' spacing, anchored at the first listed start), first those
+  inside the start zone, then the rest of the arena, each group ordered by distance to the start
+  zone's centre (ties by x, then y), nodes inside an end zone last; if that lattice has no
+  room for the crowd (big crowds), all derived starts come from a dense lattice of pitch ``grid_pitch_m`` anchored at the start
+  zone's lower-left corner. Nodes closer than ``wall_margin_m`` to a wall, within
+  ``source_keepout_m`` of the source, or closer than the lattice's pitch to an already chosen
+  start or to an end point are skipped. A crowd on the dense lattice gets no wall-row end points
+  (they would cost it lattice nodes): the listed ends, then the end zones' lattice.
 """
 
 from __future__ import annotations
@@ -53,6 +59,9 @@ class Layout:
     start_zone: Box
     end_zones: tuple[Box, ...]
     jets: tuple[Jet, ...]
+    extra_ends: tuple[Point, ...]
+    start_pitch_m: float
+    end_pitch_m: float
     grid_pitch_m: float
     wall_margin_m: float
     source_keepout_m: float
@@ -107,6 +116,9 @@ def load_layout(name: str) -> Layout:
         start_zone=_box(d["start_zone"]),
         end_zones=tuple(_box(b) for b in d["end_zones"]),  # type: ignore[attr-defined]
         jets=jets,
+        extra_ends=tuple(_pt(p) for p in d.get("extra_ends", [])),  # type: ignore[attr-defined]
+        start_pitch_m=float(arena["start_pitch_m"]),
+        end_pitch_m=float(arena["end_pitch_m"]),
         grid_pitch_m=float(arena["grid_pitch_m"]),
         wall_margin_m=float(arena["wall_margin_m"]),
         source_keepout_m=float(arena["source_keepout_m"]),
@@ -117,10 +129,10 @@ def _inside(p: Point, box: Box) -> bool:
     return box[0] <= p[0] <= box[1] and box[2] <= p[1] <= box[3]
 
 
-def _lattice(lay: Layout) -> list[Point]:
-    """Lattice nodes inside the wall margin, anchored at the start zone's lower-left corner."""
-    pitch, m = lay.grid_pitch_m, lay.wall_margin_m
-    x0, y0 = lay.start_zone[0], lay.start_zone[2]
+def _lattice(lay: Layout, pitch: float, anchor: Point) -> list[Point]:
+    """Lattice nodes of ``pitch`` inside the wall margin, one of them at ``anchor``."""
+    m = lay.wall_margin_m
+    x0, y0 = anchor
     i_lo, i_hi = math.ceil((m - x0) / pitch), math.floor((lay.x_m - m - x0) / pitch)
     j_lo, j_hi = math.ceil((m - y0) / pitch), math.floor((lay.y_m - m - y0) / pitch)
     return [
@@ -139,30 +151,40 @@ def _by_distance(nodes: list[Point], centre: Point) -> list[Point]:
 
 
 def _derive(lay: Layout, n: int) -> tuple[list[Point], list[Point]]:
-    pitch = lay.grid_pitch_m
-    nodes = _lattice(lay)
     sz = lay.start_zone
     centre = ((sz[0] + sz[1]) / 2, (sz[2] + sz[3]) / 2)
-    ok = [p for p in nodes if math.dist(p, lay.source) >= lay.source_keepout_m]
 
     def in_end_zone(p: Point) -> bool:
         return any(_inside(p, b) for b in lay.end_zones)
 
-    inner = _by_distance([p for p in ok if _inside(p, sz)], centre)
-    outer = _by_distance([p for p in ok if not _inside(p, sz) and not in_end_zone(p)], centre)
-    last = _by_distance([p for p in ok if not _inside(p, sz) and in_end_zone(p)], centre)
-    starts = list(lay.starts[:n])
-    listed_ends = list(lay.ends[:n])
-    for p in inner + outer + last:
+    def ordered(nodes: list[Point]) -> list[Point]:
+        ok = [p for p in nodes if math.dist(p, lay.source) >= lay.source_keepout_m]
+        inner = _by_distance([p for p in ok if _inside(p, sz)], centre)
+        outer = _by_distance([p for p in ok if not _inside(p, sz) and not in_end_zone(p)], centre)
+        last = _by_distance([p for p in ok if not _inside(p, sz) and in_end_zone(p)], centre)
+        return inner + outer + last
+
+    fixed_ends = list(lay.ends[:n]) + list(lay.extra_ends[: max(n - len(lay.ends), 0)])
+    for pitch, anchor in ((lay.start_pitch_m, lay.starts[0]), (lay.grid_pitch_m, (sz[0], sz[2]))):
+        if pitch == lay.grid_pitch_m:  # a dense crowd: the wall row would cost lattice nodes
+            fixed_ends = list(lay.ends[:n])
+        starts = list(lay.starts[:n])
+        for p in ordered(_lattice(lay, pitch, anchor)):
+            if len(starts) >= n:
+                break
+            if _clear(p, starts + fixed_ends, pitch):
+                starts.append(p)
         if len(starts) >= n:
             break
-        if _clear(p, starts + listed_ends, pitch):
-            starts.append(p)
     if len(starts) < n:
         raise ValueError(f"layout {lay.name} has room for {len(starts)} robots, not {n}")
-    ends = list(lay.ends[:n])
+    ends = fixed_ends[:n]
+    pitch = lay.end_pitch_m
     queues = [
-        _by_distance([p for p in nodes if _inside(p, b)], ((b[0] + b[1]) / 2, (b[2] + b[3]) / 2))
+        _by_distance(
+            [p for p in _lattice(lay, pitch, (b[0], b[2])) if _inside(p, b)],
+            ((b[0] + b[1]) / 2, (b[2] + b[3]) / 2),
+        )
         for b in lay.end_zones
     ]
     z = 0

@@ -72,3 +72,17 @@ def test_the_docs_list_every_parameter_as_the_code_defines_it() -> None:
     doc = (Path(__file__).resolve().parents[3] / "docs" / "world_sim.md").read_text("utf-8")
     for row in param_table().splitlines()[2:]:
         assert row in doc, f"docs/world_sim.md is out of date: {row}"
+
+
+@pytest.mark.parametrize("field", ["M", "S", "N"])
+def test_study_crowds_park_apart_and_start_with_room_to_leave(field: str) -> None:
+    # End points beyond the listed four keep two radii plus d_th (0.45 m) from every other end
+    # point (no parked robot repels or boxes in an arriving one); starts keep 0.6 m.
+    lay = layout_for_field(field)
+    for n in (8, 16):
+        starts, ends = lay.robot_points(n)
+        for i in range(4, n):
+            others = [e for j, e in enumerate(ends) if j != i]
+            assert min(math.dist(ends[i], e) for e in others) >= 2 * 0.15 + 0.45
+        assert min_separation(starts) >= 0.6 - 1e-9
+        assert min_separation(starts + ends) >= 2 * 0.15 + 0.1

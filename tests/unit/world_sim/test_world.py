@@ -175,7 +175,7 @@ def test_every_message_of_a_crowded_run_is_valid_on_the_wire(field: str) -> None
     messages: list[Message] = [w.started, *w.reset()]
     collisions = 0
     for k in range(60):
-        obs, truth = w.step(cmds(w, k, v=0.15, w=1.0))
+        obs, truth = w.step(cmds(w, k, v=0.15, w=0.05))
         messages += [*obs, truth]
         collisions += len(truth.collisions)
     assert collisions > 0
