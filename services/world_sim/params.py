@@ -39,6 +39,12 @@ class WorldParams:
     fan_dir_noise_tau_s: float = _p(2.0, "s", "OU direction noise time scale", 0.01, 1e4)
     fan_speed_noise_cv: float = _p(0.12, "1", "OU noise on the emitted speed, std / mean", 0.0, 0.9)
     fan_speed_noise_tau_s: float = _p(2.0, "s", "OU speed noise time scale", 0.01, 1e4)
+    fan_jet_half_width_deg: float = _p(
+        12.0, "deg", "fan jet spreading: far-field half-width at half maximum", 0.5, 80.0
+    )
+    fan_head_radius_m: float = _p(
+        0.2, "m", "fan jet half-width at the head (head radius)", 0.0, 2.0
+    )
     # -- natural ventilation N -------------------------------------------------------------
     nat_speed_m_s: float = _p(0.9, "m/s", "inflow speed at the door and window", 0.05, 10.0)
     nat_decay_length_m: float = _p(6.0, "m", "inflow speed decay length; 0 = no decay", 0.0, 1e3)
@@ -50,6 +56,25 @@ class WorldParams:
     nat_shared_meander_tau_s: float = _p(40.0, "s", "common meander time scale", 0.01, 1e4)
     nat_gust_cv: float = _p(0.35, "1", "OU gusts on the inflow speed, std / mean", 0.0, 0.9)
     nat_gust_tau_s: float = _p(4.0, "s", "gust time scale", 0.01, 1e4)
+    nat_jet_half_width_deg: float = _p(
+        20.0, "deg", "door/window inflow spreading: far-field half-width at half maximum", 0.5, 80.0
+    )
+    nat_opening_half_width_m: float = _p(
+        0.5, "m", "door/window inflow half-width at the opening", 0.0, 2.0
+    )
+    # -- all fields ------------------------------------------------------------------------
+    air_dir_noise_deg: float = _p(
+        4.0,
+        "deg",
+        "OU direction noise carried with jet air (speed-noise time scale), std",
+        0.0,
+        45.0,
+    )
+    jet_entrainment: float = _p(
+        0.2, "1", "crosswind inflow towards a jet outside it, fraction of U(s)", 0.0, 1.0
+    )
+    room_flow_m_s: float = _p(0.1, "m/s", "background room flow, rms (uniform OU vector)", 0.0, 2.0)
+    room_flow_tau_s: float = _p(10.0, "s", "room flow time scale", 0.01, 1e4)
     # -- plume (Farrell et al. 2002 filament model) ----------------------------------------
     release_rate_hz: float = _p(20.0, "puffs/s", "Poisson puff release rate", 0.0, 1e4)
     puff_r0_m: float = _p(0.02, "m", "puff radius at release", 1e-4, 1.0)

@@ -1,18 +1,30 @@
-"""Wind fields M, S and N (SPEC 4) as jets whose air remembers when it left the inlet.
+"""Wind fields M, S and N (SPEC 4) as jets of air parcels that travel straight from the inlet.
 
 Every field is made of jets: the oscillating fan head (M, S) or the door and window of the
-naturally ventilated lab (N). A jet emits, at each physics step, air with a direction and a speed
-factor ("emission"); a parcel then travels straight on, so the wind at a point at distance s from
-the jet is the emission of the retarded time t - tau(s), with tau the travel time. The jet speed
-decays with distance, U(s) = U0 / (1 + s/L), hence tau(s) = (s + s^2 / 2L) / U0. For the fan this
-is the garden hose: the plume sweeps, and upwind points back towards the fan.
+naturally ventilated lab (N). SPEC 4: each air parcel leaves the inlet in the direction the head
+points at that moment (plus OU noise) and travels straight on, its speed decaying with distance,
+U(s) = U0 / (1 + s/L), so it reaches distance s after tau(s) = (s + s^2 / 2L) / U0. At distance
+s the jet's air therefore fills a cone of finite angular width centred on phi(t - tau(s)), the
+direction emitted at the retarded time. Inside it the wind is the velocity of the parcel there:
+radial (directed away from the inlet, so upwind points back to it), of speed
 
-Emission direction = axis + (scope/2) sin(2 pi t / T + phase) + OU noise (+ a shared OU meander for
-N); emission speed factor = 1 + OU gust. The OU processes are exact discretisations (AR(1)),
-generated ahead in blocks with ``scipy.signal.lfilter``; lookups only ever read the past.
-With several jets (N) the wind is their inverse-distance weighted mean.
+    U(s) * f(t - tau) * exp(-ln 2 * (delta / w)^2),   delta = bearing - phi(t - tau(s)),
 
-Positions and velocities are complex numbers x + iy (m, m/s): one numpy op moves both axes.
+with f the emitted speed factor (1 + OU gust, floored at 0.1) and w(s) the jet's angular
+half-width at half maximum: a free jet of half-width b0 at the opening (the fan head's radius,
+half the door's width) spreading at tan w, so tan w(s) = tan w + b0 / s (wide near the opening,
+about 12 deg far from a fan). The Gaussian is taken on the chord, 2 (1 - cos delta) / tan^2 w(s)
+for (delta / w(s))^2, the same within a few % inside the jet and with no arctan. The
+air also carries a small coloured direction noise (OU, turns the radial wind by a few degrees).
+Outside a jet the room's air is entrained towards it: a crosswind drift towards the centre
+line of up to ``entrainment`` U(s) (free jets entrain ambient air; without it puffs that
+diffuse out of a sweeping jet would pile up in still air). Everywhere there is the weak room flow: a spatially uniform OU vector (rms
+``room_flow_m_s``), added everywhere. Several jets (N) add up.
+
+Emission direction phi = axis + (scope/2) sin(2 pi t / T + phase) + OU noise (+ a shared OU
+meander for N). The OU processes are exact discretisations (AR(1)), generated ahead in blocks with
+``scipy.signal.lfilter``; lookups only ever read the past. Positions and velocities are complex
+numbers x + iy (m, m/s): one numpy op moves both axes.
 """
 
 from __future__ import annotations
@@ -27,7 +39,7 @@ from services.world_sim.layout import Layout
 from services.world_sim.params import WorldParams
 
 _BLOCK = 512  # emission steps generated ahead at a time
-_MIX_LENGTH_M = 0.5  # inverse-distance weights 1 / (s + this) for several jets
+_LN2 = math.log(2.0)
 
 
 @dataclass(frozen=True)
@@ -43,6 +55,10 @@ class JetSpec:
     speed_cv: float  # OU speed noise, std / mean
     speed_tau_s: float
     decay_length_m: float  # 0: no decay
+    half_width_rad: float = math.radians(12.0)  # far-field spreading, half-width at half max
+    opening_half_width_m: float = 0.0  # the jet's half-width at the opening (fan head radius)
+    entrainment: float = 0.0  # inflow towards the jet outside it, fraction of U(s)
+    air_dir_sigma_rad: float = 0.0  # OU direction noise carried with the air, stationary std
 
     def travel_time_s(self, s_m: np.ndarray) -> np.ndarray:
         """Travel time of a parcel from the opening to distance ``s_m`` (integral of ds / U)."""
@@ -87,22 +103,30 @@ class WindField:
         reach_m: float,
         shared_sigma_rad: float = 0.0,
         shared_tau_s: float = 1.0,
+        room_flow_m_s: float = 0.0,
+        room_flow_tau_s: float = 10.0,
     ) -> None:
         self.jets = jets
         self.dt_s = dt_s
         self._rng = rng
         self._shared = (shared_sigma_rad, shared_tau_s)
+        # Room flow: each component an OU of std rms / sqrt(2), so |room flow| has rms ``rms``.
+        self._room = (room_flow_m_s / math.sqrt(2.0), room_flow_tau_s)
         # Oldest air still in the room: the slowest parcel across the room's diagonal.
         self.max_age_s = max(float(j.travel_time_s(np.array([reach_m]))[0]) for j in jets)
         self._keep = math.ceil(self.max_age_s / dt_s) + 2
+        # _hist: unit emitted direction exp(i phi); _air: speed factor times the carried direction
+        # noise, f exp(i eta).
         self._hist = np.zeros((len(jets), self._keep + 4 * _BLOCK), dtype=np.complex128)
-        # _dhist[:, i] = _hist[:, i + 1] - _hist[:, i]: interpolation with one gather less.
-        self._dhist = np.zeros_like(self._hist)
+        self._air = np.zeros_like(self._hist)
+        self._room_hist = np.zeros(self._hist.shape[1], dtype=np.complex128)
+        self._room_state = 0j
         self._filled = 0  # emissions generated so far in _hist (indices < _filled)
         self._offset = 0  # global step number of _hist[:, 0]
-        self._ou_state = np.zeros((len(jets), 2))  # direction, speed OU states per jet
+        self._ou_state = np.zeros((len(jets), 3))  # direction, speed, air direction OU states
         self._shared_state = 0.0
-        # Per jet: position, 1/(U0 dt), 1/(2L U0 dt), 1/L (0: no decay), U0.
+        # Per jet: position, 1/(U0 dt), 1/(2L U0 dt), 1/L (0: no decay), U0, 2 ln2, tan w, b0,
+        # entrainment coefficient.
         self._consts = [
             (
                 j.at,
@@ -110,6 +134,10 @@ class WindField:
                 (0.5 / j.decay_length_m if j.decay_length_m > 0 else 0.0) / (j.speed_m_s * dt_s),
                 1.0 / j.decay_length_m if j.decay_length_m > 0 else 0.0,
                 j.speed_m_s,
+                2.0 * _LN2,
+                math.tan(j.half_width_rad),
+                j.opening_half_width_m,
+                j.entrainment,
             )
             for j in jets
         ]
@@ -128,8 +156,9 @@ class WindField:
         if self._filled + count > self._hist.shape[1]:
             # Keep only what a lookup can still reach; shift it to the front.
             drop = max(0, (self.n - self._offset) - self._keep)
-            self._hist[:, : self._filled - drop] = self._hist[:, drop : self._filled]
-            self._dhist[:, : self._filled - drop] = self._dhist[:, drop : self._filled]
+            for arr in (self._hist, self._air):
+                arr[:, : self._filled - drop] = arr[:, drop : self._filled]
+            self._room_hist[: self._filled - drop] = self._room_hist[drop : self._filled]
             self._filled -= drop
             self._offset += drop
         steps = self._offset + self._filled + np.arange(count)
@@ -138,6 +167,14 @@ class WindField:
         shared = _ou(self._rng, count, sig, tau, self.dt_s, self._shared_state)
         if count and sig > 0.0:
             self._shared_state = float(shared[-1])
+        rsig, rtau = self._room
+        st = self._room_state
+        room = _ou(self._rng, count, rsig, rtau, self.dt_s, st.real) + 1j * _ou(
+            self._rng, count, rsig, rtau, self.dt_s, st.imag
+        )
+        if count:
+            self._room_state = complex(room[-1])
+        self._room_hist[self._filled : self._filled + count] = room
         for j, jet in enumerate(self.jets):
             d = _ou(
                 self._rng, count, jet.dir_sigma_rad, jet.dir_tau_s, self.dt_s, self._ou_state[j, 0]
@@ -145,19 +182,25 @@ class WindField:
             g = _ou(
                 self._rng, count, jet.speed_cv, jet.speed_tau_s, self.dt_s, self._ou_state[j, 1]
             )
+            eta = _ou(
+                self._rng,
+                count,
+                jet.air_dir_sigma_rad,
+                jet.speed_tau_s,
+                self.dt_s,
+                self._ou_state[j, 2],
+            )
             if count:
-                self._ou_state[j] = (d[-1], g[-1])
+                self._ou_state[j] = (d[-1], g[-1], eta[-1])
             angle = jet.axis_rad + jet.half_scope_rad * np.sin(
                 2.0 * np.pi * t / jet.period_s + jet.phase_rad
             )
             # Gusts cannot reverse the flow: the speed factor stays above 0.1.
             factor = np.maximum(1.0 + g, 0.1)
-            self._hist[j, self._filled : self._filled + count] = factor * np.exp(
-                1j * (angle + d + shared)
-            )
-        lo = max(self._filled - 1, 0)
+            new = slice(self._filled, self._filled + count)
+            self._hist[j, new] = np.exp(1j * (angle + d + shared))
+            self._air[j, new] = factor * np.exp(1j * eta)
         self._filled += count
-        self._dhist[:, lo : self._filled - 1] = np.diff(self._hist[:, lo : self._filled], axis=1)
 
     def advance(self) -> None:
         self.n += 1
@@ -165,47 +208,83 @@ class WindField:
         if self.n - self._offset + 1 >= self._filled:
             self._generate(_BLOCK)
 
-    def _jet_velocity(self, j: int, z: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-        """(scale x wind of jet j at z, distance s): U(s) times the emission of tau(s) ago."""
-        at, inv, quad, inv_l, u0 = self._consts[j]
-        s = np.abs(z - at)
+    def _jet_velocity(self, j: int, z: np.ndarray, scale: float) -> np.ndarray:
+        """scale x wind of jet j at z: the parcel there, radial, in the retarded jet's profile."""
+        at, inv, quad, inv_l, u0, two_ln2, tan_w, b0, ent = self._consts[j]
+        rel = z - at
+        s = np.abs(rel)
+        np.maximum(s, 1e-9, out=s)  # the opening itself: any bearing
         # Fractional history index of the emission tau(s) ago: tau / dt = s (1 + s/2L) / (U0 dt)
         # (in-place operations: this runs for every puff at every step).
         pos = s * quad
         pos += inv
         pos *= s
         np.subtract(float(self.n - self._offset), pos, out=pos)
+        pos += 0.5  # nearest emission: 1 step of 0.05 s turns the head by well under 1 deg
         np.maximum(pos, 0.0, out=pos)  # ages beyond the kept past read its oldest
         i0 = pos.astype(np.intp)
-        pos -= i0
-        out: np.ndarray = self._dhist[j][i0]
-        out *= pos
-        out += self._hist[j][i0]
+        head = self._hist[j][i0]
+        air = self._air[j][i0]
+        inv_s = np.divide(1.0, s)
+        rel *= inv_s  # unit bearing from the opening
+        # Angular half-width at s: tan w(s) = tan w + b0 / s (a jet of half-width b0 at the
+        # opening spreading at tan w). cos(delta) = Re(head * conj(bearing)); the profile is
+        # exp(-2 ln2 (1 - cos delta) / tan^2 w(s)) = exp(-ln2 (delta / w(s))^2) in the jet.
+        inv_s *= b0
+        inv_s += tan_w
+        inv_s *= inv_s
+        prof = head.real * rel.real
+        prof += head.imag * rel.imag
+        prof -= 1.0
+        prof *= two_ln2
+        prof /= inv_s
+        np.exp(prof, out=prof)
         if inv_l > 0.0:
             speed = s * inv_l
             speed += 1.0
             np.divide(scale * u0, speed, out=speed)
-            out *= speed
         else:
-            out *= scale * u0
-        return out, s
+            speed = np.full(s.shape, scale * u0)
+        prof *= speed
+        air *= rel
+        air *= prof
+        if ent > 0.0:
+            # Entrainment: outside the jet the room's air drifts crosswind towards its centre
+            # line (sin delta = Im(head conj(bearing)) says which side), at up to ent U(s).
+            cross = head.imag * rel.real
+            cross -= head.real * rel.imag
+            inv_s += cross * cross
+            np.sqrt(inv_s, out=inv_s)
+            cross /= inv_s
+            cross *= speed
+            cross *= ent
+            air += (1j * rel) * cross
+        return air
 
     def velocity(self, z: np.ndarray, scale: float = 1.0) -> np.ndarray:
         """Wind (u + iv, m/s) at positions ``z`` (complex, m) now, times ``scale``.
 
         ``scale = dt`` gives the displacement of one step at the cost of no extra operation.
         """
-        if len(self.jets) == 1:
-            return self._jet_velocity(0, z, scale)[0]
-        total = np.zeros(z.shape, dtype=np.complex128)
-        wsum = np.zeros(z.shape)
-        for j in range(len(self.jets)):
-            u, s = self._jet_velocity(j, z, scale)
-            w = 1.0 / (s + _MIX_LENGTH_M)
-            total += w * u
-            wsum += w
-        out: np.ndarray = total / wsum
+        out = self._jet_velocity(0, z, scale)
+        for j in range(1, len(self.jets)):
+            out += self._jet_velocity(j, z, scale)
+        out += scale * self._room_hist[self.n - self._offset]
         return out
+
+    def jet_profile(self, z: np.ndarray) -> np.ndarray:
+        """The strongest jet's angular profile (0..1) at ``z`` now: 1 on a jet's centre line."""
+        best = np.zeros(z.shape)
+        for j, (at, inv, quad, _, _, two_ln2, tan_w, b0, _) in enumerate(self._consts):
+            rel = z - at
+            s = np.maximum(np.abs(rel), 1e-9)
+            age = s * (inv + quad * s)
+            idx = np.maximum(np.round(self.n - self._offset - age), 0).astype(np.intp)
+            head = self._hist[j][idx]
+            cos_d = (head * np.conj(rel / s)).real / np.abs(head)
+            width2 = (tan_w + b0 / s) ** 2
+            best = np.maximum(best, np.exp(-two_ln2 * (1.0 - cos_d) / width2))
+        return best
 
 
 def build_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Generator) -> WindField:
@@ -226,10 +305,21 @@ def build_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Genera
                 speed_cv=p.fan_speed_noise_cv,
                 speed_tau_s=p.fan_speed_noise_tau_s,
                 decay_length_m=p.fan_decay_length_m,
+                half_width_rad=math.radians(p.fan_jet_half_width_deg),
+                opening_half_width_m=p.fan_head_radius_m,
+                entrainment=p.jet_entrainment,
+                air_dir_sigma_rad=math.radians(p.air_dir_noise_deg),
             )
             for jet in layout.jets
         ]
-        return WindField(fans, p.dt_s, rng, reach)
+        return WindField(
+            fans,
+            p.dt_s,
+            rng,
+            reach,
+            room_flow_m_s=p.room_flow_m_s,
+            room_flow_tau_s=p.room_flow_tau_s,
+        )
     if field == "N":
         inlets = [
             JetSpec(
@@ -244,6 +334,10 @@ def build_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Genera
                 speed_cv=p.nat_gust_cv,
                 speed_tau_s=p.nat_gust_tau_s,
                 decay_length_m=p.nat_decay_length_m,
+                half_width_rad=math.radians(p.nat_jet_half_width_deg),
+                opening_half_width_m=p.nat_opening_half_width_m,
+                entrainment=p.jet_entrainment,
+                air_dir_sigma_rad=math.radians(p.air_dir_noise_deg),
             )
             for jet in layout.jets
         ]
@@ -254,5 +348,7 @@ def build_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Genera
             reach,
             shared_sigma_rad=math.radians(p.nat_shared_meander_deg),
             shared_tau_s=p.nat_shared_meander_tau_s,
+            room_flow_m_s=p.room_flow_m_s,
+            room_flow_tau_s=p.room_flow_tau_s,
         )
     raise ValueError(f"unknown field {field!r}; valid: M, S, N")

@@ -29,7 +29,12 @@ def fan(decay_length_m: float) -> JetSpec:
 
 
 @pytest.mark.parametrize("decay_length_m", [0.0, 4.0])
-def test_fan_direction_at_distance_s_lags_the_fan_by_the_travel_time(decay_length_m: float) -> None:
+def test_the_jet_at_distance_s_is_centred_on_the_head_angle_of_the_travel_time_ago(
+    decay_length_m: float,
+) -> None:
+    # SPEC 4: the parcel at distance s left the head tau(s) ago in the direction the head then
+    # pointed and travelled straight: on that ray the wind is radial (upwind points back to the
+    # fan) at U(s); 40 deg off that ray (outside the jet) it is weak.
     jet = fan(decay_length_m)
     dt = 0.05
     field = WindField([jet], dt, np.random.default_rng(0), reach_m=8.7)
@@ -37,17 +42,46 @@ def test_fan_direction_at_distance_s_lags_the_fan_by_the_travel_time(decay_lengt
         field.advance()
     t = field.t_s
     for s in (0.5, 2.0, 4.0, 6.0):
-        bearing = math.radians(20.0)  # any point at distance s, not only on the axis
-        p = np.array([jet.at + s * complex(math.cos(bearing), math.sin(bearing))])
-        u = field.velocity(p)[0]
         lag = s / 1.2 if decay_length_m == 0 else (s + s * s / (2 * decay_length_m)) / 1.2
-        assert math.remainder(np.angle(u) - jet.head_angle(t - lag), 2 * math.pi) == pytest.approx(
-            0.0, abs=2e-3
-        )
+        ray = jet.head_angle(t - lag)
+        p = np.array([jet.at + s * complex(math.cos(ray), math.sin(ray))])
+        u = field.velocity(p)[0]
+        assert math.remainder(np.angle(u) - ray, 2 * math.pi) == pytest.approx(0.0, abs=2e-3)
         # The lag is real: the fan now points elsewhere than the air at s arriving from it.
-        assert abs(math.remainder(np.angle(u) - jet.head_angle(t), 2 * math.pi)) > 0.02
+        assert abs(math.remainder(ray - jet.head_angle(t), 2 * math.pi)) > 0.02
         want_speed = 1.2 if decay_length_m == 0 else 1.2 / (1 + s / decay_length_m)
-        assert abs(u) == pytest.approx(want_speed, rel=1e-3)
+        assert abs(u) == pytest.approx(want_speed, rel=2e-2)
+        off = ray + math.radians(40.0)
+        q = np.array([jet.at + s * complex(math.cos(off), math.sin(off))])
+        assert abs(field.velocity(q)[0]) < 0.1 * want_speed
+
+
+def _bearing_error_deg(u: np.ndarray, pts: np.ndarray, inlet: complex) -> np.ndarray:
+    """Angle (deg) between upwind and the bearing from the point to the inlet."""
+    return np.degrees(np.abs(np.angle(-u * np.conj(inlet - pts))))
+
+
+@pytest.mark.parametrize("field_name", ["M", "S"])
+def test_inside_the_jet_upwind_points_back_to_the_fan(field_name: str) -> None:
+    # The reviewer's measure of the old model (wind a function of the distance only): upwind
+    # off the bearing to the fan by 18 deg median, 42 deg at the 90th percentile in M.
+    p = WorldParams()
+    w = build_wind(field_name, layout_for_field(field_name), p, np.random.default_rng(3))
+    xs, ys = np.meshgrid(np.linspace(0.5, 6.5, 25), np.linspace(0.3, 4.7, 19))
+    pts = (xs + 1j * ys).ravel()
+    err, weak = [], []
+    for n in range(round(240 / p.dt_s)):
+        w.advance()
+        if n % 20:
+            continue
+        u = w.velocity(pts)
+        prof = w.jet_profile(pts)
+        err.append(_bearing_error_deg(u[prof > 0.5], pts[prof > 0.5], w.jets[0].at))
+        weak.append(np.abs(u[prof < 0.05]))
+    e = np.concatenate(err)
+    assert np.median(e) < 8.0
+    assert np.percentile(e, 90) < 20.0
+    assert np.median(np.concatenate(weak)) < 0.25  # off the jet only the weak room flow
 
 
 def sample(field_name: str, seconds: float = 240.0, seed: int = 5) -> np.ndarray:
@@ -65,10 +99,19 @@ def sample(field_name: str, seconds: float = 240.0, seed: int = 5) -> np.ndarray
 
 
 @pytest.mark.parametrize("field_name", ["M", "S", "N"])
-def test_speeds_are_mostly_within_the_papers_range(field_name: str) -> None:
-    speed = np.abs(sample(field_name))
+def test_speeds_in_the_jets_are_mostly_within_the_papers_range(field_name: str) -> None:
+    p = WorldParams()
+    w = build_wind(field_name, layout_for_field(field_name), p, np.random.default_rng(5))
+    xs, ys = np.meshgrid(np.linspace(0.5, 6.5, 13), np.linspace(0.5, 4.5, 9))
+    pts = (xs + 1j * ys).ravel()
+    speeds = []
+    for n in range(round(240 / p.dt_s)):
+        w.advance()
+        if n % 10 == 0:
+            speeds.append(np.abs(w.velocity(pts)[w.jet_profile(pts) > 0.5]))
+    speed = np.concatenate(speeds)
     inside = ((speed >= 0.25) & (speed <= 2.0)).mean()
-    assert inside > 0.9, f"only {inside:.0%} of {field_name} speeds in 0.25..2 m/s"
+    assert inside > 0.9, f"only {inside:.0%} of {field_name} jet speeds in 0.25..2 m/s"
 
 
 def test_fields_differ_in_sweep() -> None:

@@ -63,7 +63,8 @@ def test_started_reset_and_step_follow_the_contract() -> None:
     assert w.truth.n_puffs > 50
     for o in obs:
         assert 0 <= o.gas <= 1023
-        assert o.wind_rel_u > 0  # the fan blows along +x past the robots
+    # The fan blows along +x past the robots (off its sweeping jet only the weak room flow).
+    assert sum(o.wind_rel_u for o in obs) > 0
     obs, truth = w.step(cmds(w, 0))
     assert [o.k for o in obs] == [1] * 4
     assert truth.k == 1
