@@ -223,8 +223,8 @@ class WindField:
         pos += 0.5  # nearest emission: 1 step of 0.05 s turns the head by well under 1 deg
         np.maximum(pos, 0.0, out=pos)  # ages beyond the kept past read its oldest
         i0 = pos.astype(np.intp)
-        head = self._hist[j][i0]
-        air = self._air[j][i0]
+        head: np.ndarray = self._hist[j][i0]
+        air: np.ndarray = self._air[j][i0]
         inv_s = np.divide(1.0, s)
         rel *= inv_s  # unit bearing from the opening
         # Angular half-width at s: tan w(s) = tan w + b0 / s (a jet of half-width b0 at the

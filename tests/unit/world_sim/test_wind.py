@@ -58,7 +58,8 @@ def test_the_jet_at_distance_s_is_centred_on_the_head_angle_of_the_travel_time_a
 
 def _bearing_error_deg(u: np.ndarray, pts: np.ndarray, inlet: complex) -> np.ndarray:
     """Angle (deg) between upwind and the bearing from the point to the inlet."""
-    return np.degrees(np.abs(np.angle(-u * np.conj(inlet - pts))))
+    out: np.ndarray = np.degrees(np.abs(np.angle(-u * np.conj(inlet - pts))))
+    return out
 
 
 @pytest.mark.parametrize("field_name", ["M", "S"])
