@@ -4,7 +4,11 @@ For each field: a concentration snapshot after the spin-up (log colour scale, wi
 vectors, source, start and end points) and, along the centre line downwind of the source, the
 intermittency (fraction of 0.5 s samples whose true concentration exceeds 1 ppm and 10 ppm) and
 the mean concentration over ``--seconds`` of simulated time. It also prints, per field, the plume
-sweep at 3 m downwind: the std over time of the crosswind centroid of the concentration.
+sweep at 3 m downwind: the std over time of the crosswind centroid of the concentration, and
+the centroid's dominant period (peak of its spectrum: the garden hose swings at the fan period).
+Wind statistics where the plume is (grid points with a true concentration above 1 ppm, every
+2 s): speed percentiles, the share within the paper's 0.3-2.0 m/s, and, inside a jet (angular
+profile above one half), the angle between upwind and the bearing to the inlet.
 
     .venv/bin/python bench/world_figures.py            # writes docs/figures/world_*.png
     .venv/bin/python bench/world_figures.py --seconds 120 --no-plots
@@ -55,6 +59,9 @@ class Measured:
     mean: np.ndarray  # ppm
     intermittency: dict[float, np.ndarray]
     sweep_m: float
+    period_s: float  # dominant period of the crosswind centroid at 3 m
+    speeds: np.ndarray  # m/s where c > 1 ppm
+    upwind_err_deg: np.ndarray  # upwind vs bearing to the inlet, in a jet, where c > 1 ppm
     puffs: int
 
 
@@ -69,8 +76,19 @@ def measure(field: str, seconds: float, seed: int) -> Measured:
     line, dist, _ = centre_line(w)
     cross, coord = cross_line(w, 3.0)
     samples, centroids = [], []
+    gx, gy = np.meshgrid(np.linspace(0.3, 6.7, 33), np.linspace(0.3, 4.7, 23))
+    grid = (gx + 1j * gy).ravel()
+    speeds, errs = [], []
     p = w.params
-    for _ in range(round(seconds / p.cycle_s)):
+    for k in range(round(seconds / p.cycle_s)):
+        if k % 4 == 0:
+            at = grid[w.plume.concentration(grid) > 1.0]
+            u = w.wind.velocity(at)
+            speeds.append(np.abs(u))
+            err = np.full(len(at), np.inf)
+            for jet in w.wind.jets:
+                err = np.minimum(err, np.degrees(np.abs(np.angle(-u * np.conj(jet.at - at)))))
+            errs.append(err[w.wind.jet_profile(at) > 0.5])
         for _ in range(p.substeps):
             w.plume.step()
             w.wind.advance()
@@ -78,7 +96,13 @@ def measure(field: str, seconds: float, seed: int) -> Measured:
         prof = w.plume.concentration(cross)
         if prof.sum() > 1e-3:
             centroids.append(float((prof * coord).sum() / prof.sum()))
+        else:
+            centroids.append(centroids[-1] if centroids else float(coord.mean()))
     c = np.array(samples)
+    cen = np.asarray(centroids) - np.mean(centroids)
+    power = np.abs(np.fft.rfft(cen)) ** 2
+    freq = np.fft.rfftfreq(len(cen), p.cycle_s)
+    peak = int(np.argmax(power[1:])) + 1
     return Measured(
         world=w,
         snapshot=(snap_xs, snap_ys, snapshot),
@@ -87,6 +111,9 @@ def measure(field: str, seconds: float, seed: int) -> Measured:
         mean=c.mean(axis=0),
         intermittency={th: (c > th).mean(axis=0) for th in THRESHOLDS_PPM},
         sweep_m=float(np.std(centroids)) if centroids else math.nan,
+        period_s=float(1.0 / freq[peak]),
+        speeds=np.concatenate(speeds),
+        upwind_err_deg=np.concatenate(errs),
         puffs=w.plume.n,
     )
 
@@ -163,6 +190,14 @@ def main() -> None:
             + " ".join(f"{inter[i]:.2f}" for i in idx)
             + "   "
             + " ".join(f"{mean[i]:.1f}" for i in idx)
+        )
+        sp, er = m.speeds, m.upwind_err_deg
+        print(
+            f"      centroid period {m.period_s:.1f} s; wind where c > 1 ppm: speed p5/25/50/75/95 "
+            + "/".join(f"{v:.2f}" for v in np.percentile(sp, [5, 25, 50, 75, 95]))
+            + f" m/s, {((sp >= 0.3) & (sp <= 2.0)).mean():.0%} in 0.3-2.0; in a jet "
+            + f"({len(er) / len(sp):.0%}) upwind vs bearing to the inlet p50/p90 "
+            + f"{np.percentile(er, 50):.1f}/{np.percentile(er, 90):.1f} deg"
         )
         if not args.no_plots:
             print("  wrote", plot(field, m))
