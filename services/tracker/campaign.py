@@ -285,11 +285,14 @@ def summarize(
 
 
 def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
-    """Each learning method against each baseline and control present, plus cvtf vs vtf."""
+    """Each learning method against each baseline and control present, cvtf vs vtf (and their
+    variants), rBUS vs BUS, and each baseline against the stay control (SPEC 3.7: a method that
+    does not beat stay has learned nothing useful)."""
     learners = [m for m in ("cvtf", "vtf", "cvtf+", "vtf+") if m in methods]
     refs = [m for m in ("bus", "rbus", "stay") if m in methods]
     pairs = [(a, b) for a in learners for b in refs]
-    for a, b in (("cvtf", "vtf"), ("cvtf+", "cvtf"), ("vtf+", "vtf"), ("rbus", "bus")):
+    for a, b in (("cvtf", "vtf"), ("cvtf+", "cvtf"), ("vtf+", "vtf"), ("cvtf+", "vtf+"),
+                 ("rbus", "bus"), ("bus", "stay"), ("rbus", "stay")):  # fmt: skip
         if a in methods and b in methods:
             pairs.append((a, b))
     return pairs

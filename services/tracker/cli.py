@@ -1,4 +1,4 @@
-"""The experiment commands: ``cpt run``, ``cpt campaign``, ``cpt sweep``, ``cpt reproduce``.
+"""The experiment commands: ``cpt run``, ``campaign``, ``sweep``, ``reproduce`` and ``study``.
 
 ``register(subparsers)`` adds them to the ``cpt`` command (deploy/cli.py); ``main`` runs them
 alone (``python -m services.tracker.cli ...``). Every command takes ``--transport inproc|zenoh``,
@@ -204,6 +204,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def run_campaign(args: argparse.Namespace, fields: list[Field_], methods: list[Method], out: Path,
                  title: str = "Campaign") -> dict[str, Any]:  # fmt: skip
+    return run_campaign_results(args, fields, methods, out, title)[0]
+
+
+def run_campaign_results(args: argparse.Namespace, fields: list[Field_], methods: list[Method],
+                         out: Path, title: str = "Campaign",
+                         ) -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
+    """A campaign's summary and its runs (``cpt study`` analyses the runs further)."""
     config = _config(args, "campaign", fields=fields, methods=methods)
     name = _name(args, config)
     config["name"] = name
@@ -213,7 +220,7 @@ def run_campaign(args: argparse.Namespace, fields: list[Field_], methods: list[M
     summary = camp.summarize(config, planned, results, seed=args.seed, wall_s=wall,
                              pairs=camp.default_pairs(methods))  # fmt: skip
     report.write_outputs(out, summary, results, title=title)
-    return summary
+    return summary, results
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
@@ -226,6 +233,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 def run_sweep(args: argparse.Namespace, param: str, values: list[Any], fields: list[Field_],
               methods: list[Method], out: Path, title: str = "") -> dict[str, Any]:  # fmt: skip
+    return run_sweep_results(args, param, values, fields, methods, out, title)[0]
+
+
+def run_sweep_results(args: argparse.Namespace, param: str, values: list[Any],
+                      fields: list[Field_], methods: list[Method], out: Path, title: str = "",
+                      ) -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
+    """A sweep's summary and its runs."""
     config = _config(args, "sweep", param=param, values=values, fields=fields, methods=methods)
     name = _name(args, config)
     config["name"] = name
@@ -239,7 +253,7 @@ def run_sweep(args: argparse.Namespace, param: str, values: list[Any], fields: l
                              pairs=camp.default_pairs(methods))  # fmt: skip
     labels = {p.request.run: (param, p.cell.value) for p in planned}
     report.write_outputs(out, summary, results, labels=labels, title=title or f"Sweep of {param}")
-    return summary
+    return summary, results
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -267,6 +281,49 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             )  # fmt: skip
     write_reproduction(out, main, sweeps, time.perf_counter() - t0)
     print(f"reproduction in {time.perf_counter() - t0:.1f} s -> {out}/report.md")
+    return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """The whole study (issue 7): every part of ``study.PLAN`` (or ``--only``), then the tables."""
+    from services.tracker import study, study_figures, study_tables
+
+    out: Path = args.out
+    try:
+        parts = study.select(args.only)
+    except study.StudyError as exc:
+        raise CommandError(str(exc)) from None
+    t0 = time.perf_counter()
+    for part in parts if not args.render_only else ():
+        runs = study.part_runs(part, args.runs, args.sweep_runs)
+        pargs = study.part_args(args, part, runs)
+        dest = out / part.name
+        t_part = time.perf_counter()
+        if part.param is None:
+            summary, results = run_campaign_results(pargs, list(part.fields), list(part.methods),
+                                                    dest, title=f"Study part {part.name}")  # fmt: skip
+        else:
+            summary, results = run_sweep_results(
+                pargs, part.param, list(part.values), list(part.fields), list(part.methods), dest,
+                title=f"Study part {part.name}: {part.question}",
+            )  # fmt: skip
+        main = (study.main_results(out, part.fields, part.controls_from_main)
+                if part.controls_from_main else [])  # fmt: skip
+        data = study.part_study(part, results, seed=part.seed, main=main)
+        study.write_study_json(dest / "study.json", data)
+        if part.param is None:
+            study_figures.paired_forest(summary["paired"], study_tables.KEY_PAIRS,
+                                        dest / "figures" / "paired.png")  # fmt: skip
+            study_figures.bias_bars(data["mechanism"], summary["cells"],
+                                    dest / "figures" / "bias.png")  # fmt: skip
+        else:
+            study_figures.sweep_lines(summary["cells"], dest / "figures" / "lines.png", part.param)
+        print(f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "
+              f"-> {dest}", flush=True)  # fmt: skip
+    blocks = study_tables.render(out, study.PLAN, args.runs, args.sweep_runs, args.workers)
+    study_tables.write(out, blocks, args.report)
+    print(f"study in {time.perf_counter() - t0:.1f} s -> {out}/tables.md"
+          + (f", {args.report}" if args.report else ""))  # fmt: skip
     return 0
 
 
@@ -321,6 +378,25 @@ def register(sub: Any) -> None:
                    help="also sweep what decides the outcome (SPEC 5): fan period, turn rate, "
                         "min_nearby, detection margin, each against the controls")  # fmt: skip
     p.set_defaults(func=_guarded(cmd_reproduce))
+    _register_study(sub)
+
+
+def _register_study(sub: Any) -> None:
+    p = sub.add_parser("study", help="the study of issue 7: every part, then docs/results tables")
+    p.add_argument("--out", type=Path, required=True, help="e.g. docs/results")
+    p.add_argument("--runs", type=int, default=30, help="runs per cell of the main campaign")
+    p.add_argument("--sweep-runs", type=int, default=20, help="runs per cell of the other parts")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--only", default=None, help="comma list of part names (default: all)")
+    p.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc")
+    p.add_argument("--report", type=Path, default=None,
+                   help="a Markdown report whose <!-- study:NAME --> blocks are regenerated")  # fmt: skip
+    p.add_argument("--render-only", action="store_true",
+                   help="no runs: render the tables from the summary files under --out")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--connect", default=None)
+    p.add_argument("--root", default="cpt")
+    p.set_defaults(func=_guarded(cmd_study))
 
 
 def _guarded(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:

@@ -170,6 +170,8 @@ def cell_summary(
         "cut": sum(m.cut for m in runs),
         "cys_ci95": _ci(cys_ci),
         "sr_per_run": [m.sr for m in runs],
+        "successes_per_run": [m.successes for m in runs],
+        "trackouts_per_run": [m.trackouts for m in runs],
         "seeds": [m.seed for m in runs],
         "end_reasons": [m.end_reason for m in runs],
     }

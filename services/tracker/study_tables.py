@@ -1,0 +1,271 @@
+"""The study's tables, rendered from the committed summary.json / study.json files alone.
+
+``render(out, plan, runs, sweep_runs, workers)`` returns named blocks of Markdown; ``write`` puts
+them all into ``<out>/tables.md`` and replaces each block ``<!-- study:NAME -->`` ...
+``<!-- /study:NAME -->`` in the report (docs/results.md), so no number in the report is typed by
+hand. The main table's row format is fixed (``main_row``): tests/unit/test_results_report.py
+parses it back and checks it against docs/results/main/summary.json.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from services.tracker.figures import METHOD_LABEL
+from services.tracker.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR, fmt
+from services.tracker.study import Part, part_runs
+from services.tracker.study_findings import findings
+
+MAIN_HEAD = (
+    "| field | method | runs | sr (succ/total) | sr 95 % CI | paper sr | cys mean | cys median "
+    "| rdo mean | rdo median | rdo left out | greedy share | cut | timeouts | collisions |"
+)
+KEY_PAIRS = (
+    ("cvtf", "bus"), ("vtf", "bus"), ("cvtf", "vtf"), ("rbus", "bus"), ("bus", "stay"),
+    ("rbus", "stay"), ("vtf", "stay"), ("cvtf", "stay"), ("vtf+", "stay"), ("cvtf+", "stay"),
+    ("cvtf+", "bus"), ("cvtf+", "cvtf"), ("vtf+", "vtf"),
+)  # fmt: skip
+
+
+def load(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.exists() else None  # type: ignore[no-any-return]
+
+
+def ci_text(ci: Sequence[float] | None) -> str:
+    return "–" if ci is None else f"{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %"
+
+
+def main_row(c: Mapping[str, Any]) -> str:
+    paper = PAPER_SR.get((c["field"], c["method"]))
+    return (
+        f"| {c['field']} | {c['method']} | {c['runs']} | {fmt(c['sr'], pct=True)} "
+        f"({c['successes']}/{c['trackouts']}) | {ci_text(c.get('sr_ci95'))} | "
+        f"{fmt(paper, pct=True)} | {fmt(c['cys_mean'])} | {fmt(c['cys_median'])} | "
+        f"{fmt(c['rdo_mean'], 3)} | {fmt(c['rdo_median'], 3)} | "
+        f"{fmt(c['rdo_left_out_share'], pct=True)} | {fmt(c['greedy_share'], pct=True)} | "
+        f"{c['cut']} | {c['timeouts']} | {c['collisions']} |"
+    )
+
+
+def _pt(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:+.1f}"
+
+
+def paired_rows(paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, str]] | None,
+                tag: bool = False) -> list[str]:  # fmt: skip
+    head = (
+        "| "
+        + ("value | " if tag else "")
+        + ("field | A − B | seeds | Δsr (pt) | 95 % CI (pt) | P(Δsr ≤ 0) | Δcys | Δcys 95 % CI |")
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    want = None if keep is None else {f"{a}|{b}": i for i, (a, b) in enumerate(keep)}
+    rows = [p for p in paired if want is None or f"{p['a']}|{p['b']}" in want]
+    if want is not None:
+        rows.sort(key=lambda p: (_field_rank(p["field"]), str(p.get("value")),
+                                 want[f"{p['a']}|{p['b']}"]))  # fmt: skip
+    for p in rows:
+        sr, cys = p["sr"], p["cys"]
+        pre = f"| {p.get('value')} " if tag else ""
+        lines.append(
+            f"{pre}| {p['field']} | {p['a']} − {p['b']} | {p['seeds']} | {_pt(sr['diff'])} | "
+            f"{_pt(sr['ci95_lo'])} … {_pt(sr['ci95_hi'])} | {fmt(sr['p_le_0'])} | "
+            f"{fmt(cys['diff'])} | {fmt(cys['ci95_lo'])} … {fmt(cys['ci95_hi'])} |"
+        )
+    return lines
+
+
+def _field_rank(field: str) -> int:
+    return ("M", "S", "N").index(field) if field in ("M", "S", "N") else 3
+
+
+def rdo_table(cells: Sequence[Mapping[str, Any]]) -> list[str]:
+    methods = [m for m in METHOD_LABEL if any(c["method"] == m for c in cells)]
+    by = {(c["field"], c["method"]): c for c in cells}
+    lines = ["| | " + " | ".join(METHOD_LABEL[m] for m in methods) + " |",
+             "|---|" + "---|" * len(methods)]  # fmt: skip
+    for f in ("M", "S", "N"):
+        row = [f"{f} group"]
+        for m in methods:
+            c = by.get((f, m))
+            paper = PAPER_RDO.get((f, m))
+            row.append((fmt(c["rdo_mean"], 3) if c else "–")
+                       + (f" ({paper:.3f})" if paper is not None else ""))  # fmt: skip
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def cys_table(cells: Sequence[Mapping[str, Any]]) -> list[str]:
+    lines = ["| method | cys mean over all fields (ours) | runs with a success | paper |",
+             "|---|---|---|---|"]  # fmt: skip
+    for m in METHOD_LABEL:
+        vals = [v for c in cells if c["method"] == m for v in c["cys_per_run"] if v is not None]
+        if not vals:
+            continue
+        paper = PAPER_CYS_MEAN_ALL_FIELDS.get(m)
+        lines.append(f"| {m} | {sum(vals) / len(vals):.2f} | {len(vals)} | {fmt(paper)} |")
+    return lines
+
+
+def findings_table(summary: Mapping[str, Any]) -> list[str]:
+    lines = ["| finding (SPEC 5) | paper | deciding differences, 95 % CI over seeds | verdict |",
+             "|---|---|---|---|"]  # fmt: skip
+    for f in findings(summary):
+        ev = "; ".join(f"{c.text()} ({c.state})" for c in f.comparisons)
+        lines.append(f"| {f.claim} | {f.paper} | {ev} | **{f.verdict}** |")
+    return lines
+
+
+def _share(x: object) -> str:
+    return fmt(x, pct=True)
+
+
+def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
+    head = (
+        "| "
+        + ("value | " if param else "")
+        + (
+            "field | method | Track-Outs | nearby VTs mean / max | ≥1 / ≥4 / ≥8 nearby | greedy "
+            "branch: n, sr | random branch: n, sr | sr by abs(bias) 13 / 39 / 64 / 90 deg | "
+            "travelled (m) | sign flips |"
+        )
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for m in study["mechanism"]:
+        br = m["sr_by_branch"]
+
+        def branch(name: str, br: Mapping[str, Any] = br) -> str:
+            b = br.get(name)
+            return "–" if b is None else f"{b['n']}, {_share(b['sr'])}"
+
+        bias = m.get("sr_by_abs_bias_deg")
+        bias_text = (
+            "–"
+            if not bias
+            else " / ".join(
+                f"{_share(bias[k]['sr'])}" if k in bias else "–" for k in ("13", "39", "64", "90")
+            )
+        )
+        pre = f"| {m.get('value')} " if param else ""
+        near = "–" if m["nearby_mean"] is None else f"{m['nearby_mean']:.2f} / {m['nearby_max']}"
+        lines.append(
+            f"{pre}| {m['field']} | {m['method']} | {m['trackouts']} | {near} | "
+            f"{_share(m['nearby_ge1_share'])} / {_share(m['nearby_ge4_share'])} / "
+            f"{_share(m['nearby_ge8_share'])} | {branch('greedy')} | {branch('random')} | "
+            f"{bias_text} | {fmt(m['travelled_mean_m'])} | {fmt(m['sign_flips_mean'])} |"
+        )
+    return lines
+
+
+def sweep_table(summary: Mapping[str, Any]) -> list[str]:
+    lines = ["| value | field | method | runs | sr (succ/total) | sr 95 % CI | cys mean | "
+             "rdo mean | greedy share | timeouts |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        f"| {c['value']} | {c['field']} | {c['method']} | {c['runs']} | "
+        f"{fmt(c['sr'], pct=True)} ({c['successes']}/{c['trackouts']}) | "
+        f"{ci_text(c.get('sr_ci95'))} | {fmt(c['cys_mean'])} | {fmt(c['rdo_mean'], 3)} | "
+        f"{_share(c['greedy_share'])} | {c['timeouts']} |"
+        for c in summary["cells"]
+    ]
+    return lines
+
+
+def vs_reference_rows(study: Mapping[str, Any]) -> list[str]:
+    rows = study.get("vs_reference", [])
+    if not rows:
+        return []
+    lines = ["| field | method | value − reference | seeds | Δsr (pt) | 95 % CI (pt) | Δcys |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for p in rows:
+        sr = p["sr"]
+        lines.append(
+            f"| {p['field']} | {p['a']} | {p['value']} − {p['reference']} | {p['seeds']} | "
+            f"{_pt(sr['diff'])} | {_pt(sr['ci95_lo'])} … {_pt(sr['ci95_hi'])} | "
+            f"{fmt(p['cys']['diff'])} |"
+        )
+    return lines
+
+
+def _command(part: Part, runs: int, workers: int) -> list[str]:
+    return [f"Command (seed base {part.seed}, run i uses seed {part.seed} + i): "
+            f"`{part.command(runs, workers)}`; the whole study: "
+            f"`cpt study --out docs/results --only {part.name}`.", ""]  # fmt: skip
+
+
+def render(out: Path, plan: Sequence[Part], runs: int, sweep_runs: int,
+           workers: int = 2) -> dict[str, list[str]]:  # fmt: skip
+    """Named Markdown blocks for every part whose summary.json exists under ``out``."""
+    blocks: dict[str, list[str]] = {}
+    for part in plan:
+        summary = load(out / part.name / "summary.json")
+        study = load(out / part.name / "study.json")
+        if summary is None:
+            continue
+        n = summary["config"].get("runs", part_runs(part, runs, sweep_runs))
+        cmd = _command(part, n, workers)
+        if part.param is None:
+            cells = summary["cells"]
+            blocks["main"] = [*cmd, MAIN_HEAD, "|" + "---|" * (MAIN_HEAD.count("|") - 1),
+                              *(main_row(c) for c in cells)]  # fmt: skip
+            blocks["main_paired"] = paired_rows(summary["paired"], KEY_PAIRS)
+            blocks["main_rdo"] = rdo_table(cells)
+            blocks["main_cys"] = cys_table(cells)
+            blocks["findings"] = findings_table(summary)
+            if study is not None:
+                blocks["main_mechanism"] = mechanism_table(study)
+            continue
+        lines = [*cmd, f"*{part.question}* (`{part.param}`, reference {part.reference})", "",
+                 *sweep_table(summary), ""]  # fmt: skip
+        if study is not None and study.get("vs_reference"):
+            lines += ["Each value against the reference value, same method, same seeds:", "",
+                      *vs_reference_rows(study), ""]  # fmt: skip
+        if study is not None and study.get("vs_controls"):
+            lines += ["Each cell against the main campaign's controls on the same seeds (the "
+                      "controls do not read this setting):", "",
+                      *paired_rows(study["vs_controls"], None, tag=True), ""]  # fmt: skip
+        if summary["paired"]:
+            lines += ["Methods against each other at each value, same seeds:", "",
+                      *paired_rows(summary["paired"], KEY_PAIRS, tag=True), ""]  # fmt: skip
+        if study is not None:
+            lines += ["Mechanism:", "", *mechanism_table(study, param=True), ""]
+        lines.append(f"![{part.name}](results/{part.name}/figures/lines.png)")
+        blocks[f"part_{part.name}"] = lines
+    return blocks
+
+
+_BLOCK = re.compile(r"(<!-- study:(?P<name>[a-z_0-9]+) -->\n)(?P<body>.*?)(<!-- /study:(?P=name) -->)",
+                    re.DOTALL)  # fmt: skip
+
+
+def fill(text: str, blocks: Mapping[str, Sequence[str]]) -> str:
+    """Replace the body of every ``<!-- study:NAME -->`` block whose NAME is in ``blocks``."""
+
+    def repl(m: re.Match[str]) -> str:
+        name = m.group("name")
+        if name not in blocks:
+            return m.group(0)
+        return m.group(1) + "\n".join(blocks[name]) + "\n" + m.group(4)
+
+    return _BLOCK.sub(repl, text)
+
+
+def block(text: str, name: str) -> str | None:
+    """The body of one generated block of a report, or None."""
+    for m in _BLOCK.finditer(text):
+        if m.group("name") == name:
+            return m.group("body")
+    return None
+
+
+def write(out: Path, blocks: Mapping[str, Sequence[str]], report: Path | None) -> None:
+    lines = ["# Study tables (generated by `cpt study`; do not edit)", ""]
+    for name, body in blocks.items():
+        lines += [f"## {name}", "", *body, ""]
+    # images are linked from the report (docs/results.md), relative to it
+    (out / "tables.md").write_text("\n".join(x for x in lines if not x.startswith("![")))
+    if report is not None and report.exists():
+        report.write_text(fill(report.read_text(), blocks))
