@@ -295,7 +295,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     t0 = time.perf_counter()
     for part in parts if not args.render_only else ():
-        runs = study.part_runs(part, args.runs, args.sweep_runs)
+        runs = study.part_runs(part, args.runs, args.sweep_runs, args.deciding_runs)
         pargs = study.part_args(args, part, runs)
         dest = out / part.name
         t_part = time.perf_counter()
@@ -320,7 +320,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             study_figures.sweep_lines(summary["cells"], dest / "figures" / "lines.png", part.param)
         print(f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "
               f"-> {dest}", flush=True)  # fmt: skip
-    blocks = study_tables.render(out, study.PLAN, args.runs, args.sweep_runs, args.workers)
+    blocks = study_tables.render(out, study.PLAN, args.workers)
     study_tables.write(out, blocks, args.report)
     print(f"study in {time.perf_counter() - t0:.1f} s -> {out}/tables.md"
           + (f", {args.report}" if args.report else ""))  # fmt: skip
@@ -385,7 +385,9 @@ def _register_study(sub: Any) -> None:
     p = sub.add_parser("study", help="the study of issue 7: every part, then docs/results tables")
     p.add_argument("--out", type=Path, required=True, help="e.g. docs/results")
     p.add_argument("--runs", type=int, default=30, help="runs per cell of the main campaign")
-    p.add_argument("--sweep-runs", type=int, default=20, help="runs per cell of the other parts")
+    p.add_argument("--sweep-runs", type=int, default=20, help="runs per cell of Figs. 9-11 sweeps")
+    p.add_argument("--deciding-runs", type=int, default=None,
+                   help="runs per cell of the what-decides parts (default --sweep-runs)")  # fmt: skip
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--only", default=None, help="comma list of part names (default: all)")
     p.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc")

@@ -42,7 +42,8 @@ class Part:
     param: str | None = None
     values: tuple[ParamValue, ...] = ()
     reference: ParamValue | None = None  # the default value: the others are paired against it
-    runs: Literal["main", "sweep"] = "sweep"  # which of --runs / --sweep-runs it takes
+    # which of --runs / --sweep-runs / --deciding-runs it takes
+    runs: Literal["main", "sweep", "deciding"] = "sweep"
     sets: tuple[tuple[str, ParamValue], ...] = ()
     seed: int = SEED
     figure: str = ""  # the paper's figure it reproduces, if any
@@ -146,6 +147,7 @@ PLAN: tuple[Part, ...] = (
         "fan_period_s",
         (6.0, 12.0, 24.0, 48.0),
         24.0,
+        runs="deciding",
     ),
     Part(
         "turn_rate",
@@ -155,6 +157,7 @@ PLAN: tuple[Part, ...] = (
         "turn_rate_deg_s",
         (15.0, 30.0, 90.0, "instant"),
         30.0,
+        runs="deciding",
     ),
     Part(
         "min_nearby",
@@ -165,6 +168,7 @@ PLAN: tuple[Part, ...] = (
         (8, 4, 1),
         8,
         controls_from_main=VTF_ONLY_CONTROLS,
+        runs="deciding",
     ),
     Part(
         "margin",
@@ -174,6 +178,7 @@ PLAN: tuple[Part, ...] = (
         "detection_margin",
         (0.0, 4.0),
         4.0,
+        runs="deciding",
     ),
     Part(
         "apex",
@@ -184,6 +189,7 @@ PLAN: tuple[Part, ...] = (
         ("start", "query"),
         "start",
         controls_from_main=VTF_ONLY_CONTROLS,
+        runs="deciding",
     ),
     Part(
         "store_failures",
@@ -194,6 +200,7 @@ PLAN: tuple[Part, ...] = (
         (False, True),
         False,
         controls_from_main=VTF_ONLY_CONTROLS,
+        runs="deciding",
     ),
     Part(
         "fifo_n",
@@ -204,9 +211,17 @@ PLAN: tuple[Part, ...] = (
         (50, 200, 1000),
         200,
         controls_from_main=VTF_ONLY_CONTROLS,
+        runs="deciding",
     ),
     Part(
-        "n_robots", "robots sharing one cVTF database", ("S",), LEARNERS, "n_robots", (4, 8, 16), 4
+        "n_robots",
+        "robots sharing one cVTF database",
+        ("S",),
+        LEARNERS,
+        "n_robots",
+        (4, 8, 16),
+        4,
+        runs="deciding",
     ),
 )
 
@@ -227,8 +242,12 @@ def select(names: str | None, plan: Sequence[Part] = PLAN) -> list[Part]:
     return [p for p in plan if p.name in want]
 
 
-def part_runs(part: Part, runs: int, sweep_runs: int) -> int:
-    return runs if part.runs == "main" else sweep_runs
+def part_runs(part: Part, runs: int, sweep_runs: int, deciding_runs: int | None = None) -> int:
+    if part.runs == "main":
+        return runs
+    if part.runs == "deciding" and deciding_runs is not None:
+        return deciding_runs
+    return sweep_runs
 
 
 def part_args(base: argparse.Namespace, part: Part, runs: int) -> argparse.Namespace:

@@ -17,7 +17,7 @@ from typing import Any
 
 from services.tracker.figures import METHOD_LABEL
 from services.tracker.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR, fmt
-from services.tracker.study import Part, part_runs
+from services.tracker.study import Part
 from services.tracker.study_findings import findings
 
 MAIN_HEAD = (
@@ -196,8 +196,7 @@ def _command(part: Part, runs: int, workers: int) -> list[str]:
             f"`cpt study --out docs/results --only {part.name}`.", ""]  # fmt: skip
 
 
-def render(out: Path, plan: Sequence[Part], runs: int, sweep_runs: int,
-           workers: int = 2) -> dict[str, list[str]]:  # fmt: skip
+def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[str]]:
     """Named Markdown blocks for every part whose summary.json exists under ``out``."""
     blocks: dict[str, list[str]] = {}
     for part in plan:
@@ -205,7 +204,7 @@ def render(out: Path, plan: Sequence[Part], runs: int, sweep_runs: int,
         study = load(out / part.name / "study.json")
         if summary is None:
             continue
-        n = summary["config"].get("runs", part_runs(part, runs, sweep_runs))
+        n = int(summary["config"]["runs"])
         cmd = _command(part, n, workers)
         if part.param is None:
             cells = summary["cells"]

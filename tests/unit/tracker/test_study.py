@@ -155,7 +155,7 @@ def test_render_from_files_and_fill_only_the_marked_blocks(tmp_path: Path) -> No
     (tmp_path / "main" / "summary.json").write_text(json.dumps(summary))
     data = study.part_study(study.PLAN[0], results, seed=study.SEED)
     study.write_study_json(tmp_path / "main" / "study.json", data)
-    blocks = study_tables.render(tmp_path, study.PLAN, 4, 2)
+    blocks = study_tables.render(tmp_path, study.PLAN)
     assert {"main", "main_paired", "main_rdo", "main_cys", "findings", "main_mechanism"} <= set(
         blocks
     )
