@@ -203,7 +203,7 @@ async def test_late_join_abort_and_next_run(
     ends it with "cut" records for Track-Outs under way; the same process then completes the
     next run."""
     first = RunRequest(run="it-abort", field="M", method="vtf", seed=3, time_limit_s=300.0)
-    second = RunRequest(run="it-next", field="M", method="bus", seed=4, time_limit_s=300.0)
+    second = RunRequest(run="it-next", field="M", method="bus", seed=6, time_limit_s=300.0)
     rec1, beh1 = inproc(first, abort_at=60)
     rec2, beh2 = inproc(second)
     assert any(r.outcome == "cut" for r in rec1), "pick an abort cycle inside some Track-Out"
