@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from protocol.messages import RunRequest
 from services.world_sim.plume import Plume
+from services.world_sim.world import World
 
 
 class ConstantWind:
@@ -110,3 +112,37 @@ def test_concentration_is_the_sum_of_gaussian_puffs() -> None:
         want += 0.1 / ((2 * math.pi) ** 1.5 * rr**1.5) * np.exp(-(np.abs(q - zc) ** 2) / (2 * rr))
     assert got == pytest.approx(want, rel=1e-12, abs=1e-300)
     assert got[2] < 1e-100
+
+
+def test_the_garden_hose_plume_swings_at_the_fan_period() -> None:
+    # Puffs ride their parcels in the sweeping jet: the crosswind centroid of the concentration
+    # 3 m downwind of the source oscillates with the fan's period.
+    period_s = 12.0
+    w = World(
+        RunRequest(
+            run="hose",
+            field="S",
+            method="stay",
+            n_robots=1,
+            seed=2,
+            world={"fan_period_s": period_s},
+        )
+    )
+    w.reset()
+    coord = np.linspace(0.05, 4.95, 50)
+    cross = 4.0 + 1j * coord
+    cen = []
+    for _ in range(480):  # 240 s, one sample per cycle
+        for _ in range(w.params.substeps):
+            w.plume.step()
+            w.wind.advance()
+        c = w.plume.concentration(cross)
+        cen.append(
+            float((c * coord).sum() / c.sum()) if c.sum() > 1e-6 else cen[-1] if cen else 2.5
+        )
+    x = np.asarray(cen) - np.mean(cen)
+    power = np.abs(np.fft.rfft(x)) ** 2
+    freq = np.fft.rfftfreq(len(x), w.params.cycle_s)
+    peak = freq[int(np.argmax(power[1:])) + 1]
+    assert 1.0 / peak == pytest.approx(period_s, rel=0.1)
+    assert np.std(cen) > 0.3  # a real swing, metres
