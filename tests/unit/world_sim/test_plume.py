@@ -131,7 +131,7 @@ def test_the_garden_hose_plume_swings_at_the_fan_period() -> None:
     w.reset()
     coord = np.linspace(0.05, 4.95, 50)
     cross = 4.0 + 1j * coord
-    cen = []
+    cen: list[float] = []
     for _ in range(480):  # 240 s, one sample per cycle
         for _ in range(w.params.substeps):
             w.plume.step()
