@@ -316,6 +316,9 @@ def cmd_study(args: argparse.Namespace) -> int:
                                         dest / "figures" / "paired.png")  # fmt: skip
             study_figures.bias_bars(data["mechanism"], summary["cells"],
                                     dest / "figures" / "bias.png")  # fmt: skip
+            for f in part.fields:
+                study_figures.trackout_atlas(results, f, ("bus", "stay", "cvtf", "cvtf+"),
+                                             dest / "figures" / f"atlas_{f}.png")  # fmt: skip
         else:
             study_figures.sweep_lines(summary["cells"], dest / "figures" / "lines.png", part.param)
         print(f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "

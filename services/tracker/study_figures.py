@@ -105,3 +105,35 @@ def bias_bars(mechanism: Sequence[Mapping[str, Any]], summary_cells: Sequence[Ma
     axes[0][0].set_ylabel("sr of Track-Outs with that |bias|")
     axes[0][-1].legend(fontsize=7, frameon=False)
     return _save(fig, path)
+
+
+def trackout_atlas(results: Sequence[Any], field: str, methods: Sequence[str], path: Path,
+                   max_runs: int = 10) -> Path:  # fmt: skip
+    """Every completed Track-Out of a field's first runs, start -> end, green success, red
+    failure, one panel per method: where the methods send the robots, and what comes of it."""
+    from protocol.base import ARENA_X_M, ARENA_Y_M
+
+    fig, axes = plt.subplots(1, len(methods), figsize=(3.3 * len(methods), 2.8), squeeze=False)
+    for ax, method in zip(axes[0], methods, strict=True):
+        runs = sorted((r for r in results if r.request.field == field
+                       and r.request.method == method), key=lambda r: r.request.seed)[:max_runs]  # fmt: skip
+        wins = fails = 0
+        for res in runs:
+            for rec in res.trackouts:
+                if rec.outcome == "cut":
+                    continue
+                ok = rec.outcome == "success"
+                wins, fails = wins + ok, fails + (not ok)
+                ax.annotate("", xy=(rec.end.x, rec.end.y), xytext=(rec.start.x, rec.start.y),
+                            arrowprops={"arrowstyle": "-|>", "lw": 0.7, "mutation_scale": 6,
+                                        "color": "#2ca02c" if ok else "#d62728", "alpha": 0.6})  # fmt: skip
+        if runs:
+            src = runs[0].started.source
+            ax.plot(src.x, src.y, marker="*", ms=12, color="gold", mec="black", zorder=5)
+        ax.set_xlim(0.0, ARENA_X_M)
+        ax.set_ylim(0.0, ARENA_Y_M)
+        ax.set_aspect("equal")
+        ax.set_title(f"{field}: {METHOD_LABEL.get(method, method)} ({wins} won, {fails} lost)",
+                     fontsize=8)  # fmt: skip
+        ax.tick_params(labelsize=6)
+    return _save(fig, path)
