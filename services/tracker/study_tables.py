@@ -120,6 +120,27 @@ def findings_table(summary: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def verdict_summary(summary: Mapping[str, Any]) -> list[str]:
+    """The headline: sr per field and method (fields as rows) and each finding's verdict."""
+    cells = summary["cells"]
+    methods = [m for m in METHOD_LABEL if any(c["method"] == m for c in cells)]
+    by = {(c["field"], c["method"]): c for c in cells}
+    lines = ["sr per field and method (successes/Track-Outs), "
+             f"{summary['config'].get('runs')} runs per cell:", "",
+             "| field | " + " | ".join(METHOD_LABEL[m] for m in methods) + " |",
+             "|---|" + "---|" * len(methods)]  # fmt: skip
+    for f in ("M", "S", "N"):
+        row = [f]
+        for m in methods:
+            c = by.get((f, m))
+            row.append("–" if c is None else f"{fmt(c['sr'], pct=True)} ({c['successes']}/"
+                       f"{c['trackouts']})")  # fmt: skip
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "The paper's findings (details in section 3):", ""]
+    lines += [f"- {f.claim}: **{f.verdict}**" for f in findings(summary)]
+    return lines
+
+
 def _share(x: object) -> str:
     return fmt(x, pct=True)
 
@@ -214,6 +235,7 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
             blocks["main_rdo"] = rdo_table(cells)
             blocks["main_cys"] = cys_table(cells)
             blocks["findings"] = findings_table(summary)
+            blocks["verdict_summary"] = verdict_summary(summary)
             if study is not None:
                 blocks["main_mechanism"] = mechanism_table(study)
             continue
