@@ -55,8 +55,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--transport",
         choices=("inproc", "zenoh"),
-        default="inproc",
-        help="inproc: the cores in this process (fast); zenoh: the services over the bus",
+        default=DEFAULT_TRANSPORT,
+        help="zenoh (default): the services over the bus; inproc: the cores in this process (fast)",
     )
     p.add_argument("--workers", type=int, default=1, help="runs at once (default %(default)s)")
     p.add_argument(
