@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from protocol.messages import Field_, Method, ParamValue
+from services.robot_agent.angles import wrap
 from services.tracker.metrics import VTF_FAMILY, paired_difference
 from services.tracker.records import RunResult
 
@@ -299,6 +300,15 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
     travelled = [math.hypot(r.end.x - r.start.x, r.end.y - r.start.y) for r in done]
     duration = [max(0, r.k_end - r.k_start) for r in done]
     vtf = bool(recs) and recs[0].method in VTF_FAMILY
+    gain = [r.source_dist_start_m - r.source_dist_end_m for r in done]
+    # direction travelled against upwind at the last detection point (psi_L + pi, SPEC 3.2):
+    # VTF steers from it, BUS from the wind where the robot is now (Eq. 1)
+    off = [
+        abs(math.degrees(wrap(math.atan2(r.end.y - r.start.y, r.end.x - r.start.x)
+                               - r.psi_l_rad - math.pi)))
+        for r, d in zip(done, travelled, strict=True)
+        if d >= 0.1
+    ]  # fmt: skip
     return {
         "trackouts": len(done),
         "nearby_mean": statistics.fmean(nearby) if nearby else None,
@@ -317,6 +327,9 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
         ),
         "stored": sum(1 for r in recs if r.stored),
         "travelled_mean_m": statistics.fmean(travelled) if travelled else None,
+        "source_gain_mean_m": statistics.fmean(gain) if gain else None,
+        "away_share": _share(sum(1 for g in gain if g < -0.02), len(gain)),
+        "off_upwind_l_median_deg": statistics.median(off) if off else None,
         "duration_mean_cycles": statistics.fmean(duration) if duration else None,
         "success_t_l_mean": statistics.fmean(r.t_l for r in wins) if wins else None,
         "sign_flips_mean": statistics.fmean(r.sign_flips for r in done) if done else None,

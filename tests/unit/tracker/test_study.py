@@ -176,3 +176,27 @@ def test_render_from_files_and_fill_only_the_marked_blocks(tmp_path: Path) -> No
     study_tables.write(tmp_path, blocks, report)
     assert report.read_text() == text  # idempotent
     assert (tmp_path / "tables.md").exists()
+
+
+def test_mechanism_travel_against_upwind_at_ldp_and_source_gain() -> None:
+    from dataclasses import replace
+
+    from .records_factory import trackout
+
+    base = _sweep_results(next(p for p in study.PLAN if p.name == "min_nearby"), 1)[0]
+    recs = (
+        # psi_L = 0 (wind blows to +x): upwind is -x; this one goes straight upwind, 0.5 m closer
+        trackout(index=0, start=(3.0, 2.5), end=(2.5, 2.5)),
+        # this one goes crosswind (+y, 90 deg off upwind) and ends farther from the source
+        trackout(index=1, start=(3.0, 2.5), end=(3.0, 3.0), outcome="failure", t_l=18),
+        # one that barely moved: no direction (not in the median), not "farther" (< 2 cm)
+        trackout(index=2, start=(3.0, 2.5), end=(3.0, 2.55), outcome="failure", t_l=18),
+    )
+    m = study.cell_mechanism([replace(base, trackouts=recs)])
+    assert m["trackouts"] == 3
+    assert m["off_upwind_l_median_deg"] == pytest.approx(45.0)  # median of 0 and 90
+    assert m["away_share"] == pytest.approx(1 / 3)  # the still one is within 2 cm
+    gain_cross = math.hypot(2.0, 0.0) - math.hypot(2.0, 0.5)
+    gain_still = math.hypot(2.0, 0.0) - math.hypot(2.0, 0.05)
+    assert m["source_gain_mean_m"] == pytest.approx((0.5 + gain_cross + gain_still) / 3)
+    assert m["sr_by_branch"] == {"fixed": {"n": 3, "sr": pytest.approx(1 / 3)}}
