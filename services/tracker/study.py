@@ -327,6 +327,9 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
         ),
         "stored": sum(1 for r in recs if r.stored),
         "travelled_mean_m": statistics.fmean(travelled) if travelled else None,
+        "start_dist_mean_m": (
+            statistics.fmean(r.source_dist_start_m for r in done) if done else None
+        ),
         "source_gain_mean_m": statistics.fmean(gain) if gain else None,
         "away_share": _share(sum(1 for g in gain if g < -0.02), len(gain)),
         "off_upwind_l_median_deg": statistics.median(off) if off else None,

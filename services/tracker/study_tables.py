@@ -152,7 +152,7 @@ def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
         + (
             "field | method | Track-Outs | nearby VTs mean / max | ≥1 / ≥4 / ≥8 nearby | greedy "
             "branch: n, sr | random branch: n, sr | sr by abs(bias) 13 / 39 / 64 / 90 deg | "
-            "travelled (m) | gain to source (m) | ends farther | off upwind at LDP (median deg) | "
+            "travelled (m) | source dist. at start (m) | gain to source (m) | ends farther | off upwind at LDP (median deg) | "
             "sign flips |"
         )
     )
@@ -178,7 +178,8 @@ def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
             f"{pre}| {m['field']} | {m['method']} | {m['trackouts']} | {near} | "
             f"{_share(m['nearby_ge1_share'])} / {_share(m['nearby_ge4_share'])} / "
             f"{_share(m['nearby_ge8_share'])} | {branch('greedy')} | {branch('random')} | "
-            f"{bias_text} | {fmt(m['travelled_mean_m'])} | {fmt(m.get('source_gain_mean_m'))} | "
+            f"{bias_text} | {fmt(m['travelled_mean_m'])} | {fmt(m.get('start_dist_mean_m'))} | "
+            f"{fmt(m.get('source_gain_mean_m'))} | "
             f"{_share(m.get('away_share'))} | {fmt(m.get('off_upwind_l_median_deg'), 0)} | "
             f"{fmt(m['sign_flips_mean'])} |"
         )
