@@ -30,6 +30,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import uuid
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,6 +49,11 @@ from protocol.messages import (
 )
 from services.runtime import Bus, IncomingQuery, Membership, ServiceContext, Subscription
 from services.world_sim.world import World
+
+
+def fresh_db_name(run: str) -> str:
+    """``<run>-<16 hex>``: unique per run instance, still one key chunk of at most 64 characters."""
+    return f"{run[:47]}-{uuid.uuid4().hex[:16]}"
 
 
 @dataclass(frozen=True)
@@ -148,7 +154,10 @@ class Simulator:
             q.reply_err(ErrorReply(code="busy", message=msg))
             return
         try:
-            world = World(req, sim_id=self.sim_id)
+            # A fresh shared database per run instance: replicas persist their databases, so a
+            # run repeated under the same name must not start from the last one's trails
+            # (SPEC 5: every run starts with empty VT databases).
+            world = World(req, sim_id=self.sim_id, vt_db=fresh_db_name(run))
         except ValueError as exc:
             self.reject("bad_params", str(exc), q.key)
             q.reply_err(ErrorReply(code="bad_params", message=str(exc)[:4096]))

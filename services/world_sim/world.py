@@ -51,7 +51,8 @@ SHARED_DB_METHODS = ("cvtf", "cvtf+")
 
 
 class World:
-    def __init__(self, request: RunRequest, sim_id: str = "sim0") -> None:
+    def __init__(self, request: RunRequest, sim_id: str = "sim0", vt_db: str | None = None) -> None:
+        """``vt_db`` names the shared VT database of a cVTF run (default: the run's name)."""
         self.request = request
         self.params = p = WorldParams.from_params(request.world)
         self.layout: Layout = layout_for_field(request.field)
@@ -111,7 +112,7 @@ class World:
                 for i, (s, e) in enumerate(zip(starts, ends, strict=True))
             ],
             cycle_s=p.cycle_s,
-            vt_db=request.run if request.method in SHARED_DB_METHODS else None,
+            vt_db=(vt_db or request.run) if request.method in SHARED_DB_METHODS else None,
         )
 
     # -- public API ------------------------------------------------------------------------

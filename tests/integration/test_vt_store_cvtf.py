@@ -70,3 +70,25 @@ async def test_cvtf_run_is_the_same_whatever_the_replicas(
     assert ended.reason == "all_home"
     assert sorted(records, key=record_key) == sorted(ref_records, key=record_key)
     assert sorted(behaviours, key=behaviour_key) == sorted(ref_behaviours, key=behaviour_key)
+
+
+async def test_a_repeated_run_starts_from_an_empty_shared_database(
+    spawn: Callable[..., ServiceProcess], router: Router, tmp_path: Path
+) -> None:
+    # Replicas persist their databases; a run repeated under the same name (cpt campaign twice
+    # with the same seeds) must not learn from the last one's trails (SPEC 5: empty databases).
+    spawn("services.vt_store", "--replica-id", "r0", "--connect", router.endpoint,
+          "--data", str(tmp_path / "r0.sqlite"), name="vt_store r0")  # fmt: skip
+    spawn("services.world_sim", "--connect", router.endpoint, "--id", "simw", name="world_sim")
+    spawn("services.robot_agent", "--robots", "0-3", "--connect", router.endpoint, "--id", "ra")
+    request = RunRequest(run="again", field="M", method="cvtf+", seed=3)
+    ref_records, ref_behaviours = inproc(request)
+    assert any(r.stored for r in ref_records)
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        await robots_alive(bus, 4)
+        for _ in range(2):
+            ended, records, _, _ = await run_over_bus(
+                bus, request, (len(ref_records), len(ref_behaviours))
+            )
+            assert ended.reason == "all_home"
+            assert sorted(records, key=record_key) == sorted(ref_records, key=record_key)
