@@ -66,7 +66,7 @@ def paired_rows(paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, s
     want = None if keep is None else {f"{a}|{b}": i for i, (a, b) in enumerate(keep)}
     rows = [p for p in paired if want is None or f"{p['a']}|{p['b']}" in want]
     if want is not None:
-        rows.sort(key=lambda p: (_field_rank(p["field"]), str(p.get("value")),
+        rows.sort(key=lambda p: (_field_rank(p["field"]), _value_rank(p.get("value")),
                                  want[f"{p['a']}|{p['b']}"]))  # fmt: skip
     for p in rows:
         sr, cys = p["sr"], p["cys"]
@@ -77,6 +77,13 @@ def paired_rows(paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, s
             f"{fmt(cys['diff'])} | {fmt(cys['ci95_lo'])} … {fmt(cys['ci95_hi'])} |"
         )
     return lines
+
+
+def _value_rank(value: object) -> tuple[int, float, str]:
+    """Swept values in their natural order: numbers by size (not as text: 6 before 12)."""
+    if isinstance(value, int | float):
+        return (0, float(value), "")
+    return (1, 0.0, str(value))
 
 
 def _field_rank(field: str) -> int:

@@ -200,3 +200,14 @@ def test_mechanism_travel_against_upwind_at_ldp_and_source_gain() -> None:
     gain_still = math.hypot(2.0, 0.0) - math.hypot(2.0, 0.05)
     assert m["source_gain_mean_m"] == pytest.approx((0.5 + gain_cross + gain_still) / 3)
     assert m["sr_by_branch"] == {"fixed": {"n": 3, "sr": pytest.approx(1 / 3)}}
+
+
+def test_paired_rows_order_swept_values_by_size_not_as_text() -> None:
+    def pair(value: object) -> dict[str, object]:
+        d = {"diff": 0.0, "ci95_lo": 0.0, "ci95_hi": 0.0, "p_le_0": 1.0}
+        return {"field": "S", "a": "cvtf", "b": "bus", "seeds": 2, "value": value, "sr": d,
+                "cys": d}  # fmt: skip
+
+    rows = study_tables.paired_rows([pair(48.0), pair(6.0), pair(12.0), pair("instant")],
+                                    study_tables.KEY_PAIRS, tag=True)  # fmt: skip
+    assert [r.split("|")[1].strip() for r in rows[2:]] == ["6.0", "12.0", "48.0", "instant"]
