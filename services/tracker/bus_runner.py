@@ -200,7 +200,8 @@ def embedded_deployment(root: str, log_dir: Path, deployment: Path | None = None
                 ready.set()
         ready.set()  # ended: wake the waiter, which checks the exit code
 
-    threading.Thread(target=read, daemon=True, name="embedded-deploy").start()
+    reader = threading.Thread(target=read, daemon=True, name="embedded-deploy")
+    reader.start()
     try:
         if not ready.wait(EMBEDDED_READY_S) or proc.poll() is not None:
             tail = "\n".join(lines[-15:])
@@ -216,6 +217,10 @@ def embedded_deployment(root: str, log_dir: Path, deployment: Path | None = None
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        # The reader sees end-of-file once the deployment has exited; then close our pipe end.
+        reader.join(timeout=5.0)
+        if proc.stdout is not None:
+            proc.stdout.close()
 
 
 def _settings(root: str, endpoint: str) -> SessionSettings:
