@@ -326,6 +326,7 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
             else None
         ),
         "stored": sum(1 for r in recs if r.stored),
+        "stored_per_run": (sum(1 for r in recs if r.stored) / len(results)) if results else None,
         "travelled_mean_m": statistics.fmean(travelled) if travelled else None,
         "start_dist_mean_m": (
             statistics.fmean(r.source_dist_start_m for r in done) if done else None

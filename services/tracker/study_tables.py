@@ -157,7 +157,7 @@ def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
         "| "
         + ("value | " if param else "")
         + (
-            "field | method | Track-Outs | nearby VTs mean / max | ≥1 / ≥4 / ≥8 nearby | greedy "
+            "field | method | Track-Outs | VTs stored per run | nearby VTs mean / max | ≥1 / ≥4 / ≥8 nearby | greedy "
             "branch: n, sr | random branch: n, sr | sr by abs(bias) 13 / 39 / 64 / 90 deg | "
             "travelled (m) | source dist. at start (m) | gain to source (m) | ends farther | off upwind at LDP (median deg) | "
             "sign flips |"
@@ -182,7 +182,8 @@ def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
         pre = f"| {m.get('value')} " if param else ""
         near = "–" if m["nearby_mean"] is None else f"{m['nearby_mean']:.2f} / {m['nearby_max']}"
         lines.append(
-            f"{pre}| {m['field']} | {m['method']} | {m['trackouts']} | {near} | "
+            f"{pre}| {m['field']} | {m['method']} | {m['trackouts']} | "
+            f"{fmt(m.get('stored_per_run'), 1)} | {near} | "
             f"{_share(m['nearby_ge1_share'])} / {_share(m['nearby_ge4_share'])} / "
             f"{_share(m['nearby_ge8_share'])} | {branch('greedy')} | {branch('random')} | "
             f"{bias_text} | {fmt(m['travelled_mean_m'])} | {fmt(m.get('start_dist_mean_m'))} | "

@@ -200,6 +200,8 @@ def test_mechanism_travel_against_upwind_at_ldp_and_source_gain() -> None:
     gain_still = math.hypot(2.0, 0.0) - math.hypot(2.0, 0.05)
     assert m["source_gain_mean_m"] == pytest.approx((0.5 + gain_cross + gain_still) / 3)
     assert m["sr_by_branch"] == {"fixed": {"n": 3, "sr": pytest.approx(1 / 3)}}
+    assert m["stored"] == 0
+    assert m["stored_per_run"] == 0.0
 
 
 def test_paired_rows_order_swept_values_by_size_not_as_text() -> None:
