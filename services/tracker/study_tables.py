@@ -158,7 +158,7 @@ def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
         + ("value | " if param else "")
         + (
             "field | method | Track-Outs | VTs stored per run | nearby VTs mean / max | ≥1 / ≥4 / ≥8 nearby | greedy "
-            "branch: n, sr | random branch: n, sr | sr by abs(bias) 13 / 39 / 64 / 90 deg | "
+            "branch: n, sr | random branch: n, sr | sr (n) by abs(bias) 13 / 39 / 64 / 90 deg | "
             "travelled (m) | source dist. at start (m) | gain to source (m) | ends farther | off upwind at LDP (median deg) | "
             "sign flips |"
         )
@@ -176,7 +176,8 @@ def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
             "–"
             if not bias
             else " / ".join(
-                f"{_share(bias[k]['sr'])}" if k in bias else "–" for k in ("13", "39", "64", "90")
+                f"{_share(bias[k]['sr'])} ({bias[k]['n']})" if k in bias else "–"
+                for k in ("13", "39", "64", "90")
             )
         )
         pre = f"| {m.get('value')} " if param else ""
