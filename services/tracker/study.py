@@ -177,7 +177,7 @@ PLAN: tuple[Part, ...] = (
         ("S",),
         LEARNERS,
         "detection_margin",
-        (0.0, 4.0),
+        (0.0, 1.0, 2.0, 4.0),
         4.0,
         runs="deciding",
     ),
