@@ -215,6 +215,14 @@ PLAN: tuple[Part, ...] = (
         runs="deciding",
     ),
     Part(
+        "main_m2",
+        "the main campaign at detection margin m = 2, where sr is at the paper's level",
+        ("M", "S", "N"),
+        ("bus", "rbus", "vtf", "cvtf", "stay", "cvtf+"),
+        sets=(("detection_margin", 2.0),),
+        runs="deciding",
+    ),
+    Part(
         "n_robots",
         "robots sharing one cVTF database",
         ("S",),

@@ -240,6 +240,15 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
             continue
         n = int(summary["config"]["runs"])
         cmd = _command(part, n, workers)
+        if part.param is None and part.name != "main":
+            blocks[f"part_{part.name}"] = [
+                *cmd, f"*{part.question}*", "", MAIN_HEAD,
+                "|" + "---|" * (MAIN_HEAD.count("|") - 1), *(main_row(c) for c in summary["cells"]),
+                "", "Paired differences on common seeds:", "",
+                *paired_rows(summary["paired"], KEY_PAIRS), "",
+                "The paper's findings judged on this campaign:", "", *findings_table(summary),
+            ]  # fmt: skip
+            continue
         if part.param is None:
             cells = summary["cells"]
             blocks["main"] = [*cmd, MAIN_HEAD, "|" + "---|" * (MAIN_HEAD.count("|") - 1),

@@ -213,3 +213,15 @@ def test_paired_rows_order_swept_values_by_size_not_as_text() -> None:
     rows = study_tables.paired_rows([pair(48.0), pair(6.0), pair(12.0), pair("instant")],
                                     study_tables.KEY_PAIRS, tag=True)  # fmt: skip
     assert [r.split("|")[1].strip() for r in rows[2:]] == ["6.0", "12.0", "48.0", "instant"]
+
+
+def test_a_second_campaign_part_renders_in_its_own_block(tmp_path: Path) -> None:
+    summary, _ = _main_summary()
+    for name in ("main", "main_m2"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps(summary))
+    blocks = study_tables.render(tmp_path, study.PLAN)
+    other = blocks["part_main_m2"]
+    assert "--set detection_margin=2.0" in other[0]
+    assert sum(1 for x in other if x.startswith("| M | bus |")) == 1
+    assert blocks["main"][0] != other[0]
