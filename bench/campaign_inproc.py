@@ -27,7 +27,7 @@ def main() -> None:
     t0 = time.perf_counter()
     code = cli.main(["campaign", "--fields", "M,S,N", "--methods", "bus,rbus,vtf,cvtf",
                      "--runs", str(args.runs), "--seed", "0", "--workers", str(args.workers),
-                     "--no-progress", "--out", str(out)])  # fmt: skip
+                     "--no-progress", "--transport", "inproc", "--out", str(out)])  # fmt: skip
     wall = time.perf_counter() - t0
     if code:
         raise SystemExit(code)
