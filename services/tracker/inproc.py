@@ -59,8 +59,11 @@ def validate(request: RunRequest) -> None:
         raise RunSetupError(f"run {request.run}: {exc}") from None
 
 
-def run(request: RunRequest) -> RunResult:
-    """Run one request to its end in this process and return everything the tracker would store."""
+def run(request: RunRequest, abort_at: int | None = None) -> RunResult:
+    """Run one request to its end in this process and return everything the tracker would store.
+
+    ``abort_at``: abort the run at that cycle, as an ``AbortRun`` over the bus would (tests).
+    """
     from services.robot_agent import Agent, AgentParams
     from services.vt_store import InprocStore
     from services.world_sim.world import World
@@ -109,6 +112,9 @@ def run(request: RunRequest) -> RunResult:
     if world.truth is not None:
         traj.add(world.truth)  # cycle 0: where the robots start
     while world.ended is None:
+        if abort_at is not None and obs and obs[0].k >= abort_at:
+            world.abort("aborted by request")
+            break
         obs, truth = world.step(cycle(obs))
         traj.add(truth)
     # The last cycle's observations (of cycle ended.k) are not stepped: no command is wanted for
@@ -116,6 +122,7 @@ def run(request: RunRequest) -> RunResult:
     # bus the same holds only if the simulator does not publish them, or the agents do not step
     # them before the end message (see the tracker's notes on the acceptance test).
     ended = world.ended
+    assert ended is not None
     for robot in sorted(agents):
         collect(agents[robot].finish(ended.k))
     return RunResult(
