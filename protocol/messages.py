@@ -34,9 +34,12 @@ from protocol.base import (
     X,
     Y,
 )
+from protocol.methods import BuiltinMethod, MethodName
 
 Field_ = Literal["M", "S", "N"]
-Method = Literal["bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+"]
+# The built-in method names (typing); a message carries any ``MethodName`` (plug-ins included),
+# checked against the registry where a run starts (protocol.methods).
+Method = BuiltinMethod
 Clock = Literal["lockstep", "realtime"]
 Behaviour = Literal["wait", "track_in", "track_out", "reacquire", "home", "done"]
 # A parameter value set per run (SPEC 3.6 and world parameters): plain scalars only.
@@ -63,7 +66,7 @@ class RunRequest(Message):
     kind: Literal["run_request"] = "run_request"
     run: Name
     field: Field_
-    method: Method
+    method: MethodName
     n_robots: Annotated[int, Field(ge=1, le=256)] = 4
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
     clock: Clock = "lockstep"
@@ -229,7 +232,7 @@ class TrackOutRecord(Message):
     run: Name
     robot: RobotId
     index: Annotated[int, Field(ge=0, le=10_000_000)]
-    method: Method
+    method: MethodName
     k_start: Cycle
     k_end: Cycle
     outcome: Literal["success", "failure", "cut"]  # cut: the run ended first

@@ -3,8 +3,9 @@
 A run's ``RunRequest.params`` is a flat map of scalars; ``AgentParams.from_params(params, method)``
 turns it into this frozen record and refuses unknown names and bad values with a message that says
 what is allowed. Angles travel in degrees on the wire (``*_deg``) and are kept in radians here.
-The method names the Track-Out strategy and sets what SPEC 3.7 ties to it (vtf+ / cvtf+:
-``min_nearby = 1`` counted over associated VTs, unless the request sets them).
+The method names the Track-Out strategy (``services.robot_agent.methods``, plug-ins included) and
+may set defaults of its own (``param_defaults``; vtf+ / cvtf+: ``min_nearby = 1`` counted over
+associated VTs, SPEC 3.7), which the request overrides.
 """
 
 from __future__ import annotations
@@ -15,11 +16,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-Method = Literal["bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+"]
+from protocol.methods import UnknownMethod, family_of
+
 SectorApex = Literal["start", "query"]
 GateOn = Literal["nearby", "associated"]
-VTF_METHODS: frozenset[str] = frozenset({"vtf", "cvtf", "vtf+", "cvtf+"})
-SHARED_METHODS: frozenset[str] = frozenset({"cvtf", "cvtf+"})
 
 
 class ParamError(ValueError):
@@ -28,7 +28,7 @@ class ParamError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class AgentParams:
-    method: Method = "vtf"
+    method: str = "vtf"  # a registered Track-Out method (protocol.methods)
     # -- Track-Out and learning (SPEC 3.6) --
     lambda_cycles: int = 18  # Track-Out cycle limit (lambda)
     delta: float = 0.5  # Eq. 8 adaptive-threshold constant
@@ -64,11 +64,13 @@ class AgentParams:
 
     @property
     def shared_db(self) -> bool:
-        return self.method in SHARED_METHODS
+        """The method's family: it uses the run's shared VT database (protocol.methods)."""
+        return family_of(self.method).shares_db
 
     @property
     def learns(self) -> bool:
-        return self.method in VTF_METHODS
+        """The method's family: it reads and writes a VT database."""
+        return family_of(self.method).learns
 
     @property
     def sector_radius_m(self) -> float:
@@ -80,10 +82,15 @@ class AgentParams:
         cls, params: Mapping[str, bool | int | float | str], method: str
     ) -> AgentParams:
         """Build from a request's ``params`` map; raise ``ParamError`` on anything unusable."""
-        if method not in get_args(Method):
-            raise ParamError(f"unknown method {method!r}; use one of {', '.join(get_args(Method))}")
+        # The registry imports the methods, which import this module: look it up at call time.
+        from services.robot_agent.methods.registry import method_class
+
+        try:
+            defaults = method_class(method).param_defaults
+        except UnknownMethod as exc:
+            raise ParamError(str(exc)) from None
         values: dict[str, object] = {"method": method}
-        for name, raw in params.items():
+        for name, raw in {**defaults, **params}.items():
             spec = _WIRE.get(name)
             if spec is None:
                 raise ParamError(
@@ -94,11 +101,8 @@ class AgentParams:
                 values[field_name] = convert(raw)
             except (TypeError, ValueError) as exc:
                 raise ParamError(f"parameter {name}={raw!r}: {exc}") from None
-        if "min_nearby" not in params:
-            n_actions = values.get("n_actions", _DEFAULT_M)
-            values["min_nearby"] = 1 if method in ("vtf+", "cvtf+") else n_actions
-        if "gate_on" not in params:
-            values["gate_on"] = "associated" if method in ("vtf+", "cvtf+") else "nearby"
+        if "min_nearby" not in values:
+            values["min_nearby"] = values.get("n_actions", _DEFAULT_M)  # default M (SPEC 3.5)
         out = cls(**values)  # type: ignore[arg-type]
         out.check()
         return out

@@ -33,7 +33,8 @@ from typing import TypeVar
 from protocol import ProtocolError, decode
 from protocol.keys import Keys
 from protocol.messages import Command, ErrorReply, Observation, RunEnded, RunStarted
-from services.robot_agent.agent import Agent, Event
+from services.robot_agent.agent import Agent
+from services.robot_agent.events import Event
 from services.robot_agent.params import AgentParams, ParamError
 from services.runtime import Bus, ServiceContext, Subscription
 from services.seeding import robot_rng

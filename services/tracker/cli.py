@@ -21,6 +21,7 @@ from typing import Any, get_args
 from rich.console import Console
 
 from protocol.messages import Field_, Method, RunRequest
+from protocol.methods import known_methods
 from services.tracker import campaign as camp
 from services.tracker import figures, report
 from services.tracker.campaign import Cell, Planned, RunOne
@@ -98,9 +99,10 @@ def _fields(text: str) -> list[Field_]:
 
 def _methods(text: str) -> list[Method]:
     out = [m.strip().lower() for m in text.split(",") if m.strip()]
-    bad = [m for m in out if m not in METHODS]
+    known = known_methods()  # built-in and plug-in methods (protocol.methods)
+    bad = [m for m in out if m not in known]
     if bad or not out:
-        raise CommandError(f"--methods {text!r}: unknown {bad}; use some of {','.join(METHODS)}")
+        raise CommandError(f"--methods {text!r}: unknown {bad}; use some of {','.join(known)}")
     return out  # type: ignore[return-value]
 
 

@@ -14,7 +14,8 @@ Definitions, and what we chose where SPEC 5 is silent:
   kept Track-Outs; ``rdo_mean`` is the mean of those per-run means (Table 1 averages per run),
   ``rdo_median`` the median over all kept Track-Outs of the cell (robust to the tail of small
   gains), ``rdo_left_out_share`` = left out / successful.
-- **greedy share** = fraction of VTF-family Track-Outs (vtf, cvtf, vtf+, cvtf+) whose heading the
+- **greedy share** = fraction of the learning family's Track-Outs (``Family.learns``: vtf, cvtf, vtf+, cvtf+ and
+  learning plug-ins) whose heading the
   epsilon-greedy branch chose (branch "greedy" or its epsilon exploration "explore"), rather than
   the random branch of too few nearby VTs (SPEC 3.5). ``exploit_share`` counts "greedy" alone.
   None for other methods.
@@ -28,6 +29,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from protocol.messages import TrackOutRecord
+from protocol.methods import learns
 from services.tracker.bootstrap import (
     bootstrap_rng,
     mean_ci,
@@ -37,7 +39,6 @@ from services.tracker.bootstrap import (
 )
 
 RDO_MIN_GAIN_M = 0.02  # SPEC 5: ends less than 2 cm closer to the source -> no meaningful rdo
-VTF_FAMILY = frozenset({"vtf", "cvtf", "vtf+", "cvtf+"})
 EPSILON_GREEDY_BRANCHES = frozenset({"greedy", "explore"})
 
 
@@ -90,7 +91,7 @@ def run_metrics(
     done = [r for r in recs if r.outcome != "cut"]
     wins = [r for r in done if r.outcome == "success"]
     rdos = [trackout_rdo(r) for r in wins]
-    vtf = [r for r in recs if r.method in VTF_FAMILY]
+    vtf = [r for r in recs if learns(r.method)]  # the learning family, plug-ins included
     return RunMetrics(
         run=run,
         seed=seed,

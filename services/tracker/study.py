@@ -23,8 +23,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 from protocol.messages import Field_, Method, ParamValue
+from protocol.methods import learns
 from services.robot_agent.angles import wrap
-from services.tracker.metrics import VTF_FAMILY, paired_difference
+from services.tracker.metrics import paired_difference
 from services.tracker.records import RunResult
 
 SEED = 1000
@@ -307,7 +308,7 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
     wins = [r for r in done if r.outcome == "success"]
     travelled = [math.hypot(r.end.x - r.start.x, r.end.y - r.start.y) for r in done]
     duration = [max(0, r.k_end - r.k_start) for r in done]
-    vtf = bool(recs) and recs[0].method in VTF_FAMILY
+    vtf = bool(recs) and learns(recs[0].method)
     gain = [r.source_dist_start_m - r.source_dist_end_m for r in done]
     # direction travelled against upwind at the last detection point (psi_L + pi, SPEC 3.2):
     # VTF steers from it, BUS from the wind where the robot is now (Eq. 1)

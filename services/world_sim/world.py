@@ -37,6 +37,7 @@ from protocol.messages import (
     RunStarted,
     TruthFrame,
 )
+from protocol.methods import shares_db
 from services.seeding import world_seed
 from services.world_sim.camera import Camera
 from services.world_sim.layout import Layout, layout_for_field
@@ -47,7 +48,6 @@ from services.world_sim.sensors import Anemometers, GasSensors, robot_streams
 from services.world_sim.wind import WindField, build_wind
 
 _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
-SHARED_DB_METHODS = ("cvtf", "cvtf+")
 
 
 class World:
@@ -112,7 +112,7 @@ class World:
                 for i, (s, e) in enumerate(zip(starts, ends, strict=True))
             ],
             cycle_s=p.cycle_s,
-            vt_db=(vt_db or request.run) if request.method in SHARED_DB_METHODS else None,
+            vt_db=(vt_db or request.run) if shares_db(request.method) else None,
         )
 
     # -- public API ------------------------------------------------------------------------

@@ -85,7 +85,7 @@ def test_greedy_track_out_reads_s_and_s_prime_and_writes_deltas() -> None:
     s_q = NearQuery(6.0, 1.0, 0.45)
     outs = feed(agent, RISE[:6], reads={s_q: [vt]})
     assert agent.trackout is not None
-    d = agent.trackout.decision
+    d = agent.method.decision
     assert d is not None
     assert (d.branch, d.action, d.q) == ("greedy", 3, 9.0)
     # moved to s' = (5.5, 1.2); the detection at k6 ends it with T_L = 4
@@ -179,7 +179,7 @@ def test_home_at_the_source_then_done_at_the_end_point() -> None:
 def test_dead_reckoning_over_missed_frames() -> None:
     agent = make("bus")
     feed(agent, RISE[:4])  # Track-In, driving upwind (-x) at v_max
-    v, _ = agent.last_cmd
+    v, _ = agent.perception.last_cmd
     before = agent.pose
     assert before is not None
     o = obs(4, 100.0, 0.0, 0.0, seen=False)
