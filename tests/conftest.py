@@ -213,3 +213,16 @@ def router(spawn: Callable[..., ServiceProcess]) -> Router:
     endpoint = f"tcp/127.0.0.1:{p}"
     sp = spawn("services.runtime.router", "--listen", endpoint, "--id", f"test{p}", name="router")
     return Router(endpoint, p, sp)
+
+
+PLUGINS_DIR = Path(__file__).resolve().parent / "plugins"
+
+
+@pytest.fixture
+def method_plugins(monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Make the test-only Track-Out methods (``tests/plugins/cpt_test_methods``, entry point group
+    ``cpt_vtf.methods``) discoverable here (sys.path) and in every process started (PYTHONPATH)."""
+    monkeypatch.syspath_prepend(str(PLUGINS_DIR))
+    old = os.environ.get("PYTHONPATH")
+    monkeypatch.setenv("PYTHONPATH", str(PLUGINS_DIR) + (os.pathsep + old if old else ""))
+    return PLUGINS_DIR
