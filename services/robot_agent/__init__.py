@@ -6,16 +6,19 @@ The Zenoh shell is ``services.robot_agent.service`` (``python -m services.robot_
 The core, per cycle (docs/contracts.md)::
 
     agent = Agent(run_started, robot, AgentParams.from_params(request.params, method), rng, db)
-    queries = agent.reads_for(obs)                 # pure; [] unless a VTF Track-Out starts/ends
+    queries = agent.reads_for(obs)                 # pure; [] unless a Track-Out starts/ends
     out = agent.step(obs, {q: store.near(db, q.x, q.y, q.r, k=obs.k) for q in queries})
     if out.writes: store.write(db, out.writes)     # the new VT + Eq. 7 deltas, one batch
     out.command, out.events                        # Command; BehaviourEvent / TrackOutRecord
     agent.finish(k)                                # at the run's end: a "cut" record if mid-Track-Out
 
 Modules: ``params`` (every parameter and its wire name), ``detection`` (Eq. 8), ``wind_estimate``
-(absolute wind, 2 s average), ``behaviours`` (the machine and T_L), ``casting`` (Eq. 11 in the
-wind frame), ``apf`` (Ge and Cui 2002), ``motion`` (rotate then drive), ``trackout`` (BUS Eq. 1,
-rBUS Eq. 9), ``vtf`` (Eq. 5, 6, 3, 7), ``agent`` (the core), ``service`` (the shell).
+(absolute wind, 2 s average), ``perception`` (pose, wind, detection, other robots), ``behaviours``
+(the machine and T_L), ``casting`` (Eq. 11 in the wind frame), ``apf`` (Ge and Cui 2002),
+``motion`` (rotate then drive), ``pilot`` (goals to commands), ``events`` (records), ``trackout``
+(BUS Eq. 1, rBUS Eq. 9), ``vtf`` (Eq. 5, 6, 3, 7), ``methods`` (the Track-Out methods as
+plug-ins: interface, one module per method, registry), ``agent`` (the core), ``service`` (the
+shell). docs/robot_agent.md describes them and how to add a method.
 
 Run parameters (``RunRequest.params``; SPEC 3.6 names, units in the name where physical):
 ``lambda`` 18, ``delta`` 0.5, ``epsilon`` 0.01, ``gamma`` 0.9, ``alpha`` 0.5, ``M`` 8,

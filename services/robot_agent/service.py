@@ -14,9 +14,9 @@ run it creates an ``Agent`` and a task that answers each ``Observation`` with a 
     await store.write(db, step.writes)          # acknowledged before the command goes out
     publish cmd(run, i) <- step.command; publish event(run, i) <- each of step.events
 
-VTF's database is private: an ``InprocStore`` per robot and run (``<run>-r<i>``). cVTF's is the
-run's shared ``RunStarted.vt_db`` through the VT store's bus client (``BusStore``), opened on the
-first cVTF run. A run ends on its ``RunEnded`` (all home, timeout, aborted), when its simulator's
+The method's family (``protocol.methods``) picks the database. A private one (VTF) is an
+``InprocStore`` per robot and run (``<run>-r<i>``); a shared one (cVTF) is the run's
+``RunStarted.vt_db`` through the VT store's bus client (``BusStore``), opened on the first such run. A run ends on its ``RunEnded`` (all home, timeout, aborted), when its simulator's
 liveliness token goes away (simulator restarted or crashed), or when the same run name is
 announced anew; then each agent's Track-Out under way is published as a "cut" record. A repeated
 observation (the simulator re-sent cycle k) gets the same command again, not a second step.
