@@ -71,6 +71,7 @@ class Agent:
         self.behaviour: Behaviour = "wait"
         self.t_l = 0
         self.x_l, self.y_l, self.psi_l = self.start[0], self.start[1], 0.0
+        self.wind_l = (0.0, 0.0)  # averaged absolute wind at the last detection, m/s
         self.detections: deque[int] = deque(maxlen=_DETECTIONS_KEPT)
         self.trackout: TrackOutStart | None = None
         self.n_trackouts = 0
@@ -100,6 +101,8 @@ class Agent:
             x_l=self.x_l,
             y_l=self.y_l,
             psi_l=self.psi_l,
+            wind_l_u_m_s=self.wind_l[0],
+            wind_l_v_m_s=self.wind_l[1],
             t_l=t_l,
             detections=tuple(self.detections),
         )
@@ -136,6 +139,7 @@ class Agent:
             events.append(record)
         if p.detected:
             self.x_l, self.y_l, self.psi_l = p.x, p.y, p.psi
+            self.wind_l = (p.mean_u_m_s, p.mean_v_m_s)
             self.detections.append(obs.k)
         self.t_l = tr.t_l
         self.behaviour = tr.new

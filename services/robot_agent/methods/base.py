@@ -62,6 +62,8 @@ class Situation:
     x_l: float  # where the plume was last detected
     y_l: float
     psi_l: float  # psi at that detection (the Track-Out's reference, SPEC 3.4)
+    wind_l_u_m_s: float  # the averaged absolute wind at that detection
+    wind_l_v_m_s: float
     t_l: int  # cycles since that detection (T_L); times cycle_s for seconds
     detections: tuple[int, ...]  # cycles of the latest detections, oldest first (at most 64)
 
