@@ -142,7 +142,7 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
     settings = SessionSettings(mode="peer", connect=(ep,), listen=("tcp/127.0.0.1:0",))
     async with Bus(settings) as bus, BusStore(bus, timeout_s=5.0, wait_s=30.0) as store:
         await store.wait_replicas(3)
-        ping = bus.keys.diag("echo", "vtbench", "ping")
+        ping = bus.keys.echo_ping("vtbench")
         await bus.wait_queryables(ping, timeout_s=10)
         rng = np.random.default_rng(2)
 

@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import sys
 from collections import defaultdict
 
+from protocol import ProtocolError
 from services.runtime import Bus, SessionSettings, add_session_args, settings_from_args
 
 STATUS_DEFAULTS = SessionSettings(mode="client", listen=())
@@ -27,12 +29,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 async def live_services(settings: SessionSettings, timeout_s: float) -> dict[str, list[str]]:
     """service -> sorted instance ids, of every token under ``<root>/v1/alive``."""
     async with Bus(settings) as bus:
-        prefix = bus.keys.base + "/alive/"
         keys = await bus.alive(bus.keys.alive_all(), timeout_s=timeout_s)
     out: dict[str, list[str]] = defaultdict(list)
     for key in keys:
-        service, _, instance = key.removeprefix(prefix).partition("/")
-        out[service].append(instance)
+        with contextlib.suppress(ProtocolError):  # a token that is not ours is not listed
+            token = bus.keys.parse_alive(key)
+            out[token.service].append(token.instance)
     return {s: sorted(ids, key=_natural) for s, ids in sorted(out.items())}
 
 

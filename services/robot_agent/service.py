@@ -281,10 +281,10 @@ class AgentHost:
         async for sample in sims:
             if sample.kind != "delete":
                 continue
-            sim = sample.key.rsplit("/", 1)[-1]
-            for name, run in list(self.runs.items()):
-                if run.started.sim == sim:
-                    await self.leave(name, k=None, why=f"simulator {sim} went away")
+            for sim in self.keys.alive_ids([sample.key]):  # a foreign token names no simulator
+                for name, run in list(self.runs.items()):
+                    if run.started.sim == sim:
+                        await self.leave(name, k=None, why=f"simulator {sim} went away")
 
     # -- the control cycle ------------------------------------------------------------------
     async def _run_robots(self, run: _Run) -> None:

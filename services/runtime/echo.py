@@ -28,9 +28,9 @@ from services.runtime.settings import add_session_args, settings_from_args
 def echo_keys(keys: Keys, instance: str) -> tuple[str, str, str]:
     """(in, out, ping) keys of echo instance ``instance`` (``*`` for all instances)."""
     return (
-        keys.diag("echo", instance, "in"),
-        keys.diag("echo", instance, "out"),
-        keys.diag("echo", instance, "ping"),
+        keys.echo_in(instance),
+        keys.echo_out(instance),
+        keys.echo_ping(instance),
     )
 
 

@@ -94,7 +94,7 @@ class BusRunner:
 
     async def _wait_routes(self, timeout_s: float) -> None:
         await self.bus.wait_queryables(self.keys.run_start("probe"), timeout_s=timeout_s)
-        await self.bus.wait_queryables(self.keys.tracker("runs"), timeout_s=timeout_s)
+        await self.bus.wait_queryables(self.keys.tracker_runs(), timeout_s=timeout_s)
 
     def missing_services(self) -> list[str]:
         return list(self._call(self._missing()))
@@ -124,7 +124,7 @@ class BusRunner:
     async def _run(self, req: RunRequest) -> RunResult:
         bus, keys = self.bus, self.keys
         t0 = time.perf_counter()
-        async with bus.subscribe(keys.tracker("ended", req.run), maxsize=4) as ended:
+        async with bus.subscribe(keys.tracker_ended(req.run), maxsize=4) as ended:
             await self._start(req)
             try:
                 await ended.get(timeout_s=req.time_limit_s + END_MARGIN_S)
@@ -136,7 +136,7 @@ class BusRunner:
                         "wall time (aborted); are the robot agents and the tracker running?"
                     ) from None
                 raise
-        data = await self._ask("run", req.run)
+        data = await self._ask(self.keys.tracker_run(req.run))
         if data.get("status") != "ended" or "result" not in data:
             raise RunControlError(f"tracker has no result for run {req.run}: {data}")
         result = RunResult.from_json(data["result"])
@@ -165,11 +165,11 @@ class BusRunner:
                 self.keys.run_abort(run), payload=AbortRun(run=run, reason=reason), timeout_s=2.0
             ))  # fmt: skip
 
-    async def _ask(self, *rest: str) -> dict[str, Any]:
-        replies = await self.bus.query(self.keys.tracker(*rest), timeout_s=QUERY_TIMEOUT_S)
+    async def _ask(self, key: str) -> dict[str, Any]:
+        replies = await self.bus.query(key, timeout_s=QUERY_TIMEOUT_S)
         ok = [r for r in replies if r.ok]
         if not ok:
-            raise RunControlError(f"no tracker answered {self.keys.tracker(*rest)}")
+            raise RunControlError(f"no tracker answered {key}")
         data: dict[str, Any] = unpack(ok[0].payload)
         return data
 

@@ -5,7 +5,8 @@ decides *when* a run that has ended is finalised. A run's end message comes from
 while the robots' last records (a Track-Out cut by the end) may still be on their way, so the shell
 finalises a run ``grace_s`` after its end; records that arrive before that are part of it.
 
-Queries (key chunks after ``<root>/v1/tracker/``, replies are plain maps for msgpack):
+Queries (``protocol.keys.TrackerQuery``, parsed from ``<root>/v1/tracker/...``; replies are plain
+maps for msgpack):
 - ``runs`` or ``runs/<prefix>``: every run known, with its status;
 - ``run/<run>``: the whole RunResult of an ended run (the same JSON as ``run.json``);
 - ``metrics/<run>``: the summary.json cell of that one run;
@@ -19,8 +20,7 @@ import json
 from collections.abc import Sequence
 from typing import Any
 
-from protocol.errors import ProtocolError
-from protocol.keys import check_id
+from protocol.keys import TrackerQuery, TrackerRun, TrackerRuns, TrackerSummary
 from protocol.messages import (
     BehaviourEvent,
     RobotDropped,
@@ -88,38 +88,25 @@ class Collector:
         return [s.run for s in self.store.running()]
 
     # -- queries ----------------------------------------------------------------------------
-    def answer(self, chunks: Sequence[str]) -> dict[str, Any]:
-        """Answer the query whose key chunks follow ``tracker/``; ProtocolError if malformed."""
-        if not chunks:
-            raise ProtocolError(
-                "bad_query", "tracker query needs a topic: runs, run, metrics, summary"
-            )
-        topic, rest = chunks[0], list(chunks[1:])
-        if topic == "runs":
-            prefix = check_id(rest[0], "run prefix") if rest else ""
-            return {"runs": self.store.runs(prefix)}
-        if topic in ("run", "metrics"):
-            if len(rest) != 1:
-                raise ProtocolError("bad_query", f"tracker/{topic}/<run> names exactly one run")
-            run = check_id(rest[0], "run")
-            result = self.store.get_result(run)
-            if result is None:
-                status = self.store.status(run)
-                return {
-                    "run": run,
-                    "status": "ending" if run in self.pending_end else status or "unknown",
-                }
-            if topic == "run":
-                return {"run": run, "status": "ended", "result": result.to_json()}
-            m = result.metrics()
-            return {"run": run, "status": "ended", "cell": cell_summary(
-                result.request.field, result.request.method, [m], seed=result.request.seed)}  # fmt: skip
-        if topic == "summary":
-            prefix = check_id(rest[0], "run prefix") if rest else ""
-            return summary_of(self.store.results(prefix))
-        raise ProtocolError(
-            "bad_query", f"unknown tracker topic {topic!r}: runs, run, metrics, summary"
-        )
+    def answer(self, query: TrackerQuery) -> dict[str, Any]:
+        """Answer one tracker query (parsed from its key by ``Keys.parse_tracker_query``)."""
+        if isinstance(query, TrackerRuns):
+            return {"runs": self.store.runs(query.prefix)}
+        if isinstance(query, TrackerSummary):
+            return summary_of(self.store.results(query.prefix))
+        run = query.run
+        result = self.store.get_result(run)
+        if result is None:
+            status = self.store.status(run)
+            return {
+                "run": run,
+                "status": "ending" if run in self.pending_end else status or "unknown",
+            }
+        if isinstance(query, TrackerRun):
+            return {"run": run, "status": "ended", "result": result.to_json()}
+        m = result.metrics()
+        return {"run": run, "status": "ended", "cell": cell_summary(
+            result.request.field, result.request.method, [m], seed=result.request.seed)}  # fmt: skip
 
 
 def summary_of(results: Sequence[RunResult], seed: int = 0) -> dict[str, Any]:

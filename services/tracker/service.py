@@ -57,7 +57,7 @@ class TrackerService:
                 ctx.bus.subscribe(keys.truth("*"), policy="block", maxsize=8192) as truth,
                 ctx.bus.subscribe(keys.event("*", "*"), policy="block", maxsize=8192) as events,
                 ctx.bus.subscribe(keys.run_end("*"), policy="block", maxsize=256) as ends,
-                ctx.bus.queryable(keys.tracker("**"), self._answer),
+                ctx.bus.queryable(keys.tracker_queries(), self._answer),
             ):
                 ctx.ready()  # the liveliness token says: subscribed and answering
                 await self._recover()
@@ -131,7 +131,7 @@ class TrackerService:
         self.ctx.log.info("run finalised", extra={"run": run, "status": status,
                           "trackouts": len(result.trackouts) if result else 0})  # fmt: skip
         with contextlib.suppress(Exception):
-            await self.ctx.bus.publish(self.ctx.keys.tracker("ended", run),
+            await self.ctx.bus.publish(self.ctx.keys.tracker_ended(run),
                                        pack({"run": run, "status": status}))  # fmt: skip
 
     async def _committer(self) -> None:
@@ -142,10 +142,7 @@ class TrackerService:
             self.collector.store.commit()
 
     async def _answer(self, q: IncomingQuery) -> None:
-        chunks = self.ctx.keys.chunks_after_base(q.key)
-        if chunks[:1] != ["tracker"]:
-            raise ProtocolError("bad_query", f"{q.key} is not a tracker key")
-        q.reply(q.key, pack(self.collector.answer(chunks[1:])))
+        q.reply(q.key, pack(self.collector.answer(self.ctx.keys.parse_tracker_query(q.key))))
 
 
 async def main(ctx: ServiceContext, db_path: Path, grace_s: float, commit_s: float) -> None:

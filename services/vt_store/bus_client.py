@@ -92,7 +92,7 @@ class BusStore:
         )
         if self.writes == "pubsub":
             acks = await self._stack.enter_async_context(
-                self.bus.subscribe(self.keys.vt("*", "ack", "*"), policy="block", maxsize=65_536)
+                self.bus.subscribe(self.keys.vt_ack(), policy="block", maxsize=65_536)
             )
             pump = asyncio.create_task(self._take_acks(acks), name="vt-acks")
             self._stack.push_async_callback(_cancel, pump)
@@ -109,7 +109,7 @@ class BusStore:
         """Ids of the live (caught-up) replicas."""
         if self._view is None:
             raise RuntimeError("use BusStore as 'async with BusStore(bus) as store'")
-        return sorted(key.rsplit("/", 1)[-1] for key in self._view.alive)
+        return sorted(self.keys.alive_ids(self._view.alive))
 
     async def wait_replicas(self, n: int = 1, timeout_s: float | None = None) -> list[str]:
         assert self._view is not None
@@ -129,7 +129,7 @@ class BusStore:
         """Wait until ``predicate(live replica ids)`` holds (TimeoutError naming ``what``)."""
         assert self._view is not None
         await self._view.wait_for(
-            lambda alive: predicate(sorted(k.rsplit("/", 1)[-1] for k in alive)),
+            lambda alive: predicate(sorted(self.keys.alive_ids(alive))),
             timeout_s=timeout_s,
             what=what,
         )
@@ -147,7 +147,7 @@ class BusStore:
         if self.writes == "pubsub":
             pending = self._pending[(db, rec.actor, rec.seq)] = _Pending(acked)
             try:
-                await self.bus.publish(self.keys.vt(db, "ops", rec.actor), payload)
+                await self.bus.publish(self.keys.vt_ops(db, rec.actor), payload)
                 while not self._enough(acked):
                     pending.event.clear()
                     try:
@@ -180,7 +180,7 @@ class BusStore:
     async def _write_by_query(
         self, db: str, batch: WriteBatch, payload: bytes, acked: set[str]
     ) -> None:
-        key = self.keys.vt(db, "write", "*")
+        key = self.keys.vt_write(db)
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.wait_s
         while True:
@@ -212,7 +212,7 @@ class BusStore:
         tried: list[str] = []
         while True:
             for rid in self._read_order():
-                key = self.keys.vt(db, "near", rid)
+                key = self.keys.vt_near(db, rid)
                 replies = await self.bus.query(key, payload=payload, timeout_s=self.timeout_s)
                 for reply in replies:
                     if reply.ok:
@@ -232,7 +232,7 @@ class BusStore:
             remaining = deadline - loop.time()
             if remaining <= 0:
                 raise StoreUnavailable(
-                    f"no VT store replica answered a read on {self.keys.vt(db, 'near', '*')} "
+                    f"no VT store replica answered a read on {self.keys.vt_near(db)} "
                     f"within {self.wait_s} s (tried {tried or 'none: no replica is alive'}); "
                     f"{START_HINT}"
                 )
@@ -251,7 +251,7 @@ class BusStore:
 
     # -- inspection (people and tools) --------------------------------------------------------
     async def stats(self, db: str = "*", replica: str = "*") -> list[VtStats]:
-        replies = await self.bus.query(self.keys.vt(db, "stats", replica), timeout_s=self.timeout_s)
+        replies = await self.bus.query(self.keys.vt_stats(db, replica), timeout_s=self.timeout_s)
         return sorted(
             (decode(r.payload, [VtStats]) for r in replies if r.ok),
             key=lambda s: (s.db, s.replica),
@@ -259,7 +259,7 @@ class BusStore:
 
     async def dump(self, db: str, replica: str | None = None) -> list[VT]:
         rid = replica or self._read_order()[0] if self.replicas() else replica or "*"
-        replies = await self.bus.query(self.keys.vt(db, "dump", rid), timeout_s=self.timeout_s)
+        replies = await self.bus.query(self.keys.vt_dump(db, rid), timeout_s=self.timeout_s)
         parts = [decode(r.payload, [VtDump]) for r in replies if r.ok]
         first = parts[0].replica if parts else None
         return [

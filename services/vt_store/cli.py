@@ -15,7 +15,7 @@ import argparse
 import asyncio
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import msgpack
@@ -23,6 +23,7 @@ from rich.console import Console
 from rich.table import Table
 
 from protocol import ErrorReply, ProtocolError, decode, encode
+from protocol.keys import VtReplicaKey
 from protocol.vt import VtNear
 from services.runtime import Bus, Reply, add_session_args, settings_from_args
 from services.vt_store.bus_client import START_HINT
@@ -75,13 +76,16 @@ async def _run(args: argparse.Namespace) -> int:
         k = bus.keys
         cmd = args.store_command
         if cmd in ("stats", "ls"):
-            key = k.vt(args.db if cmd == "stats" else "*", "stats", getattr(args, "replica", "*"))
-            maps = await _from_every_replica(bus, key, args.timeout_s)
+            replica = getattr(args, "replica", "*")
+            key = k.vt_stats(args.db if cmd == "stats" else "*", replica)
+            maps = await _from_every_replica(bus, key, replica, k.parse_vt_stats, args.timeout_s)
             maps.sort(key=lambda m: (m["db"], m["replica"]))
             return _print_stats(maps, args) if cmd == "stats" else _print_ls(maps, args)
         if cmd == "dump":
-            key = k.vt(args.db, "dump", args.replica)
-            maps = await _from_every_replica(bus, key, args.timeout_s)
+            key = k.vt_dump(args.db, args.replica)
+            maps = await _from_every_replica(
+                bus, key, args.replica, k.parse_vt_dump, args.timeout_s
+            )
             first = maps[0]["replica"]
             vts = [
                 v
@@ -90,25 +94,33 @@ async def _run(args: argparse.Namespace) -> int:
                 for v in m["vts"]
             ]
             return _print_vts(args.db, first, vts, args)
-        key = k.vt(args.db, "near", args.replica)
+        key = k.vt_near(args.db, args.replica)
         payload = encode(VtNear(x=args.x, y=args.y, r=args.r, k=args.k))
-        maps = await _from_every_replica(bus, key, args.timeout_s, payload)
+        maps = await _from_every_replica(
+            bus, key, args.replica, k.parse_vt_near, args.timeout_s, payload
+        )
         return _print_vts(args.db, maps[0]["replica"], maps[0]["vts"], args)
 
 
 async def _from_every_replica(
-    bus: Bus, key: str, timeout_s: float, payload: bytes | None = None
+    bus: Bus,
+    key: str,
+    replica: str,
+    parse: Callable[[str], VtReplicaKey],
+    timeout_s: float,
+    payload: bytes | None = None,
 ) -> list[dict[str, Any]]:
-    """Query until every live replica has answered: a session that has just opened may not know
-    every replica's queryable yet, although it sees their liveliness tokens at once."""
+    """Query ``key`` (to ``replica``, or ``*``) until every live replica has answered: a session
+    that has just opened may not know every replica's queryable yet, although it sees their
+    liveliness tokens at once. ``parse`` reads the replica's id from a reply's key."""
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout_s
     alive = await _settled_replicas(bus, deadline)
-    if key.rsplit("/", 1)[-1] != "*":
-        alive &= {key.rsplit("/", 1)[-1]}
+    if replica != "*":
+        alive &= {replica}
     while True:
         replies = await bus.query(key, payload=payload, timeout_s=timeout_s)
-        answered = {str(r.key).rsplit("/", 1)[-1] for r in replies if r.ok}
+        answered = {parse(str(r.key)).replica for r in replies if r.ok}
         if answered >= alive or loop.time() >= deadline or any(not r.ok for r in replies):
             return _maps(key, replies)
         await asyncio.sleep(0.05)  # routes to the remaining replicas are still propagating
@@ -120,7 +132,7 @@ async def _settled_replicas(bus: Bus, deadline: float) -> set[str]:
     pattern = bus.keys.alive_all("vt_store")
     last: set[str] | None = None
     while True:
-        now = {t.rsplit("/", 1)[-1] for t in await bus.alive(pattern)}
+        now = set(bus.keys.alive_ids(await bus.alive(pattern)))
         if (now and now == last) or loop.time() >= deadline:
             return now
         last = now

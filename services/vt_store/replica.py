@@ -97,28 +97,28 @@ class Replica:
         )
         async with contextlib.AsyncExitStack() as stack:
             await stack.enter_async_context(
-                self.bus.queryable(k.vt("*", "write", self.id), self._on_write)
+                self.bus.queryable(k.vt_write("*", self.id), self._on_write)
             )
             ctx.tg.create_task(self._writer(), name="vt-writer")
             ops = await stack.enter_async_context(
-                self.bus.subscribe(k.vt("*", "ops", "*"), policy="block", maxsize=65_536)
+                self.bus.subscribe(k.vt_ops(), policy="block", maxsize=65_536)
             )
             ctx.tg.create_task(self._ops(ops), name="vt-ops")
             await stack.enter_async_context(
-                self.bus.queryable(k.vt("*", "stats", self.id), self._on_stats)
+                self.bus.queryable(k.vt_stats("*", self.id), self._on_stats)
             )
             await stack.enter_async_context(
-                self.bus.queryable(k.vt("*", "sync", self.id), self._on_sync)
+                self.bus.queryable(k.vt_sync("*", self.id), self._on_sync)
             )
             digests = await stack.enter_async_context(
-                self.bus.subscribe(k.vt("*", "digest", "*"), policy="drop_oldest", maxsize=4096)
+                self.bus.subscribe(k.vt_digest(), policy="drop_oldest", maxsize=4096)
             )
             await self.catch_up()
             await stack.enter_async_context(
-                self.bus.queryable(k.vt("*", "near", self.id), self._on_near)
+                self.bus.queryable(k.vt_near("*", self.id), self._on_near)
             )
             await stack.enter_async_context(
-                self.bus.queryable(k.vt("*", "dump", self.id), self._on_dump)
+                self.bus.queryable(k.vt_dump("*", self.id), self._on_dump)
             )
             self.caught_up = True
             ctx.ready()
@@ -134,13 +134,13 @@ class Replica:
                 # A just-opened session may see a peer's token before it can route to the
                 # peer's queryables; a query sent then would find nothing to pull.
                 await self.bus.wait_queryables(
-                    self.keys.vt("*", "sync", peer), timeout_s=self.sync_timeout_s
+                    self.keys.vt_sync("*", peer), timeout_s=self.sync_timeout_s
                 )
             except TimeoutError:
                 self.log.warning("peer unreachable: not pulled", extra={"peer": peer})
                 continue
             replies = await self.bus.query(
-                self.keys.vt("*", "stats", peer), timeout_s=self.sync_timeout_s
+                self.keys.vt_stats("*", peer), timeout_s=self.sync_timeout_s
             )
             names = set()
             for r in replies:
@@ -162,7 +162,7 @@ class Replica:
         pattern = self.keys.alive_all("vt_store")
         last: set[str] | None = None
         while True:
-            now = {key.rsplit("/", 1)[-1] for key in await self.bus.alive(pattern)} - {self.id}
+            now = set(self.keys.alive_ids(await self.bus.alive(pattern))) - {self.id}
             if now == last or loop.time() >= deadline:
                 return now
             last = now
@@ -231,9 +231,7 @@ class Replica:
         self._bump(msg.db)
 
     async def sync_from(self, peer: str, name: str) -> None:
-        replies = await self.bus.query(
-            self.keys.vt(name, "sync", peer), timeout_s=self.sync_timeout_s
-        )
+        replies = await self.bus.query(self.keys.vt_sync(name, peer), timeout_s=self.sync_timeout_s)
         for r in replies:
             if not r.ok:
                 continue
@@ -253,7 +251,7 @@ class Replica:
         await self._queue.put((msg, fut))
         await fut
         q.reply(
-            self.keys.vt(name, "write", self.id),
+            self.keys.vt_write(name, self.id),
             VtAck(db=name, replica=self.id, actor=msg.actor, seq=msg.seq),
         )
 
@@ -306,8 +304,7 @@ class Replica:
             for sample in batch:
                 try:
                     msg = decode(sample.payload, [VtWrite])
-                    chunks = self.keys.chunks_after_base(sample.key)
-                    if chunks[1:2] != [msg.db]:
+                    if self.keys.parse_vt_ops(sample.key).db != msg.db:
                         raise ProtocolError("bad_db", f"write for {msg.db!r} on {sample.key}")
                 except ProtocolError as exc:
                     self.counters["bad_ops"] += 1
@@ -322,7 +319,7 @@ class Replica:
             for msg, err in zip(msgs, outcomes, strict=True):
                 if err is None:
                     await self.bus.publish(
-                        self.keys.vt(msg.db, "ack", msg.actor),
+                        self.keys.vt_ack(msg.db, msg.actor),
                         VtAck(db=msg.db, replica=self.id, actor=msg.actor, seq=msg.seq),
                     )
 
@@ -341,23 +338,23 @@ class Replica:
             else:  # a person's look: everything held, without advancing the snapshot
                 vts = [v for v in db.entries() if math.hypot(v.sx - req.x, v.sy - req.y) <= req.r]
             q.reply(
-                self.keys.vt(name, "near", self.id),
+                self.keys.vt_near(name, self.id),
                 VtNearReply(db=name, replica=self.id, k=req.k, vts=[item(v) for v in vts]),
             )
 
     async def _on_stats(self, q: IncomingQuery) -> None:
         for name in self._matching(q):
-            q.reply(self.keys.vt(name, "stats", self.id), self._stats(name))
+            q.reply(self.keys.vt_stats(name, self.id), self._stats(name))
 
     async def _on_dump(self, q: IncomingQuery) -> None:
         for name in self._matching(q):
             for part in dump_parts(self.dbs[name], self.id):
-                q.reply(self.keys.vt(name, "dump", self.id), part)
+                q.reply(self.keys.vt_dump(name, self.id), part)
 
     async def _on_sync(self, q: IncomingQuery) -> None:
         for name in self._matching(q):
             for part in state_parts(self.dbs[name], self.id):
-                q.reply(self.keys.vt(name, "sync", self.id), part)
+                q.reply(self.keys.vt_sync(name, self.id), part)
 
     # -- anti-entropy -------------------------------------------------------------------------
     async def _digest_loop(self) -> None:
@@ -385,7 +382,7 @@ class Replica:
                 mine = self.digest(name)
                 db = self.dbs[name]
                 await self.bus.publish(
-                    self.keys.vt(name, "digest", self.id),
+                    self.keys.vt_digest(name, self.id),
                     VtDigest(
                         db=name, replica=self.id, digest=mine, size=db.size, capacity=db.capacity
                     ),
@@ -435,9 +432,7 @@ class Replica:
 
     # -- keys ---------------------------------------------------------------------------------
     def _db_pattern(self, q: IncomingQuery) -> str:
-        chunks = self.keys.chunks_after_base(q.key)
-        pattern = chunks[1] if len(chunks) >= 3 and chunks[0] == "vt" else "*"
-        return "*" if pattern == "**" else pattern.replace("$*", "*")
+        return self.keys.vt_db_pattern(q.key)
 
     def _concrete(self, q: IncomingQuery) -> str:
         pattern = self._db_pattern(q)

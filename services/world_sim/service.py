@@ -125,15 +125,9 @@ class Simulator:
             },
         )
 
-    def _run_of(self, key: str) -> str:
-        chunks = self.keys.chunks_after_base(key)
-        if len(chunks) != 3 or chunks[0] != "run":
-            raise ProtocolError("bad_request", f"{key} is not a run key")
-        return chunks[1]
-
     async def _on_start(self, q: IncomingQuery) -> None:
         try:
-            run = self._run_of(q.key)
+            run = self.keys.parse_run_start(q.key).run
             req = decode(q.payload or b"", [RunRequest])
         except ProtocolError as exc:
             self.reject("bad_request", exc.reason, q.key)
@@ -180,7 +174,7 @@ class Simulator:
 
     async def _on_abort(self, q: IncomingQuery) -> None:
         try:
-            run = self._run_of(q.key)
+            run = self.keys.parse_run_abort(q.key).run
             reason = decode(q.payload, [AbortRun]).reason if q.payload else "aborted by request"
         except ProtocolError as exc:
             self.reject("bad_request", exc.reason, q.key)
@@ -320,18 +314,17 @@ class Simulator:
         assert self.robots is not None
         async for ev in self.robots.events():
             if ev.kind == "leave":
-                chunk = ev.key.rsplit("/", 1)[-1]
-                if chunk.isdigit():
+                for chunk in self.keys.alive_ids([ev.key]):  # a foreign token names no robot
                     await self._drop(run, st, int(chunk), "liveliness token vanished")
 
     async def _take_commands(self, run: str, st: RunState, sub: Subscription) -> None:
         async for sample in sub:
             try:
                 cmd = decode(sample.payload, [Command])
+                key_robot = self.keys.parse_cmd(sample.key).robot
             except ProtocolError as exc:
                 self.reject(exc.code, exc.reason, sample.key)
                 continue
-            key_robot = self.keys.chunks_after_base(sample.key)[3]
             if cmd.run != run or str(cmd.robot) != key_robot:
                 self.reject("wrong_channel", f"{cmd.run}/{cmd.robot} on {sample.key}", sample.key)
                 continue

@@ -127,7 +127,7 @@ async def test_query_parameters_and_payload_reach_the_handler(pair: tuple[Bus, B
         seen.append((q.parameters, q.payload))
         q.reply(q.key, b"ok")
 
-    key = a.keys.vt("db1", "near")
+    key = a.keys.vt_near("db1", "r0")
     async with a.queryable(key, h):
         await b.wait_queryables(key, timeout_s=5)
         replies = await b.query(key, parameters={"x": 1.5, "y": 2, "r": 0.3}, payload=b"body")

@@ -32,19 +32,19 @@ def _frames(res: RunResult) -> list[TruthFrame]:
     return out
 
 
-async def _ask(bus: Bus, *rest: str) -> dict[str, Any]:
-    replies = await bus.query(bus.keys.tracker(*rest), timeout_s=TIMEOUT_S)
+async def _ask(bus: Bus, key: str) -> dict[str, Any]:
+    replies = await bus.query(key, timeout_s=TIMEOUT_S)
     ok = [r for r in replies if r.ok]
-    assert ok, f"no answer to tracker/{'/'.join(rest)}: {replies}"
+    assert ok, f"no answer to {key}: {replies}"
     data: dict[str, Any] = unpack(ok[0].payload)
     return data
 
 
-async def _until(bus: Bus, cond: Callable[[dict[str, Any]], bool], *rest: str) -> dict[str, Any]:
+async def _until(bus: Bus, cond: Callable[[dict[str, Any]], bool], key: str) -> dict[str, Any]:
     """Ask again until the answer satisfies ``cond`` (each ask is a bounded wait)."""
     async with asyncio.timeout(TIMEOUT_S):
         while True:
-            data = await _ask(bus, *rest)
+            data = await _ask(bus, key)
             if cond(data):
                 return data
             await asyncio.sleep(0.05)
@@ -61,7 +61,7 @@ async def _stream(bus: Bus, res: RunResult, frames: list[TruthFrame]) -> None:
 async def _wait_ready(bus: Bus, run: str) -> None:
     """The tracker's subscriptions and queryable have reached this session (through the router)."""
     await bus.wait_subscribers(bus.keys.run_end(run), timeout_s=TIMEOUT_S)
-    await bus.wait_queryables(bus.keys.tracker("runs", run), timeout_s=TIMEOUT_S)
+    await bus.wait_queryables(bus.keys.tracker_runs(run), timeout_s=TIMEOUT_S)
 
 
 def _tracker(spawn: Callable[..., ServiceProcess], router: Router, db: Path) -> ServiceProcess:
@@ -83,27 +83,31 @@ async def test_streamed_run_is_stored_whole_and_survives_restarts(
         frames = _frames(res)
         half = len(frames) // 2
         await _stream(bus, res, frames[:half])
-        await _until(bus, lambda d: d["runs"] and d["runs"][0]["truth"] == half, "runs", res.run)
+        await _until(
+            bus, lambda d: d["runs"] and d["runs"][0]["truth"] == half, k.tracker_runs(res.run)
+        )
 
         # a restart in the middle of the run loses nothing already received
         assert tracker.terminate() == 0
         tracker = _tracker(spawn, router, db)
         await _wait_ready(bus, res.run)
-        listed = await _ask(bus, "runs", res.run)
+        listed = await _ask(bus, bus.keys.tracker_runs(res.run))
         assert listed["runs"][0]["status"] == "running"
         assert listed["runs"][0]["truth"] == half
 
-        async with bus.subscribe(k.tracker("ended", res.run)) as ended:
+        async with bus.subscribe(k.tracker_ended(res.run)) as ended:
             for f in frames[half:]:
                 await bus.publish(k.truth(res.run), f)
             for rec in [*res.trackouts, *res.events]:
                 await bus.publish(k.event(res.run, rec.robot), rec)
-            await _until(bus, lambda d: d["runs"][0]["truth"] == len(frames), "runs", res.run)
+            await _until(
+                bus, lambda d: d["runs"][0]["truth"] == len(frames), k.tracker_runs(res.run)
+            )
             await bus.publish(k.run_end(res.run), res.ended)
             notice = unpack((await ended.get(timeout_s=TIMEOUT_S)).payload)
         assert notice == {"run": res.run, "status": "ended"}
 
-        got = RunResult.from_json((await _ask(bus, "run", res.run))["result"])
+        got = RunResult.from_json((await _ask(bus, bus.keys.tracker_run(res.run)))["result"])
         assert got.trackouts == res.trackouts
         assert got.events == res.events
         assert got.trajectory == res.trajectory
@@ -114,14 +118,14 @@ async def test_streamed_run_is_stored_whole_and_survives_restarts(
         assert tracker.terminate() == 0
         tracker = _tracker(spawn, router, db)
         await _wait_ready(bus, res.run)
-        cell = (await _ask(bus, "metrics", res.run))["cell"]
+        cell = (await _ask(bus, bus.keys.tracker_metrics(res.run)))["cell"]
         m = res.metrics()
         assert (cell["trackouts"], cell["successes"], cell["cys_mean"]) == (
             m.trackouts,
             m.successes,
             m.cys,
         )
-        summary = await _ask(bus, "summary", "svc")
+        summary = await _ask(bus, bus.keys.tracker_summary("svc"))
         assert [c["method"] for c in summary["cells"]] == ["cvtf"]
 
 
@@ -130,11 +134,11 @@ async def test_bad_queries_get_error_replies_and_the_service_keeps_running(
 ) -> None:
     _tracker(spawn, router, tmp_path / "t.sqlite")
     async with Bus(bus_settings(router.endpoint, mode="client")) as bus:
-        await bus.wait_queryables(bus.keys.tracker("runs"), timeout_s=TIMEOUT_S)
-        replies = await bus.query(bus.keys.tracker("nonsense"), timeout_s=TIMEOUT_S)
+        await bus.wait_queryables(bus.keys.tracker_runs(), timeout_s=TIMEOUT_S)
+        replies = await bus.query(f"{bus.keys.base}/tracker/nonsense", timeout_s=TIMEOUT_S)
         assert len(replies) == 1
         assert not replies[0].ok
         assert b"unknown tracker topic" in replies[0].payload
         await bus.publish(bus.keys.truth("x"), b"\x00garbage")
-        unknown = await _ask(bus, "run", "never-ran")
+        unknown = await _ask(bus, bus.keys.tracker_run("never-ran"))
         assert unknown == {"run": "never-ran", "status": "unknown"}

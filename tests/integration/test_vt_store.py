@@ -223,18 +223,18 @@ def test_bad_input_at_every_key_is_refused_and_changes_nothing(
             big = msgpack.unpackb(encode(oversize))
             big["partials"] = [{"order": 1, "origin": "r0", "partial": 0.1}] * 2000
             cases = [
-                (k.vt("bad", "write", "*"), b"\xc1\xff not msgpack"),
-                (k.vt("bad", "write", "*"), encode(VtNear(x=1, y=1, r=1, k=0))),  # wrong kind
-                (k.vt("bad", "write", "*"), _nan_write()),
-                (k.vt("bad", "write", "*"), bytes(msgpack.packb(big))),
-                (k.vt("bad", "write", "*"), b""),
-                (k.vt("bad", "near", "*"), b"\x93\x01\x02\x03"),
-                (k.vt("bad", "near", "*") + "?x=nan;y=1;r=1", None),
-                (k.vt("bad", "near", "*") + "?x=1", None),
-                (k.vt("nosuchdb", "near", "*"), encode(VtNear(x=1, y=1, r=1, k=0))),
-                (k.vt("nosuchdb", "stats", "*"), None),
-                (k.vt("nosuchdb", "dump", "*"), None),
-                (k.vt("nosuchdb", "sync", "*"), None),
+                (k.vt_write("bad"), b"\xc1\xff not msgpack"),
+                (k.vt_write("bad"), encode(VtNear(x=1, y=1, r=1, k=0))),  # wrong kind
+                (k.vt_write("bad"), _nan_write()),
+                (k.vt_write("bad"), bytes(msgpack.packb(big))),
+                (k.vt_write("bad"), b""),
+                (k.vt_near("bad"), b"\x93\x01\x02\x03"),
+                (k.vt_near("bad") + "?x=nan;y=1;r=1", None),
+                (k.vt_near("bad") + "?x=1", None),
+                (k.vt_near("nosuchdb"), encode(VtNear(x=1, y=1, r=1, k=0))),
+                (k.vt_stats("nosuchdb"), None),
+                (k.vt_dump("nosuchdb"), None),
+                (k.vt_sync("nosuchdb"), None),
             ]
             for key, payload in cases:
                 replies = await bus.query(key, payload=payload, timeout_s=5)
@@ -244,7 +244,7 @@ def test_bad_input_at_every_key_is_refused_and_changes_nothing(
                     assert decode(r.payload, [ErrorReply]).code
             # A write for one database sent on another database's key is refused too.
             mismatched = encode(VtWrite(db="bad", k=1, actor="r9", seq=1))
-            replies = await bus.query(k.vt("other", "write", "*"), payload=mismatched, timeout_s=5)
+            replies = await bus.query(k.vt_write("other"), payload=mismatched, timeout_s=5)
             assert replies
             assert all(not r.ok for r in replies)
             assert {s.digest for s in await store.stats("bad")} == {before}
@@ -253,8 +253,8 @@ def test_bad_input_at_every_key_is_refused_and_changes_nothing(
             # The published path has no reply: bad writes there are dropped; a good write sent
             # after them by the same session is acknowledged only once they were all handled.
             for payload in (b"\xc1garbage", _nan_write(), encode(VtNear(x=1, y=1, r=1, k=0))):
-                await bus.publish(k.vt("bad", "ops", "r0"), payload)
-            await bus.publish(k.vt("other", "ops", "r0"), _nan_write())
+                await bus.publish(k.vt_ops("bad", "r0"), payload)
+            await bus.publish(k.vt_ops("other", "r0"), _nan_write())
             pub = BusStore(bus, writes="pubsub")
             async with pub:
                 vid2 = vt_id(1, 1, "r1")
@@ -281,7 +281,7 @@ def test_plain_get_on_stats_returns_documented_maps(
                         k=0, actor="r0", inserts=[Insert(vt_id(0, 0, "r0"), 1, 1, 1, 1, 2.0)]
                     ),
                 )
-            selector = bus.keys.vt("*", "stats", "*")
+            selector = bus.keys.vt_stats()
             assert selector == "cpt/v1/vt/*/stats/*"  # the documented key
             replies = await bus.query(selector, timeout_s=5)
             maps = [msgpack.unpackb(r.payload) for r in replies if r.ok]

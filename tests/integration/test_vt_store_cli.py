@@ -52,7 +52,7 @@ def test_store_commands_print_the_replicas_maps(
             await store.write(
                 "run9", WriteBatch(k=0, actor="r0", inserts=[Insert(vid, 1, 2, 1.5, 2, 3.0)])
             )
-            replies = await bus.query(bus.keys.vt("*", "stats", "*"), timeout_s=5)
+            replies = await bus.query(bus.keys.vt_stats(), timeout_s=5)
             return sorted(
                 (msgpack.unpackb(r.payload) for r in replies if r.ok), key=lambda m: m["replica"]
             )

@@ -52,7 +52,7 @@ async def test_cvtf_run_is_the_same_whatever_the_replicas(
 
         async def kill_when_used() -> None:
             # Kill r0 once it holds a VT of this run (its digest says so): mid-run, mid-use.
-            async with bus.subscribe(bus.keys.vt("*", "digest", "r0"), maxsize=1024) as sub:
+            async with bus.subscribe(bus.keys.vt_digest("*", "r0"), maxsize=1024) as sub:
                 async for s in sub:
                     with contextlib.suppress(ProtocolError):
                         if decode(s.payload, [VtDigest]).size >= 1:

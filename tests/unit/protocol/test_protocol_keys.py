@@ -1,12 +1,44 @@
-"""Key expressions: layout, validation of ids, wildcards that match exactly one chunk."""
+"""Key expressions: layout, validation of ids, one builder and one parser per key."""
 
 from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from protocol import DEFAULT_KEYS, Keys, ProtocolError, check_id
+from protocol.keys import (
+    AliveKey,
+    RobotKey,
+    RunKey,
+    TrackerMetrics,
+    TrackerQuery,
+    TrackerRun,
+    TrackerRuns,
+    TrackerSummary,
+    VtActorKey,
+    VtReplicaKey,
+)
+
+ids = st.from_regex(r"[A-Za-z0-9_-]{1,64}", fullmatch=True)
+roots = st.sampled_from(["cpt", "lab2", "lab2/exp", "a/b/c/d"]).map(Keys)
+k = DEFAULT_KEYS
+
+VT_REPLICA_KEYS: list[tuple[Callable[[str, str], str], Callable[[str], VtReplicaKey]]] = [
+    (k.vt_write, k.parse_vt_write),
+    (k.vt_near, k.parse_vt_near),
+    (k.vt_stats, k.parse_vt_stats),
+    (k.vt_dump, k.parse_vt_dump),
+    (k.vt_sync, k.parse_vt_sync),
+    (k.vt_digest, k.parse_vt_digest),
+]
+VT_ACTOR_KEYS: list[tuple[Callable[[str, str], str], Callable[[str], VtActorKey]]] = [
+    (k.vt_ops, k.parse_vt_ops),
+    (k.vt_ack, k.parse_vt_ack),
+]
 
 
 def test_layout() -> None:
@@ -20,11 +52,27 @@ def test_layout() -> None:
     assert k.event() == "cpt/v1/run/*/robot/*/event"
     assert k.truth("r1") == "cpt/v1/run/r1/truth"
     assert k.run_start("r1") == "cpt/v1/run/r1/start"
+    assert k.run_abort() == "cpt/v1/run/*/abort"
     assert k.runs_active() == "cpt/v1/sim/*/runs"
-    assert k.vt("db1", "near") == "cpt/v1/vt/db1/near"
-    assert k.vt("*", "replica/r2", "stats") == "cpt/v1/vt/*/replica/r2/stats"
-    assert k.tracker("runs", "**") == "cpt/v1/tracker/runs/**"
-    assert k.diag("echo", "e1", "ping") == "cpt/v1/diag/echo/e1/ping"
+    assert k.vt_write("db1") == "cpt/v1/vt/db1/write/*"
+    assert k.vt_ops() == "cpt/v1/vt/*/ops/*"
+    assert k.vt_ack("db1", "w3") == "cpt/v1/vt/db1/ack/w3"
+    assert k.vt_near("*", "r2") == "cpt/v1/vt/*/near/r2"
+    assert k.vt_stats("db1", "r2") == "cpt/v1/vt/db1/stats/r2"
+    assert k.vt_dump("db1", "r2") == "cpt/v1/vt/db1/dump/r2"
+    assert k.vt_sync("db1", "r2") == "cpt/v1/vt/db1/sync/r2"
+    assert k.vt_digest() == "cpt/v1/vt/*/digest/*"
+    assert k.tracker_queries() == "cpt/v1/tracker/**"
+    assert k.tracker_runs() == "cpt/v1/tracker/runs"
+    assert k.tracker_runs("svc") == "cpt/v1/tracker/runs/svc"
+    assert k.tracker_run("r1") == "cpt/v1/tracker/run/r1"
+    assert k.tracker_metrics("r1") == "cpt/v1/tracker/metrics/r1"
+    assert k.tracker_summary() == "cpt/v1/tracker/summary"
+    assert k.tracker_ended("r1") == "cpt/v1/tracker/ended/r1"
+    assert k.echo_ping("e1") == "cpt/v1/diag/echo/e1/ping"
+    assert k.echo_in("e1") == "cpt/v1/diag/echo/e1/in"
+    assert k.echo_out("e1") == "cpt/v1/diag/echo/e1/out"
+    assert k.diag("bench", "x") == "cpt/v1/diag/bench/x"
     assert k == DEFAULT_KEYS
 
 
@@ -42,25 +90,164 @@ def test_ids_are_single_plain_chunks(bad: str) -> None:
     assert info.value.code == "bad_id"
     with pytest.raises(ProtocolError):
         DEFAULT_KEYS.alive("robot_agent", bad)
-    if bad != "*":  # run and robot may be "*" on purpose (subscriptions)
+    with pytest.raises(ProtocolError):
+        DEFAULT_KEYS.tracker_run(bad)
+    if bad != "*":  # run, robot, db and replica may be "*" on purpose (subscriptions)
         with pytest.raises(ProtocolError):
             DEFAULT_KEYS.obs(bad, 1)
+        for build, _ in [*VT_REPLICA_KEYS, *VT_ACTOR_KEYS]:
+            with pytest.raises(ProtocolError):
+                build(bad, "r0")
+            with pytest.raises(ProtocolError):
+                build("db", bad)
 
 
-@pytest.mark.parametrize("bad", ["", "a?b", "a//b", "$*", "x y"])
-def test_vt_and_tracker_chunks_are_validated(bad: str) -> None:
-    with pytest.raises(ProtocolError):
-        DEFAULT_KEYS.vt("db", bad)
-    with pytest.raises(ProtocolError):
-        DEFAULT_KEYS.tracker(bad)
+@given(roots, ids, ids)
+def test_alive_round_trip(keys: Keys, service: str, instance: str) -> None:
+    key = keys.alive(service, instance)
+    assert keys.parse_alive(key) == AliveKey(service, instance)
+    assert keys.alive_id(key) == instance
+    assert keys.alive_id(key, service) == instance
+    assert keys.alive_ids([key, "junk", keys.alive(service, "2")], service) == [instance, "2"]
 
 
-@given(st.from_regex(r"[A-Za-z0-9_-]{1,64}", fullmatch=True), st.integers(0, 4095))
-def test_chunks_after_base_inverts_building(run: str, robot: int) -> None:
-    key = DEFAULT_KEYS.cmd(run, robot)
-    assert DEFAULT_KEYS.chunks_after_base(key) == ["run", run, "robot", str(robot), "cmd"]
+@given(roots, ids, st.integers(0, 4095) | ids)
+def test_run_and_robot_round_trips(keys: Keys, run: str, robot: int | str) -> None:
+    assert keys.parse_run_start(keys.run_start(run)) == RunKey(run)
+    assert keys.parse_run_abort(keys.run_abort(run)) == RunKey(run)
+    assert keys.parse_cmd(keys.cmd(run, robot)) == RobotKey(run, str(robot))
 
 
-def test_foreign_key() -> None:
+@given(roots, ids, ids)
+def test_vt_round_trips(keys: Keys, db: str, who: str) -> None:
+    for name in ("write", "near", "stats", "dump", "sync", "digest"):
+        build, parse = getattr(keys, f"vt_{name}"), getattr(keys, f"parse_vt_{name}")
+        assert parse(build(db, who)) == VtReplicaKey(db, who)
+        assert keys.vt_db_pattern(build(db, who)) == db
+    for name in ("ops", "ack"):
+        build, parse = getattr(keys, f"vt_{name}"), getattr(keys, f"parse_vt_{name}")
+        assert parse(build(db, who)) == VtActorKey(db, who)
+
+
+@given(roots, ids)
+def test_tracker_round_trips(keys: Keys, run: str) -> None:
+    cases: list[tuple[str, TrackerQuery]] = [
+        (keys.tracker_runs(), TrackerRuns()),
+        (keys.tracker_runs(run), TrackerRuns(run)),
+        (keys.tracker_run(run), TrackerRun(run)),
+        (keys.tracker_metrics(run), TrackerMetrics(run)),
+        (keys.tracker_summary(), TrackerSummary()),
+        (keys.tracker_summary(run), TrackerSummary(run)),
+    ]
+    for key, query in cases:
+        assert keys.parse_tracker_query(key) == query
+
+
+def test_each_parser_rejects_the_other_keys() -> None:
+    """A key of one kind never parses as another: the operation chunk is checked."""
+    pairs = [*VT_REPLICA_KEYS, *VT_ACTOR_KEYS]
+    for i, (build, _) in enumerate(pairs):
+        for j, (_, parse) in enumerate(pairs):
+            if i != j:
+                with pytest.raises(ProtocolError, match="foreign_key"):
+                    parse(build("db", "r0"))  # type: ignore[arg-type]
     with pytest.raises(ProtocolError, match="foreign_key"):
-        DEFAULT_KEYS.chunks_after_base("other/v1/run/x")
+        k.parse_run_start(k.run_abort("r1"))
+    with pytest.raises(ProtocolError, match="foreign_key"):
+        k.parse_cmd(k.obs("r1", 0))
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        "",
+        "cpt",
+        "cpt/v1",
+        "cpt/v2/alive/robot/1",  # another protocol version
+        "other/v1/alive/robot/1",  # another root
+        "cpt/v1/alive/robot",
+        "cpt/v1/alive/robot/1/extra",
+        "cpt/v1/alive/robot/",
+        "cpt/v1/alive//1",
+        "cpt/v1/alive/robot/*",  # a wildcard is not an id
+        "cpt/v1/alive/robot/$*",
+        "cpt/v1/alive/robot/é",
+        "cpt/v1/alive/robot/" + "x" * 65,
+        "cpt/v1/run/r1/start",
+    ],
+)
+def test_alive_parser_rejects_malformed_keys(key: str) -> None:
+    with pytest.raises(ProtocolError) as info:
+        k.parse_alive(key)
+    assert info.value.code == "foreign_key"
+    assert k.alive_ids([key]) == []
+
+
+def test_alive_id_checks_the_service() -> None:
+    with pytest.raises(ProtocolError, match="foreign_key"):
+        k.alive_id(k.alive("world_sim", "s1"), "robot")
+    assert k.alive_ids([k.alive("world_sim", "s1"), k.alive("robot", "3")], "robot") == ["3"]
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        "cpt/v1/vt/db/ops",
+        "cpt/v1/vt/db/ops/a/b",
+        "cpt/v1/vt/*/ops/a",
+        "cpt/v1/vt/db/ops/**",
+        "cpt/v1/vt/db/OPS/a",
+        "cpt/v1/run/db/ops/a",
+        "cpt/v1/vt/db/ops/a?x=1",
+    ],
+)
+def test_vt_parsers_reject_malformed_keys(key: str) -> None:
+    with pytest.raises(ProtocolError, match="foreign_key"):
+        k.parse_vt_ops(key)
+
+
+@given(st.text(max_size=80))
+def test_parsers_never_raise_anything_but_protocol_error(key: str) -> None:
+    parsers: list[Callable[[str], object]] = [
+        k.parse_alive,
+        k.parse_run_start,
+        k.parse_cmd,
+        k.parse_tracker_query,
+        k.vt_db_pattern,
+        *(parse for _, parse in [*VT_REPLICA_KEYS, *VT_ACTOR_KEYS]),
+    ]
+    for parse in parsers:
+        with contextlib.suppress(ProtocolError):
+            parse(key)
+
+
+def test_vt_db_pattern_of_query_key_expressions() -> None:
+    assert k.vt_db_pattern("cpt/v1/vt/db1/near/r0") == "db1"
+    assert k.vt_db_pattern("cpt/v1/vt/*/near/*") == "*"
+    assert k.vt_db_pattern("cpt/v1/vt/**") == "*"
+    assert k.vt_db_pattern("cpt/v1/vt/**/near/r0") == "*"
+    assert k.vt_db_pattern("cpt/v1/vt/run$*/near/r0") == "run*"
+    with pytest.raises(ProtocolError, match="foreign_key"):
+        k.vt_db_pattern("cpt/v1/run/r1/start")
+
+
+@pytest.mark.parametrize(
+    ("key", "why"),
+    [
+        ("cpt/v1/run/r1/start", "not a tracker key"),
+        ("cpt/v1/tracker", "needs a topic"),
+        ("cpt/v1/tracker/nonsense", "unknown tracker topic"),
+        ("cpt/v1/tracker/run", "exactly one run"),
+        ("cpt/v1/tracker/metrics/a/b", "exactly one run"),
+        ("cpt/v1/tracker/runs/a/b", "one prefix"),
+        ("cpt/v1/tracker/run/*", "not a valid key chunk"),
+    ],
+)
+def test_tracker_parser_rejects_malformed_queries(key: str, why: str) -> None:
+    with pytest.raises(ProtocolError, match=why):
+        k.parse_tracker_query(key)
+
+
+def test_foreign_root() -> None:
+    with pytest.raises(ProtocolError, match="foreign_key"):
+        Keys("lab2").parse_cmd(DEFAULT_KEYS.cmd("r", 0))

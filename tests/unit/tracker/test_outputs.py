@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from protocol.keys import TrackerMetrics
 from protocol.messages import RobotTruth, RunEnded, TruthFrame
 from services.tracker import campaign, report
 from services.tracker.campaign import Cell
@@ -244,5 +245,5 @@ def test_collector_closes_a_run_whose_end_was_missed(tmp_path: Path) -> None:
     assert (got.ended.reason, got.ended.k, got.ended.detail) == ("error", 9, "missed")
     assert len(got.trackouts) == 2
     assert col.recover() == []
-    assert col.answer(["metrics", res.run])["status"] == "ended"
+    assert col.answer(TrackerMetrics(res.run))["status"] == "ended"
     assert col.on_end(res.ended) is False  # a late end of a closed run changes nothing
