@@ -36,7 +36,7 @@ WindComponent = Annotated[float, Field(ge=-20.0, le=20.0)]
 class Message(BaseModel):
     """Base of every wire message."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=False)
+    model_config = ConfigDict(frozen=True, extra="ignore", allow_inf_nan=False, strict=False)
 
     v: Literal[1] = PROTOCOL_VERSION
 
@@ -44,7 +44,7 @@ class Message(BaseModel):
 class Point(BaseModel):
     """A position in the arena, metres."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(frozen=True, extra="ignore", allow_inf_nan=False)
 
     x: X
     y: Y

@@ -11,8 +11,12 @@ client (``msgpack.unpackb(sample.payload.to_bytes())``) without our code.
 Decoding accepts only maps in that canonical form: each value present must already have the
 field's wire type (an int where a float is declared is fine; a string, a bool or a float where a
 number or an int is declared is not), so pydantic's lax coercions never turn ``"1.5"`` or ``True``
-into a number on the wire, while Python callers may still construct models leniently. Fields
-missing from the map take their defaults (additive evolution within a version).
+into a number on the wire, while Python callers may still construct models leniently.
+
+Evolution within v1 is additive (docs/contracts.md): fields missing from the map take their
+defaults, and fields this build does not know (a newer v1 sender's) are ignored at every level,
+after the size and depth limits have been applied to the whole payload. The encoder emits only the
+declared fields.
 """
 
 from __future__ import annotations
@@ -125,6 +129,8 @@ def _non_canonical(wire: Any, value: Any, path: tuple[str, ...]) -> str | None:
             return f"{where}: a map is not valid here"
         for k, v in wire.items():
             if k not in value:
+                if isinstance(k, str):
+                    continue  # a field of a newer v1: ignored (docs/contracts.md, evolution)
                 return f"{where}: unexpected key {k!r}"
             if (why := _non_canonical(v, value[k], (*path, str(k)))) is not None:
                 return why

@@ -37,7 +37,7 @@ MAX_PART_RECORDS = 20_000  # records per reply part; a part stays well under the
 class Record(BaseModel):
     """A nested record (a plain map on the wire, no kind)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(frozen=True, extra="ignore", allow_inf_nan=False)
 
 
 class VtInsert(Record):

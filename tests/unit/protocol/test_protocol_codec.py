@@ -176,7 +176,7 @@ POSE = {"kind": "pose", "v": 1, "robot": 1, "x": 1.0, "y": 2.0, "theta": 0.0}
         ({"kind": "teleport"}, "unknown_kind"),
         ({"kind": 7}, "unknown_kind"),
         ({"kind": ["pose"]}, "unknown_kind"),
-        ({"extra_field": 1}, "invalid"),
+        ({b"extra_field": 1}, "invalid"),  # a field name is a string (unknown ones are ignored)
     ],
 )
 def test_hostile_fields_have_readable_reasons(change: dict[str, Any], code: str) -> None:
