@@ -33,9 +33,11 @@ def main() -> None:
         raise SystemExit(code)
     s = json.loads((out / "summary.json").read_text())
     n = sum(c["runs"] for c in s["cells"])
-    print(f"in-process campaign: {n} runs, --workers {args.workers}: wall {wall:.1f} s "
-          f"(campaign {s['wall_s']:.1f} s), {n / s['wall_s']:.2f} runs/s, "
-          f"mean run {s['run_wall_s_mean']:.2f} s in its worker -> {out}")  # fmt: skip
+    print(
+        f"in-process campaign: {n} runs, --workers {args.workers}: wall {wall:.1f} s "
+        f"(campaign {s['wall_s']:.1f} s), {n / s['wall_s']:.2f} runs/s, "
+        f"mean run {s['run_wall_s_mean']:.2f} s in its worker -> {out}"
+    )
 
 
 if __name__ == "__main__":

@@ -62,10 +62,14 @@ def main() -> None:
     s = {t: json.loads((base / t / "summary.json").read_text()) for t in walls}
     n = sum(c["runs"] for c in s["inproc"]["cells"])
     for t, w in walls.items():
-        print(f"{t:6s}: {n} runs, --workers {args.workers}: wall {w:.1f} s, {w / n:.2f} s per run "
-              f"(mean run {s[t]['run_wall_s_mean']:.2f} s)")  # fmt: skip
-    print(f"bus / in process: {walls['zenoh'] / walls['inproc']:.2f}x; cells identical: "
-          f"{s['inproc']['cells'] == s['zenoh']['cells']} -> {base}")  # fmt: skip
+        print(
+            f"{t:6s}: {n} runs, --workers {args.workers}: wall {w:.1f} s, {w / n:.2f} s per run "
+            f"(mean run {s[t]['run_wall_s_mean']:.2f} s)"
+        )
+    print(
+        f"bus / in process: {walls['zenoh'] / walls['inproc']:.2f}x; cells identical: "
+        f"{s['inproc']['cells'] == s['zenoh']['cells']} -> {base}"
+    )
 
 
 if __name__ == "__main__":

@@ -21,9 +21,5 @@ def robot_seed(seed: int, robot: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, ROBOT_STREAM, robot])
 
 
-def world_rng(seed: int) -> np.random.Generator:
-    return np.random.default_rng(world_seed(seed))
-
-
 def robot_rng(seed: int, robot: int) -> np.random.Generator:
     return np.random.default_rng(robot_seed(seed, robot))

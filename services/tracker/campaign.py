@@ -10,6 +10,7 @@ in the campaign's SQLite store are not run again with ``resume`` (an interrupted
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import json
 import multiprocessing
 import time
@@ -45,7 +46,7 @@ class RunControlError(RuntimeError):
     """A run could not be started, finished or fetched; the message says which and why."""
 
 
-VERSION = "0.1.0"
+VERSION = importlib.metadata.version("cpt-vtf")  # pyproject's, read from the installed package
 
 
 @dataclass(frozen=True)

@@ -163,9 +163,16 @@ def _print_stats(maps: list[dict[str, Any]], args: argparse.Namespace) -> int:
     table = Table("db", "replica", "size", "N", "q_mean", "q_min", "q_max", "digest", "caught up")
     for m in maps:
         table.add_row(
-            m["db"], m["replica"], str(m["size"]), str(m["capacity"]), f"{m['q_mean']:.4g}",
-            f"{m['q_min']:.4g}", f"{m['q_max']:.4g}", m["digest"][:12], str(m["caught_up"]),
-        )  # fmt: skip
+            m["db"],
+            m["replica"],
+            str(m["size"]),
+            str(m["capacity"]),
+            f"{m['q_mean']:.4g}",
+            f"{m['q_min']:.4g}",
+            f"{m['q_max']:.4g}",
+            m["digest"][:12],
+            str(m["caught_up"]),
+        )
     Console().print(table)
     return 0
 
@@ -200,9 +207,14 @@ def _print_vts(db: str, replica: str, vts: list[dict[str, Any]], args: argparse.
     table = Table("order", "origin", "sx", "sy", "ex", "ey", "q", title=f"{db} from {replica}")
     for v in vts:
         table.add_row(
-            str(v["order"]), v["origin"], f"{v['sx']:.3f}", f"{v['sy']:.3f}", f"{v['ex']:.3f}",
-            f"{v['ey']:.3f}", f"{v['q']:.6g}",
-        )  # fmt: skip
+            str(v["order"]),
+            v["origin"],
+            f"{v['sx']:.3f}",
+            f"{v['sy']:.3f}",
+            f"{v['ex']:.3f}",
+            f"{v['ey']:.3f}",
+            f"{v['q']:.6g}",
+        )
     Console().print(table)
     return 0
 

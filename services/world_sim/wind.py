@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from services.world_sim.layout import Layout
+from services.world_sim.layout import Jet, Layout
 from services.world_sim.params import WorldParams
 
 _BLOCK = 512  # emission steps generated ahead at a time
@@ -65,12 +65,6 @@ class JetSpec:
         if self.decay_length_m <= 0.0:
             return s_m / self.speed_m_s
         out: np.ndarray = (s_m + s_m * s_m / (2.0 * self.decay_length_m)) / self.speed_m_s
-        return out
-
-    def speed_at(self, s_m: np.ndarray) -> np.ndarray:
-        if self.decay_length_m <= 0.0:
-            return np.full_like(s_m, self.speed_m_s)
-        out: np.ndarray = self.speed_m_s / (1.0 + s_m / self.decay_length_m)
         return out
 
     def head_angle(self, t_s: float) -> float:
@@ -287,31 +281,60 @@ class WindField:
         return best
 
 
+@dataclass(frozen=True)
+class _Source:
+    """What differs between a fan of fields M and S and an inlet of field N (``WorldParams``)."""
+
+    half_scope_rad: float
+    period_s: float
+    dir_sigma_deg: float
+    dir_tau_s: float
+    speed_m_s: float
+    speed_cv: float
+    speed_tau_s: float
+    decay_length_m: float
+    half_width_deg: float
+    opening_half_width_m: float
+
+    def jet(self, jet: Jet, phase_rad: float, p: WorldParams) -> JetSpec:
+        return JetSpec(
+            at=complex(*jet.at),
+            axis_rad=jet.axis_rad,
+            half_scope_rad=self.half_scope_rad,
+            period_s=self.period_s,
+            phase_rad=phase_rad,
+            dir_sigma_rad=math.radians(self.dir_sigma_deg),
+            dir_tau_s=self.dir_tau_s,
+            speed_m_s=self.speed_m_s,
+            speed_cv=self.speed_cv,
+            speed_tau_s=self.speed_tau_s,
+            decay_length_m=self.decay_length_m,
+            half_width_rad=math.radians(self.half_width_deg),
+            opening_half_width_m=self.opening_half_width_m,
+            entrainment=p.jet_entrainment,
+            air_dir_sigma_rad=math.radians(p.air_dir_noise_deg),
+        )
+
+
 def build_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Generator) -> WindField:
     """The wind of field M, S or N in its layout, seeded from ``rng``."""
     reach = math.hypot(layout.x_m, layout.y_m)
     if field in ("M", "S"):
         scope = p.fan_scope_m_deg if field == "M" else p.fan_scope_s_deg
-        fans = [
-            JetSpec(
-                at=complex(*jet.at),
-                axis_rad=jet.axis_rad,
-                half_scope_rad=math.radians(scope) / 2.0,
-                period_s=p.fan_period_s,
-                phase_rad=float(rng.uniform(0.0, 2.0 * math.pi)),
-                dir_sigma_rad=math.radians(p.fan_dir_noise_deg),
-                dir_tau_s=p.fan_dir_noise_tau_s,
-                speed_m_s=p.fan_speed_m_s,
-                speed_cv=p.fan_speed_noise_cv,
-                speed_tau_s=p.fan_speed_noise_tau_s,
-                decay_length_m=p.fan_decay_length_m,
-                half_width_rad=math.radians(p.fan_jet_half_width_deg),
-                opening_half_width_m=p.fan_head_radius_m,
-                entrainment=p.jet_entrainment,
-                air_dir_sigma_rad=math.radians(p.air_dir_noise_deg),
-            )
-            for jet in layout.jets
-        ]
+        fan = _Source(
+            half_scope_rad=math.radians(scope) / 2.0,
+            period_s=p.fan_period_s,
+            dir_sigma_deg=p.fan_dir_noise_deg,
+            dir_tau_s=p.fan_dir_noise_tau_s,
+            speed_m_s=p.fan_speed_m_s,
+            speed_cv=p.fan_speed_noise_cv,
+            speed_tau_s=p.fan_speed_noise_tau_s,
+            decay_length_m=p.fan_decay_length_m,
+            half_width_deg=p.fan_jet_half_width_deg,
+            opening_half_width_m=p.fan_head_radius_m,
+        )
+        # one phase draw per fan, in layout order
+        fans = [fan.jet(jet, float(rng.uniform(0.0, 2.0 * math.pi)), p) for jet in layout.jets]
         return WindField(
             fans,
             p.dt_s,
@@ -321,28 +344,20 @@ def build_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Genera
             room_flow_tau_s=p.room_flow_tau_s,
         )
     if field == "N":
-        inlets = [
-            JetSpec(
-                at=complex(*jet.at),
-                axis_rad=jet.axis_rad,
-                half_scope_rad=0.0,
-                period_s=1.0,
-                phase_rad=0.0,
-                dir_sigma_rad=math.radians(p.nat_meander_deg),
-                dir_tau_s=p.nat_meander_tau_s,
-                speed_m_s=p.nat_speed_m_s,
-                speed_cv=p.nat_gust_cv,
-                speed_tau_s=p.nat_gust_tau_s,
-                decay_length_m=p.nat_decay_length_m,
-                half_width_rad=math.radians(p.nat_jet_half_width_deg),
-                opening_half_width_m=p.nat_opening_half_width_m,
-                entrainment=p.jet_entrainment,
-                air_dir_sigma_rad=math.radians(p.air_dir_noise_deg),
-            )
-            for jet in layout.jets
-        ]
+        inlet = _Source(
+            half_scope_rad=0.0,  # an opening does not sweep
+            period_s=1.0,
+            dir_sigma_deg=p.nat_meander_deg,
+            dir_tau_s=p.nat_meander_tau_s,
+            speed_m_s=p.nat_speed_m_s,
+            speed_cv=p.nat_gust_cv,
+            speed_tau_s=p.nat_gust_tau_s,
+            decay_length_m=p.nat_decay_length_m,
+            half_width_deg=p.nat_jet_half_width_deg,
+            opening_half_width_m=p.nat_opening_half_width_m,
+        )
         return WindField(
-            inlets,
+            [inlet.jet(jet, 0.0, p) for jet in layout.jets],
             p.dt_s,
             rng,
             reach,

@@ -25,10 +25,28 @@ def _frames(res: RunResult) -> list[TruthFrame]:
     """Truth frames carrying the run's (decimated) robot paths."""
     out = []
     for i, k in enumerate(res.trajectory.k):
-        robots = [RobotTruth(robot=r, x=pts[i][0], y=pts[i][1], theta=0.0, conc=0.0, gas=0.0,
-                             wind_u=0.0, wind_v=0.0) for r, pts in res.trajectory.xy.items()]  # fmt: skip
-        out.append(TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots,
-                              collisions=[c for kc, c in res.collisions if kc == k]))  # fmt: skip
+        robots = [
+            RobotTruth(
+                robot=r,
+                x=pts[i][0],
+                y=pts[i][1],
+                theta=0.0,
+                conc=0.0,
+                gas=0.0,
+                wind_u=0.0,
+                wind_v=0.0,
+            )
+            for r, pts in res.trajectory.xy.items()
+        ]
+        out.append(
+            TruthFrame(
+                run=res.run,
+                k=k,
+                t_s=k * 0.5,
+                robots=robots,
+                collisions=[c for kc, c in res.collisions if kc == k],
+            )
+        )
     return out
 
 
