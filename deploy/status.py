@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     where = ", ".join(settings.connect) or "(no endpoint)"
     if not services:
-        print(f"no live services under {settings.root}/v1/alive on {where}")
+        print(f"no live services ({settings.keys.alive_all()}) on {where}")
         return 0
     width = max(len(s) for s in services)
     print(f"live services on {where} (root {settings.root}):")
