@@ -320,7 +320,8 @@ class Keys:
     def echo_out(self, instance: str) -> str:
         return self._echo(instance, "out")
 
-    def echo_ping(self, instance: str) -> str:
+    def echo_ping(self, instance: str = _ANY) -> str:
+        """``*``: a query every echo instance answers."""
         return self._echo(instance, "ping")
 
     def diag(self, *rest: str) -> str:
@@ -343,7 +344,7 @@ class Keys:
         return f"{self.base}/tracker/{topic}" + (f"/{arg}" if arg else "")
 
     def _echo(self, instance: str, channel: str) -> str:
-        return f"{self.base}/diag/echo/{check_id(instance, 'instance')}/{channel}"
+        return f"{self.base}/diag/echo/{_id_or_any(instance, 'instance')}/{channel}"
 
     def _after_base(self, key: str) -> list[str]:
         prefix = self.base + "/"

@@ -72,6 +72,7 @@ def test_layout() -> None:
     assert k.echo_ping("e1") == "cpt/v1/diag/echo/e1/ping"
     assert k.echo_in("e1") == "cpt/v1/diag/echo/e1/in"
     assert k.echo_out("e1") == "cpt/v1/diag/echo/e1/out"
+    assert k.echo_ping() == "cpt/v1/diag/echo/*/ping"
     assert k.diag("bench", "x") == "cpt/v1/diag/bench/x"
     assert k == DEFAULT_KEYS
 
