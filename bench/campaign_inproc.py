@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from services.tracker import cli
+from services.experiments import cli
 
 
 def main() -> None:

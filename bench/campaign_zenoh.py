@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 
 from deploy.deployment import DEFAULT_FILE
-from services.tracker import cli
-from services.tracker.bus_runner import embedded_deployment
+from services.experiments import cli
+from services.experiments.bus_runner import embedded_deployment
 
 
 def campaign(out: Path, transport: str, workers: int, runs: int, connect: str | None) -> float:

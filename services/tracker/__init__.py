@@ -1,11 +1,17 @@
-"""The tracker: records runs, computes the paper's metrics (SPEC 5), runs campaigns and sweeps.
+"""The tracker service: records runs and computes the paper's metrics (SPEC 5).
 
 Public:
 - ``metrics``: ``run_metrics``, ``cell_summary``, ``paired_difference`` (pure, from Track-Out records);
 - ``records.RunResult``: one finished run, whichever wiring ran it;
-- ``inproc.run(request) -> RunResult``: the cores wired in one process (``--transport inproc``);
-- ``campaign`` / ``sweep``: plans with common seeds, ``execute`` on a pool with a progress bar;
-- ``figures`` / ``report``: the paper's figures and tables, report.md;
-- ``cli.register(subparsers)``: ``cpt run / campaign / sweep / reproduce``;
-- ``python -m services.tracker``: the tracker service (``service.py``, core in ``collector.py``).
+- ``storage.RunStore``: finished runs in SQLite, keyed by request;
+- ``bootstrap``: the seeded bootstrap intervals behind every CI;
+- ``python -m services.tracker``: the tracker service (``service.py``, core in ``collector.py``);
+- ``VERSION``: the package version written into every summary.json.
+
+Campaigns, sweeps, reports, figures and the study live in ``services.experiments``.
 """
+
+from importlib.metadata import version
+
+# The single version: pyproject's, read from the installed package's metadata.
+VERSION: str = version("cpt-vtf")

@@ -29,7 +29,7 @@ from protocol.messages import (
     TrackOutRecord,
     TruthFrame,
 )
-from services.tracker.campaign import VERSION
+from services.tracker import VERSION
 from services.tracker.metrics import cell_summary
 from services.tracker.records import RunResult
 from services.tracker.storage import RunStore

@@ -5,8 +5,8 @@ from __future__ import annotations
 import asyncio
 
 from protocol.messages import BehaviourEvent, RunRequest, TrackOutRecord
+from services.experiments.inproc import run
 from services.runtime import Bus
-from services.tracker.inproc import run
 
 
 def inproc(

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from services.tracker import cli
+from services.experiments import cli
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(600)]
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from services.tracker import cli
+from services.experiments import cli
 
 SHORT = ["--set", "time_limit_s=40", "--no-progress", "--transport", "inproc"]
 

@@ -12,8 +12,8 @@ from conftest import Router, ServiceProcess, bus_settings
 
 from protocol.codec import unpack
 from protocol.messages import RobotTruth, RunRequest, TruthFrame
+from services.experiments import inproc
 from services.runtime import Bus
-from services.tracker import inproc
 from services.tracker.records import RunResult
 
 pytestmark = pytest.mark.integration

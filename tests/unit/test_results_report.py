@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from services.tracker.study_tables import block, main_row
+from services.experiments.study.tables import block, main_row
 
 ROOT = Path(__file__).resolve().parents[2]
 REPORT = ROOT / "docs" / "results.md"

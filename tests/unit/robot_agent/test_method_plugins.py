@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 from pydantic import ValidationError
+from services.tracker.inproc import run
 
 from protocol.messages import RunRequest
 from protocol.methods import (
@@ -19,7 +20,6 @@ from protocol.methods import (
 )
 from services.robot_agent import AgentParams, ParamError
 from services.robot_agent.methods.registry import BUILTIN, method_class
-from services.tracker.inproc import run
 from services.world_sim.world import World
 
 

@@ -1,6 +1,6 @@
 """Study crowds (8 and 16 robots) finish: every robot reaches its own end point (SPEC 3, Home).
 
-In-process runs (World + one Agent per robot, services.tracker.inproc) with method bus and the
+In-process runs (World + one Agent per robot, services.experiments.inproc) with method bus and the
 default 600 s time limit: the run must end "all_home", never "timeout" with robots boxed in
 short of their end points (before the fix every 8- and 16-robot run did). Seed 2: with seeds 1
 and 3 too, 11 of the 12 runs end all_home; the twelfth (M, 8 robots, seed 1) times out with one
@@ -14,7 +14,7 @@ import math
 import pytest
 
 from protocol.messages import RunRequest
-from services.tracker.inproc import run
+from services.experiments.inproc import run
 
 
 @pytest.mark.parametrize("field", ["M", "N"])

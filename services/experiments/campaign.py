@@ -10,7 +10,6 @@ in the campaign's SQLite store are not run again with ``resume`` (an interrupted
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import json
 import multiprocessing
 import time
@@ -34,8 +33,9 @@ from rich.progress import (
 from rich.text import Text
 
 from protocol.messages import Field_, Method, ParamValue, RunRequest
+from services.experiments.overrides import Overrides
+from services.tracker import VERSION
 from services.tracker.metrics import RunMetrics, cell_summary, paired_difference
-from services.tracker.overrides import Overrides
 from services.tracker.records import RunResult
 from services.tracker.storage import RunStore
 
@@ -44,9 +44,6 @@ RunOne = Callable[[RunRequest], RunResult]
 
 class RunControlError(RuntimeError):
     """A run could not be started, finished or fetched; the message says which and why."""
-
-
-VERSION = importlib.metadata.version("cpt-vtf")  # pyproject's, read from the installed package
 
 
 @dataclass(frozen=True)

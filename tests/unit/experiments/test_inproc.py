@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from protocol.messages import Method, RunRequest
-from services.tracker import cli, inproc
-from services.tracker.inproc import RunSetupError, database_for
+from services.experiments import cli, inproc
+from services.experiments.inproc import RunSetupError, database_for
 
 SHORT_S = 90.0  # a short run keeps the suite fast; long enough for several Track-Outs
 

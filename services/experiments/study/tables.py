@@ -15,10 +15,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from services.tracker.figures import METHOD_LABEL
-from services.tracker.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR, fmt
-from services.tracker.study import Part
-from services.tracker.study_findings import findings
+from services.experiments.figures import METHOD_LABEL
+from services.experiments.findings import findings
+from services.experiments.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR, fmt
+from services.experiments.study.parts import Part
 
 MAIN_HEAD = (
     "| field | method | runs | sr (succ/total) | sr 95 % CI | paper sr | cys mean | cys median "

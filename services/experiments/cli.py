@@ -1,7 +1,7 @@
 """The experiment commands: ``cpt run``, ``campaign``, ``sweep``, ``reproduce`` and ``study``.
 
 ``register(subparsers)`` adds them to the ``cpt`` command (deploy/cli.py); ``main`` runs them
-alone (``python -m services.tracker.cli ...``). Every command takes ``--transport inproc|zenoh``,
+alone (``python -m services.experiments.cli ...``). Every command takes ``--transport inproc|zenoh``,
 ``--workers N``, ``--set name=value`` (repeatable) and ``--config FILE.toml``; what they set is
 recorded in every output.
 """
@@ -22,13 +22,11 @@ from rich.console import Console
 
 from protocol.messages import Field_, Method, RunRequest
 from protocol.methods import known_methods
-from services.tracker import campaign as camp
-from services.tracker import figures, report
-from services.tracker.campaign import Cell, Planned, RunOne
-from services.tracker.overrides import OverrideError, Overrides, from_sets, from_toml
-from services.tracker.records import RunResult
-from services.tracker.storage import RunStore
-from services.tracker.sweep import (
+from services.experiments import campaign as camp
+from services.experiments import figures, report
+from services.experiments.campaign import Cell, Planned, RunOne
+from services.experiments.overrides import OverrideError, Overrides, from_sets, from_toml
+from services.experiments.sweep import (
     DECIDING_SWEEPS,
     REPRODUCE_FIELDS,
     REPRODUCE_METHODS,
@@ -36,6 +34,8 @@ from services.tracker.sweep import (
     parse_values,
     sweep_cells,
 )
+from services.tracker.records import RunResult
+from services.tracker.storage import RunStore
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
@@ -117,18 +117,18 @@ def _overrides(args: argparse.Namespace) -> Overrides:
 def _transport(args: argparse.Namespace) -> Iterator[tuple[RunOne, str, Callable[[], None] | None]]:
     """The run_one callable, the pool kind and the interrupt handler of the chosen wiring."""
     if args.transport == "inproc":
-        from services.tracker import inproc
+        from services.experiments import inproc
 
         yield inproc.run, "process", None
         return
-    from services.tracker.bus_runner import bus_transport
+    from services.experiments.bus_runner import bus_transport
 
     with bus_transport(root=args.root, connect=args.connect) as runner:
         yield runner.run_one, "thread", runner.cancel_all
 
 
 def _validate(requests: Sequence[RunRequest]) -> None:
-    from services.tracker.inproc import RunSetupError, validate
+    from services.experiments.inproc import RunSetupError, validate
 
     seen: set[str] = set()
     for req in requests:
@@ -267,7 +267,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from services.tracker.reproduction import write_reproduction
+    from services.experiments.reproduction import write_reproduction
 
     out: Path = args.out
     t0 = time.perf_counter()
@@ -288,7 +288,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """The whole study (issue 7): every part of ``study.PLAN`` (or ``--only``), then the tables."""
-    from services.tracker import study, study_figures, study_tables
+    from services.experiments.study import figures as study_figures
+    from services.experiments.study import parts as study
+    from services.experiments.study import tables as study_tables
 
     out: Path = args.out
     try:

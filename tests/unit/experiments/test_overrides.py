@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from services.tracker.overrides import OverrideError, from_sets, from_toml, parse_value
+from services.experiments.overrides import OverrideError, from_sets, from_toml, parse_value
 
 
 def test_values_parse_as_bool_int_float_or_text() -> None:

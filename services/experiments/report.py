@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from services.tracker import figures
+from services.experiments import figures
 from services.tracker.metrics import trackout_rdo
 from services.tracker.records import RunResult
 

@@ -7,16 +7,12 @@ import json
 from pathlib import Path
 
 import pytest
+from tracker.synthetic import fake_run
 
-from protocol.keys import TrackerMetrics
-from protocol.messages import RobotTruth, RunEnded, TruthFrame
-from services.tracker import campaign, report
-from services.tracker.campaign import Cell
-from services.tracker.overrides import Overrides
-from services.tracker.records import RunResult, TrajectoryBuilder
+from services.experiments import campaign, report
+from services.experiments.campaign import Cell
+from services.experiments.overrides import Overrides
 from services.tracker.storage import RunStore
-
-from .synthetic import fake_run
 
 FIELDS = ("M", "S")
 METHODS = ("bus", "cvtf")
@@ -25,13 +21,6 @@ METHODS = ("bus", "cvtf")
 def _plan(runs: int = 3, seed: int = 0) -> list[campaign.Planned]:
     cells = [Cell(field=f, method=m) for f in FIELDS for m in METHODS]  # type: ignore[arg-type]
     return campaign.plan("t", cells, runs, seed, Overrides(world={"fan_period_s": 48.0}))
-
-
-def test_run_result_round_trips_through_json() -> None:
-    res = fake_run(_plan()[0].request)
-    again = RunResult.from_json(json.loads(json.dumps(res.to_json())))
-    assert again == res
-    assert again.metrics() == res.metrics()
 
 
 def test_run_i_of_every_cell_has_seed_base_plus_i_and_overrides_are_applied() -> None:
@@ -69,70 +58,6 @@ def test_process_pool_gives_the_same_results_as_one_process() -> None:
     serial = campaign.execute(reqs, fake_run, workers=1, progress=False)
     pooled = campaign.execute(reqs, fake_run, workers=2, progress=False)
     assert pooled == serial
-
-
-def test_store_assembles_a_run_from_streamed_records(tmp_path: Path) -> None:
-    res = fake_run(_plan()[0].request)
-    store = RunStore(tmp_path / "t.sqlite")
-    store.begin(res.started)
-    for k in res.trajectory.k:
-        robots = [
-            RobotTruth(
-                robot=r,
-                x=pts[k][0],
-                y=pts[k][1],
-                theta=0.0,
-                conc=0.0,
-                gas=0.0,
-                wind_u=0.0,
-                wind_v=0.0,
-            )
-            for r, pts in res.trajectory.xy.items()
-        ]
-        frame = TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots)
-        store.add_truth(frame)
-        store.add_truth(frame)  # a duplicate delivery changes nothing
-    for rec in reversed(res.trackouts):
-        store.add_record(rec)
-    store.commit()
-    assert store.status(res.run) == "running"
-    store.close()
-    store = RunStore(tmp_path / "t.sqlite")  # a restart loses nothing
-    assert [s.run for s in store.running()] == [res.run]
-    ended = RunEnded(run=res.run, k=res.ended.k, t_s=res.ended.t_s, reason=res.ended.reason)
-    got = store.end(ended)
-    assert got is not None
-    assert got.trackouts == res.sorted().trackouts
-    assert got.trajectory == res.trajectory
-    assert store.status(res.run) == "ended"
-
-
-def test_trajectory_builder_decimates_but_keeps_the_last_frame() -> None:
-    b = TrajectoryBuilder()
-    for k in range(101):
-        b.add(
-            TruthFrame(
-                run="r",
-                k=k,
-                t_s=k / 2,
-                robots=[
-                    RobotTruth(
-                        robot=0,
-                        x=k / 100,
-                        y=1.0,
-                        theta=0.0,
-                        conc=0.0,
-                        gas=0.0,
-                        wind_u=0.0,
-                        wind_v=0.0,
-                    )
-                ],
-            )
-        )
-    t = b.build(max_frames=10)
-    assert len(t.k) <= 11
-    assert (t.k[0], t.k[-1]) == (0, 100)
-    assert t.xy[0][-1] == (1.0, 1.0)
 
 
 def test_campaign_outputs(tmp_path: Path) -> None:
@@ -214,7 +139,7 @@ def test_planning_refuses_an_unknown_field() -> None:
 
 
 def test_figures_of_cells_without_any_trackout_draw_without_warnings(tmp_path: Path) -> None:
-    from services.tracker import figures
+    from services.experiments import figures
     from services.tracker.metrics import cell_summary, run_metrics
 
     empty = run_metrics("e", 0, [], collisions=0, end_reason="timeout")
@@ -225,25 +150,3 @@ def test_figures_of_cells_without_any_trackout_draw_without_warnings(tmp_path: P
         [{**c, "param": "lambda", "value": 10} for c in cells], tmp_path / "sw.png", "lambda"
     )
     assert all((tmp_path / n).stat().st_size > 1000 for n in ("sr.png", "cys.png", "sw.png"))
-
-
-def test_collector_closes_a_run_whose_end_was_missed(tmp_path: Path) -> None:
-    from services.tracker.collector import Collector
-
-    res = fake_run(_plan()[0].request)
-    col = Collector(RunStore(tmp_path / "c.sqlite"))
-    col.on_announce(res.started)
-    for k in res.trajectory.k[:10]:
-        robots = [RobotTruth(robot=r, x=pts[k][0], y=pts[k][1], theta=0.0, conc=0.0, gas=0.0,
-                             wind_u=0.0, wind_v=0.0) for r, pts in res.trajectory.xy.items()]  # fmt: skip
-        col.on_truth(TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots))
-    for rec in res.trackouts[:2]:
-        col.on_event(rec)
-    assert col.recover() == [res.run]
-    got = col.close_lost(res.run, "missed")
-    assert got is not None
-    assert (got.ended.reason, got.ended.k, got.ended.detail) == ("error", 9, "missed")
-    assert len(got.trackouts) == 2
-    assert col.recover() == []
-    assert col.answer(TrackerMetrics(res.run))["status"] == "ended"
-    assert col.on_end(res.ended) is False  # a late end of a closed run changes nothing

@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 
-from services.tracker.figures import FIELD_ORDER, METHOD_COLOUR, METHOD_LABEL, _ordered, _save
+from services.experiments.figures import FIELD_ORDER, METHOD_COLOUR, METHOD_LABEL, _ordered, _save
 
 
 def sweep_lines(cells: Sequence[Mapping[str, Any]], path: Path, param: str) -> Path:

@@ -11,8 +11,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from protocol.messages import Field_, Method, ParamValue
-from services.tracker.campaign import Cell
-from services.tracker.overrides import parse_value, route
+from services.experiments.campaign import Cell
+from services.experiments.overrides import parse_value, route
 
 
 def sweep_cells(

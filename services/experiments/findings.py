@@ -15,12 +15,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from services.experiments.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR
 from services.tracker.bootstrap import (
     bootstrap_rng,
     paired_mean_difference,
     paired_ratio_difference,
 )
-from services.tracker.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR
 
 HOLDS = "holds"
 NOT = "does not hold"

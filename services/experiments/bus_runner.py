@@ -33,8 +33,8 @@ from typing import Any
 from protocol.codec import decode, unpack
 from protocol.errors import ProtocolError
 from protocol.messages import AbortRun, ErrorReply, RunAccepted, RunRequest
+from services.experiments.campaign import RunControlError
 from services.runtime import DEFAULT_ROUTER_ENDPOINT, Bus, SessionSettings
-from services.tracker.campaign import RunControlError
 from services.tracker.records import RunResult
 
 START_TIMEOUT_S = 15.0

@@ -8,16 +8,17 @@ import math
 from pathlib import Path
 
 import pytest
+from tracker.synthetic import fake_run
 
-from services.tracker import campaign, study, study_tables
-from services.tracker.campaign import Cell
-from services.tracker.cli import register
-from services.tracker.overrides import Overrides, parse_value, route
+from services.experiments import campaign
+from services.experiments.campaign import Cell
+from services.experiments.cli import register
+from services.experiments.findings import NOISE, NOT, Comparison, Finding, findings
+from services.experiments.overrides import Overrides, parse_value, route
+from services.experiments.study import parts as study
+from services.experiments.study import tables as study_tables
+from services.experiments.sweep import sweep_cells
 from services.tracker.records import RunResult
-from services.tracker.study_findings import NOISE, NOT, Comparison, Finding, findings
-from services.tracker.sweep import sweep_cells
-
-from .synthetic import fake_run
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -181,7 +182,7 @@ def test_render_from_files_and_fill_only_the_marked_blocks(tmp_path: Path) -> No
 def test_mechanism_travel_against_upwind_at_ldp_and_source_gain() -> None:
     from dataclasses import replace
 
-    from .records_factory import trackout
+    from tracker.records_factory import trackout
 
     base = _sweep_results(next(p for p in study.PLAN if p.name == "min_nearby"), 1)[0]
     recs = (
