@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing
-import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -294,12 +293,6 @@ def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
         if a in methods and b in methods:
             pairs.append((a, b))
     return pairs
-
-
-def timed(fn: Callable[[], list[RunResult]]) -> tuple[list[RunResult], float]:
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
 
 
 def cell_summary_for(cell: Cell, results: Sequence[RunResult], *, seed: int) -> dict[str, Any]:

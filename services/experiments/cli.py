@@ -13,18 +13,25 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, get_args
 
 from rich.console import Console
 
-from protocol.messages import Field_, Method, RunRequest
+from protocol.messages import Field_, Method
 from protocol.methods import known_methods
 from services.experiments import campaign as camp
-from services.experiments import figures, report
-from services.experiments.campaign import Cell, Planned, RunOne
+from services.experiments import figures
+from services.experiments.campaign import Cell
+from services.experiments.execution import (
+    CommandError,
+    Execution,
+    run_campaign,
+    run_sweep,
+    transport,
+    validate,
+)
 from services.experiments.overrides import OverrideError, Overrides, from_sets, from_toml
 from services.experiments.sweep import (
     DECIDING_SWEEPS,
@@ -32,20 +39,14 @@ from services.experiments.sweep import (
     REPRODUCE_METHODS,
     REPRODUCE_SWEEPS,
     parse_values,
-    sweep_cells,
 )
-from services.tracker.records import RunResult
-from services.tracker.storage import RunStore
+from services.experiments.text import fmt
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
 # The default is the services over the bus (issue 6); `--transport inproc` wires the same cores in
 # one process for speed.
 DEFAULT_TRANSPORT = "zenoh"
-
-
-class CommandError(Exception):
-    """A usage problem: printed as one line, exit code 2."""
 
 
 # -- shared options -----------------------------------------------------------------------
@@ -106,70 +107,22 @@ def _methods(text: str) -> list[Method]:
     return out  # type: ignore[return-value]
 
 
-def _overrides(args: argparse.Namespace) -> Overrides:
-    out = Overrides()
+def _execution(args: argparse.Namespace, runs: int | None = None) -> Execution:
+    """The typed settings of a command's options (``cpt run`` has no --runs: one run)."""
+    over = Overrides()
     for path in args.config:
-        out = out.merged(from_toml(path))
-    return out.merged(from_sets(args.sets))
-
-
-@contextmanager
-def _transport(args: argparse.Namespace) -> Iterator[tuple[RunOne, str, Callable[[], None] | None]]:
-    """The run_one callable, the pool kind and the interrupt handler of the chosen wiring."""
-    if args.transport == "inproc":
-        from services.experiments import inproc
-
-        yield inproc.run, "process", None
-        return
-    from services.experiments.bus_runner import bus_transport
-
-    with bus_transport(root=args.root, connect=args.connect) as runner:
-        yield runner.run_one, "thread", runner.cancel_all
-
-
-def _validate(requests: Sequence[RunRequest]) -> None:
-    from services.experiments.inproc import RunSetupError, validate
-
-    seen: set[str] = set()
-    for req in requests:
-        sig = json.dumps([req.method, req.params, req.world], sort_keys=True)
-        if sig not in seen:
-            seen.add(sig)
-            try:
-                validate(req)
-            except RunSetupError as exc:
-                raise CommandError(str(exc)) from None
-
-
-def _execute(args: argparse.Namespace, planned: Sequence[Planned], out: Path, name: str,
-             description: str) -> tuple[list[RunResult], float]:  # fmt: skip
-    requests = [p.request for p in planned]
-    _validate(requests)
-    store = RunStore(out / "runs.sqlite")
-    t0 = time.perf_counter()
-    try:
-        with _transport(args) as (run_one, pool, on_interrupt):
-            results = camp.execute(
-                requests, run_one, workers=args.workers, pool=pool, store=store, campaign=name,
-                resume=args.resume, progress=not args.no_progress, description=description,
-                on_interrupt=on_interrupt,
-            )  # fmt: skip
-    finally:
-        store.close()
-    return results, time.perf_counter() - t0
-
-
-def _config(args: argparse.Namespace, command: str, **extra: Any) -> dict[str, Any]:
-    return {"command": command, **extra, "runs": args.runs, "seed": args.seed,
-            "overrides": _overrides(args).to_json(), "transport": args.transport,
-            "workers": args.workers}  # fmt: skip
-
-
-def _name(args: argparse.Namespace, config: dict[str, Any]) -> str:
-    if args.name:
-        return str(args.name)
-    return camp.campaign_name(
-        {k: v for k, v in config.items() if k not in ("transport", "workers")}
+        over = over.merged(from_toml(path))
+    return Execution(
+        runs=runs if runs is not None else getattr(args, "runs", 1),
+        seed=args.seed,
+        overrides=over.merged(from_sets(args.sets)),
+        transport=args.transport,
+        workers=args.workers,
+        resume=args.resume,
+        name=args.name,
+        progress=not args.no_progress,
+        root=args.root,
+        connect=args.connect,
     )
 
 
@@ -177,13 +130,13 @@ def _name(args: argparse.Namespace, config: dict[str, Any]) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    over = _overrides(args)
+    ex = _execution(args)
     cell = Cell(field=_fields(args.field)[0], method=_methods(args.method)[0])
     name = args.name or f"run-s{args.seed}"
-    req = camp.make_request(name, cell, 0, args.seed, over)
+    req = camp.make_request(name, cell, 0, args.seed, ex.overrides)
     req = req.model_copy(update={"run": f"{name}-{cell.field}-{camp.method_slug(cell.method)}"})
-    _validate([req])
-    with _transport(args) as (run_one, _pool, on_interrupt):
+    validate([req])
+    with transport(ex) as (run_one, _pool, on_interrupt):
         try:
             result = run_one(req)
         except KeyboardInterrupt:
@@ -198,69 +151,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     figures.trajectory(result, out / "trajectory.png")
     sr = f"{m.sr:.1%}" if m.sr is not None else "n/a"
     print(f"{req.run}: {result.ended.reason} at {result.ended.t_s:.1f} s; Track-Outs {m.trackouts} "
-          f"(+{m.cut} cut), sr {m.successes}/{m.trackouts} = {sr}, cys {report.fmt(m.cys)}, "
-          f"rdo {report.fmt(m.rdo, 3)}; wall {result.wall_s:.2f} s -> {out}/run.json, "
+          f"(+{m.cut} cut), sr {m.successes}/{m.trackouts} = {sr}, cys {fmt(m.cys)}, "
+          f"rdo {fmt(m.rdo, 3)}; wall {result.wall_s:.2f} s -> {out}/run.json, "
           f"{out}/trajectory.png")  # fmt: skip
     return 0
 
 
-def run_campaign(args: argparse.Namespace, fields: list[Field_], methods: list[Method], out: Path,
-                 title: str = "Campaign") -> dict[str, Any]:  # fmt: skip
-    return run_campaign_results(args, fields, methods, out, title)[0]
-
-
-def run_campaign_results(args: argparse.Namespace, fields: list[Field_], methods: list[Method],
-                         out: Path, title: str = "Campaign",
-                         ) -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
-    """A campaign's summary and its runs (``cpt study`` analyses the runs further)."""
-    config = _config(args, "campaign", fields=fields, methods=methods)
-    name = _name(args, config)
-    config["name"] = name
-    cells = [Cell(field=f, method=m) for f in fields for m in methods]
-    planned = camp.plan(name, cells, args.runs, args.seed, _overrides(args))
-    results, wall = _execute(args, planned, out, name, f"campaign {name}")
-    summary = camp.summarize(config, planned, results, seed=args.seed, wall_s=wall,
-                             pairs=camp.default_pairs(methods))  # fmt: skip
-    report.write_outputs(out, summary, results, title=title)
-    return summary, results
-
-
 def cmd_campaign(args: argparse.Namespace) -> int:
-    summary = run_campaign(args, _fields(args.fields), _methods(args.methods), args.out)
+    summary, _ = run_campaign(_execution(args), _fields(args.fields), _methods(args.methods),
+                              args.out)  # fmt: skip
     _print_cells(summary)
     print(f"{len(summary['cells'])} cells in {summary['wall_s']:.1f} s -> {args.out}/summary.json, "
           f"trackouts.csv, report.md, figures/")  # fmt: skip
     return 0
 
 
-def run_sweep(args: argparse.Namespace, param: str, values: list[Any], fields: list[Field_],
-              methods: list[Method], out: Path, title: str = "") -> dict[str, Any]:  # fmt: skip
-    return run_sweep_results(args, param, values, fields, methods, out, title)[0]
-
-
-def run_sweep_results(args: argparse.Namespace, param: str, values: list[Any],
-                      fields: list[Field_], methods: list[Method], out: Path, title: str = "",
-                      ) -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
-    """A sweep's summary and its runs."""
-    config = _config(args, "sweep", param=param, values=values, fields=fields, methods=methods)
-    name = _name(args, config)
-    config["name"] = name
-    try:
-        cells = sweep_cells(param, values, fields, methods)
-    except OverrideError as exc:
-        raise CommandError(str(exc)) from None
-    planned = camp.plan(name, cells, args.runs, args.seed, _overrides(args))
-    results, wall = _execute(args, planned, out, name, f"sweep {param}")
-    summary = camp.summarize(config, planned, results, seed=args.seed, wall_s=wall,
-                             pairs=camp.default_pairs(methods))  # fmt: skip
-    labels = {p.request.run: (param, p.cell.value) for p in planned}
-    report.write_outputs(out, summary, results, labels=labels, title=title or f"Sweep of {param}")
-    return summary, results
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
-    summary = run_sweep(args, args.param, parse_values(args.values), _fields(args.field),
-                        _methods(args.method), args.out)  # fmt: skip
+    summary, _ = run_sweep(_execution(args), args.param, parse_values(args.values),
+                           _fields(args.field), _methods(args.method), args.out)  # fmt: skip
     _print_cells(summary)
     print(f"sweep of {args.param} in {summary['wall_s']:.1f} s -> {args.out}")
     return 0
@@ -271,14 +179,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     t0 = time.perf_counter()
-    main = run_campaign(args, list(REPRODUCE_FIELDS), list(REPRODUCE_METHODS), out / "campaign",
-                        title="Campaign (the paper's Figs. 12 to 15, Table 1)")  # fmt: skip
+    main, _ = run_campaign(_execution(args), REPRODUCE_FIELDS, REPRODUCE_METHODS, out / "campaign",
+                           title="Campaign (the paper's Figs. 12 to 15, Table 1)")  # fmt: skip
     sweeps: dict[str, dict[str, Any]] = {}
-    sweep_args = argparse.Namespace(**{**vars(args), "runs": args.sweep_runs or args.runs})
+    sweep_ex = _execution(args, runs=args.sweep_runs or args.runs)
     if not args.no_sweeps:
         for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
-            sweeps[spec.param] = run_sweep(
-                sweep_args, spec.param, list(spec.values), list(spec.fields), list(spec.methods),
+            sweeps[spec.param], _ = run_sweep(
+                sweep_ex, spec.param, spec.values, spec.fields, spec.methods,
                 out / f"sweep_{spec.param}", title=f"Sweep of {spec.param} ({spec.figure})",
             )  # fmt: skip
     write_reproduction(out, main, sweeps, time.perf_counter() - t0)
@@ -288,49 +196,18 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """The whole study (issue 7): every part of ``study.PLAN`` (or ``--only``), then the tables."""
-    from services.experiments.study import figures as study_figures
-    from services.experiments.study import parts as study
-    from services.experiments.study import tables as study_tables
+    from services.experiments.study import StudyError, run_study, select
 
-    out: Path = args.out
     try:
-        parts = study.select(args.only)
-    except study.StudyError as exc:
+        parts = select(args.only)
+    except StudyError as exc:
         raise CommandError(str(exc)) from None
-    t0 = time.perf_counter()
-    for part in parts if not args.render_only else ():
-        runs = study.part_runs(part, args.runs, args.sweep_runs, args.deciding_runs)
-        pargs = study.part_args(args, part, runs)
-        dest = out / part.name
-        t_part = time.perf_counter()
-        if part.param is None:
-            summary, results = run_campaign_results(pargs, list(part.fields), list(part.methods),
-                                                    dest, title=f"Study part {part.name}")  # fmt: skip
-        else:
-            summary, results = run_sweep_results(
-                pargs, part.param, list(part.values), list(part.fields), list(part.methods), dest,
-                title=f"Study part {part.name}: {part.question}",
-            )  # fmt: skip
-        main = (study.main_results(out, part.fields, part.controls_from_main)
-                if part.controls_from_main else [])  # fmt: skip
-        data = study.part_study(part, results, seed=part.seed, main=main)
-        study.write_study_json(dest / "study.json", data)
-        if part.param is None:
-            study_figures.paired_forest(summary["paired"], study_tables.KEY_PAIRS,
-                                        dest / "figures" / "paired.png")  # fmt: skip
-            study_figures.bias_bars(data["mechanism"], summary["cells"],
-                                    dest / "figures" / "bias.png")  # fmt: skip
-            for f in part.fields:
-                study_figures.trackout_atlas(results, f, ("bus", "stay", "cvtf", "cvtf+"),
-                                             dest / "figures" / f"atlas_{f}.png")  # fmt: skip
-        else:
-            study_figures.sweep_lines(summary["cells"], dest / "figures" / "lines.png", part.param)
-        print(f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "
-              f"-> {dest}", flush=True)  # fmt: skip
-    blocks = study_tables.render(out, study.PLAN, args.workers)
-    study_tables.write(out, blocks, args.report)
-    print(f"study in {time.perf_counter() - t0:.1f} s -> {out}/tables.md"
-          + (f", {args.report}" if args.report else ""))  # fmt: skip
+    run_study(
+        args.out, parts, runs=args.runs, sweep_runs=args.sweep_runs,
+        deciding_runs=args.deciding_runs, workers=args.workers, transport=args.transport,
+        root=args.root, connect=args.connect, progress=not args.no_progress,
+        report=args.report, render_only=args.render_only,
+    )  # fmt: skip
     return 0
 
 
@@ -338,9 +215,9 @@ def _print_cells(summary: dict[str, Any]) -> None:
     console = Console()
     for c in summary["cells"]:
         tag = f"{c['param']}={c['value']} " if "param" in c else ""
-        console.print(f"{tag}{c['field']} {c['method']:6s} sr {report.fmt(c['sr'], pct=True):>8s} "
-                      f"({c['successes']}/{c['trackouts']})  cys {report.fmt(c['cys_mean'])}  "
-                      f"rdo {report.fmt(c['rdo_mean'], 3)}  greedy {report.fmt(c['greedy_share'], pct=True)}",
+        console.print(f"{tag}{c['field']} {c['method']:6s} sr {fmt(c['sr'], pct=True):>8s} "
+                      f"({c['successes']}/{c['trackouts']})  cys {fmt(c['cys_mean'])}  "
+                      f"rdo {fmt(c['rdo_mean'], 3)}  greedy {fmt(c['greedy_share'], pct=True)}",
                       highlight=False)  # fmt: skip
 
 

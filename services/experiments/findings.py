@@ -1,4 +1,5 @@
-"""The paper's findings (SPEC 5) judged from the main campaign's summary.json alone.
+"""The paper's findings (SPEC 5) judged from a campaign's summary.json alone: the one engine
+behind ``cpt reproduce``'s report and the study's findings table.
 
 Each finding is a set of comparisons; each comparison is a bootstrap difference over the seeds
 (paired: run i of both cells shares its world). A comparison *holds* when its 95 % interval lies
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.experiments.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR
+from services.experiments.text import ci_text
 from services.tracker.bootstrap import (
     bootstrap_rng,
     paired_mean_difference,
@@ -50,10 +52,10 @@ class Comparison:
     def text(self) -> str:
         if self.diff is None:
             return f"{self.label}: n/a"
+        ci = ci_text((self.lo, self.hi), pct=self.pct, style="signed")
         if self.pct:
-            return (f"{self.label} {100 * self.diff:+.1f} pt "
-                    f"[{100 * (self.lo or 0):+.1f}, {100 * (self.hi or 0):+.1f}]")  # fmt: skip
-        return f"{self.label} {self.diff:+.2f} [{self.lo or 0:+.2f}, {self.hi or 0:+.2f}]"
+            return f"{self.label} {100 * self.diff:+.1f} pt {ci}"
+        return f"{self.label} {self.diff:+.2f} {ci}"
 
 
 @dataclass(frozen=True)

@@ -15,16 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from services.experiments import figures
+from services.experiments.text import ci_text, fmt
 from services.tracker.metrics import trackout_rdo
 from services.tracker.records import RunResult
 
 # SPEC 5: what the paper reports (fractions, cycles, ratios).
 PAPER_SR = {("M", "cvtf"): 0.5857, ("S", "cvtf"): 0.4891, ("N", "cvtf"): 0.5013}
 PAPER_CYS_MEAN_ALL_FIELDS = {"bus": 8.96, "rbus": 8.39, "vtf": 8.02, "cvtf": 7.36}
-PAPER_CYS_MEDIAN = {
-    ("M", "bus"): 7.33, ("S", "bus"): 11.0, ("N", "bus"): 6.0,
-    ("M", "cvtf"): 6.0, ("S", "cvtf"): 7.33, ("N", "cvtf"): 6.67,
-}  # fmt: skip
 PAPER_RDO = {
     ("M", "bus"): 1.0162, ("M", "rbus"): 1.0178, ("M", "vtf"): 1.2474, ("M", "cvtf"): 1.2647,
     ("S", "bus"): 1.0116, ("S", "rbus"): 1.0184, ("S", "vtf"): 1.4782, ("S", "cvtf"): 1.5280,
@@ -44,14 +41,6 @@ TRACKOUT_COLUMNS = (
     "outcome", "t_l", "bias_deg", "branch", "sign_flips", "start_x", "start_y", "end_x", "end_y",
     "source_dist_start_m", "source_dist_end_m", "rdo", "psi_l_deg", "n_nearby", "q_chosen", "stored",
 )  # fmt: skip
-
-
-def fmt(x: object, digits: int = 2, pct: bool = False) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "–"
-    if isinstance(x, int | float):
-        return f"{100 * x:.1f} %" if pct else f"{x:.{digits}f}"
-    return str(x)
 
 
 def write_trackouts_csv(
@@ -108,7 +97,7 @@ def _cell_table(cells: Sequence[Mapping[str, Any]], sweep: bool) -> list[str]:
         lines.append(
             f"{pre}| {c['field']} | {c['method']} | {c['runs']} | {fmt(c['sr'], pct=True)} "
             f"({c['successes']}/{c['trackouts']}) | "
-            f"{'–' if ci is None else f'{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %'} | "
+            f"{ci_text(ci)} | "
             f"{fmt(paper, pct=True)} | {fmt(c['cys_mean'])} | {fmt(c['cys_median'])} | "
             f"{fmt(c['rdo_mean'], 3)} | {fmt(c['rdo_median'], 3)} | "
             f"{fmt(c['rdo_left_out_share'], pct=True)} | {fmt(c['greedy_share'], pct=True)} | "
@@ -147,8 +136,8 @@ def _paired_table(paired: Sequence[Mapping[str, Any]]) -> list[str]:
         tag = f" ({p['param']}={p['value']})" if "param" in p else ""
         lines.append(
             f"| {p['field']}{tag} | {p['a']} − {p['b']} | {p['seeds']} | {fmt(sr['diff'], pct=True)} | "
-            f"{fmt(sr['ci95_lo'], pct=True)} … {fmt(sr['ci95_hi'], pct=True)} | {fmt(sr['p_le_0'])} | "
-            f"{fmt(cys['diff'])} | {fmt(cys['ci95_lo'])} … {fmt(cys['ci95_hi'])} |"
+            f"{ci_text((sr['ci95_lo'], sr['ci95_hi']), style='span')} | {fmt(sr['p_le_0'])} | "
+            f"{fmt(cys['diff'])} | {ci_text((cys['ci95_lo'], cys['ci95_hi']), pct=False, style='span')} |"
         )
     return lines
 

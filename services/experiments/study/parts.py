@@ -12,7 +12,6 @@ part shares its world with run i of the main campaign.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import statistics
@@ -24,6 +23,8 @@ from typing import Any, Literal
 
 from protocol.messages import Field_, Method, ParamValue
 from protocol.methods import learns
+from services.experiments.execution import Execution, Transport
+from services.experiments.overrides import from_sets
 from services.robot_agent.angles import wrap
 from services.tracker.metrics import paired_difference
 from services.tracker.records import RunResult
@@ -260,22 +261,15 @@ def part_runs(part: Part, runs: int, sweep_runs: int, deciding_runs: int | None 
     return sweep_runs
 
 
-def part_args(base: argparse.Namespace, part: Part, runs: int) -> argparse.Namespace:
-    """The argparse namespace ``cli.run_campaign`` / ``cli.run_sweep`` expect, for one part."""
-    return argparse.Namespace(
-        runs=runs,
-        seed=part.seed,
-        sets=[f"{k}={v}" for k, v in part.sets],
-        config=[],
-        transport=base.transport,
-        workers=base.workers,
-        resume=True,
-        name=None,
-        no_progress=base.no_progress,
-        root=base.root,
-        connect=base.connect,
-        command=f"study:{part.name}",
-    )
+def part_execution(part: Part, runs: int, *, transport: Transport = "inproc", workers: int = 2,
+                   progress: bool = True, root: str = "cpt",
+                   connect: str | None = None) -> Execution:  # fmt: skip
+    """How one part runs: its seed base and settings, always resuming from its store."""
+    return Execution(
+        runs=runs, seed=part.seed, overrides=from_sets([f"{k}={v}" for k, v in part.sets]),
+        transport=transport, workers=workers, resume=True, progress=progress, root=root,
+        connect=connect,
+    )  # fmt: skip
 
 
 # -- what the study adds per part (study.json) ---------------------------------------------

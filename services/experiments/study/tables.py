@@ -17,8 +17,9 @@ from typing import Any
 
 from services.experiments.figures import METHOD_LABEL
 from services.experiments.findings import findings
-from services.experiments.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR, fmt
+from services.experiments.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR
 from services.experiments.study.parts import Part
+from services.experiments.text import ci_text, fmt, points
 
 MAIN_HEAD = (
     "| field | method | runs | sr (succ/total) | sr 95 % CI | paper sr | cys mean | cys median "
@@ -35,10 +36,6 @@ def load(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.exists() else None  # type: ignore[no-any-return]
 
 
-def ci_text(ci: Sequence[float] | None) -> str:
-    return "–" if ci is None else f"{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %"
-
-
 def main_row(c: Mapping[str, Any]) -> str:
     paper = PAPER_SR.get((c["field"], c["method"]))
     return (
@@ -49,10 +46,6 @@ def main_row(c: Mapping[str, Any]) -> str:
         f"{fmt(c['rdo_left_out_share'], pct=True)} | {fmt(c['greedy_share'], pct=True)} | "
         f"{c['cut']} | {c['timeouts']} | {c['collisions']} |"
     )
-
-
-def _pt(x: float | None) -> str:
-    return "–" if x is None else f"{100 * x:+.1f}"
 
 
 def paired_rows(paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, str]] | None,
@@ -72,9 +65,9 @@ def paired_rows(paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, s
         sr, cys = p["sr"], p["cys"]
         pre = f"| {p.get('value')} " if tag else ""
         lines.append(
-            f"{pre}| {p['field']} | {p['a']} − {p['b']} | {p['seeds']} | {_pt(sr['diff'])} | "
-            f"{_pt(sr['ci95_lo'])} … {_pt(sr['ci95_hi'])} | {fmt(sr['p_le_0'])} | "
-            f"{fmt(cys['diff'])} | {fmt(cys['ci95_lo'])} … {fmt(cys['ci95_hi'])} |"
+            f"{pre}| {p['field']} | {p['a']} − {p['b']} | {p['seeds']} | {points(sr['diff'])} | "
+            f"{ci_text((sr['ci95_lo'], sr['ci95_hi']), style='points')} | {fmt(sr['p_le_0'])} | "
+            f"{fmt(cys['diff'])} | {ci_text((cys['ci95_lo'], cys['ci95_hi']), pct=False, style='span')} |"
         )
     return lines
 
@@ -218,7 +211,7 @@ def vs_reference_rows(study: Mapping[str, Any]) -> list[str]:
         sr = p["sr"]
         lines.append(
             f"| {p['field']} | {p['a']} | {p['value']} − {p['reference']} | {p['seeds']} | "
-            f"{_pt(sr['diff'])} | {_pt(sr['ci95_lo'])} … {_pt(sr['ci95_hi'])} | "
+            f"{points(sr['diff'])} | {ci_text((sr['ci95_lo'], sr['ci95_hi']), style='points')} | "
             f"{fmt(p['cys']['diff'])} |"
         )
     return lines

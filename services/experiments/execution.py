@@ -1,0 +1,148 @@
+"""Running a campaign or a sweep from typed settings: plan, validate, execute, summarise, write.
+
+``Execution`` holds what every experiment command shares (runs, seed base, settings, wiring);
+the ``cpt`` commands build one from their options, and ``cpt study`` one per part. A campaign or
+sweep is then ``run_campaign(execution, fields, methods, out)`` / ``run_sweep(...)``: the summary
+(summary.json's content) and the runs, with report.md, trackouts.csv and the figures under ``out``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from protocol.messages import Field_, Method, RunRequest
+from services.experiments import campaign as camp
+from services.experiments import report
+from services.experiments.campaign import Cell, Planned, RunOne
+from services.experiments.overrides import OverrideError, Overrides
+from services.experiments.sweep import sweep_cells
+from services.tracker.records import RunResult
+from services.tracker.storage import RunStore
+
+Transport = Literal["inproc", "zenoh"]
+
+
+class CommandError(Exception):
+    """A usage problem: printed as one line, exit code 2."""
+
+
+@dataclass(frozen=True)
+class Execution:
+    """How a campaign or sweep runs; everything but ``name``, ``resume`` and ``progress`` is
+    recorded in its summary's config."""
+
+    runs: int = 10
+    seed: int = 0  # run i of every cell uses seed + i
+    overrides: Overrides = field(default_factory=Overrides)
+    transport: Transport = "zenoh"
+    workers: int = 1
+    resume: bool = False  # keep results already in out/runs.sqlite for identical requests
+    name: str | None = None  # run-id prefix (default: from the configuration)
+    progress: bool = True
+    root: str = "cpt"  # zenoh: key root of the deployment
+    connect: str | None = None  # zenoh: router endpoint (default: embedded)
+
+
+@contextmanager
+def transport(ex: Execution) -> Iterator[tuple[RunOne, str, Callable[[], None] | None]]:
+    """The run_one callable, the pool kind and the interrupt handler of the chosen wiring."""
+    if ex.transport == "inproc":
+        from services.experiments import inproc
+
+        yield inproc.run, "process", None
+        return
+    from services.experiments.bus_runner import bus_transport
+
+    with bus_transport(root=ex.root, connect=ex.connect) as runner:
+        yield runner.run_one, "thread", runner.cancel_all
+
+
+def validate(requests: Sequence[RunRequest]) -> None:
+    """Refuse bad settings before anything runs (once per distinct method and settings)."""
+    from services.experiments.inproc import RunSetupError
+    from services.experiments.inproc import validate as check
+
+    seen: set[str] = set()
+    for req in requests:
+        sig = json.dumps([req.method, req.params, req.world], sort_keys=True)
+        if sig not in seen:
+            seen.add(sig)
+            try:
+                check(req)
+            except RunSetupError as exc:
+                raise CommandError(str(exc)) from None
+
+
+def _execute(ex: Execution, planned: Sequence[Planned], out: Path, name: str,
+             description: str) -> tuple[list[RunResult], float]:  # fmt: skip
+    requests = [p.request for p in planned]
+    validate(requests)
+    store = RunStore(out / "runs.sqlite")
+    t0 = time.perf_counter()
+    try:
+        with transport(ex) as (run_one, pool, on_interrupt):
+            results = camp.execute(
+                requests, run_one, workers=ex.workers, pool=pool, store=store, campaign=name,
+                resume=ex.resume, progress=ex.progress, description=description,
+                on_interrupt=on_interrupt,
+            )  # fmt: skip
+    finally:
+        store.close()
+    return results, time.perf_counter() - t0
+
+
+def _config(ex: Execution, command: str, **extra: Any) -> dict[str, Any]:
+    return {"command": command, **extra, "runs": ex.runs, "seed": ex.seed,
+            "overrides": ex.overrides.to_json(), "transport": ex.transport,
+            "workers": ex.workers}  # fmt: skip
+
+
+def _name(ex: Execution, config: dict[str, Any]) -> str:
+    if ex.name:
+        return ex.name
+    return camp.campaign_name(
+        {k: v for k, v in config.items() if k not in ("transport", "workers")}
+    )
+
+
+def run_campaign(ex: Execution, fields: Sequence[Field_], methods: Sequence[Method], out: Path,
+                 title: str = "Campaign") -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
+    """A campaign's summary and its runs (``cpt study`` analyses the runs further)."""
+    fields, methods = list(fields), list(methods)
+    config = _config(ex, "campaign", fields=fields, methods=methods)
+    name = _name(ex, config)
+    config["name"] = name
+    cells = [Cell(field=f, method=m) for f in fields for m in methods]
+    planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides)
+    results, wall = _execute(ex, planned, out, name, f"campaign {name}")
+    summary = camp.summarize(config, planned, results, seed=ex.seed, wall_s=wall,
+                             pairs=camp.default_pairs(methods))  # fmt: skip
+    report.write_outputs(out, summary, results, title=title)
+    return summary, results
+
+
+def run_sweep(ex: Execution, param: str, values: Sequence[Any], fields: Sequence[Field_],
+              methods: Sequence[Method], out: Path, title: str = "",
+              ) -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
+    """A sweep's summary and its runs."""
+    values, fields, methods = list(values), list(fields), list(methods)
+    config = _config(ex, "sweep", param=param, values=values, fields=fields, methods=methods)
+    name = _name(ex, config)
+    config["name"] = name
+    try:
+        cells = sweep_cells(param, values, fields, methods)
+    except OverrideError as exc:
+        raise CommandError(str(exc)) from None
+    planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides)
+    results, wall = _execute(ex, planned, out, name, f"sweep {param}")
+    summary = camp.summarize(config, planned, results, seed=ex.seed, wall_s=wall,
+                             pairs=camp.default_pairs(methods))  # fmt: skip
+    labels = {p.request.run: (param, p.cell.value) for p in planned}
+    report.write_outputs(out, summary, results, labels=labels, title=title or f"Sweep of {param}")
+    return summary, results
