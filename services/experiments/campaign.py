@@ -33,8 +33,9 @@ from rich.text import Text
 
 from protocol.messages import Field_, Method, ParamValue, RunRequest
 from services.experiments.overrides import Overrides
+from services.experiments.paired import paired_difference
 from services.tracker import VERSION
-from services.tracker.metrics import RunMetrics, cell_summary, paired_difference
+from services.tracker.metrics import RunMetrics, cell_summary
 from services.tracker.records import RunResult
 from services.tracker.storage import RunStore
 

@@ -16,13 +16,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from services.experiments.paired import paired_mean_difference, paired_ratio_difference
 from services.experiments.report import PAPER_CYS_MEAN_ALL_FIELDS, PAPER_RDO, PAPER_SR
 from services.experiments.text import ci_text
-from services.tracker.bootstrap import (
-    bootstrap_rng,
-    paired_mean_difference,
-    paired_ratio_difference,
-)
+from services.tracker.bootstrap import bootstrap_rng
 
 HOLDS = "holds"
 NOT = "does not hold"

@@ -1,7 +1,7 @@
 """The tracker service: records runs and computes the paper's metrics (SPEC 5).
 
 Public:
-- ``metrics``: ``run_metrics``, ``cell_summary``, ``paired_difference`` (pure, from Track-Out records);
+- ``metrics``: ``run_metrics``, ``cell_summary`` (pure, from Track-Out records);
 - ``records.RunResult``: one finished run, whichever wiring ran it;
 - ``storage.RunStore``: finished runs in SQLite, keyed by request;
 - ``bootstrap``: the seeded bootstrap intervals behind every CI;

@@ -1,4 +1,5 @@
-"""Bootstrap confidence intervals over runs, and paired bootstrap differences (SPEC 5).
+"""Bootstrap confidence intervals over runs (SPEC 5); the paired differences between cells that
+experiments compute are ``services/experiments/paired.py``, on the same generators.
 
 A run is the unit of resampling: Track-Outs within a run are not independent (one VT database,
 one plume history), so the intervals resample whole runs with replacement. Paired differences
@@ -25,7 +26,7 @@ def bootstrap_rng(seed: int, *salt: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([BOOTSTRAP_STREAM, seed, *salt]))
 
 
-def _percentiles(samples: np.ndarray) -> tuple[float, float] | None:
+def percentiles(samples: np.ndarray) -> tuple[float, float] | None:
     finite = samples[np.isfinite(samples)]
     if finite.size == 0:
         return None
@@ -34,7 +35,7 @@ def _percentiles(samples: np.ndarray) -> tuple[float, float] | None:
     return float(lo), float(hi)
 
 
-def _draw(n: int, rng: np.random.Generator, n_boot: int) -> np.ndarray:
+def draw(n: int, rng: np.random.Generator, n_boot: int) -> np.ndarray:
     return rng.integers(0, n, size=(n_boot, n))
 
 
@@ -52,11 +53,11 @@ def ratio_ci(
     den = np.asarray(denominators, dtype=float)
     if num.size == 0 or den.sum() <= 0:
         return None
-    idx = _draw(num.size, rng, n_boot)
+    idx = draw(num.size, rng, n_boot)
     tot = den[idx].sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratios = np.where(tot > 0, num[idx].sum(axis=1) / np.where(tot > 0, tot, 1.0), np.nan)
-    return _percentiles(ratios)
+    return percentiles(ratios)
 
 
 def mean_ci(
@@ -66,72 +67,4 @@ def mean_ci(
     arr = np.asarray(values, dtype=float)
     if arr.size == 0:
         return None
-    return _percentiles(arr[_draw(arr.size, rng, n_boot)].mean(axis=1))
-
-
-def paired_ratio_difference(
-    num_a: Sequence[float],
-    den_a: Sequence[float],
-    num_b: Sequence[float],
-    den_b: Sequence[float],
-    rng: np.random.Generator,
-    n_boot: int = N_BOOT,
-) -> dict[str, float | None]:
-    """Pooled ratio of A minus that of B, resampling the shared seeds (index i pairs run i of each).
-
-    Returns the point difference, its CI and ``p_le_0``: the share of resamples in which A did not
-    beat B (a one-sided bootstrap p-value for "A > B").
-    """
-    na, da = np.asarray(num_a, dtype=float), np.asarray(den_a, dtype=float)
-    nb, db = np.asarray(num_b, dtype=float), np.asarray(den_b, dtype=float)
-    if not (na.size == da.size == nb.size == db.size):
-        raise ValueError("paired samples must have the same length (one entry per shared seed)")
-    empty: dict[str, float | None] = {
-        "diff": None,
-        "ci95_lo": None,
-        "ci95_hi": None,
-        "p_le_0": None,
-    }
-    if na.size == 0 or da.sum() <= 0 or db.sum() <= 0:
-        return empty
-    diff = float(na.sum() / da.sum() - nb.sum() / db.sum())
-    idx = _draw(na.size, rng, n_boot)
-    ta, tb = da[idx].sum(axis=1), db[idx].sum(axis=1)
-    ok = (ta > 0) & (tb > 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        d = na[idx].sum(axis=1) / np.where(ok, ta, 1.0) - nb[idx].sum(axis=1) / np.where(
-            ok, tb, 1.0
-        )
-    d = d[ok]
-    ci = _percentiles(d)
-    if ci is None:
-        return empty | {"diff": diff}
-    return {"diff": diff, "ci95_lo": ci[0], "ci95_hi": ci[1], "p_le_0": float(np.mean(d <= 0.0))}
-
-
-def paired_mean_difference(
-    a: Sequence[float | None],
-    b: Sequence[float | None],
-    rng: np.random.Generator,
-    n_boot: int = N_BOOT,
-) -> dict[str, float | None]:
-    """Mean of per-seed differences a_i - b_i over seeds where both have a value (cys)."""
-    pairs = [(x, y) for x, y in zip(a, b, strict=True) if x is not None and y is not None]
-    empty: dict[str, float | None] = {
-        "diff": None,
-        "ci95_lo": None,
-        "ci95_hi": None,
-        "p_le_0": None,
-    }
-    if not pairs:
-        return empty
-    d = np.array([x - y for x, y in pairs], dtype=float)
-    boots = d[_draw(d.size, rng, n_boot)].mean(axis=1)
-    ci = _percentiles(boots)
-    assert ci is not None
-    return {
-        "diff": float(d.mean()),
-        "ci95_lo": ci[0],
-        "ci95_hi": ci[1],
-        "p_le_0": float(np.mean(boots <= 0.0)),
-    }
+    return percentiles(arr[draw(arr.size, rng, n_boot)].mean(axis=1))

@@ -30,13 +30,7 @@ from dataclasses import dataclass
 
 from protocol.messages import TrackOutRecord
 from protocol.methods import learns
-from services.tracker.bootstrap import (
-    bootstrap_rng,
-    mean_ci,
-    paired_mean_difference,
-    paired_ratio_difference,
-    ratio_ci,
-)
+from services.tracker.bootstrap import bootstrap_rng, mean_ci, ratio_ci
 
 RDO_MIN_GAIN_M = 0.02  # SPEC 5: ends less than 2 cm closer to the source -> no meaningful rdo
 EPSILON_GREEDY_BRANCHES = frozenset({"greedy", "explore"})
@@ -122,7 +116,7 @@ def _ci(pair: tuple[float, float] | None) -> list[float] | None:
     return [pair[0], pair[1]] if pair is not None else None
 
 
-def _cell_salt(field: str, method: str) -> tuple[int, int]:
+def cell_salt(field: str, method: str) -> tuple[int, int]:
     # A stable integer salt per cell (not hash(): that is randomised per process).
     return int.from_bytes(field.encode(), "big"), int.from_bytes(method.encode(), "big")
 
@@ -142,7 +136,7 @@ def cell_summary(
     rdo_all = [x for m in runs for x in m.rdo_values]
     left_out = sum(m.rdo_left_out for m in runs)
     vtf_n = sum(m.vtf_trackouts for m in runs)
-    salt = _cell_salt(field, method)
+    salt = cell_salt(field, method)
     sr_ci = ratio_ci(
         [m.successes for m in runs], [m.trackouts for m in runs], bootstrap_rng(seed, 0, *salt)
     )
@@ -176,36 +170,3 @@ def cell_summary(
         "seeds": [m.seed for m in runs],
         "end_reasons": [m.end_reason for m in runs],
     }
-
-
-def paired_difference(
-    field: str,
-    method_a: str,
-    runs_a: Sequence[RunMetrics],
-    method_b: str,
-    runs_b: Sequence[RunMetrics],
-    *,
-    seed: int = 0,
-) -> dict[str, object]:
-    """sr and cys of A minus B in one field, bootstrapped over the seeds both cells ran.
-
-    Common seeds make run i of A and run i of B share their world, so the difference of pooled sr
-    over resampled seeds is much tighter than two overlapping intervals suggest (SPEC 5).
-    """
-    by_a = {m.seed: m for m in runs_a}
-    by_b = {m.seed: m for m in runs_b}
-    seeds = sorted(by_a.keys() & by_b.keys())
-    a = [by_a[s] for s in seeds]
-    b = [by_b[s] for s in seeds]
-    salt = (*_cell_salt(field, method_a), *_cell_salt(field, method_b))
-    sr = paired_ratio_difference(
-        [m.successes for m in a],
-        [m.trackouts for m in a],
-        [m.successes for m in b],
-        [m.trackouts for m in b],
-        bootstrap_rng(seed, 2, *salt),
-    )
-    cys = paired_mean_difference(
-        [m.cys for m in a], [m.cys for m in b], bootstrap_rng(seed, 3, *salt)
-    )
-    return {"field": field, "a": method_a, "b": method_b, "seeds": len(seeds), "sr": sr, "cys": cys}

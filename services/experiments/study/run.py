@@ -15,15 +15,8 @@ from typing import Any
 from services.experiments.execution import Transport, run_campaign, run_sweep
 from services.experiments.study import figures as study_figures
 from services.experiments.study import tables as study_tables
-from services.experiments.study.parts import (
-    PLAN,
-    Part,
-    main_results,
-    part_execution,
-    part_runs,
-    part_study,
-    write_study_json,
-)
+from services.experiments.study.mechanism import main_results, part_study, write_study_json
+from services.experiments.study.parts import PLAN, Part, part_execution, part_runs
 from services.tracker.records import RunResult
 
 

@@ -15,6 +15,7 @@ from services.experiments.campaign import Cell
 from services.experiments.cli import register
 from services.experiments.findings import NOISE, NOT, Comparison, Finding, findings
 from services.experiments.overrides import Overrides, parse_value, route
+from services.experiments.study import mechanism
 from services.experiments.study import parts as study
 from services.experiments.study import tables as study_tables
 from services.experiments.sweep import sweep_cells
@@ -78,7 +79,7 @@ def test_study_command_is_registered() -> None:
     ("deg", "name"), [(12.857, "13"), (-38.571, "39"), (64.286, "64"), (-90.0, "90"), (0.0, "13")]
 )
 def test_bias_bins_hold_one_eq5_action_each(deg: float, name: str) -> None:
-    assert study._bias_bin(math.radians(deg)) == name
+    assert mechanism._bias_bin(math.radians(deg)) == name
 
 
 def _sweep_results(part: study.Part, runs: int) -> list[RunResult]:
@@ -93,7 +94,7 @@ def test_part_study_mechanism_counts_and_pairs_against_reference_and_main_contro
     results = _sweep_results(part, 3)
     main_cells = [Cell(field="S", method=m) for m in ("bus", "stay")]
     main = [fake_run(p.request) for p in campaign.plan("m", main_cells, 5, part.seed, Overrides())]
-    data = study.part_study(part, results, seed=part.seed, main=main)
+    data = mechanism.part_study(part, results, seed=part.seed, main=main)
     assert len(data["mechanism"]) == len(part.values) * len(part.methods)
     total = sum(m["trackouts"] for m in data["mechanism"])
     assert total == sum(r.metrics().trackouts for r in results)
@@ -154,8 +155,8 @@ def test_render_from_files_and_fill_only_the_marked_blocks(tmp_path: Path) -> No
     summary, results = _main_summary()
     (tmp_path / "main").mkdir()
     (tmp_path / "main" / "summary.json").write_text(json.dumps(summary))
-    data = study.part_study(study.PLAN[0], results, seed=study.SEED)
-    study.write_study_json(tmp_path / "main" / "study.json", data)
+    data = mechanism.part_study(study.PLAN[0], results, seed=study.SEED)
+    mechanism.write_study_json(tmp_path / "main" / "study.json", data)
     blocks = study_tables.render(tmp_path, study.PLAN)
     assert {"main", "main_paired", "main_rdo", "main_cys", "findings", "main_mechanism"} <= set(
         blocks
@@ -193,7 +194,7 @@ def test_mechanism_travel_against_upwind_at_ldp_and_source_gain() -> None:
         # one that barely moved: no direction (not in the median), not "farther" (< 2 cm)
         trackout(index=2, start=(3.0, 2.5), end=(3.0, 2.55), outcome="failure", t_l=18),
     )
-    m = study.cell_mechanism([replace(base, trackouts=recs)])
+    m = mechanism.cell_mechanism([replace(base, trackouts=recs)])
     assert m["trackouts"] == 3
     assert m["off_upwind_l_median_deg"] == pytest.approx(45.0)  # median of 0 and 90
     assert m["away_share"] == pytest.approx(1 / 3)  # the still one is within 2 cm
