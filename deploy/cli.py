@@ -15,7 +15,7 @@ COMMANDS: tuple[str, ...] = (
     "deploy.status",  # cpt status
     "deploy.router_cmd",  # cpt router
     "services.vt_store.cli",  # cpt store ...
-    "services.experiments.cli",  # cpt run / campaign / sweep / reproduce
+    "services.experiments.cli",  # cpt run / campaign / sweep / reproduce / study
 )
 
 
