@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from conftest import Router, ServiceProcess
 
-from services.tracker import cli
+from services.experiments import cli
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

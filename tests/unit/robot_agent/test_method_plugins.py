@@ -18,6 +18,7 @@ from protocol.methods import (
     family_of,
     known_methods,
 )
+from services.experiments.inproc import run
 from services.robot_agent import AgentParams, ParamError
 from services.robot_agent.methods.registry import BUILTIN, method_class
 from services.world_sim.world import World
