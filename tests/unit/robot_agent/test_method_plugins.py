@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 from pydantic import ValidationError
-from services.tracker.inproc import run
 
 from protocol.messages import RunRequest
 from protocol.methods import (
