@@ -15,7 +15,8 @@ for each robot's observation subscriber; then every cycle publishes each robot's
 on ``robot/<i>/obs`` and the ``TruthFrame`` (and any ``RobotDropped``) on ``truth``, applies the
 ``Command``s from ``robot/<i>/cmd``, and ends with ``RunEnded`` on ``end``.
 
-Clocks: **lockstep** advances as soon as every live robot's command for cycle k is in (results
+Clocks (decided by the pure barrier in services/world_sim/lockstep.py; services/world_sim/run.py
+is the shell of one run): **lockstep** advances as soon as every live robot's command for cycle k is in (results
 depend only on the seed and the commands); an observation is re-sent every ``--resend-s`` while
 its command is missing, and a robot silent for ``--cycle-timeout-s`` is dropped. **realtime**
 steps every ``cycle_s`` of wall time with the newest command of each robot (a late one keeps the
@@ -33,7 +34,7 @@ import logging
 import uuid
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from protocol import ProtocolError, decode
 from protocol.keys import Keys
@@ -41,13 +42,13 @@ from protocol.messages import (
     AbortRun,
     Command,
     ErrorReply,
-    Observation,
     RunAccepted,
     RunEnded,
     RunRequest,
-    TruthFrame,
 )
-from services.runtime import Bus, IncomingQuery, Membership, ServiceContext, Subscription
+from services.runtime import Bus, IncomingQuery, Membership, ServiceContext
+from services.world_sim.lockstep import Barrier, BarrierSettings
+from services.world_sim.run import RunState, RunTask
 from services.world_sim.world import World
 
 
@@ -63,18 +64,9 @@ class SimSettings:
     resend_s: float = 2.0  # lock-step: re-send an observation whose command is missing
     cycle_timeout_s: float = 30.0  # lock-step: drop a live robot silent this long
     max_runs: int = 64
-
-
-@dataclass
-class RunState:
-    world: World
-    announced: bool = False
-    commands: dict[int, dict[int, Command]] = field(default_factory=dict)  # k -> robot -> cmd
-    latest: dict[int, Command] = field(default_factory=dict)  # realtime: newest per robot
-    arrived: asyncio.Event = field(default_factory=asyncio.Event)
-    task: asyncio.Task[None] | None = None
-    last_obs: dict[int, Observation] = field(default_factory=dict)
-    t0: float | None = None  # realtime: loop time of cycle 0
+    # lock-step: at most this many simulated seconds per wall second (None: as fast as the
+    # robots answer); the same commands are applied, so results do not depend on it
+    pace: float | None = None
 
 
 class Simulator:
@@ -156,9 +148,32 @@ class Simulator:
             self.reject("bad_params", str(exc), q.key)
             q.reply_err(ErrorReply(code="bad_params", message=str(exc)[:4096]))
             return
-        st = RunState(world)
+        s = self.settings
+        barrier: Barrier[Command] = Barrier(
+            run,
+            set(world.ids),
+            clock=req.clock,
+            settings=BarrierSettings(
+                resend_s=s.resend_s,
+                cycle_timeout_s=s.cycle_timeout_s,
+                cycle_s=world.params.cycle_s,
+                pace=s.pace,
+            ),
+        )
+        st = RunState(world, barrier)
         self.runs[run] = st
-        st.task = self.tg.create_task(self._run(run, st))
+        assert self.robots is not None
+        task = RunTask(
+            self.bus,
+            self.keys,
+            self.log,
+            self.robots,
+            join_timeout_s=s.join_timeout_s,
+            subscriber_timeout_s=s.subscriber_timeout_s,
+            reject=self.reject,
+            finish=self._finish,
+        )
+        st.task = self.tg.create_task(task.run(run, st))
         self.log.info(
             "run accepted",
             extra={
@@ -206,192 +221,6 @@ class Simulator:
             "run ended",
             extra={"run": run, "reason": ended.reason, "k": ended.k, "dropped": ended.dropped},
         )
-
-    # -- one run ---------------------------------------------------------------------------
-    async def _run(self, run: str, st: RunState) -> None:
-        w = st.world
-        try:
-            obs = await asyncio.to_thread(w.reset)
-            async with (
-                self.bus.subscribe(self.keys.cmd(run, "*"), policy="block", maxsize=4096) as cmds,
-                asyncio.TaskGroup() as tg,
-            ):
-                tg.create_task(self._take_commands(run, st, cmds))
-                tg.create_task(self._watch_robots(run, st))
-                await self._await_robots(run, st)
-                await self.bus.publish(self.keys.run_announce(run), w.started)
-                st.announced = True
-                await self._await_subscribers(run, w.awaiting)
-                truth = w.truth
-                while True:
-                    await self._emit(run, st, obs, truth)
-                    if w.ended is not None:
-                        break
-                    if w.request.clock == "lockstep":
-                        commands = await self._lockstep_commands(run, st)
-                    else:
-                        commands = await self._realtime_commands(st)
-                    if w.ended is not None:  # every robot dropped while waiting
-                        break
-                    obs, truth = w.step(commands)
-                raise _RunOver  # stops the helper tasks
-        except* _RunOver:
-            pass
-        except* Exception as group:
-            self.log.error("run failed", extra={"run": run, "error": repr(group.exceptions[0])})
-            w.abort(f"simulator error: {group.exceptions[0]!r}", reason="error")
-        ended = w.ended
-        if ended is not None:
-            await self._finish(run, ended)
-
-    async def _emit(
-        self, run: str, st: RunState, obs: list[Observation], truth: TruthFrame | None
-    ) -> None:
-        """Publish a cycle's observations for the robots still live (none once the run has
-        ended: nobody must answer them, as in the in-process wiring) and its truth frame."""
-        live = set(st.world.awaiting) if st.world.ended is None else set()
-        for o in obs:
-            if o.robot not in live:
-                continue  # dropped since (the observations of cycle 0 predate the join wait)
-            st.last_obs[o.robot] = o
-            await self.bus.publish(self.keys.obs(run, o.robot), o, express=True)
-        if truth is not None:
-            await self.bus.publish(self.keys.truth(run), truth)
-
-    async def _await_robots(self, run: str, st: RunState) -> None:
-        """Wait (bounded) until every robot's token is alive; drop the missing ones.
-
-        The membership view's first snapshot can come back without tokens that already exist
-        (zenoh 1.10.2, a session's early liveliness get; measured in this project), so while
-        waiting fresh snapshots are taken too, and what they find is adopted into the view so
-        that a later loss still arrives as a leave event.
-        """
-        w, view = st.world, self.robots
-        assert view is not None
-        want = {self.keys.alive("robot", str(r)) for r in w.ids}
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + self.settings.join_timeout_s
-        while not want <= view.alive:
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                break
-            with contextlib.suppress(TimeoutError):
-                await view.wait_for(
-                    lambda alive: want <= alive,
-                    timeout_s=min(0.5, remaining),
-                    what=f"robots of run {run}",
-                )
-            if not want <= view.alive:
-                snap = await self.bus.alive(self.keys.alive_all("robot"), timeout_s=1.0)
-                view.alive.update(snap - view.alive)
-        for r in list(w.ids):
-            if self.keys.alive("robot", str(r)) not in view.alive:
-                await self._drop(run, st, r, f"no liveliness token alive/robot/{r} at the start")
-
-    async def _await_subscribers(self, run: str, robots: list[int]) -> None:
-        """Wait, all at once and bounded, for each robot's observation subscriber (Zenoh keeps
-        nothing for a subscriber declared later; a missed observation is re-sent anyway)."""
-
-        async def one(robot: int) -> None:
-            with contextlib.suppress(TimeoutError):
-                await self.bus.wait_subscribers(
-                    self.keys.obs(run, robot), timeout_s=self.settings.subscriber_timeout_s
-                )
-
-        async with asyncio.TaskGroup() as tg:
-            for robot in robots:
-                tg.create_task(one(robot))
-
-    async def _drop(self, run: str, st: RunState, robot: int, reason: str) -> None:
-        if robot not in st.world.ids:
-            return
-        dropped = st.world.drop(robot, reason)
-        st.arrived.set()
-        self.log.warning("robot dropped", extra={"run": run, "robot": robot, "reason": reason})
-        await self.bus.publish(self.keys.truth(run), dropped)
-
-    async def _watch_robots(self, run: str, st: RunState) -> None:
-        assert self.robots is not None
-        async for ev in self.robots.events():
-            if ev.kind == "leave":
-                for chunk in self.keys.alive_ids([ev.key]):  # a foreign token names no robot
-                    await self._drop(run, st, int(chunk), "liveliness token vanished")
-
-    async def _take_commands(self, run: str, st: RunState, sub: Subscription) -> None:
-        async for sample in sub:
-            try:
-                cmd = decode(sample.payload, [Command])
-                key_robot = self.keys.parse_cmd(sample.key).robot
-            except ProtocolError as exc:
-                self.reject(exc.code, exc.reason, sample.key)
-                continue
-            if cmd.run != run or str(cmd.robot) != key_robot:
-                self.reject("wrong_channel", f"{cmd.run}/{cmd.robot} on {sample.key}", sample.key)
-                continue
-            if cmd.robot not in st.world.ids:
-                self.reject("not_in_run", f"robot {cmd.robot} is not live in {run}", sample.key)
-                continue
-            if cmd.k < st.world.k:
-                continue  # a late answer to a re-sent observation
-            if cmd.k > st.world.k + 1:
-                self.reject("wrong_cycle", f"k {cmd.k} while at {st.world.k}", sample.key)
-                continue
-            st.commands.setdefault(cmd.k, {})[cmd.robot] = cmd
-            prev = st.latest.get(cmd.robot)
-            if prev is None or cmd.k >= prev.k:
-                st.latest[cmd.robot] = cmd
-            st.arrived.set()
-
-    async def _lockstep_commands(self, run: str, st: RunState) -> dict[int, Command]:
-        w, s = st.world, self.settings
-        k = w.k
-        loop = asyncio.get_running_loop()
-        started = loop.time()
-        last_send = started
-        while True:
-            have = st.commands.get(k, {})
-            missing = [r for r in w.awaiting if r not in have]
-            if not missing:
-                break
-            st.arrived.clear()
-            now = loop.time()
-            if now - started >= s.cycle_timeout_s:
-                for r in missing:
-                    await self._drop(
-                        run, st, r, f"no command for cycle {k} in {s.cycle_timeout_s} s"
-                    )
-                if w.ended is not None:
-                    break
-                continue
-            if now - last_send >= s.resend_s:
-                last_send = now
-                for r in missing:
-                    o = st.last_obs.get(r)
-                    if o is not None:
-                        await self.bus.publish(self.keys.obs(run, r), o, express=True)
-            wait = min(s.resend_s - (now - last_send), s.cycle_timeout_s - (now - started))
-            with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(max(wait, 0.001)):
-                    await st.arrived.wait()
-        got = st.commands.pop(k, {})
-        for old in [kk for kk in st.commands if kk < k]:
-            del st.commands[old]
-        return {r: c for r, c in got.items() if r in w.ids}
-
-    async def _realtime_commands(self, st: RunState) -> dict[int, Command]:
-        """Wait for the next tick of the wall clock (no drift: ticks are k * cycle_s from the
-        first); the newest command of each robot is applied, a missing one keeps the last."""
-        w = st.world
-        loop = asyncio.get_running_loop()
-        if st.t0 is None:
-            st.t0 = loop.time()
-        await asyncio.sleep(max(0.0, st.t0 + (w.k + 1) * w.params.cycle_s - loop.time()))
-        st.commands.clear()
-        return {r: c for r, c in st.latest.items() if r in w.ids}
-
-
-class _RunOver(Exception):
-    """Raised inside a run's task group to stop its helper tasks once the run has ended."""
 
 
 async def main(ctx: ServiceContext, settings: SimSettings) -> None:

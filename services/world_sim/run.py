@@ -1,0 +1,207 @@
+"""One run of the world service on the bus: the shell that moves bytes and time for the barrier.
+
+``RunTask.run`` spins the plume up, waits (bounded) for the robots' liveliness tokens and their
+observation subscribers, announces the run, then loops: emit the cycle's observations and truth,
+wait for the barrier (services/world_sim/lockstep.py) to say ``Advance``, step the world. Every
+decision (accept a command, re-send, drop, advance) is the barrier's; this module feeds it the
+commands, token losses and timer expiries with the loop's time, and executes what it returns.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+
+from protocol import ProtocolError, decode
+from protocol.keys import Keys
+from protocol.messages import Command, Observation, RunEnded, TruthFrame
+from services.runtime import Bus, Membership, Subscription
+from services.world_sim.lockstep import Action, Advance, Barrier, Drop, Reject, Resend
+from services.world_sim.world import World
+
+
+@dataclass
+class RunState:
+    world: World
+    barrier: Barrier[Command]
+    announced: bool = False
+    arrived: asyncio.Event = field(default_factory=asyncio.Event)
+    advance: Advance[Command] | None = None  # the barrier's verdict, taken by the cycle loop
+    task: asyncio.Task[None] | None = None
+    last_obs: dict[int, Observation] = field(default_factory=dict)
+
+
+class _RunOver(Exception):
+    """Raised inside a run's task group to stop its helper tasks once the run has ended."""
+
+
+@dataclass
+class RunTask:
+    bus: Bus
+    keys: Keys
+    log: logging.Logger
+    robots: Membership
+    join_timeout_s: float
+    subscriber_timeout_s: float
+    reject: Callable[[str, str, str], None]  # (reason, detail, key)
+    finish: Callable[[str, RunEnded], Awaitable[None]]
+
+    async def run(self, run: str, st: RunState) -> None:
+        w = st.world
+        loop = asyncio.get_running_loop()
+        try:
+            obs = await asyncio.to_thread(w.reset)
+            async with (
+                self.bus.subscribe(self.keys.cmd(run, "*"), policy="block", maxsize=4096) as cmds,
+                asyncio.TaskGroup() as tg,
+            ):
+                tg.create_task(self._take_commands(run, st, cmds))
+                tg.create_task(self._watch_robots(run, st))
+                await self._await_robots(run, st)
+                await self.bus.publish(self.keys.run_announce(run), w.started)
+                st.announced = True
+                await self._await_subscribers(run, w.awaiting)
+                truth = w.truth
+                while True:
+                    await self._emit(run, st, obs, truth)
+                    if w.ended is not None:
+                        break
+                    await self._execute(
+                        run, st, st.barrier.cycle_started(w.k, w.awaiting, loop.time())
+                    )
+                    advance = await self._await_advance(run, st)
+                    if advance is None or w.ended is not None:  # every robot dropped meanwhile
+                        break
+                    obs, truth = w.step(advance.commands)
+                raise _RunOver  # stops the helper tasks
+        except* _RunOver:
+            pass
+        except* Exception as group:
+            self.log.error("run failed", extra={"run": run, "error": repr(group.exceptions[0])})
+            w.abort(f"simulator error: {group.exceptions[0]!r}", reason="error")
+        ended = w.ended
+        if ended is not None:
+            await self.finish(run, ended)
+
+    async def _await_advance(self, run: str, st: RunState) -> Advance[Command] | None:
+        """Sleep until an event or the barrier's next deadline; feed it timer expiries."""
+        loop = asyncio.get_running_loop()
+        while st.advance is None and st.world.ended is None:
+            st.arrived.clear()
+            deadline = st.barrier.deadline_s()
+            wait = None if deadline is None else max(deadline - loop.time(), 0.001)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(wait):
+                    await st.arrived.wait()
+            if st.advance is None:
+                await self._execute(run, st, st.barrier.timer(loop.time()))
+        advance, st.advance = st.advance, None
+        return advance
+
+    async def _execute(self, run: str, st: RunState, actions: list[Action[Command]]) -> None:
+        for a in actions:
+            if isinstance(a, Reject):
+                self.reject(a.reason, a.detail, self.keys.cmd(run, "*"))
+            elif isinstance(a, Resend):
+                for r in a.robots:
+                    o = st.last_obs.get(r)
+                    if o is not None:
+                        await self.bus.publish(self.keys.obs(run, r), o, express=True)
+            elif isinstance(a, Drop):
+                if a.robot not in st.world.ids:
+                    continue
+                dropped = st.world.drop(a.robot, a.reason)
+                st.arrived.set()
+                self.log.warning(
+                    "robot dropped", extra={"run": run, "robot": a.robot, "reason": a.reason}
+                )
+                await self.bus.publish(self.keys.truth(run), dropped)
+            else:
+                st.advance = a
+                st.arrived.set()
+
+    async def _emit(
+        self, run: str, st: RunState, obs: list[Observation], truth: TruthFrame | None
+    ) -> None:
+        """Publish a cycle's observations for the robots still live (none once the run has
+        ended: nobody must answer them, as in the in-process wiring) and its truth frame."""
+        live = set(st.world.awaiting) if st.world.ended is None else set()
+        for o in obs:
+            if o.robot not in live:
+                continue  # dropped since (the observations of cycle 0 predate the join wait)
+            st.last_obs[o.robot] = o
+            await self.bus.publish(self.keys.obs(run, o.robot), o, express=True)
+        if truth is not None:
+            await self.bus.publish(self.keys.truth(run), truth)
+
+    async def _await_robots(self, run: str, st: RunState) -> None:
+        """Wait (bounded) until every robot's token is alive; drop the missing ones.
+
+        The membership view's first snapshot can come back without tokens that already exist
+        (zenoh 1.10.2, a session's early liveliness get; measured in this project), so while
+        waiting fresh snapshots are taken too, and what they find is adopted into the view so
+        that a later loss still arrives as a leave event.
+        """
+        w, view = st.world, self.robots
+        want = {self.keys.alive("robot", str(r)) for r in w.ids}
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.join_timeout_s
+        while not want <= view.alive:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                break
+            with contextlib.suppress(TimeoutError):
+                await view.wait_for(
+                    lambda alive: want <= alive,
+                    timeout_s=min(0.5, remaining),
+                    what=f"robots of run {run}",
+                )
+            if not want <= view.alive:
+                snap = await self.bus.alive(self.keys.alive_all("robot"), timeout_s=1.0)
+                view.alive.update(snap - view.alive)
+        for r in list(w.ids):
+            if self.keys.alive("robot", str(r)) not in view.alive:
+                reason = f"no liveliness token alive/robot/{r} at the start"
+                await self._execute(run, st, st.barrier.robot_lost(r, reason, loop.time()))
+
+    async def _await_subscribers(self, run: str, robots: list[int]) -> None:
+        """Wait, all at once and bounded, for each robot's observation subscriber (Zenoh keeps
+        nothing for a subscriber declared later; a missed observation is re-sent anyway)."""
+
+        async def one(robot: int) -> None:
+            with contextlib.suppress(TimeoutError):
+                await self.bus.wait_subscribers(
+                    self.keys.obs(run, robot), timeout_s=self.subscriber_timeout_s
+                )
+
+        async with asyncio.TaskGroup() as tg:
+            for robot in robots:
+                tg.create_task(one(robot))
+
+    async def _watch_robots(self, run: str, st: RunState) -> None:
+        loop = asyncio.get_running_loop()
+        async for ev in self.robots.events():
+            if ev.kind == "leave":
+                for chunk in self.keys.alive_ids([ev.key]):  # a foreign token names no robot
+                    actions = st.barrier.robot_lost(
+                        int(chunk), "liveliness token vanished", loop.time()
+                    )
+                    await self._execute(run, st, actions)
+
+    async def _take_commands(self, run: str, st: RunState, sub: Subscription) -> None:
+        loop = asyncio.get_running_loop()
+        async for sample in sub:
+            try:
+                cmd = decode(sample.payload, [Command])
+                key_robot = self.keys.parse_cmd(sample.key).robot
+            except ProtocolError as exc:
+                self.reject(exc.code, exc.reason, sample.key)
+                continue
+            actions = st.barrier.command(cmd, key_robot, loop.time())
+            for a in actions:
+                if isinstance(a, Reject):
+                    self.reject(a.reason, a.detail, sample.key)
+            await self._execute(run, st, [a for a in actions if not isinstance(a, Reject)])
