@@ -98,10 +98,12 @@ class LockstepVsModel(RuleBasedStateMachine):
             assert actions == [Reject("wrong_channel", f"other/{cmd.robot} on robot {cmd.robot}")]
             return
         if cmd.robot not in self.live:
-            assert [type(a) for a in actions] == [Reject] and actions[0].reason == "not_in_run"
+            assert [type(a) for a in actions] == [Reject]
+            assert actions[0].reason == "not_in_run"
             return
         if cmd.k > self.k + 1:
-            assert [type(a) for a in actions] == [Reject] and actions[0].reason == "wrong_cycle"
+            assert [type(a) for a in actions] == [Reject]
+            assert actions[0].reason == "wrong_cycle"
             return
         assert not any(isinstance(a, Reject) for a in actions)
         if cmd.k == self.k:
@@ -153,7 +155,8 @@ class LockstepVsModel(RuleBasedStateMachine):
             elif isinstance(a, Resend):
                 assert self.clock == "lockstep"
                 for r in a.robots:
-                    assert r in self.live and r not in self.delivered
+                    assert r in self.live
+                    assert r not in self.delivered
                     assert self.now - self.last_resend.get(r, self.started) >= RESEND_S
                     self.last_resend[r] = self.now
                 missing = self.live - set(self.delivered)
@@ -205,7 +208,9 @@ class LockstepVsModel(RuleBasedStateMachine):
         assert self.now - self.started < TIMEOUT_S or self.live <= set(self.delivered)
 
 
-LockstepVsModel.TestCase.settings = settings(max_examples=150, stateful_step_count=60, deadline=None)
+LockstepVsModel.TestCase.settings = settings(
+    max_examples=150, stateful_step_count=60, deadline=None
+)
 TestLockstep = LockstepVsModel.TestCase
 
 
@@ -219,4 +224,5 @@ def test_same_commands_same_steps_whatever_the_pace() -> None:
         got += b.command(Cmd(RUN, 0, 0, 2), "0", 0.2)
         got += b.timer(0.6)
         steps.append([a for a in got if isinstance(a, Advance)])
-    assert steps[0] == steps[1] and len(steps[0]) == 1
+    assert steps[0] == steps[1]
+    assert len(steps[0]) == 1
