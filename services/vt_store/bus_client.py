@@ -32,6 +32,15 @@ from protocol.vt import VtAck, VtDump, VtNear, VtNearReply, VtStats
 from services.runtime import Bus, Membership, Subscription
 from services.vt_store.core import DEFAULT_CAPACITY
 from services.vt_store.ledger import Ledger
+from services.vt_store.quorum import (
+    Action,
+    Done,
+    Publish,
+    Query,
+    Refused,
+    WaitReplicas,
+    WriteQuorum,
+)
 from services.vt_store.types import VT, WriteBatch
 from services.vt_store.wire import from_item, write_message
 
@@ -141,31 +150,58 @@ class BusStore:
 
     # -- AsyncStoreClient ---------------------------------------------------------------------
     async def write(self, db: str, batch: WriteBatch) -> None:
+        """Send until the quorum (services/vt_store/quorum.py) says done, refused or unavailable."""
         rec = self._ledger.records(db, batch)  # ValueError before anything is sent
         payload = encode(write_message(rec, self._capacities.get(db, self.capacity)))
-        acked: set[str] = set()
-        if self.writes == "pubsub":
-            pending = self._pending[(db, rec.actor, rec.seq)] = _Pending(acked)
-            try:
-                await self.bus.publish(self.keys.vt_ops(db, rec.actor), payload)
-                while not self._enough(acked):
-                    pending.event.clear()
-                    try:
-                        async with asyncio.timeout(self.resend_s):
-                            await pending.event.wait()
-                    except TimeoutError:
-                        break  # not acknowledged in time: the query path resends and says why
-                else:
+        quorum = WriteQuorum(self.acks, self.writes, self.resend_s, self.wait_s)
+        loop = asyncio.get_running_loop()
+        key = (db, rec.actor, rec.seq)
+        pending = self._pending[key] = _Pending(quorum)
+        try:
+            actions = quorum.start(loop.time())
+            while True:
+                action = actions[0]  # the quorum returns one action per event
+                if isinstance(action, Publish):
+                    await self.bus.publish(self.keys.vt_ops(db, rec.actor), payload)
+                    actions = await self._await_acks(pending)
+                elif isinstance(action, Query):
+                    actions = await self._query_write(db, payload, quorum)
+                elif isinstance(action, WaitReplicas):
+                    await self.wait_replicas(1, timeout_s=action.timeout_s)
+                    actions = [Query()]
+                elif isinstance(action, Done):
                     return
-            finally:
-                del self._pending[(db, rec.actor, rec.seq)]
-        await self._write_by_query(db, batch, payload, acked)
+                elif isinstance(action, Refused):
+                    raise StoreRefused(f"{self.keys.vt_write(db)}: {action.code}: {action.message}")
+                else:
+                    want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
+                    raise StoreUnavailable(
+                        f"write of {batch.actor} (cycle {batch.k}) on "
+                        f"{self.keys.vt_write(db)} was acknowledged by "
+                        f"{sorted(action.acked) or 'no replica'}, not {want} "
+                        f"(live: {sorted(action.live)}) within {self.wait_s} s; {START_HINT}"
+                    )
+        finally:
+            del self._pending[key]
 
-    def _enough(self, acked: set[str]) -> bool:
-        live = set(self.replicas())
-        return bool(live) and live <= acked if self.acks is None else len(acked) >= self.acks
+    async def _await_acks(self, pending: _Pending) -> list[Action]:
+        """Wait for published acknowledgements (fed by ``_take_acks``) or the resend timer."""
+        loop = asyncio.get_running_loop()
+        while True:
+            if pending.actions:
+                actions, pending.actions = pending.actions, []
+                return actions
+            deadline = pending.quorum.deadline_s()
+            assert deadline is not None
+            pending.event.clear()
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(max(deadline - loop.time(), 0.0)):
+                    await pending.event.wait()
+            if not pending.actions:
+                pending.actions = pending.quorum.timer(set(self.replicas()), loop.time())
 
     async def _take_acks(self, sub: Subscription) -> None:
+        loop = asyncio.get_running_loop()
         async for batch in sub.batches():
             for sample in batch:
                 try:
@@ -174,36 +210,21 @@ class BusStore:
                     continue
                 pending = self._pending.get((ack.db, ack.actor, ack.seq))
                 if pending is not None:
-                    pending.acked.add(ack.replica)
+                    got = pending.quorum.ack(ack.replica, set(self.replicas()), loop.time())
+                    pending.actions += got
                     pending.event.set()
 
-    async def _write_by_query(
-        self, db: str, batch: WriteBatch, payload: bytes, acked: set[str]
-    ) -> None:
+    async def _query_write(self, db: str, payload: bytes, quorum: WriteQuorum) -> list[Action]:
         key = self.keys.vt_write(db)
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + self.wait_s
-        while True:
-            for r in await self.bus.query(key, payload=payload, timeout_s=self.timeout_s):
-                if r.ok:
-                    acked.add(decode(r.payload, [VtAck]).replica)
-                elif not r.is_timeout:
-                    err = _error(r.payload)
-                    if err.code not in ("shutdown", "internal"):
-                        raise StoreRefused(f"{key}: {err.code}: {err.message}")
-            if self._enough(acked):
-                return
-            live = set(self.replicas())
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
-                raise StoreUnavailable(
-                    f"write of {batch.actor} (cycle {batch.k}) on {key} was acknowledged by "
-                    f"{sorted(acked) or 'no replica'}, not {want} (live: {sorted(live)}) within "
-                    f"{self.wait_s} s; {START_HINT}"
-                )
-            if not live:
-                await self.wait_replicas(1, timeout_s=remaining)
+        for r in await self.bus.query(key, payload=payload, timeout_s=self.timeout_s):
+            if r.ok:
+                quorum.ack(decode(r.payload, [VtAck]).replica, set(self.replicas()), loop.time())
+            elif not r.is_timeout:
+                err = _error(r.payload)
+                if refusal := quorum.refused(err.code, err.message):
+                    return refusal
+        return quorum.query_done(set(self.replicas()), loop.time())
 
     async def near(self, db: str, x: float, y: float, r: float, *, k: int) -> list[VT]:
         payload = encode(VtNear(x=x, y=y, r=r, k=k))
@@ -271,12 +292,13 @@ class BusStore:
 
 
 class _Pending:
-    """A published write waiting for acknowledgements."""
+    """A write in flight: its quorum, and what the quorum said about acks from the pump."""
 
-    __slots__ = ("acked", "event")
+    __slots__ = ("actions", "event", "quorum")
 
-    def __init__(self, acked: set[str]) -> None:
-        self.acked = acked
+    def __init__(self, quorum: WriteQuorum) -> None:
+        self.quorum = quorum
+        self.actions: list[Action] = []
         self.event = asyncio.Event()
 
 
