@@ -8,7 +8,7 @@ it answers, on ``<root>/v1/vt/*/<verb>/<rid>`` (protocol.vt):
   Writes are idempotent (the CRDT), so a client may resend freely, on either path.
 - ``near`` (only once caught up), ``stats``, ``dump``, ``sync``.
 
-Agreement: every ``digest_interval_s`` a replica publishes the digest of each quiet database (a
+Agreement (the schedule is the pure services/vt_store/anti_entropy.py): every ``digest_interval_s`` a replica publishes the digest of each quiet database (a
 busy one every BUSY_DIGEST_S); a replica that sees a peer's digest differ from its own while
 neither changed since the previous tick (or for UNSETTLED_BEFORE_SYNC ticks) pulls that peer's
 state by a ``sync`` query and merges it (a join, so pulling too much is harmless), at most once
@@ -29,6 +29,14 @@ from typing import Any
 from protocol import ProtocolError, decode
 from protocol.vt import VtAck, VtDigest, VtNear, VtNearReply, VtState, VtStats, VtWrite
 from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
+from services.vt_store.anti_entropy import (
+    AntiEntropy,
+    CatchUp,
+    ListDatabases,
+    PublishDigest,
+    Pull,
+    ScheduleSettings,
+)
 from services.vt_store.core import Database
 from services.vt_store.persist import Persistence
 from services.vt_store.wire import (
@@ -75,10 +83,10 @@ class Replica:
         self._queue: asyncio.Queue[tuple[VtWrite, asyncio.Future[None]]] = asyncio.Queue(
             maxsize=65_536
         )
-        self._mismatch: dict[tuple[str, str], int] = {}
-        self._last_sync: dict[tuple[str, str], float] = {}
-        self._peer_digests: dict[tuple[str, str], str] = {}  # latest digest heard per peer
-        self._due: set[tuple[str, str]] = set()
+        self.schedule = AntiEntropy(
+            replica_id,
+            ScheduleSettings(BUSY_DIGEST_S, UNSETTLED_BEFORE_SYNC, SYNC_GAP_S),
+        )
         self.counters = {
             "writes": 0, "syncs": 0, "sync_failures": 0, "bad_digests": 0, "bad_ops": 0
         }  # fmt: skip
@@ -129,30 +137,44 @@ class Replica:
     async def catch_up(self) -> None:
         """Pull the state of every live peer (they are caught up: they hold a token)."""
         peers = sorted(await self._settled_peers())
-        for peer in peers:
-            try:
-                # A just-opened session may see a peer's token before it can route to the
-                # peer's queryables; a query sent then would find nothing to pull.
-                await self.bus.wait_queryables(
-                    self.keys.vt_sync("*", peer), timeout_s=self.sync_timeout_s
+        plan = CatchUp(peers)
+        todo: list[object] = list(plan.start())
+        while todo:
+            action = todo.pop(0)
+            if isinstance(action, ListDatabases):
+                names = await self._list_databases(action.peer)
+                todo += (
+                    plan.unreachable(action.peer)
+                    if names is None
+                    else plan.listed(action.peer, names)
                 )
-            except TimeoutError:
-                self.log.warning("peer unreachable: not pulled", extra={"peer": peer})
-                continue
-            replies = await self.bus.query(
-                self.keys.vt_stats("*", peer), timeout_s=self.sync_timeout_s
-            )
-            names = set()
-            for r in replies:
-                if r.ok:
-                    with contextlib.suppress(ProtocolError):
-                        names.add(decode(r.payload, [VtStats]).db)
-            for name in sorted(names):
-                await self.sync_from(peer, name)
+            elif isinstance(action, Pull):
+                await self.sync_from(action.peer, action.name)
+                todo += plan.pulled(action.name, action.peer)
+        assert plan.serving
         self.log.info(
             "caught up",
             extra={"peers": peers, "databases": {n: len(d.entries()) for n, d in self.dbs.items()}},
         )
+
+    async def _list_databases(self, peer: str) -> set[str] | None:
+        """The databases ``peer`` holds, or None if it cannot be reached."""
+        try:
+            # A just-opened session may see a peer's token before it can route to the
+            # peer's queryables; a query sent then would find nothing to pull.
+            await self.bus.wait_queryables(
+                self.keys.vt_sync("*", peer), timeout_s=self.sync_timeout_s
+            )
+        except TimeoutError:
+            self.log.warning("peer unreachable: not pulled", extra={"peer": peer})
+            return None
+        replies = await self.bus.query(self.keys.vt_stats("*", peer), timeout_s=self.sync_timeout_s)
+        names = set()
+        for r in replies:
+            if r.ok:
+                with contextlib.suppress(ProtocolError):
+                    names.add(decode(r.payload, [VtStats]).db)
+        return names
 
     async def _settled_peers(self, settle_s: float = 0.1, timeout_s: float = 3.0) -> set[str]:
         """The other live replicas, once two liveliness snapshots settle_s apart agree (a fresh
@@ -358,61 +380,28 @@ class Replica:
 
     # -- anti-entropy -------------------------------------------------------------------------
     async def _digest_loop(self) -> None:
-        """Publish the digest of every quiet database; pull from peers that settled elsewhere.
-
-        A database written to since the last tick is busy: its digest would be stale before it
-        arrived, so it is published only every BUSY_DIGEST_S. A pull is due when a peer's digest
-        differs from ours and neither changed since the previous tick (or after UNSETTLED_BEFORE_SYNC
-        differing ticks), at most once per SYNC_GAP_S per (database, peer).
-        """
+        """Every ``digest_interval_s``: publish and pull as the schedule says (anti_entropy.py)."""
         loop = asyncio.get_running_loop()
-        last_version: dict[str, int] = {}
-        last_sent: dict[str, float] = {}
-        last_seen: dict[tuple[str, str], tuple[str, str]] = {}
         while True:
             await asyncio.sleep(self.digest_interval_s)  # a period, not a wait for an event
-            now = loop.time()
-            for name in list(self.dbs):
-                version = self._versions.get(name, 0)
-                quiet = last_version.get(name) == version
-                last_version[name] = version
-                if not quiet and now - last_sent.get(name, -1e9) < BUSY_DIGEST_S:
+            versions = {name: self._versions.get(name, 0) for name in self.dbs}
+            for action in self.schedule.tick(loop.time(), versions, self.digest):
+                if isinstance(action, PublishDigest):
+                    db = self.dbs[action.name]
+                    await self.bus.publish(
+                        self.keys.vt_digest(action.name, self.id),
+                        VtDigest(
+                            db=action.name,
+                            replica=self.id,
+                            digest=action.digest,
+                            size=db.size,
+                            capacity=db.capacity,
+                        ),
+                        reliable=False,
+                        priority="data_low",
+                    )
                     continue
-                last_sent[name] = now
-                mine = self.digest(name)
-                db = self.dbs[name]
-                await self.bus.publish(
-                    self.keys.vt_digest(name, self.id),
-                    VtDigest(
-                        db=name, replica=self.id, digest=mine, size=db.size, capacity=db.capacity
-                    ),
-                    reliable=False,
-                    priority="data_low",
-                )
-                for (pname, peer), theirs in list(self._peer_digests.items()):
-                    if pname != name:
-                        continue
-                    key = (name, peer)
-                    if theirs == mine:
-                        self._mismatch.pop(key, None)
-                        continue
-                    settled = quiet and last_seen.get(key) == (theirs, mine)
-                    last_seen[key] = (theirs, mine)
-                    n = self._mismatch[key] = self._mismatch.get(key, 0) + 1
-                    if settled or n >= UNSETTLED_BEFORE_SYNC:
-                        self._due.add(key)
-            # Databases only a peer holds: pull them.
-            for name, peer in list(self._peer_digests):
-                if name not in self.dbs:
-                    self._due.add((name, peer))
-            for key in sorted(self._due):
-                if now - self._last_sync.get(key, -1e9) < SYNC_GAP_S:
-                    continue
-                self._due.discard(key)
-                self._mismatch.pop(key, None)
-                self._peer_digests.pop(key, None)  # the peer's next digest says what is left
-                self._last_sync[key] = now
-                name, peer = key
+                name, peer = action.name, action.peer
                 self.log.debug("repairing", extra={"db": name, "peer": peer})
                 try:
                     await self.sync_from(peer, name)
@@ -427,8 +416,7 @@ class Replica:
             except ProtocolError:
                 self.counters["bad_digests"] += 1
                 continue
-            if msg.replica != self.id:
-                self._peer_digests[(msg.db, msg.replica)] = msg.digest
+            self.schedule.peer_digest(msg.db, msg.replica, msg.digest)
 
     # -- keys ---------------------------------------------------------------------------------
     def _db_pattern(self, q: IncomingQuery) -> str:

@@ -1,0 +1,152 @@
+"""The replica's anti-entropy schedule as pure state machines (no asyncio, no Zenoh, no clock).
+
+``AntiEntropy`` decides, tick by tick, which digests to publish and which peers to pull from;
+``CatchUp`` says when a starting replica has pulled every live peer and may serve reads. The
+shell (services/vt_store/replica.py) feeds them the time ``now_s``, the databases' versions (a
+counter bumped by every change) and the digests heard from peers, and executes the actions.
+
+The schedule (docs/vt_store.md): every tick a replica publishes the digest of each quiet
+database; one written to since the previous tick is busy (its digest would be stale before it
+arrived) and is published only every ``busy_digest_s``. A pull of (database, peer) is due when the
+peer's latest digest differs from ours and neither changed since the previous tick (settled), or
+after ``unsettled_before_sync`` differing ticks (both keep changing), or when only the peer holds
+the database. Due pulls run at most once per ``sync_gap_s`` per (database, peer): under a steady
+stream of writes, digests differ all the time only because they are taken at different instants.
+Pulling is a join (the CRDT), so a pull too many is harmless and a failed one is retried by the
+peer's next digest.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class PublishDigest:
+    name: str
+    digest: str
+
+
+@dataclass(frozen=True)
+class Pull:
+    name: str
+    peer: str
+
+
+@dataclass(frozen=True)
+class ListDatabases:
+    """Ask ``peer`` which databases it holds (its stats)."""
+
+    peer: str
+
+
+@dataclass(frozen=True)
+class ServeReads:
+    """Caught up: declare the read queryables and the liveliness token."""
+
+
+@dataclass(frozen=True)
+class ScheduleSettings:
+    busy_digest_s: float = 2.0
+    unsettled_before_sync: int = 12
+    sync_gap_s: float = 1.0
+
+
+NEVER = -1e18
+
+
+@dataclass
+class AntiEntropy:
+    replica_id: str
+    settings: ScheduleSettings = field(default_factory=ScheduleSettings)
+    peer_digests: dict[tuple[str, str], str] = field(default_factory=dict)  # latest per peer
+    mismatches: dict[tuple[str, str], int] = field(default_factory=dict)
+    due: set[tuple[str, str]] = field(default_factory=set)
+    last_pull_s: dict[tuple[str, str], float] = field(default_factory=dict)
+    last_version: dict[str, int] = field(default_factory=dict)
+    last_sent_s: dict[str, float] = field(default_factory=dict)
+    last_seen: dict[tuple[str, str], tuple[str, str]] = field(default_factory=dict)
+
+    def peer_digest(self, name: str, peer: str, digest: str) -> None:
+        """A digest arrived (late, duplicated, reordered: only the latest heard counts)."""
+        if peer != self.replica_id:
+            self.peer_digests[(name, peer)] = digest
+
+    def tick(
+        self, now_s: float, versions: Mapping[str, int], digest: Callable[[str], str]
+    ) -> list[PublishDigest | Pull]:
+        """One period: ``versions`` of the databases held; ``digest(name)`` their digests (only
+        called for the databases published this tick: it costs O(N) after a change)."""
+        s = self.settings
+        out: list[PublishDigest | Pull] = []
+        for name, version in versions.items():
+            quiet = self.last_version.get(name) == version
+            self.last_version[name] = version
+            if not quiet and now_s - self.last_sent_s.get(name, NEVER) < s.busy_digest_s:
+                continue
+            self.last_sent_s[name] = now_s
+            mine = digest(name)
+            out.append(PublishDigest(name, mine))
+            for (pname, peer), theirs in list(self.peer_digests.items()):
+                if pname != name:
+                    continue
+                key = (name, peer)
+                if theirs == mine:
+                    self.mismatches.pop(key, None)
+                    continue
+                settled = quiet and self.last_seen.get(key) == (theirs, mine)
+                self.last_seen[key] = (theirs, mine)
+                n = self.mismatches[key] = self.mismatches.get(key, 0) + 1
+                if settled or n >= s.unsettled_before_sync:
+                    self.due.add(key)
+        for name, peer in list(self.peer_digests):
+            if name not in versions:  # only a peer holds it
+                self.due.add((name, peer))
+        for key in sorted(self.due):
+            if now_s - self.last_pull_s.get(key, NEVER) < s.sync_gap_s:
+                continue
+            self.due.discard(key)
+            self.mismatches.pop(key, None)
+            self.peer_digests.pop(key, None)  # the peer's next digest says what is left
+            self.last_pull_s[key] = now_s
+            out.append(Pull(*key))
+        return out
+
+
+@dataclass
+class CatchUp:
+    """A starting replica pulls every database of every live peer before it serves reads."""
+
+    peers: list[str]
+    listing: set[str] = field(default_factory=set)
+    pulls: set[tuple[str, str]] = field(default_factory=set)
+    serving: bool = False
+
+    def start(self) -> list[ListDatabases | ServeReads]:
+        self.listing = set(self.peers)
+        return [ListDatabases(p) for p in sorted(self.peers)] + self._maybe_serve()
+
+    def listed(self, peer: str, names: Iterable[str]) -> list[Pull | ServeReads]:
+        if peer not in self.listing:
+            return []
+        self.listing.discard(peer)
+        new = sorted({(n, peer) for n in names} - self.pulls)
+        self.pulls.update(new)
+        return [*(Pull(n, p) for n, p in new), *self._maybe_serve()]
+
+    def unreachable(self, peer: str) -> list[ServeReads]:
+        """The peer cannot be asked (gone, or not routable yet): nothing to wait for from it."""
+        self.listing.discard(peer)
+        self.pulls = {(n, p) for n, p in self.pulls if p != peer}
+        return self._maybe_serve()
+
+    def pulled(self, name: str, peer: str) -> list[ServeReads]:
+        self.pulls.discard((name, peer))
+        return self._maybe_serve()
+
+    def _maybe_serve(self) -> list[ServeReads]:
+        if self.serving or self.listing or self.pulls:
+            return []
+        self.serving = True
+        return [ServeReads()]
