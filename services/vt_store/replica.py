@@ -27,16 +27,10 @@ import math
 from typing import Any
 
 from protocol import ProtocolError, decode
-from protocol.vt import VtAck, VtDigest, VtNear, VtNearReply, VtState, VtStats, VtWrite
+from protocol.vt import VtAck, VtNear, VtNearReply, VtState, VtStats, VtWrite
 from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
-from services.vt_store.anti_entropy import (
-    AntiEntropy,
-    CatchUp,
-    ListDatabases,
-    PublishDigest,
-    Pull,
-    ScheduleSettings,
-)
+from services.vt_store.agreement import Agreement
+from services.vt_store.anti_entropy import ScheduleSettings
 from services.vt_store.core import Database
 from services.vt_store.persist import Persistence
 from services.vt_store.wire import (
@@ -77,15 +71,17 @@ class Replica:
         self.digest_interval_s = digest_interval_s
         self.sync_timeout_s = sync_timeout_s
         self.log = log or logging.getLogger("cpt.vt_store.replica")
-        self._versions: dict[str, int] = dict.fromkeys(self.dbs, 0)
+        self.versions: dict[str, int] = dict.fromkeys(self.dbs, 0)
         self._digests: dict[str, tuple[int, str]] = {}
         self._stats_cache: dict[str, tuple[int, VtStats]] = {}
         self._queue: asyncio.Queue[tuple[VtWrite, asyncio.Future[None]]] = asyncio.Queue(
             maxsize=65_536
         )
-        self.schedule = AntiEntropy(
-            replica_id,
+        self.agreement = Agreement(
+            self,
             ScheduleSettings(BUSY_DIGEST_S, UNSETTLED_BEFORE_SYNC, SYNC_GAP_S),
+            digest_interval_s=digest_interval_s,
+            sync_timeout_s=sync_timeout_s,
         )
         self.counters = {
             "writes": 0, "syncs": 0, "sync_failures": 0, "bad_digests": 0, "bad_ops": 0
@@ -121,7 +117,7 @@ class Replica:
             digests = await stack.enter_async_context(
                 self.bus.subscribe(k.vt_digest(), policy="drop_oldest", maxsize=4096)
             )
-            await self.catch_up()
+            await self.agreement.catch_up()
             await stack.enter_async_context(
                 self.bus.queryable(k.vt_near("*", self.id), self._on_near)
             )
@@ -130,69 +126,13 @@ class Replica:
             )
             self.caught_up = True
             ctx.ready()
-            ctx.tg.create_task(self._digest_loop(), name="vt-digests")
-            ctx.tg.create_task(self._listen(digests), name="vt-antientropy")
+            ctx.tg.create_task(self.agreement.digest_loop(), name="vt-digests")
+            ctx.tg.create_task(self.agreement.listen(digests), name="vt-antientropy")
             await ctx.stopping.wait()
-
-    async def catch_up(self) -> None:
-        """Pull the state of every live peer (they are caught up: they hold a token)."""
-        peers = sorted(await self._settled_peers())
-        plan = CatchUp(peers)
-        todo: list[object] = list(plan.start())
-        while todo:
-            action = todo.pop(0)
-            if isinstance(action, ListDatabases):
-                names = await self._list_databases(action.peer)
-                todo += (
-                    plan.unreachable(action.peer)
-                    if names is None
-                    else plan.listed(action.peer, names)
-                )
-            elif isinstance(action, Pull):
-                await self.sync_from(action.peer, action.name)
-                todo += plan.pulled(action.name, action.peer)
-        assert plan.serving
-        self.log.info(
-            "caught up",
-            extra={"peers": peers, "databases": {n: len(d.entries()) for n, d in self.dbs.items()}},
-        )
-
-    async def _list_databases(self, peer: str) -> set[str] | None:
-        """The databases ``peer`` holds, or None if it cannot be reached."""
-        try:
-            # A just-opened session may see a peer's token before it can route to the
-            # peer's queryables; a query sent then would find nothing to pull.
-            await self.bus.wait_queryables(
-                self.keys.vt_sync("*", peer), timeout_s=self.sync_timeout_s
-            )
-        except TimeoutError:
-            self.log.warning("peer unreachable: not pulled", extra={"peer": peer})
-            return None
-        replies = await self.bus.query(self.keys.vt_stats("*", peer), timeout_s=self.sync_timeout_s)
-        names = set()
-        for r in replies:
-            if r.ok:
-                with contextlib.suppress(ProtocolError):
-                    names.add(decode(r.payload, [VtStats]).db)
-        return names
-
-    async def _settled_peers(self, settle_s: float = 0.1, timeout_s: float = 3.0) -> set[str]:
-        """The other live replicas, once two liveliness snapshots settle_s apart agree (a fresh
-        session's first snapshot can miss tokens)."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout_s
-        pattern = self.keys.alive_all("vt_store")
-        last: set[str] | None = None
-        while True:
-            now = set(self.keys.alive_ids(await self.bus.alive(pattern))) - {self.id}
-            if now == last or loop.time() >= deadline:
-                return now
-            last = now
-            await asyncio.sleep(settle_s)  # tokens still propagating: no event tells when done
 
     # -- state --------------------------------------------------------------------------------
     def digest(self, name: str) -> str:
-        version = self._versions.get(name, 0)
+        version = self.versions.get(name, 0)
         cached = self._digests.get(name)
         if cached is None or cached[0] != version:
             cached = (version, self.dbs[name].digest())
@@ -201,7 +141,7 @@ class Replica:
 
     def _stats(self, name: str) -> VtStats:
         """The database's stats, computed once per change (a canonical copy costs O(N))."""
-        version = self._versions.get(name, 0)
+        version = self.versions.get(name, 0)
         cached = self._stats_cache.get(name)
         if cached is None or cached[0] != version or cached[1].caught_up != self.caught_up:
             msg = stats_message(self.dbs[name], self.id, self.caught_up)
@@ -210,7 +150,7 @@ class Replica:
         return cached[1]
 
     def _bump(self, name: str) -> None:
-        self._versions[name] = self._versions.get(name, 0) + 1
+        self.versions[name] = self.versions.get(name, 0) + 1
 
     def _database(self, name: str, capacity: int) -> Database:
         db = self.dbs.get(name)
@@ -251,17 +191,6 @@ class Replica:
             self.persistence.rollback()
             raise
         self._bump(msg.db)
-
-    async def sync_from(self, peer: str, name: str) -> None:
-        replies = await self.bus.query(self.keys.vt_sync(name, peer), timeout_s=self.sync_timeout_s)
-        for r in replies:
-            if not r.ok:
-                continue
-            try:
-                self.merge_state(decode(r.payload, [VtState]))
-            except ProtocolError as exc:
-                self.log.warning("bad state from peer", extra={"peer": peer, "reason": str(exc)})
-        self.counters["syncs"] += 1
 
     # -- writes -------------------------------------------------------------------------------
     async def _on_write(self, q: IncomingQuery) -> None:
@@ -377,46 +306,6 @@ class Replica:
         for name in self._matching(q):
             for part in state_parts(self.dbs[name], self.id):
                 q.reply(self.keys.vt_sync(name, self.id), part)
-
-    # -- anti-entropy -------------------------------------------------------------------------
-    async def _digest_loop(self) -> None:
-        """Every ``digest_interval_s``: publish and pull as the schedule says (anti_entropy.py)."""
-        loop = asyncio.get_running_loop()
-        while True:
-            await asyncio.sleep(self.digest_interval_s)  # a period, not a wait for an event
-            versions = {name: self._versions.get(name, 0) for name in self.dbs}
-            for action in self.schedule.tick(loop.time(), versions, self.digest):
-                if isinstance(action, PublishDigest):
-                    db = self.dbs[action.name]
-                    await self.bus.publish(
-                        self.keys.vt_digest(action.name, self.id),
-                        VtDigest(
-                            db=action.name,
-                            replica=self.id,
-                            digest=action.digest,
-                            size=db.size,
-                            capacity=db.capacity,
-                        ),
-                        reliable=False,
-                        priority="data_low",
-                    )
-                    continue
-                name, peer = action.name, action.peer
-                self.log.debug("repairing", extra={"db": name, "peer": peer})
-                try:
-                    await self.sync_from(peer, name)
-                except Exception:  # a peer gone mid-sync: its next digest tries again
-                    self.counters["sync_failures"] += 1
-                    self.log.exception("repair failed", extra={"db": name, "peer": peer})
-
-    async def _listen(self, sub: Subscription) -> None:
-        async for sample in sub:
-            try:
-                msg = decode(sample.payload, [VtDigest])
-            except ProtocolError:
-                self.counters["bad_digests"] += 1
-                continue
-            self.schedule.peer_digest(msg.db, msg.replica, msg.digest)
 
     # -- keys ---------------------------------------------------------------------------------
     def _db_pattern(self, q: IncomingQuery) -> str:
