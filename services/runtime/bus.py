@@ -20,54 +20,45 @@ import contextlib
 import json
 import logging
 import threading
-from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import AsyncIterator, Mapping
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import zenoh
 
-from protocol.base import Message
-from protocol.codec import encode
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
 from protocol.messages import ErrorReply
 from services.runtime.bridge import Bridge, Policy
+from services.runtime.handles import (
+    Handler,
+    IncomingQuery,
+    Payload,
+    PriorityName,
+    Publisher,
+    Reply,
+    Sample,
+    Subscription,
+    Token,
+    as_bytes,
+    drain,
+    priority_of,
+    reply_err,
+    to_reply,
+    to_sample,
+)
+from services.runtime.membership import Membership, membership
 from services.runtime.settings import SessionSettings
-
-if TYPE_CHECKING:
-    from services.runtime.membership import Membership
 
 log = logging.getLogger("cpt.runtime.bus")
 
-Payload = bytes | bytearray | memoryview | Message
 Target = Literal["all", "best", "all_complete"]
-PriorityName = Literal[
-    "real_time",
-    "interactive_high",
-    "interactive_low",
-    "data_high",
-    "data",
-    "data_low",
-    "background",
-]
-
 _TARGETS = {
     "all": zenoh.QueryTarget.ALL,
     "best": zenoh.QueryTarget.BEST_MATCHING,
     "all_complete": zenoh.QueryTarget.ALL_COMPLETE,
 }
 _NO_CONSOLIDATION = zenoh.QueryConsolidation(zenoh.ConsolidationMode.NONE)
-
-
-def _bytes(payload: Payload) -> bytes:
-    if isinstance(payload, Message):
-        return encode(payload)
-    return bytes(payload)
-
-
-def _priority(name: PriorityName | None) -> zenoh.Priority | None:
-    return None if name is None else getattr(zenoh.Priority, name.upper())
 
 
 def zenoh_config(settings: SessionSettings) -> zenoh.Config:
@@ -81,163 +72,6 @@ def zenoh_config(settings: SessionSettings) -> zenoh.Config:
         except Exception as exc:  # zenoh raises ZError with the config path's complaint
             raise ValueError(f"Zenoh config {path} = {value!r} rejected: {exc}") from None
     return config
-
-
-@dataclass(slots=True)  # not frozen: a frozen dataclass costs 3x per construction, per sample
-class Sample:
-    """One received publication. ``kind`` is ``put`` or ``delete`` (liveliness: join / leave)."""
-
-    key: str
-    payload: bytes
-    kind: Literal["put", "delete"] = "put"
-
-
-@dataclass(frozen=True, slots=True)
-class Reply:
-    """One reply to a query: ``ok`` with the replier's key, or an error (``key`` None)."""
-
-    ok: bool
-    key: str | None
-    payload: bytes
-
-    @property
-    def is_timeout(self) -> bool:
-        """Zenoh's own error reply when the query's timeout expired before all repliers finished."""
-        return not self.ok and self.payload == b"Timeout"
-
-
-_DELETE = zenoh.SampleKind.DELETE
-
-
-def _to_sample(s: zenoh.Sample) -> Sample:
-    return Sample(str(s.key_expr), s.payload.to_bytes(), "delete" if s.kind == _DELETE else "put")
-
-
-def _to_reply(r: zenoh.Reply) -> Reply:
-    ok = r.ok
-    if ok is not None:
-        return Reply(True, str(ok.key_expr), ok.payload.to_bytes())
-    err = r.err
-    return Reply(False, None, err.payload.to_bytes() if err is not None else b"")
-
-
-class Subscription:
-    """An async iterator of ``Sample``s over a bounded bridge; made by ``Bus.subscribe``."""
-
-    def __init__(self, bridge: Bridge[Sample], key: str) -> None:
-        self._bridge = bridge
-        self.key = key
-
-    def __aiter__(self) -> Subscription:
-        return self
-
-    async def __anext__(self) -> Sample:
-        bridge = self._bridge
-        if bridge._buf:  # fast path: no second coroutine per sample
-            return bridge._take()
-        try:
-            return await bridge.get()
-        except EOFError:
-            raise StopAsyncIteration from None
-
-    async def get(self, timeout_s: float | None = None) -> Sample:
-        """The next sample; ``TimeoutError`` after ``timeout_s`` saying what was awaited."""
-        try:
-            async with asyncio.timeout(timeout_s):
-                return await self._bridge.get()
-        except TimeoutError:
-            raise TimeoutError(f"no sample on {self.key} within {timeout_s} s") from None
-
-    def batches(self, limit: int = 1024) -> AsyncIterator[list[Sample]]:
-        return self._bridge.batches(limit)
-
-    @property
-    def dropped(self) -> int:
-        """Samples lost to the drop_oldest policy so far."""
-        return self._bridge.dropped
-
-    @property
-    def received(self) -> int:
-        return self._bridge.received
-
-    def __len__(self) -> int:
-        return len(self._bridge)
-
-
-class IncomingQuery:
-    """A query handed to a queryable's handler: reply 0..n times; the runtime finalizes it."""
-
-    def __init__(self, query: zenoh.Query) -> None:
-        self._query = query
-        self.key = str(query.key_expr)
-        self.selector = str(query.selector)
-        params = query.parameters
-        raw: Any = params if params is not None else ()  # the stub mistypes __iter__
-        self.parameters: dict[str, str] = dict(iter(raw))
-        self.payload: bytes | None = query.payload.to_bytes() if query.payload is not None else None
-        self.replies = 0
-
-    def reply(self, key: str, payload: Payload) -> None:
-        """Reply on ``key`` (concrete, intersecting the query's key)."""
-        self._query.reply(key, _bytes(payload))
-        self.replies += 1
-
-    def reply_err(self, payload: Payload) -> None:
-        self._query.reply_err(_bytes(payload))
-        self.replies += 1
-
-    def _drop(self) -> None:
-        self._query.drop()
-
-
-Handler = Callable[[IncomingQuery], Awaitable[None]]
-
-
-class Token:
-    """A liveliness token: alive while held. Use as a (sync or async) context manager."""
-
-    def __init__(self, token: zenoh.LivelinessToken, key: str) -> None:
-        self._token: zenoh.LivelinessToken | None = token
-        self.key = key
-
-    def close(self) -> None:
-        token, self._token = self._token, None
-        if token is not None:
-            with contextlib.suppress(Exception):  # the session may already be closed
-                token.undeclare()
-
-    def __enter__(self) -> Token:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    async def __aenter__(self) -> Token:
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        self.close()
-
-
-class Publisher:
-    """A declared publisher for one hot key (cheaper than ``Bus.publish`` per message)."""
-
-    def __init__(self, pub: zenoh.Publisher, key: str) -> None:
-        self._pub = pub
-        self.key = key
-
-    async def publish(self, payload: Payload) -> None:
-        self._pub.put(_bytes(payload))
-
-    def close(self) -> None:
-        with contextlib.suppress(Exception):
-            self._pub.undeclare()
-
-    def __enter__(self) -> Publisher:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 class Bus:
@@ -311,12 +145,12 @@ class Bus:
         """
         self.session.put(
             key,
-            _bytes(payload),
+            as_bytes(payload),
             congestion_control=zenoh.CongestionControl.BLOCK
             if reliable
             else zenoh.CongestionControl.DROP,
             express=express or None,
-            priority=_priority(priority),
+            priority=priority_of(priority),
         )
 
     def publisher(
@@ -333,7 +167,7 @@ class Bus:
             if reliable
             else zenoh.CongestionControl.DROP,
             express=express or None,
-            priority=_priority(priority),
+            priority=priority_of(priority),
         )
         return Publisher(pub, key)
 
@@ -392,14 +226,14 @@ class Bus:
         if policy == "drop_oldest":
 
             def on_sample(s: zenoh.Sample) -> None:
-                bridge.put(_to_sample(s))
+                bridge.put(to_sample(s))
 
             sub: Any = self.session.declare_subscriber(key, on_sample)
             drainer = None
         else:
             sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(maxsize))
             drainer = threading.Thread(
-                target=_drain,
+                target=drain,
                 args=(sub.handler, bridge, min(maxsize, 1024)),
                 daemon=True,
                 name=f"sub {key}",
@@ -442,7 +276,7 @@ class Bus:
         replies: list[Reply] = []
 
         def on_reply(r: zenoh.Reply) -> None:  # a zenoh network thread: append and return
-            replies.append(_to_reply(r))
+            replies.append(to_reply(r))
 
         def settle() -> None:
             if not fut.done():
@@ -458,7 +292,7 @@ class Bus:
             target=_TARGETS[target],
             consolidation=_NO_CONSOLIDATION,
             timeout=timeout_s,
-            payload=None if payload is None else _bytes(payload),
+            payload=None if payload is None else as_bytes(payload),
         )
         # Zenoh always finishes a get by its timeout; the margin only guards against a lost
         # drop callback so this await can never hang.
@@ -490,13 +324,13 @@ class Bus:
                 await handler(incoming)
             except ProtocolError as exc:
                 log.warning("bad query", extra={"key": key, "code": exc.code, "reason": exc.reason})
-                _reply_err(q, ErrorReply(code=exc.code, message=exc.reason[:4096]))
+                reply_err(q, ErrorReply(code=exc.code, message=exc.reason[:4096]))
             except asyncio.CancelledError:
-                _reply_err(q, ErrorReply(code="shutdown", message="the service is stopping"))
+                reply_err(q, ErrorReply(code="shutdown", message="the service is stopping"))
                 raise
             except Exception as exc:
                 log.exception("query handler failed", extra={"key": key})
-                _reply_err(q, ErrorReply(code="internal", message=repr(exc)[:4096]))
+                reply_err(q, ErrorReply(code="internal", message=repr(exc)[:4096]))
             finally:
                 with contextlib.suppress(Exception):
                     q.drop()
@@ -572,7 +406,7 @@ class Bus:
         bridge: Bridge[Sample] = Bridge(self._running_loop(), policy="block", maxsize=65_536)
 
         def on_sample(s: zenoh.Sample) -> None:
-            bridge.put(_to_sample(s))
+            bridge.put(to_sample(s))
 
         sub = self.session.liveliness().declare_subscriber(pattern, on_sample, history=history)
         try:
@@ -586,30 +420,7 @@ class Bus:
         self, pattern: str | None = None
     ) -> contextlib.AbstractAsyncContextManager[Membership]:
         """A live view of who is alive under ``pattern`` (default: every service of this root)."""
-        from services.runtime.membership import membership
-
         return membership(self, pattern or self.keys.alive_all())
-
-
-def _drain(handler: Any, bridge: Bridge[Sample], batch_max: int) -> None:
-    """Thread body: block in recv() without the GIL, then take what else is queued, hand over."""
-    while True:
-        try:
-            first = handler.recv()
-        except Exception:  # ZError: the channel closed (undeclared or session closed)
-            return
-        batch = [_to_sample(first)]
-        while len(batch) < batch_max:
-            nxt = handler.try_recv()
-            if nxt is None:
-                break
-            batch.append(_to_sample(nxt))
-        bridge.put_many(batch)
-
-
-def _reply_err(q: zenoh.Query, err: ErrorReply) -> None:
-    with contextlib.suppress(Exception):  # the querier may be gone; nothing else to do
-        q.reply_err(encode(err))
 
 
 __all__ = [

@@ -17,9 +17,20 @@ import asyncio
 import contextlib
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol
 
-from services.runtime.bus import Bus, Subscription
+from services.runtime.handles import Subscription
+
+
+class LivelinessSource(Protocol):
+    """What a view needs of the bus (``Bus`` has both); kept apart so that ``bus`` may build
+    views without this module importing it back."""
+
+    async def alive(self, pattern: str, *, timeout_s: float = 2.0) -> set[str]: ...
+
+    def liveliness_events(
+        self, pattern: str, *, history: bool = True
+    ) -> contextlib.AbstractAsyncContextManager[Subscription]: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,7 +122,7 @@ class Membership:
 
 @contextlib.asynccontextmanager
 async def membership(
-    bus: Bus, pattern: str, *, snapshot_timeout_s: float = 2.0
+    bus: LivelinessSource, pattern: str, *, snapshot_timeout_s: float = 2.0
 ) -> AsyncIterator[Membership]:
     """``async with membership(bus, bus.keys.alive_all()) as view: view.alive ...``."""
     view = Membership(pattern)

@@ -90,7 +90,3 @@ class Ledger:
         )
         slots = tuple(SlotRec(i, name, seq, batch.k, p) for i, p in new.items())
         return Records(db, batch.k, name, seq, inserts, slots)
-
-    def restore(self, db: str, actor: str, seq: int, partials: dict[VTId, float]) -> None:
-        """Adopt an actor's state read back from a replica (so a restarted client can resume)."""
-        self._actors[(db, actor)] = _Actor(seq, dict(partials))
