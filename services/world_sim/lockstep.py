@@ -192,4 +192,5 @@ class Barrier(Generic[C]):
             for old in [kk for kk in self.commands if kk < self.k]:
                 del self.commands[old]
         self.waiting = False
-        return [Advance(self.k, got)]
+        self.k += 1  # as World.step: commands for the cycle just stepped are stale from now on
+        return [Advance(self.k - 1, got)]
