@@ -6,8 +6,9 @@ below. A string literal that is exactly the dotted name of one of our modules (w
 ``importlib.import_module`` or ``python -m`` is given) is a dependency by name: drawn dashed. Prints an ASCII table and a mermaid graph; ``tests/unit/docs/test_package_map.py`` asserts
 that the graph has no cycle and that the tracker depends on the wire and the runtime alone.
 
-    python docs/tools/package_map.py            # ASCII table
-    python docs/tools/package_map.py --mermaid  # the graph pasted into docs/contracts.md
+    python docs/tools/package_map.py            # ASCII table, and any cycle on stderr
+    python docs/tools/package_map.py --mermaid  # the graph as a mermaid flowchart
+    python docs/tools/package_map.py --write    # renew the block of docs/contracts.md
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ PACKAGES = (
     "deploy",
 )
 TOP = ("protocol", "services", "deploy")
+CONTRACTS = ROOT / "docs" / "contracts.md"
+BEGIN, END = "<!-- package-map -->", "<!-- /package-map -->"
 
 
 def package_of(module: str) -> str | None:
@@ -134,19 +137,49 @@ def ascii_table(graph: dict[str, set[str]], imports: dict[str, set[str]]) -> str
 
 def mermaid(graph: dict[str, set[str]], imports: dict[str, set[str]]) -> str:
     """A mermaid flowchart: solid arrows import, dashed ones name a module."""
-    lines = ["graph TD"]
-    for pkg in (p for p in PACKAGES if p in graph):
+    order = [p for p in PACKAGES if p in graph]
+    ids = {p: p.replace(".", "_") for p in order}
+    lines = ["graph TD", *(f"    {ids[p]}[{p}]" for p in order)]
+    for pkg in order:
         for dep in (p for p in PACKAGES if p in graph[pkg]):
             arrow = "-->" if dep in imports[pkg] else "-.->"
-            lines.append(
-                f"    {pkg.replace('.', '_')}[{pkg}] {arrow} {dep.replace('.', '_')}[{dep}]"
-            )
+            lines.append(f"    {ids[pkg]} {arrow} {ids[dep]}")
     return "\n".join(lines)
+
+
+def block(root: Path = ROOT) -> str:
+    """The generated block of docs/contracts.md, markers included."""
+    graph = package_graph(root)
+    imports = package_graph(root, by_name=False)
+    return "\n".join(
+        [
+            BEGIN,
+            "```",
+            ascii_table(graph, imports),
+            "```",
+            "",
+            "```mermaid",
+            mermaid(graph, imports),
+            "```",
+            END,
+        ]
+    )
+
+
+def renew(text: str, new_block: str) -> str:
+    """``text`` with its package-map block replaced by ``new_block``."""
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return head + new_block + tail
 
 
 def main(argv: list[str]) -> int:
     graph = package_graph()
     imports = package_graph(by_name=False)
+    if "--write" in argv:
+        CONTRACTS.write_text(
+            renew(CONTRACTS.read_text(encoding="utf-8"), block()), encoding="utf-8"
+        )
     print(mermaid(graph, imports) if "--mermaid" in argv else ascii_table(graph, imports))
     loops = cycles(imports)
     for loop in loops:

@@ -73,3 +73,8 @@ def test_no_import_cycle_between_packages() -> None:
 def test_tracker_depends_on_protocol_and_runtime_alone() -> None:
     deps = package_map.package_graph()["services.tracker"]
     assert deps <= {"protocol", "services.runtime"}, sorted(deps)
+
+
+def test_the_block_in_docs_contracts_is_current() -> None:
+    text = (ROOT / "docs/contracts.md").read_text(encoding="utf-8")
+    assert package_map.block() in text, "run: python docs/tools/package_map.py --write"
