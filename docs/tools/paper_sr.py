@@ -115,7 +115,7 @@ def main() -> None:
     print(
         "| field | our cVTF run: Track-Outs, sr | nearby VTs per stored VT | dispersion r "
         "| share >= 4 nearby: model / measured | paper-sized run: Track-Outs past the gate "
-        "per cell, P(any) | run length where the mean reaches 8 |"
+        "per cell, P(any) | Track-Outs into one database until the mean reaches 8 |"
     )
     print("|---|---|---|---|---|---|---|")
     for field, _, _ in PAPER_SR_PCT:
@@ -127,7 +127,7 @@ def main() -> None:
         print(
             f"| {field} | {cell['trackouts'] / STUDY_RUNS:.1f}, {model.sr:.1%} | {model.c:.3f} "
             f"| {model.r:.1f} | {model.check[0]:.2%} / {model.check[1]:.2%} "
-            f"| {expected:.3f}, {chance:.1%} | {reach:.0f} Track-Outs |"
+            f"| {expected:.2g}, {chance:.2g} | {reach:.0f} ({reach / (cell['trackouts'] / STUDY_RUNS):.1f} of our runs) |"
         )
 
 
