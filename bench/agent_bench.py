@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/agent_bench.py            # about 30 s on one core
 
-1. Policy improvement + evaluation per Track-Out (SPEC 3.5) with N VTs in the database, spread
+1. Policy improvement + evaluation per Track-Out (design §3.5) with N VTs in the database, spread
    uniformly over the 7 m x 5 m lab (N = 200 and N = 100,000): at the start, Eq. 6 at s and the
    epsilon-greedy decision; at the end, Eq. 6 at s' for max Q', the Eq. 3 and Eq. 7 updates (cVTF
    also takes the current Q of the VTs the decision used from a second read at s). Timed twice:

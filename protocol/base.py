@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 PROTOCOL_VERSION: Literal[1] = 1
 
-# The lab's valid region (SPEC 4): 7 m along x, 5 m along y, origin at a corner.
+# The lab's valid region (design §4): 7 m along x, 5 m along y, origin at a corner.
 ARENA_X_M = 7.0
 ARENA_Y_M = 5.0
 # Camera noise and disc radii put honest readings slightly outside the walls.

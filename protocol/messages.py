@@ -11,7 +11,7 @@ Channels and who speaks on them (keys in ``protocol.keys``):
 - ``run/<run>/truth`` (pub, simulator, every cycle): ``TruthFrame`` | ``RobotDropped``
 - ``run/<run>/end`` (pub, simulator): ``RunEnded``
 
-Units: metres, seconds, radians (counter-clockwise from +x, SPEC 2), m/s, rad/s.
+Units: metres, seconds, radians (counter-clockwise from +x, design §2), m/s, rad/s.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ Field_ = Literal["M", "S", "N"]
 Method = BuiltinMethod
 Clock = Literal["lockstep", "realtime"]
 Behaviour = Literal["wait", "track_in", "track_out", "reacquire", "home", "done"]
-# A parameter value set per run (SPEC 3.6 and world parameters): plain scalars only.
+# A parameter value set per run (design §3.6 and world parameters): plain scalars only.
 ParamValue = bool | int | float | str
 Params = Annotated[dict[Name, ParamValue], Field(max_length=256)]
 
@@ -71,8 +71,8 @@ class RunRequest(Message):
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
     clock: Clock = "lockstep"
     time_limit_s: Annotated[float, Field(gt=0.0, le=86_400.0)] = 600.0
-    params: Params = Field(default_factory=dict)  # robot-agent parameters (SPEC 3.6)
-    world: Params = Field(default_factory=dict)  # world parameters (SPEC 4)
+    params: Params = Field(default_factory=dict)  # robot-agent parameters (design §3.6)
+    world: Params = Field(default_factory=dict)  # world parameters (design §4)
 
 
 class RunAccepted(Message):
@@ -131,10 +131,10 @@ class ErrorReply(Message):
 
 
 class Observation(Message):
-    """What robot ``robot`` senses in cycle ``k`` (SPEC 4, sensors).
+    """What robot ``robot`` senses in cycle ``k`` (design §4, sensors).
 
     ``wind_rel_*`` is the anemometer's reading of wind relative to the moving robot, in the world
-    frame (relative wind = wind - robot velocity, SPEC 3.2). ``own`` is None when the camera missed
+    frame (relative wind = wind - robot velocity, design §3.2). ``own`` is None when the camera missed
     this robot's frame; ``others`` holds the camera fixes of the other robots it did see.
     """
 
@@ -221,7 +221,7 @@ class BehaviourEvent(Message):
 
 
 class TrackOutRecord(Message):
-    """One Track-Out, start to end (SPEC 3.3 to 3.5); the tracker's metrics are built from these.
+    """One Track-Out, start to end (design §3.3 to 3.5); the tracker's metrics are built from these.
 
     ``t_l`` is the T_L reached at the end (4..lambda for a success). ``bias_rad`` is the bias the
     method chose (VTF: fixed for the Track-Out; BUS/rBUS: the mean of the per-cycle biases, with

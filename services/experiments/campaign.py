@@ -1,4 +1,4 @@
-"""Campaigns (SPEC 5): every cell (field x method [x swept value]) x runs, with common seeds.
+"""Campaigns (design §5): every cell (field x method [x swept value]) x runs, with common seeds.
 
 Run i of every cell uses seed ``base_seed + i``, so method A's run i and method B's run i see the
 same world (the paired differences rely on it). A campaign is a list of ``Planned`` runs; who runs
@@ -284,7 +284,7 @@ def summarize(
 
 def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     """Each learning method against each baseline and control present, cvtf vs vtf (and their
-    variants), rBUS vs BUS, and each baseline against the stay control (SPEC 3.7: a method that
+    variants), rBUS vs BUS, and each baseline against the stay control (design §3.7: a method that
     does not beat stay has learned nothing useful)."""
     learners = [m for m in ("cvtf", "vtf", "cvtf+", "vtf+") if m in methods]
     refs = [m for m in ("bus", "rbus", "stay") if m in methods]

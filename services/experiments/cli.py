@@ -67,7 +67,7 @@ def _common(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="a robot-agent (SPEC 3.6), world (SPEC 4) or run setting; repeatable",
+        help="a robot-agent (design §3.6), world (design §4) or run setting; repeatable",
     )
     p.add_argument(
         "--config",
@@ -242,7 +242,7 @@ def register(sub: Any) -> None:
     p.set_defaults(func=_guarded(cmd_campaign))
 
     p = sub.add_parser("sweep", help="one parameter over values (the paper's Figs. 9 to 11)")
-    p.add_argument("--param", required=True, help="any SPEC 3.6, world or run parameter")
+    p.add_argument("--param", required=True, help="any design §3.6, world or run parameter")
     p.add_argument("--values", required=True, help="comma-separated values")
     p.add_argument("--field", default="S", help="field(s), comma-separated")
     p.add_argument("--method", default="cvtf", help="method(s), comma-separated")
@@ -259,7 +259,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--no-sweeps", action="store_true", help="the campaign only")
     p.add_argument("--extra-sweeps", action="store_true",
-                   help="also sweep what decides the outcome (SPEC 5): fan period, turn rate, "
+                   help="also sweep what decides the outcome (design §5): fan period, turn rate, "
                         "min_nearby, detection margin, each against the controls")  # fmt: skip
     p.set_defaults(func=_guarded(cmd_reproduce))
     _register_study(sub)

@@ -1,4 +1,4 @@
-"""The paper's findings (SPEC 5) judged from a campaign's summary.json alone: the one engine
+"""The paper's findings (design §5) judged from a campaign's summary.json alone: the one engine
 behind ``cpt reproduce``'s report and the study's findings table.
 
 Each finding is a set of comparisons; each comparison is a bootstrap difference over the seeds
@@ -168,7 +168,7 @@ def findings(summary: Mapping[str, Any]) -> list[Finding]:
               for f in fields for a in ("vtf", "cvtf") for b in ("bus", "rbus")),
     ))  # fmt: skip
     out.append(Finding(
-        "learning beats the stay control (SPEC 3.7; not in the paper)", "–",
+        "learning beats the stay control (design §3.7; not in the paper)", "–",
         tuple(sr_diff(cells, f, a, f, "stay", seed) for f in fields for a in ("vtf", "cvtf")),
     ))  # fmt: skip
     return out

@@ -11,7 +11,7 @@ both wirings, so the same seed gives the same records as a run over the bus:
     then agent.finish(ended.k) for every agent (the last cycle's observations are not stepped)
 
 VTF uses a private database per robot, ``f"{run}-r{robot}"``; cVTF the run's shared
-``RunStarted.vt_db`` (SPEC 3.4). At the end every agent reports a Track-Out still under way as
+``RunStarted.vt_db`` (design §3.4). At the end every agent reports a Track-Out still under way as
 "cut". ``run`` is a module-level function, so a process pool can run it.
 """
 
@@ -36,7 +36,7 @@ class RunSetupError(ValueError):
 
 
 def database_for(started: RunStarted, robot: int, shared: bool) -> str:
-    """The VT database a robot reads and writes (SPEC 3.4: cVTF shared, VTF private)."""
+    """The VT database a robot reads and writes (design §3.4: cVTF shared, VTF private)."""
     if shared:
         if started.vt_db is None:
             raise RunSetupError(f"run {started.run} is {started.request.method} but has no vt_db")

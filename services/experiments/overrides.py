@@ -1,8 +1,8 @@
 """Run parameters set by a command (``--set name=value``, ``--config FILE.toml``), routed by name.
 
 A ``RunRequest`` carries three kinds of settings: fields of the request itself (``n_robots``,
-``time_limit_s``, ``clock``), robot-agent parameters (``params``, SPEC 3.6, names from
-``services.robot_agent.params``) and world parameters (``world``, SPEC 4, names from
+``time_limit_s``, ``clock``), robot-agent parameters (``params``, design §3.6, names from
+``services.robot_agent.params``) and world parameters (``world``, design §4, names from
 ``services.world_sim.params``). A bare name goes where it is known; a name both sides know (the
 robot's physical limits: ``v_max_m_s``, ``turn_rate_deg_s``, ``robot_radius_m``) goes to both, so
 the agent plans with the limits the world enforces. ``agent.NAME`` / ``world.NAME`` force one side.

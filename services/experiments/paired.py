@@ -1,4 +1,4 @@
-"""Paired bootstrap differences between two cells over the seeds they share (SPEC 5).
+"""Paired bootstrap differences between two cells over the seeds they share (design §5).
 
 Paired differences between two methods resample the *seeds* they share, so the common part of
 the noise (the same world) cancels: run i of A and run i of B share their world. The generators
@@ -95,7 +95,7 @@ def paired_difference(
     """sr and cys of A minus B in one field, bootstrapped over the seeds both cells ran.
 
     Common seeds make run i of A and run i of B share their world, so the difference of pooled sr
-    over resampled seeds is much tighter than two overlapping intervals suggest (SPEC 5).
+    over resampled seeds is much tighter than two overlapping intervals suggest (design §5).
     """
     by_a = {m.seed: m for m in runs_a}
     by_b = {m.seed: m for m in runs_b}

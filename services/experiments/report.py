@@ -1,6 +1,6 @@
 """A campaign's or a sweep's output directory: summary.json, trackouts.csv, report.md, figures/.
 
-report.md sets our figures beside the paper's (SPEC 5, real robots, 10 runs per cell): sr per
+report.md sets our figures beside the paper's (design §5, real robots, 10 runs per cell): sr per
 field and method with bootstrap intervals, cys mean and median, the rdo table in the layout of the
 paper's Table 1, the greedy share, and paired differences on common seeds.
 """
@@ -19,7 +19,7 @@ from services.experiments.text import ci_text, fmt
 from services.tracker.metrics import trackout_rdo
 from services.tracker.records import RunResult
 
-# SPEC 5: what the paper reports (fractions, cycles, ratios).
+# design §5: what the paper reports (fractions, cycles, ratios).
 PAPER_SR = {("M", "cvtf"): 0.5857, ("S", "cvtf"): 0.4891, ("N", "cvtf"): 0.5013}
 PAPER_CYS_MEAN_ALL_FIELDS = {"bus": 8.96, "rbus": 8.39, "vtf": 8.02, "cvtf": 7.36}
 PAPER_RDO = {
@@ -173,7 +173,7 @@ def report_lines(summary: Mapping[str, Any], figure_names: Sequence[str], title:
         lines += [
             f"| {m} | {fmt(means[m])} | {p:.2f} |" for m, p in PAPER_CYS_MEAN_ALL_FIELDS.items()
         ]
-        lines += ["", "## The paper's findings (SPEC 5) to check against the figures", ""]
+        lines += ["", "## The paper's findings (design §5) to check against the figures", ""]
         lines += [f"- {f}" for f in PAPER_FINDINGS]
         lines.append("")
     if summary.get("paired"):

@@ -1,4 +1,4 @@
-"""The report of ``cpt reproduce``: our campaign and sweeps beside the paper's findings (SPEC 5).
+"""The report of ``cpt reproduce``: our campaign and sweeps beside the paper's findings (design §5).
 
 Each finding of the paper is judged by ``findings.py`` (the engine the study's tables use too) on
 paired bootstrap differences over common seeds: it holds when every comparison's 95 % interval
@@ -53,10 +53,10 @@ def write_reproduction(out: Path, campaign: Mapping[str, Any], sweeps: Mapping[s
              "real-robot runs per cell; with few runs per cell most differences are within noise, "
              "so each finding below is judged on paired bootstrap differences over common seeds.", "",
              "Settings: `" + json.dumps(cfg["overrides"]) + "`", "",
-             "## The paper's findings (SPEC 5) against ours", "",
+             "## The paper's findings (design §5) against ours", "",
              "| finding | ours | verdict |", "|---|---|---|"]  # fmt: skip
     lines += [f"| {a} | {b} | {c} |" for a, b, c in finding_rows(campaign)]
-    lines += ["", "## sr beside the paper's (controls and variants of SPEC 3.7 included)", "",
+    lines += ["", "## sr beside the paper's (controls and variants of design §3.7 included)", "",
               "| field | method | ours (succ/total) | 95 % CI | greedy share | paper |",
               "|---|---|---|---|---|---|"]  # fmt: skip
     for c in campaign["cells"]:
@@ -68,7 +68,7 @@ def write_reproduction(out: Path, campaign: Mapping[str, Any], sweeps: Mapping[s
                      f"{fmt(PAPER_SR.get((c['field'], c['method'])), pct=True)} |")  # fmt: skip
     lines += ["", "Greedy share: the fraction of a learning method's Track-Outs whose heading came "
               "from the epsilon-greedy branch; the rest were uniformly random because fewer than "
-              "min_nearby VTs lay near the Track-Out's start (SPEC 3.5). Where it is near 0, VTF and "
+              "min_nearby VTs lay near the Track-Out's start (design §3.5). Where it is near 0, VTF and "
               "cVTF are a random bias, and any difference to BUS is the bias distribution's, not "
               "learning's."]  # fmt: skip
     lines += ["", "## rdo beside Table 1", "", "| field | method | ours (mean / median) | left out | paper |",

@@ -1,6 +1,6 @@
-"""Parameter sweeps (SPEC 5, the paper's Figs. 9 to 11) and the plan of ``cpt reproduce``.
+"""Parameter sweeps (design §5, the paper's Figs. 9 to 11) and the plan of ``cpt reproduce``.
 
-A sweep is a campaign whose cells differ by one setting: any SPEC 3.6 parameter, any world
+A sweep is a campaign whose cells differ by one setting: any design §3.6 parameter, any world
 parameter or a request field (``n_robots``), routed by ``overrides.route``. Run i of every value
 uses the same seed, so values are compared on common worlds as methods are.
 """
@@ -55,14 +55,16 @@ REPRODUCE_SWEEPS: tuple[SweepSpec, ...] = (
 REPRODUCE_FIELDS: tuple[Field_, ...] = ("M", "S", "N")
 REPRODUCE_METHODS: tuple[Method, ...] = ("bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+")
 
-# SPEC 5: "sweeps what decides the outcome" -- beside the paper's, each against the controls.
+# design §5: "sweeps what decides the outcome" -- beside the paper's, each against the controls.
 # (`cpt reproduce --extra-sweeps`; the study, issue 7, goes further.)
 DECIDING_SWEEPS: tuple[SweepSpec, ...] = (
     SweepSpec(
-        "fan_period_s", (6.0, 12.0, 24.0, 48.0), ("bus", "cvtf", "stay"), "SPEC 4 fan period"
+        "fan_period_s", (6.0, 12.0, 24.0, 48.0), ("bus", "cvtf", "stay"), "design §4 fan period"
     ),
-    SweepSpec("turn_rate_deg_s", (15.0, 30.0, 90.0), ("bus", "cvtf", "stay"), "SPEC 3.3 turn rate"),
-    SweepSpec("min_nearby", (8, 4, 1), ("cvtf", "bus"), "SPEC 3.5 greedy gate"),
-    SweepSpec("detection_margin", (0.0, 4.0), ("bus", "cvtf", "stay"), "SPEC 3.1 margin m"),
+    SweepSpec(
+        "turn_rate_deg_s", (15.0, 30.0, 90.0), ("bus", "cvtf", "stay"), "design §3.3 turn rate"
+    ),
+    SweepSpec("min_nearby", (8, 4, 1), ("cvtf", "bus"), "design §3.5 greedy gate"),
+    SweepSpec("detection_margin", (0.0, 4.0), ("bus", "cvtf", "stay"), "design §3.1 margin m"),
 )
 ALL_SWEEPS: tuple[SweepSpec, ...] = REPRODUCE_SWEEPS + DECIDING_SWEEPS

@@ -1,4 +1,4 @@
-"""The robot agent (SPEC 3): detection, wind estimate, behaviours, potential field, Track-Out methods.
+"""The robot agent (design §3): detection, wind estimate, behaviours, potential field, Track-Out methods.
 
 Public: ``Agent`` (the pure per-robot core), ``AgentStep``, ``AgentParams`` and ``ParamError``.
 The Zenoh shell is ``services.robot_agent.service`` (``python -m services.robot_agent --robots 0-3``).
@@ -20,7 +20,7 @@ Modules: ``params`` (every parameter and its wire name), ``detection`` (Eq. 8), 
 plug-ins: interface, one module per method, registry), ``agent`` (the core), ``service`` (the
 shell). docs/robot_agent.md describes them and how to add a method.
 
-Run parameters (``RunRequest.params``; SPEC 3.6 names, units in the name where physical):
+Run parameters (``RunRequest.params``; design §3.6 names, units in the name where physical):
 ``lambda`` 18, ``delta`` 0.5, ``epsilon`` 0.01, ``gamma`` 0.9, ``alpha`` 0.5, ``M`` 8,
 ``beta_bar_deg`` 90, ``N`` 200, ``min_nearby`` M (1 for vtf+ / cvtf+), ``sector_apex`` "start"
 (or "query"), ``store_failures`` false, ``bus_bias_deg`` 10, ``detection_margin`` 4.0 (ADC

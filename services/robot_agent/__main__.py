@@ -17,7 +17,7 @@ from services.runtime import add_session_args, run_service, settings_from_args
 def cli(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m services.robot_agent",
-        description="Robot agents (SPEC 3): answer every observation of the hosted robots.",
+        description="Robot agents (design §3): answer every observation of the hosted robots.",
     )
     p.add_argument(
         "--robots",

@@ -1,4 +1,4 @@
-"""The Agent core: the controller of one robot (SPEC 3), pure and synchronous.
+"""The Agent core: the controller of one robot (design §3), pure and synchronous.
 
 Per cycle, in both wirings (docs/contracts.md, docs/robot_agent.md):
 

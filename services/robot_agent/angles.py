@@ -1,4 +1,4 @@
-"""Angle arithmetic (SPEC 2): radians counter-clockwise from +x, compared only after wrapping."""
+"""Angle arithmetic (design §2): radians counter-clockwise from +x, compared only after wrapping."""
 
 from __future__ import annotations
 

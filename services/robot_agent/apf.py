@@ -1,4 +1,4 @@
-"""Artificial potential field with moving obstacles, after Ge and Cui 2002 (SPEC 3.3, paper ref. [30]).
+"""Artificial potential field with moving obstacles, after Ge and Cui 2002 (design §3.3, paper ref. [30]).
 
 The robot is attracted linearly to its goal (F_att = xi * (x_g - x), so Eq. 10's d_big ahead gives
 a strong pull; within 1 m of the goal the pull stays at 1 m's worth) and repelled by the other

@@ -1,4 +1,4 @@
-"""The behaviour machine and its T_L bookkeeping (SPEC 3.3, paper Fig. 1 and Section 4.3).
+"""The behaviour machine and its T_L bookkeeping (design §3.3, paper Fig. 1 and Section 4.3).
 
 T_L counts the cycles since the last detection (0 in a cycle with a detection).
 

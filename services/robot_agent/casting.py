@@ -1,4 +1,4 @@
-"""Plume reacquiring by casting (Eq. 11), in the frame of the upwind direction (SPEC 3.3).
+"""Plume reacquiring by casting (Eq. 11), in the frame of the upwind direction (design §3.3).
 
 Eq. 11 is written for wind along x: goals x_g = x, y_g = y + (-1)^n_t * sgn(y_L - y) * n_t * d_ss
 with (x, y) the position where casting began and n_t the number of goals reached. Here x is the

@@ -1,4 +1,4 @@
-"""Chemical detection with the adaptive threshold of Eq. 8 and a detection margin (SPEC 3.1).
+"""Chemical detection with the adaptive threshold of Eq. 8 and a detection margin (design §3.1).
 
 cbar(0) = c(0); cbar(k) = delta*cbar(k-1) + (1-delta)*c(k). A detection at k iff
 c(k) > cbar(k-1) + m. k = 0 has no cbar(-1), so it is never a detection. The margin m [ours]

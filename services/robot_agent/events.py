@@ -1,4 +1,4 @@
-"""The events a robot agent publishes: behaviour changes and Track-Out records (SPEC 5).
+"""The events a robot agent publishes: behaviour changes and Track-Out records (design §5).
 
 Positions are clipped into the arena plus a margin, the bounds the protocol accepts (a robot's
 dead-reckoned pose may stray a little outside).

@@ -1,4 +1,4 @@
-"""Rotate-then-drive low-level controller (SPEC 3.3, Motion).
+"""Rotate-then-drive low-level controller (design §3.3, Motion).
 
 The robot turns in place towards the heading the potential field asks for, at up to the turn
 rate, and drives only once the remaining error can be closed within one cycle; then it drives at

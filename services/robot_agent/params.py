@@ -1,11 +1,11 @@
-"""Every parameter of the robot agent (SPEC 3.6 and 3.7), with its default and its wire name.
+"""Every parameter of the robot agent (design §3.6 and 3.7), with its default and its wire name.
 
 A run's ``RunRequest.params`` is a flat map of scalars; ``AgentParams.from_params(params, method)``
 turns it into this frozen record and refuses unknown names and bad values with a message that says
 what is allowed. Angles travel in degrees on the wire (``*_deg``) and are kept in radians here.
 The method names the Track-Out strategy (``services.robot_agent.methods``, plug-ins included) and
 may set defaults of its own (``param_defaults``; vtf+ / cvtf+: ``min_nearby = 1`` counted over
-associated VTs, SPEC 3.7), which the request overrides.
+associated VTs, design §3.7), which the request overrides.
 """
 
 from __future__ import annotations
@@ -29,27 +29,27 @@ class ParamError(ValueError):
 @dataclass(frozen=True, slots=True)
 class AgentParams:
     method: str = "vtf"  # a registered Track-Out method (protocol.methods)
-    # -- Track-Out and learning (SPEC 3.6) --
+    # -- Track-Out and learning (design §3.6) --
     lambda_cycles: int = 18  # Track-Out cycle limit (lambda)
     delta: float = 0.5  # Eq. 8 adaptive-threshold constant
     epsilon: float = 0.01  # epsilon-greedy exploration probability
     gamma: float = 0.9  # discount rate (Eq. 3, Eq. 7)
     alpha: float = 0.5  # learning rate (Eq. 3, Eq. 7)
     n_actions: int = 8  # M, even (Eq. 5)
-    beta_bar_rad: float = math.pi / 2  # bias bound beta_bar (SPEC 3.4: 90 deg)
+    beta_bar_rad: float = math.pi / 2  # bias bound beta_bar (design §3.4: 90 deg)
     fifo_n: int = 200  # N, FIFO size of the VT database
     min_nearby: int = 8  # VTs within d_th of s needed for the epsilon-greedy branch (default M)
-    # What min_nearby counts (Fig. 5 line 2): VTs within d_th of s (vtf, cvtf: SPEC 3.5), or VTs
-    # associated with some action (vtf+, cvtf+: "as soon as one VT is associated", SPEC 3.7).
+    # What min_nearby counts (Fig. 5 line 2): VTs within d_th of s (vtf, cvtf: design §3.5), or VTs
+    # associated with some action (vtf+, cvtf+: "as soon as one VT is associated", design §3.7).
     gate_on: GateOn = "nearby"
     sector_apex: SectorApex = "start"  # apex of the association sector: the VT's start or s
     store_failures: bool = False  # also push failed Track-Outs (r = 0) into the database
     bus_bias_rad: float = math.radians(10.0)  # |beta| of BUS / rBUS (Eq. 1, Eq. 9)
-    # -- detection (SPEC 3.1) --
+    # -- detection (design §3.1) --
     # Margin m of Eq. 8 in sensor counts. The world's gas reading is in 10-bit ADC counts with
     # clean-air white noise sigma 1.0 count; 4 sigma keeps false detections under 1 %.
     detection_margin: float = 4.0
-    # -- motion (SPEC 3.3) --
+    # -- motion (design §3.3) --
     v_max_m_s: float = 0.15
     turn_rate_rad_s: float = math.radians(30.0)
     d_th_m: float = 0.45  # neighbourhood, repulsion range, source radius
@@ -57,7 +57,7 @@ class AgentParams:
     d_ss_m: float = 0.8  # Eq. 11 casting span
     robot_radius_m: float = 0.15  # body radius used by the potential field [ours]
     goal_tol_m: float = 0.1  # a casting / parking goal counts as reached within this [ours]
-    wind_samples: int = 4  # moving average of the absolute wind: 2 s at 0.5 s cycles (SPEC 3.2)
+    wind_samples: int = 4  # moving average of the absolute wind: 2 s at 0.5 s cycles (design §3.2)
     # -- run (taken from RunStarted by the Agent) --
     cycle_s: float = 0.5
     time_limit_s: float = 600.0
@@ -74,7 +74,7 @@ class AgentParams:
 
     @property
     def sector_radius_m(self) -> float:
-        """Farthest a robot gets in one Track-Out: lambda * v_max * cycle (SPEC 3.5)."""
+        """Farthest a robot gets in one Track-Out: lambda * v_max * cycle (design §3.5)."""
         return self.lambda_cycles * self.v_max_m_s * self.cycle_s
 
     @classmethod
@@ -102,7 +102,7 @@ class AgentParams:
             except (TypeError, ValueError) as exc:
                 raise ParamError(f"parameter {name}={raw!r}: {exc}") from None
         if "min_nearby" not in values:
-            values["min_nearby"] = values.get("n_actions", _DEFAULT_M)  # default M (SPEC 3.5)
+            values["min_nearby"] = values.get("n_actions", _DEFAULT_M)  # default M (design §3.5)
         out = cls(**values)  # type: ignore[arg-type]
         out.check()
         return out
@@ -191,7 +191,7 @@ def _text(raw: object) -> str:
     return raw
 
 
-# wire name -> (field, converter). Names follow SPEC 3.6; physical ones carry their unit.
+# wire name -> (field, converter). Names follow design §3.6; physical ones carry their unit.
 _WIRE: dict[str, tuple[str, Callable[[object], object]]] = {
     "lambda": ("lambda_cycles", _integer),
     "delta": ("delta", _number),

@@ -1,4 +1,4 @@
-"""What the robot knows of itself and the others in one cycle (SPEC 3.1 to 3.3).
+"""What the robot knows of itself and the others in one cycle (design §3.1 to 3.3).
 
 Own pose: the camera fix, or dead reckoning from the previous command when the camera missed a
 frame. Wind: the absolute wind from the relative one and the robot's motion, averaged over the

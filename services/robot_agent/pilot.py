@@ -1,5 +1,5 @@
 """From a goal to a command: Eq. 10 goals along a heading, the Eq. 11 casting goals, and the
-potential field with rotate-then-drive (SPEC 3.3)."""
+potential field with rotate-then-drive (design §3.3)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,11 @@
-"""The fixed Track-Out methods: BUS (Eq. 1), rBUS (Eq. 9) and the stay control (SPEC 3.4, 3.7).
+"""The fixed Track-Out methods: BUS (Eq. 1), rBUS (Eq. 9) and the stay control (design §3.4, 3.7).
 
 BUS, every cycle of the Track-Out: theta(k) = psi(k) + pi + beta(k) with
 beta(k) = bias * sgn(wrap(psi(k) - angle(x(k) -> x_L))). rBUS reverses the sign. In the paper's
 Fig. 2 case (wind turned anticlockwise after the robot left x_L upwind) BUS gives beta = +bias:
 the robot turns anticlockwise, away from the departing plume; rBUS turns it towards the plume.
 Early in a Track-Out the bearing to x_L lies within a few degrees of psi, so the sign flips with
-noise from cycle to cycle; that is the method as published and is kept (SPEC 3.4).
+noise from cycle to cycle; that is the method as published and is kept (design §3.4).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""VTF: instance-based Q-learning of the Track-Out bias (paper Section 3.1, SPEC 3.4 and 3.5).
+"""VTF: instance-based Q-learning of the Track-Out bias (paper Section 3.1, design §3.4 and 3.5).
 
 Pure functions over the VTs the store returned:
 
@@ -12,7 +12,7 @@ Pure functions over the VTs the store returned:
   branch) and the Eq. 7 changes of the VTs associated with the chosen action, as deltas computed
   from the Q values read, so concurrent updates from several robots commute in the store.
 
-The heading of action i is theta_i = psi_L + pi + beta_i (SPEC 3.4), so every action points into
+The heading of action i is theta_i = psi_L + pi + beta_i (design §3.4), so every action points into
 the upwind half-plane of psi_L. Large VT sets (a big N) go through a vectorised path that gives
 the same association and weights as the plain loop (tested).
 """
@@ -119,7 +119,7 @@ def estimate(
     qs = []
     for group in groups:
         total = math.fsum(kernel[j] for j in group)
-        # An action with no associated VT has Q = 0, the failure reward (SPEC 3.5).
+        # An action with no associated VT has Q = 0, the failure reward (design §3.5).
         qs.append(math.fsum(kernel[j] / total * vts[j].q for j in group) if group else 0.0)
     return QEstimate(
         q=tuple(qs),
@@ -176,18 +176,18 @@ def _estimate_vector(
 
 
 def gate_met(est: QEstimate, params: AgentParams) -> bool:
-    """Enough VTs for the epsilon-greedy branch (Fig. 5 line 2, SPEC 3.5 and 3.7).
+    """Enough VTs for the epsilon-greedy branch (Fig. 5 line 2, design §3.5 and 3.7).
 
-    vtf / cvtf count the VTs within d_th of s (SPEC 3.5: "fewer than M nearby" -> random), even
+    vtf / cvtf count the VTs within d_th of s (design §3.5: "fewer than M nearby" -> random), even
     when none of them is associated with an action (then every Q is 0 and the greedy choice is a
-    random tie-break, still counted as greedy); vtf+ / cvtf+ count associated VTs (SPEC 3.7).
+    random tie-break, still counted as greedy); vtf+ / cvtf+ count associated VTs (design §3.7).
     """
     count = est.n_nearby if params.gate_on == "nearby" else est.n_associated
     return count >= params.min_nearby
 
 
 def max_q(est: QEstimate, params: AgentParams) -> float:
-    """max_a' Q(s', a') for Eq. 3 and Eq. 7; 0 where the gate is not met at s' (SPEC 3.5)."""
+    """max_a' Q(s', a') for Eq. 3 and Eq. 7; 0 where the gate is not met at s' (design §3.5)."""
     return max(est.q) if gate_met(est, params) else 0.0
 
 
@@ -226,7 +226,7 @@ def decide(est: QEstimate, params: AgentParams, rng: np.random.Generator) -> Dec
 
 
 def heading(psi_l_rad: float, bias_rad: float) -> float:
-    """VTF heading, fixed for the Track-Out: theta = psi_L + pi + beta (SPEC 3.4)."""
+    """VTF heading, fixed for the Track-Out: theta = psi_L + pi + beta (design §3.4)."""
     return wrap(psi_l_rad + math.pi + bias_rad)
 
 

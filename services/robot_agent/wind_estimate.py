@@ -1,4 +1,4 @@
-"""Absolute wind from the anemometer's relative reading (SPEC 3.2).
+"""Absolute wind from the anemometer's relative reading (design §3.2).
 
 The anemometer reads wind relative to the moving robot: relative = wind - robot velocity, so
 absolute = relative + robot velocity. The robot velocity used is the robot's own command of the
@@ -6,7 +6,7 @@ previous cycle along its heading (the paper's "theoretical velocity", its Append
 differences carry about sqrt(2) * 1.5 cm / 0.5 s = 4 cm/s of noise per axis, a quarter of v_max,
 while the command is exact up to the world's clipping and collisions. The absolute vectors are
 averaged over the last ``n`` samples (4 = 2 s); psi is the direction of the mean vector, i.e. the
-direction the wind blows towards (SPEC 2).
+direction the wind blows towards (design §2).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class WindEstimate:
 def absolute_wind(
     u_rel: float, v_rel: float, v_cmd_m_s: float, heading_rad: float
 ) -> tuple[float, float]:
-    """Relative reading plus the robot's own velocity (SPEC 3.2)."""
+    """Relative reading plus the robot's own velocity (design §3.2)."""
     return (u_rel + v_cmd_m_s * math.cos(heading_rad), v_rel + v_cmd_m_s * math.sin(heading_rad))
 
 

@@ -1,4 +1,4 @@
-"""The tracker service: records runs and computes the paper's metrics (SPEC 5).
+"""The tracker service: records runs and computes the paper's metrics (design §5).
 
 Public:
 - ``metrics``: ``run_metrics``, ``cell_summary`` (pure, from Track-Out records);

@@ -1,4 +1,4 @@
-"""Bootstrap confidence intervals over runs (SPEC 5); the paired differences between cells that
+"""Bootstrap confidence intervals over runs (design §5); the paired differences between cells that
 experiments compute are ``services/experiments/paired.py``, on the same generators.
 
 A run is the unit of resampling: Track-Outs within a run are not independent (one VT database,

@@ -1,6 +1,6 @@
-"""The paper's metrics (SPEC 5), pure: from Track-Out records of runs to a campaign cell.
+"""The paper's metrics (design §5), pure: from Track-Out records of runs to a campaign cell.
 
-Definitions, and what we chose where SPEC 5 is silent:
+Definitions, and what we chose where design §5 is silent:
 
 - **sr** = successful / completed Track-Outs, pooled over the cell's runs (Fig. 12a shows the
   fraction successes/total). Completed = success or failure; a Track-Out *cut* by the end of the
@@ -17,7 +17,7 @@ Definitions, and what we chose where SPEC 5 is silent:
 - **greedy share** = fraction of the learning family's Track-Outs (``Family.learns``: vtf, cvtf, vtf+, cvtf+ and
   learning plug-ins) whose heading the
   epsilon-greedy branch chose (branch "greedy" or its epsilon exploration "explore"), rather than
-  the random branch of too few nearby VTs (SPEC 3.5). ``exploit_share`` counts "greedy" alone.
+  the random branch of too few nearby VTs (design §3.5). ``exploit_share`` counts "greedy" alone.
   None for other methods.
 """
 
@@ -32,7 +32,7 @@ from protocol.messages import TrackOutRecord
 from protocol.methods import learns
 from services.tracker.bootstrap import bootstrap_rng, mean_ci, ratio_ci
 
-RDO_MIN_GAIN_M = 0.02  # SPEC 5: ends less than 2 cm closer to the source -> no meaningful rdo
+RDO_MIN_GAIN_M = 0.02  # design §5: ends less than 2 cm closer to the source -> no meaningful rdo
 EPSILON_GREEDY_BRANCHES = frozenset({"greedy", "explore"})
 
 

@@ -1,4 +1,4 @@
-"""VT store: the database of virtual trails (SPEC 3.5), its replication and its clients.
+"""VT store: the database of virtual trails (design §3.5), its replication and its clients.
 
 Public: the interface types, ``InprocStore`` (in process, ``StoreClient``) and, for the bus,
 ``BusStore`` (``AsyncStoreClient``, in ``services.vt_store.bus_client``).

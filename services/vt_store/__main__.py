@@ -17,7 +17,7 @@ DEFAULT_DATA_DIR = Path("runs/vt_store")
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m services.vt_store",
-        description="A VT store replica: holds, persists and serves every VT database (SPEC 3.5).",
+        description="A VT store replica: holds, persists and serves every VT database (design §3.5).",
     )
     p.add_argument("--replica-id", default=None, help="this replica's id (default: --id), e.g. r0")
     p.add_argument(

@@ -1,6 +1,6 @@
 """The pure core of one VT database: a delta-state CRDT with a deterministic FIFO window.
 
-State (ARCHITECTURE "The VT store"; notes/zenoh-python.md section 3.3):
+State (design §7.2; docs/vt_store.md, Semantics):
 
 - an insert is immutable: ``InsertRec(id, k, s, s', q0)`` with ``k`` the cycle it was written in;
 - Q updates arrive as *slots*: ``SlotRec(id, actor, seq, k, partial)``, the actor's cumulative
@@ -38,7 +38,7 @@ from typing import NamedTuple
 from services.vt_store.spatial import DEFAULT_CELL_M, GridIndex
 from services.vt_store.types import VT, VTId
 
-DEFAULT_CAPACITY = 200  # N, SPEC 3.6
+DEFAULT_CAPACITY = 200  # N, design §3.6
 
 
 class InsertRec(NamedTuple):

@@ -1,6 +1,6 @@
 """The in-process VT store: the ``StoreClient`` for VTF's private databases and fast batch runs.
 
-    store = InprocStore()                     # every database: N = 200 (SPEC 3.6)
+    store = InprocStore()                     # every database: N = 200 (design §3.6)
     store = InprocStore(capacity=N)           # another default N
     store.create("run7-r0", capacity=N)       # or per database, before its first use
     vts = store.near("run7-r0", x, y, d_th, k=k)

@@ -4,7 +4,7 @@ The agent emits ``Delta(id, dq)`` (Eq. 7's step, computed from the Q it read). T
 database, per actor and per VT, the running sum of that actor's deltas, and sends the sum (the
 *partial*) with the actor's write number ``seq``. A replica keeps the partial of the largest seq, so
 a duplicate or a reordered write changes nothing and a lost write is repaired by any later one from
-the same actor for the same VT (notes/zenoh-python.md 3.3).
+the same actor for the same VT (design §7.2; docs/vt_store.md, Semantics).
 
 An actor's ledger lives in its client. A client that restarts must write under a new actor name
 (``epoch``), or it would start again from seq 1 and be ignored until it passed its old seq.

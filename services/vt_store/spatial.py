@@ -15,7 +15,7 @@ from typing import Generic, TypeVar
 K = TypeVar("K")
 V = TypeVar("V")
 
-DEFAULT_CELL_M = 0.25  # about half of d_th = 0.45 m (SPEC 3.6): a query touches ~9-16 cells
+DEFAULT_CELL_M = 0.25  # about half of d_th = 0.45 m (design §3.6): a query touches ~9-16 cells
 
 
 class GridIndex(Generic[K, V]):

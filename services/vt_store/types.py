@@ -1,11 +1,11 @@
-"""The VT store's interface as the robot agent sees it (SPEC 3.5), shared by every implementation.
+"""The VT store's interface as the robot agent sees it (design §3.5), shared by every implementation.
 
 A virtual trail (VT) is <s, s', Q> plus an id. The agent reads "VTs whose start lies within r of
 p" at the start and at the end of a Track-Out, and writes one batch at the end: the new VT (an
 insert) and the Eq. 7 changes of the VTs it used, as deltas ``dq`` that the store *adds*, so
-concurrent updates from several robots commute and none is lost (SPEC 3.5, last paragraph).
+concurrent updates from several robots commute and none is lost (design §3.5, last paragraph).
 
-Lock-step snapshot rule (ARCHITECTURE, "Lock-step determinism"): a read made in cycle ``k`` sees
+Lock-step snapshot rule (design §7.1 and §7.2): a read made in cycle ``k`` sees
 exactly the writes of cycles before ``k``. Every read and write therefore carries its cycle.
 
 Ids are deterministic: ``VTId(order, origin)`` with ``order = k * ORDER_STRIDE + robot`` and
@@ -60,7 +60,7 @@ class Delta:
 
 @dataclass(frozen=True, slots=True)
 class WriteBatch:
-    """One Track-Out's writes (SPEC 3.5 policy evaluation), made in cycle ``k`` by ``actor``."""
+    """One Track-Out's writes (design §3.5 policy evaluation), made in cycle ``k`` by ``actor``."""
 
     k: int
     actor: str

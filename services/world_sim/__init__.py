@@ -1,4 +1,4 @@
-"""The world simulator (SPEC 4): the lab, its air, the plume, the robots' sensors and bodies.
+"""The world simulator (design §4): the lab, its air, the plume, the robots' sensors and bodies.
 
 Public: ``World`` (the pure core, docs/contracts.md), ``WorldParams`` (every world parameter by
 name, with units), ``layout_for_field``. The Zenoh service is ``python -m services.world_sim``.

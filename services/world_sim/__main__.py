@@ -19,7 +19,7 @@ def cli(argv: list[str] | None = None) -> int:
     d = SimSettings()
     p = argparse.ArgumentParser(
         prog="python -m services.world_sim",
-        description="World simulator (SPEC 4): runs named runs, lock-step or real time.",
+        description="World simulator (design §4): runs named runs, lock-step or real time.",
     )
     p.add_argument(
         "--join-timeout-s",

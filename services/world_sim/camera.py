@@ -1,4 +1,4 @@
-"""The overhead camera (SPEC 4): every robot's pose with centimetre noise, some frames missed.
+"""The overhead camera (design §4): every robot's pose with centimetre noise, some frames missed.
 
 One frame per control cycle gives each robot a fix (x, y with ``cam_pos_noise_m`` std per axis,
 heading with ``cam_heading_noise_deg`` std) or, with probability ``cam_miss_prob``, no fix at all:

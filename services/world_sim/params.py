@@ -1,4 +1,4 @@
-"""World parameters (SPEC 4): one typed object, every field with its unit, settable by name.
+"""World parameters (design §4): one typed object, every field with its unit, settable by name.
 
 ``WorldParams.from_params(request.world)`` builds the parameters of a run from the request's
 ``world`` map. Unknown names are refused with a message that lists the valid ones; values are
@@ -24,7 +24,7 @@ class WorldParams:
     """Every tunable number of the world; defaults are the reference lab of docs/world_sim.md."""
 
     # -- time ------------------------------------------------------------------------------
-    cycle_s: float = _p(0.5, "s", "control cycle (SPEC 2)", 0.01, 10.0)
+    cycle_s: float = _p(0.5, "s", "control cycle (design §2)", 0.01, 10.0)
     substeps: int = _p(10, "1", "physics sub-steps per control cycle", 1, 200)
     spin_up_s: float = _p(60.0, "s", "plume spin-up before cycle k = 0", 0.0, 3600.0)
     # -- fan fields M and S ----------------------------------------------------------------
@@ -92,7 +92,7 @@ class WorldParams:
     adc_baseline_counts: float = _p(40.0, "counts", "clean-air reading", 0.0, 1023.0)
     adc_gain_counts_per_ppm: float = _p(4.0, "counts/ppm", "sensor response slope", 0.0, 1e6)
     adc_noise_counts: float = _p(
-        1.0, "counts", "white noise std before quantisation (SPEC 3.1 margin basis)", 0.0, 100.0
+        1.0, "counts", "white noise std before quantisation (design §3.1 margin basis)", 0.0, 100.0
     )
     # -- anemometer ------------------------------------------------------------------------
     anemo_dir_noise_deg: float = _p(5.0, "deg", "direction noise std", 0.0, 90.0)
@@ -103,7 +103,7 @@ class WorldParams:
     cam_miss_prob: float = _p(0.02, "1", "chance a robot's fix is missing in a frame", 0.0, 1.0)
     # -- robots ----------------------------------------------------------------------------
     robot_radius_m: float = _p(0.15, "m", "robot disc radius", 0.01, 0.5)
-    v_max_m_s: float = _p(0.15, "m/s", "speed bound on abs(v) (SPEC 3.6)", 0.0, 5.0)
+    v_max_m_s: float = _p(0.15, "m/s", "speed bound on abs(v) (design §3.6)", 0.0, 5.0)
     turn_rate_deg_s: float = _p(
         30.0,
         "deg/s",

@@ -1,4 +1,4 @@
-"""The ethanol plume: a vectorised filament (puff) model after Farrell et al. 2002 (SPEC 4).
+"""The ethanol plume: a vectorised filament (puff) model after Farrell et al. 2002 (design §4).
 
 Per physics step dt (pompy's model, with its dispersion flaw fixed):
 - release: N ~ Poisson(rate * dt) new puffs at the source, radius r0;

@@ -5,7 +5,7 @@ turn-rate bound and integrates it every physics step (with instant turning the c
 turn omega * cycle_s is applied at the start of the cycle):
 theta += omega dt, then the disc moves v dt along the mid-step heading.
 
-Contacts (never ignored, SPEC 4): a disc that would cross a wall is stopped at the wall (it slides
+Contacts (never ignored, design §4): a disc that would cross a wall is stopped at the wall (it slides
 along it) and a wall collision is recorded; a disc that would overlap another moves as far as it can along its path (time of
 impact) and slides along the contact tangent with the rest of its motion (sliding contact, no
 friction, no push), and the pair's collision is recorded. Positions before a step never overlap

@@ -1,14 +1,14 @@
-"""On-board sensors (SPEC 4): the slow metal-oxide gas sensor and the anemometer.
+"""On-board sensors (design §4): the slow metal-oxide gas sensor and the anemometer.
 
 Gas sensor: an asymmetric first-order lag on the true concentration, GADEN-style (plume-models.md
 2.1): y += (c - y) (1 - exp(-dt / tau)), tau = tau_rise while c > y, tau_decay otherwise, updated
 every physics step. It is read through a 10-bit ADC: counts = clip(round(baseline + gain * y +
 noise), 0, 1023), noise ~ N(0, adc_noise_counts^2) added before quantisation. The reading is
 reported as a float number of counts. The default noise std is exactly 1 count: the robot agent's
-default detection margin (SPEC 3.1, 4 counts) is four clean-air sigmas on that basis.
+default detection margin (design §3.1, 4 counts) is four clean-air sigmas on that basis.
 
 Anemometer: wind relative to the moving robot, relative = wind - robot velocity (world frame,
-SPEC 3.2), with Gaussian noise on its direction (rad) and its speed (m/s), read every cycle.
+design §3.2), with Gaussian noise on its direction (rad) and its speed (m/s), read every cycle.
 
 Every robot's sensors draw from their own generator (``robot_streams``: children of the world's
 gas or anemometer stream, one per robot index), so robot i's noise does not depend on how many

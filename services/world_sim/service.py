@@ -142,7 +142,7 @@ class Simulator:
         try:
             # A fresh shared database per run instance: replicas persist their databases, so a
             # run repeated under the same name must not start from the last one's trails
-            # (SPEC 5: every run starts with empty VT databases).
+            # (design §5: every run starts with empty VT databases).
             world = World(req, sim_id=self.sim_id, vt_db=fresh_db_name(run))
         except ValueError as exc:
             self.reject("bad_params", str(exc), q.key)

@@ -1,7 +1,7 @@
-"""Wind fields M, S and N (SPEC 4) as jets of air parcels that travel straight from the inlet.
+"""Wind fields M, S and N (design §4) as jets of air parcels that travel straight from the inlet.
 
 Every field is made of jets: the oscillating fan head (M, S) or the door and window of the
-naturally ventilated lab (N). SPEC 4: each air parcel leaves the inlet in the direction the head
+naturally ventilated lab (N). design §4: each air parcel leaves the inlet in the direction the head
 points at that moment (plus OU noise) and travels straight on, its speed decaying with distance,
 U(s) = U0 / (1 + s/L), so it reaches distance s after tau(s) = (s + s^2 / 2L) / U0. At distance
 s the jet's air therefore fills a cone of finite angular width centred on phi(t - tau(s)), the

@@ -76,7 +76,7 @@ async def test_a_repeated_run_starts_from_an_empty_shared_database(
     spawn: Callable[..., ServiceProcess], router: Router, tmp_path: Path
 ) -> None:
     # Replicas persist their databases; a run repeated under the same name (cpt campaign twice
-    # with the same seeds) must not learn from the last one's trails (SPEC 5: empty databases).
+    # with the same seeds) must not learn from the last one's trails (design §5: empty databases).
     spawn("services.vt_store", "--replica-id", "r0", "--connect", router.endpoint,
           "--data", str(tmp_path / "r0.sqlite"), name="vt_store r0")  # fmt: skip
     spawn("services.world_sim", "--connect", router.endpoint, "--id", "simw", name="world_sim")

@@ -52,7 +52,7 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
     duration = [max(0, r.k_end - r.k_start) for r in done]
     vtf = bool(recs) and learns(recs[0].method)
     gain = [r.source_dist_start_m - r.source_dist_end_m for r in done]
-    # direction travelled against upwind at the last detection point (psi_L + pi, SPEC 3.2):
+    # direction travelled against upwind at the last detection point (psi_L + pi, design §3.2):
     # VTF steers from it, BUS from the wind where the robot is now (Eq. 1)
     off = [
         abs(math.degrees(wrap(math.atan2(r.end.y - r.start.y, r.end.x - r.start.x)

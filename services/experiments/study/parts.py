@@ -155,7 +155,7 @@ PLAN: tuple[Part, ...] = (
     ),
     Part(
         "min_nearby",
-        "the greedy gate (SPEC 3.5): M, 4, 1",
+        "the greedy gate (design §3.5): M, 4, 1",
         ("S",),
         ("vtf", "cvtf"),
         "min_nearby",
@@ -166,7 +166,7 @@ PLAN: tuple[Part, ...] = (
     ),
     Part(
         "margin",
-        "the detection margin m (SPEC 3.1): literal Eq. 8 vs ours",
+        "the detection margin m (design §3.1): literal Eq. 8 vs ours",
         ("S",),
         LEARNERS,
         "detection_margin",
@@ -176,7 +176,7 @@ PLAN: tuple[Part, ...] = (
     ),
     Part(
         "apex",
-        "the sector apex of Eq. 6 association (SPEC 3.5)",
+        "the sector apex of Eq. 6 association (design §3.5)",
         ("S",),
         ("vtf+", "cvtf+"),
         "sector_apex",

@@ -112,7 +112,7 @@ def cys_table(cells: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def findings_table(summary: Mapping[str, Any]) -> list[str]:
-    lines = ["| finding (SPEC 5) | paper | deciding differences, 95 % CI over seeds | verdict |",
+    lines = ["| finding (design §5) | paper | deciding differences, 95 % CI over seeds | verdict |",
              "|---|---|---|---|"]  # fmt: skip
     for f in findings(summary):
         ev = "; ".join(f"{c.text()} ({c.state})" for c in f.comparisons)

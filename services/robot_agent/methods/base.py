@@ -61,7 +61,7 @@ class Situation:
     wind_v_m_s: float
     x_l: float  # where the plume was last detected
     y_l: float
-    psi_l: float  # psi at that detection (the Track-Out's reference, SPEC 3.4)
+    psi_l: float  # psi at that detection (the Track-Out's reference, design §3.4)
     wind_l_u_m_s: float  # the averaged absolute wind at that detection
     wind_l_v_m_s: float
     t_l: int  # cycles since that detection (T_L); times cycle_s for seconds

@@ -1,4 +1,4 @@
-"""BUS (Eq. 1): every cycle of the Track-Out, theta(k) = psi(k) + pi + beta(k) (SPEC 3.4).
+"""BUS (Eq. 1): every cycle of the Track-Out, theta(k) = psi(k) + pi + beta(k) (design §3.4).
 
 The record's bias is the mean of the per-cycle biases, its branch "fixed", and ``sign_flips``
 counts how often beta changed sign (the noise of the bearing early in a Track-Out).

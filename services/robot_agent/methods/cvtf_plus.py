@@ -1,4 +1,4 @@
-"""cvtf+ (SPEC 3.7): cVTF with vtf+'s gate (``min_nearby`` 1 over associated VTs)."""
+"""cvtf+ (design §3.7): cVTF with vtf+'s gate (``min_nearby`` 1 over associated VTs)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The stay control: the robot stands still for the whole Track-Out (SPEC 3.7).
+"""The stay control: the robot stands still for the whole Track-Out (design §3.7).
 
 It separates what a Track-Out method adds from what the behaviour machine and the wind alone
 bring the plume back to the robot.

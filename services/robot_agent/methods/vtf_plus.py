@@ -1,4 +1,4 @@
-"""vtf+ (SPEC 3.7): VTF that takes the epsilon-greedy branch as soon as one VT is associated with
+"""vtf+ (design §3.7): VTF that takes the epsilon-greedy branch as soon as one VT is associated with
 some action (``min_nearby`` 1 counted over associated VTs) unless the request sets them."""
 
 from __future__ import annotations

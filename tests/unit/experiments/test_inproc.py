@@ -1,4 +1,4 @@
-"""The in-process runner on the real cores: deterministic, databases as SPEC 3.4 says, records whole."""
+"""The in-process runner on the real cores: deterministic, databases as design §3.4 says, records whole."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""T_L bookkeeping of SPEC 3.3."""
+"""T_L bookkeeping of design §3.3."""
 
 from services.robot_agent.behaviours import Transition, advance
 

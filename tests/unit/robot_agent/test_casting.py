@@ -1,4 +1,4 @@
-"""Eq. 11 casting goals in the frame of the upwind direction (SPEC 3.3)."""
+"""Eq. 11 casting goals in the frame of the upwind direction (design §3.3)."""
 
 import math
 

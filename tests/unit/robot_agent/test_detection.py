@@ -1,4 +1,4 @@
-"""Eq. 8 with the detection margin (SPEC 3.1)."""
+"""Eq. 8 with the detection margin (design §3.1)."""
 
 import numpy as np
 
@@ -28,7 +28,7 @@ def test_margin_needs_a_real_rise() -> None:
 
 
 def test_quantised_flicker_fires_for_as_long_as_cbar_creeps_up() -> None:
-    # SPEC 3.1: after one downward flicker of a quantised reading, m = 0 fires again and again.
+    # design §3.1: after one downward flicker of a quantised reading, m = 0 fires again and again.
     series = [100.0, 99.0, 100.0, 100.0, 100.0, 100.0]
     assert run(series, margin=0.0) == [False, False, True, True, True, True]
     assert not any(run(series, margin=4.0))

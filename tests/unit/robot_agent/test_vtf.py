@@ -1,4 +1,4 @@
-"""VTF (SPEC 3.5): Eq. 5 actions, sector association, Eq. 6 LWA, policy improvement and evaluation."""
+"""VTF (design §3.5): Eq. 5 actions, sector association, Eq. 6 LWA, policy improvement and evaluation."""
 
 from __future__ import annotations
 
@@ -136,12 +136,12 @@ def test_gate_not_met_is_the_random_branch_and_q_is_r() -> None:
 
 def test_nearby_but_none_associated_gates_on_what_min_nearby_counts() -> None:
     only_downwind = [trail(1, 3.0, 2.5, 180.0, 5.0)]
-    # vtf counts nearby VTs (SPEC 3.5): the gate is met, every Q is 0, the tie-break is greedy.
+    # vtf counts nearby VTs (design §3.5): the gate is met, every Q is 0, the tie-break is greedy.
     by_nearby = dataclasses.replace(P, min_nearby=1, epsilon=0.0, gate_on="nearby")
     est = vtf.estimate(only_downwind, 3.0, 2.5, 0.0, by_nearby)
     assert est.q == (0.0,) * by_nearby.n_actions
     assert vtf.decide(est, by_nearby, np.random.default_rng(0)).branch == "greedy"
-    # vtf+ counts associated VTs (SPEC 3.7): none is associated, so the random branch.
+    # vtf+ counts associated VTs (design §3.7): none is associated, so the random branch.
     by_assoc = dataclasses.replace(by_nearby, gate_on="associated")
     est = vtf.estimate(only_downwind, 3.0, 2.5, 0.0, by_assoc)
     assert vtf.decide(est, by_assoc, np.random.default_rng(0)).branch == "random"

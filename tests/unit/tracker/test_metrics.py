@@ -1,4 +1,4 @@
-"""sr, cys, rdo and greedy share on hand-built Track-Out records (SPEC 5)."""
+"""sr, cys, rdo and greedy share on hand-built Track-Out records (design §5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""A RuleBasedStateMachine: the in-process store against a plain sequential model of SPEC 3.5."""
+"""A RuleBasedStateMachine: the in-process store against a plain sequential model of design §3.5."""
 
 from __future__ import annotations
 

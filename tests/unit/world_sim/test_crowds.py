@@ -1,4 +1,4 @@
-"""Study crowds (8 and 16 robots) finish: every robot reaches its own end point (SPEC 3, Home).
+"""Study crowds (8 and 16 robots) finish: every robot reaches its own end point (design §3, Home).
 
 In-process runs (World + one Agent per robot, services.experiments.inproc) with method bus and the
 default 600 s time limit: the run must end "all_home", never "timeout" with robots boxed in

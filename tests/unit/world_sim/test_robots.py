@@ -41,7 +41,7 @@ def cycles_to_turn(
 
 
 def test_a_90_degree_turn_at_30_deg_per_s_takes_six_cycles() -> None:
-    # SPEC 3.3: rotate at a bounded rate; 90 deg / 30 deg/s = 3 s = 6 cycles of 0.5 s,
+    # design §3.3: rotate at a bounded rate; 90 deg / 30 deg/s = 3 s = 6 cycles of 0.5 s,
     # however hard the robot asks (the command is clipped).
     assert cycles_to_turn({}, omega=10.0) == 6
     assert cycles_to_turn({}, omega=-10.0) == 6

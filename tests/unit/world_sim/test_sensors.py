@@ -24,7 +24,7 @@ def test_clean_air_noise_is_one_count_and_readings_are_whole_counts() -> None:
     # Var of round(b + N(0, 1)) = 1 + 1/12 (quantisation adds a uniform error).
     assert np.std(reads) == pytest.approx(math.sqrt(1 + 1 / 12), rel=0.03)
     assert np.mean(reads) == pytest.approx(p.adc_baseline_counts, abs=0.05)
-    # SPEC 3.1: a 4-count margin gives well under 1 % false detections in clean air.
+    # design §3.1: a 4-count margin gives well under 1 % false detections in clean air.
     diffs = np.diff(reads.reshape(20, 2000), axis=0)
     assert (diffs > 4).mean() < 0.01
 

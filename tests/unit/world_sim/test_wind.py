@@ -32,7 +32,7 @@ def fan(decay_length_m: float) -> JetSpec:
 def test_the_jet_at_distance_s_is_centred_on_the_head_angle_of_the_travel_time_ago(
     decay_length_m: float,
 ) -> None:
-    # SPEC 4: the parcel at distance s left the head tau(s) ago in the direction the head then
+    # design §4: the parcel at distance s left the head tau(s) ago in the direction the head then
     # pointed and travelled straight: on that ray the wind is radial (upwind points back to the
     # fan) at U(s); 40 deg off that ray (outside the jet) it is weak.
     jet = fan(decay_length_m)
