@@ -25,9 +25,26 @@ def main() -> None:
     args = p.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="cpt-bench-inproc-"))
     t0 = time.perf_counter()
-    code = cli.main(["campaign", "--fields", "M,S,N", "--methods", "bus,rbus,vtf,cvtf",
-                     "--runs", str(args.runs), "--seed", "0", "--workers", str(args.workers),
-                     "--no-progress", "--transport", "inproc", "--out", str(out)])  # fmt: skip
+    code = cli.main(
+        [
+            "campaign",
+            "--fields",
+            "M,S,N",
+            "--methods",
+            "bus,rbus,vtf,cvtf",
+            "--runs",
+            str(args.runs),
+            "--seed",
+            "0",
+            "--workers",
+            str(args.workers),
+            "--no-progress",
+            "--transport",
+            "inproc",
+            "--out",
+            str(out),
+        ]
+    )
     wall = time.perf_counter() - t0
     if code:
         raise SystemExit(code)

@@ -23,9 +23,26 @@ from services.experiments.bus_runner import embedded_deployment
 
 
 def campaign(out: Path, transport: str, workers: int, runs: int, connect: str | None) -> float:
-    argv = ["campaign", "--fields", "M,S,N", "--methods", "bus,rbus,vtf,cvtf", "--runs", str(runs),
-            "--seed", "0", "--workers", str(workers), "--no-progress", "--name", "bench",
-            "--transport", transport, "--out", str(out)]  # fmt: skip
+    argv = [
+        "campaign",
+        "--fields",
+        "M,S,N",
+        "--methods",
+        "bus,rbus,vtf,cvtf",
+        "--runs",
+        str(runs),
+        "--seed",
+        "0",
+        "--workers",
+        str(workers),
+        "--no-progress",
+        "--name",
+        "bench",
+        "--transport",
+        transport,
+        "--out",
+        str(out),
+    ]
     if connect and transport == "zenoh":
         argv += ["--connect", connect]
     t0 = time.perf_counter()

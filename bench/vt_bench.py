@@ -132,10 +132,17 @@ class Proc:
 
 def replica(rid: str, ep: str, data: Path) -> Proc:
     return Proc(
-        "services.vt_store", "--replica-id", rid, "--connect", ep,
-        "--data", str(data / f"{rid}.sqlite"), "--log-level", "INFO",
+        "services.vt_store",
+        "--replica-id",
+        rid,
+        "--connect",
+        ep,
+        "--data",
+        str(data / f"{rid}.sqlite"),
+        "--log-level",
+        "INFO",
         *os.environ.get("VT_BENCH_REPLICA_ARGS", "").split(),
-    )  # fmt: skip
+    )
 
 
 async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flood: int) -> None:
@@ -197,12 +204,23 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
             t0 = time.perf_counter()
             writers = [
                 await asyncio.create_subprocess_exec(
-                    sys.executable, __file__, "--writer", str(i), "--connect", ep,
-                    "--count", str(per_proc), "--db", f"{flood_db}-{writes}", "--writes", writes,
-                    cwd=REPO, stdout=asyncio.subprocess.PIPE,
+                    sys.executable,
+                    __file__,
+                    "--writer",
+                    str(i),
+                    "--connect",
+                    ep,
+                    "--count",
+                    str(per_proc),
+                    "--db",
+                    f"{flood_db}-{writes}",
+                    "--writes",
+                    writes,
+                    cwd=REPO,
+                    stdout=asyncio.subprocess.PIPE,
                 )
                 for i in range(FLOOD_PROCS)
-            ]  # fmt: skip
+            ]
             outs = await asyncio.gather(*(w.communicate() for w in writers))
             reports = [json.loads(out) for out, _ in outs]
             n_done = sum(r["n"] for r in reports)

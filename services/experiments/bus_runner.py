@@ -161,9 +161,13 @@ class BusRunner:
 
     async def _abort(self, run: str, reason: str) -> None:
         with contextlib.suppress(Exception):
-            await asyncio.shield(self.bus.query(
-                self.keys.run_abort(run), payload=AbortRun(run=run, reason=reason), timeout_s=2.0
-            ))  # fmt: skip
+            await asyncio.shield(
+                self.bus.query(
+                    self.keys.run_abort(run),
+                    payload=AbortRun(run=run, reason=reason),
+                    timeout_s=2.0,
+                )
+            )
 
     async def _ask(self, key: str) -> dict[str, Any]:
         replies = await self.bus.query(key, timeout_s=QUERY_TIMEOUT_S)
@@ -184,8 +188,20 @@ def embedded_deployment(root: str, log_dir: Path, deployment: Path | None = None
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     log_dir.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", "deploy", "up", "--router", endpoint, "--root", root,
-           "--log-dir", str(log_dir), "--id", f"embedded-{os.getpid()}"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "deploy",
+        "up",
+        "--router",
+        endpoint,
+        "--root",
+        root,
+        "--log-dir",
+        str(log_dir),
+        "--id",
+        f"embedded-{os.getpid()}",
+    ]
     if deployment is not None:
         cmd += ["--deployment", str(deployment)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -289,8 +289,15 @@ def default_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     learners = [m for m in ("cvtf", "vtf", "cvtf+", "vtf+") if m in methods]
     refs = [m for m in ("bus", "rbus", "stay") if m in methods]
     pairs = [(a, b) for a in learners for b in refs]
-    for a, b in (("cvtf", "vtf"), ("cvtf+", "cvtf"), ("vtf+", "vtf"), ("cvtf+", "vtf+"),
-                 ("rbus", "bus"), ("bus", "stay"), ("rbus", "stay")):  # fmt: skip
+    for a, b in (
+        ("cvtf", "vtf"),
+        ("cvtf+", "cvtf"),
+        ("vtf+", "vtf"),
+        ("cvtf+", "vtf+"),
+        ("rbus", "bus"),
+        ("bus", "stay"),
+        ("rbus", "stay"),
+    ):
         if a in methods and b in methods:
             pairs.append((a, b))
     return pairs

@@ -79,15 +79,18 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--connect", default=None, help="zenoh: router endpoint (default: embedded)")
-    p.add_argument("--root", default="cpt", help="zenoh: key root of the deployment")  # fmt: skip
+    p.add_argument("--root", default="cpt", help="zenoh: key root of the deployment")
 
 
 def _many(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=int, default=10, help="runs per cell (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="run i of every cell uses seed + i")
     p.add_argument("--name", default=None, help="run-id prefix (default: from the configuration)")
-    p.add_argument("--resume", action="store_true",
-                   help="keep results already in OUT/runs.sqlite for identical requests")  # fmt: skip
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep results already in OUT/runs.sqlite for identical requests",
+    )
 
 
 def _fields(text: str) -> list[Field_]:
@@ -150,25 +153,36 @@ def cmd_run(args: argparse.Namespace) -> int:
     (out / "run.json").write_text(json.dumps({"metrics": cell_json, **result.to_json()}, indent=1))
     figures.trajectory(result, out / "trajectory.png")
     sr = f"{m.sr:.1%}" if m.sr is not None else "n/a"
-    print(f"{req.run}: {result.ended.reason} at {result.ended.t_s:.1f} s; Track-Outs {m.trackouts} "
-          f"(+{m.cut} cut), sr {m.successes}/{m.trackouts} = {sr}, cys {fmt(m.cys)}, "
-          f"rdo {fmt(m.rdo, 3)}; wall {result.wall_s:.2f} s -> {out}/run.json, "
-          f"{out}/trajectory.png")  # fmt: skip
+    print(
+        f"{req.run}: {result.ended.reason} at {result.ended.t_s:.1f} s; Track-Outs {m.trackouts} "
+        f"(+{m.cut} cut), sr {m.successes}/{m.trackouts} = {sr}, cys {fmt(m.cys)}, "
+        f"rdo {fmt(m.rdo, 3)}; wall {result.wall_s:.2f} s -> {out}/run.json, "
+        f"{out}/trajectory.png"
+    )
     return 0
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    summary, _ = run_campaign(_execution(args), _fields(args.fields), _methods(args.methods),
-                              args.out)  # fmt: skip
+    summary, _ = run_campaign(
+        _execution(args), _fields(args.fields), _methods(args.methods), args.out
+    )
     _print_cells(summary)
-    print(f"{len(summary['cells'])} cells in {summary['wall_s']:.1f} s -> {args.out}/summary.json, "
-          f"trackouts.csv, report.md, figures/")  # fmt: skip
+    print(
+        f"{len(summary['cells'])} cells in {summary['wall_s']:.1f} s -> {args.out}/summary.json, "
+        f"trackouts.csv, report.md, figures/"
+    )
     return 0
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    summary, _ = run_sweep(_execution(args), args.param, parse_values(args.values),
-                           _fields(args.field), _methods(args.method), args.out)  # fmt: skip
+    summary, _ = run_sweep(
+        _execution(args),
+        args.param,
+        parse_values(args.values),
+        _fields(args.field),
+        _methods(args.method),
+        args.out,
+    )
     _print_cells(summary)
     print(f"sweep of {args.param} in {summary['wall_s']:.1f} s -> {args.out}")
     return 0
@@ -179,16 +193,26 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     t0 = time.perf_counter()
-    main, _ = run_campaign(_execution(args), REPRODUCE_FIELDS, REPRODUCE_METHODS, out / "campaign",
-                           title="Campaign (the paper's Figs. 12 to 15, Table 1)")  # fmt: skip
+    main, _ = run_campaign(
+        _execution(args),
+        REPRODUCE_FIELDS,
+        REPRODUCE_METHODS,
+        out / "campaign",
+        title="Campaign (the paper's Figs. 12 to 15, Table 1)",
+    )
     sweeps: dict[str, dict[str, Any]] = {}
     sweep_ex = _execution(args, runs=args.sweep_runs or args.runs)
     if not args.no_sweeps:
         for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
             sweeps[spec.param], _ = run_sweep(
-                sweep_ex, spec.param, spec.values, spec.fields, spec.methods,
-                out / f"sweep_{spec.param}", title=f"Sweep of {spec.param} ({spec.figure})",
-            )  # fmt: skip
+                sweep_ex,
+                spec.param,
+                spec.values,
+                spec.fields,
+                spec.methods,
+                out / f"sweep_{spec.param}",
+                title=f"Sweep of {spec.param} ({spec.figure})",
+            )
     write_reproduction(out, main, sweeps, time.perf_counter() - t0)
     print(f"reproduction in {time.perf_counter() - t0:.1f} s -> {out}/report.md")
     return 0
@@ -203,11 +227,19 @@ def cmd_study(args: argparse.Namespace) -> int:
     except StudyError as exc:
         raise CommandError(str(exc)) from None
     run_study(
-        args.out, parts, runs=args.runs, sweep_runs=args.sweep_runs,
-        deciding_runs=args.deciding_runs, workers=args.workers, transport=args.transport,
-        root=args.root, connect=args.connect, progress=not args.no_progress,
-        report=args.report, render_only=args.render_only,
-    )  # fmt: skip
+        args.out,
+        parts,
+        runs=args.runs,
+        sweep_runs=args.sweep_runs,
+        deciding_runs=args.deciding_runs,
+        workers=args.workers,
+        transport=args.transport,
+        root=args.root,
+        connect=args.connect,
+        progress=not args.no_progress,
+        report=args.report,
+        render_only=args.render_only,
+    )
     return 0
 
 
@@ -215,10 +247,12 @@ def _print_cells(summary: dict[str, Any]) -> None:
     console = Console()
     for c in summary["cells"]:
         tag = f"{c['param']}={c['value']} " if "param" in c else ""
-        console.print(f"{tag}{c['field']} {c['method']:6s} sr {fmt(c['sr'], pct=True):>8s} "
-                      f"({c['successes']}/{c['trackouts']})  cys {fmt(c['cys_mean'])}  "
-                      f"rdo {fmt(c['rdo_mean'], 3)}  greedy {fmt(c['greedy_share'], pct=True)}",
-                      highlight=False)  # fmt: skip
+        console.print(
+            f"{tag}{c['field']} {c['method']:6s} sr {fmt(c['sr'], pct=True):>8s} "
+            f"({c['successes']}/{c['trackouts']})  cys {fmt(c['cys_mean'])}  "
+            f"rdo {fmt(c['rdo_mean'], 3)}  greedy {fmt(c['greedy_share'], pct=True)}",
+            highlight=False,
+        )
 
 
 # -- wiring -------------------------------------------------------------------------------
@@ -258,9 +292,12 @@ def register(sub: Any) -> None:
         "--sweep-runs", type=int, default=None, help="runs per sweep cell (default --runs)"
     )
     p.add_argument("--no-sweeps", action="store_true", help="the campaign only")
-    p.add_argument("--extra-sweeps", action="store_true",
-                   help="also sweep what decides the outcome (design §5): fan period, turn rate, "
-                        "min_nearby, detection margin, each against the controls")  # fmt: skip
+    p.add_argument(
+        "--extra-sweeps",
+        action="store_true",
+        help="also sweep what decides the outcome (design §5): fan period, turn rate, "
+        "min_nearby, detection margin, each against the controls",
+    )
     p.set_defaults(func=_guarded(cmd_reproduce))
     _register_study(sub)
 
@@ -270,15 +307,26 @@ def _register_study(sub: Any) -> None:
     p.add_argument("--out", type=Path, required=True, help="e.g. docs/results")
     p.add_argument("--runs", type=int, default=30, help="runs per cell of the main campaign")
     p.add_argument("--sweep-runs", type=int, default=20, help="runs per cell of Figs. 9-11 sweeps")
-    p.add_argument("--deciding-runs", type=int, default=None,
-                   help="runs per cell of the what-decides parts (default --sweep-runs)")  # fmt: skip
+    p.add_argument(
+        "--deciding-runs",
+        type=int,
+        default=None,
+        help="runs per cell of the what-decides parts (default --sweep-runs)",
+    )
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--only", default=None, help="comma list of part names (default: all)")
     p.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc")
-    p.add_argument("--report", type=Path, default=None,
-                   help="a Markdown report whose <!-- study:NAME --> blocks are regenerated")  # fmt: skip
-    p.add_argument("--render-only", action="store_true",
-                   help="no runs: render the tables from the summary files under --out")  # fmt: skip
+    p.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        help="a Markdown report whose <!-- study:NAME --> blocks are regenerated",
+    )
+    p.add_argument(
+        "--render-only",
+        action="store_true",
+        help="no runs: render the tables from the summary files under --out",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--connect", default=None)
     p.add_argument("--root", default="cpt")

@@ -79,8 +79,9 @@ def validate(requests: Sequence[RunRequest]) -> None:
                 raise CommandError(str(exc)) from None
 
 
-def _execute(ex: Execution, planned: Sequence[Planned], out: Path, name: str,
-             description: str) -> tuple[list[RunResult], float]:  # fmt: skip
+def _execute(
+    ex: Execution, planned: Sequence[Planned], out: Path, name: str, description: str
+) -> tuple[list[RunResult], float]:
     requests = [p.request for p in planned]
     validate(requests)
     store = RunStore(out / "runs.sqlite")
@@ -88,19 +89,32 @@ def _execute(ex: Execution, planned: Sequence[Planned], out: Path, name: str,
     try:
         with transport(ex) as (run_one, pool, on_interrupt):
             results = camp.execute(
-                requests, run_one, workers=ex.workers, pool=pool, store=store, campaign=name,
-                resume=ex.resume, progress=ex.progress, description=description,
+                requests,
+                run_one,
+                workers=ex.workers,
+                pool=pool,
+                store=store,
+                campaign=name,
+                resume=ex.resume,
+                progress=ex.progress,
+                description=description,
                 on_interrupt=on_interrupt,
-            )  # fmt: skip
+            )
     finally:
         store.close()
     return results, time.perf_counter() - t0
 
 
 def _config(ex: Execution, command: str, **extra: Any) -> dict[str, Any]:
-    return {"command": command, **extra, "runs": ex.runs, "seed": ex.seed,
-            "overrides": ex.overrides.to_json(), "transport": ex.transport,
-            "workers": ex.workers}  # fmt: skip
+    return {
+        "command": command,
+        **extra,
+        "runs": ex.runs,
+        "seed": ex.seed,
+        "overrides": ex.overrides.to_json(),
+        "transport": ex.transport,
+        "workers": ex.workers,
+    }
 
 
 def _name(ex: Execution, config: dict[str, Any]) -> str:
@@ -111,8 +125,13 @@ def _name(ex: Execution, config: dict[str, Any]) -> str:
     )
 
 
-def run_campaign(ex: Execution, fields: Sequence[Field_], methods: Sequence[Method], out: Path,
-                 title: str = "Campaign") -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
+def run_campaign(
+    ex: Execution,
+    fields: Sequence[Field_],
+    methods: Sequence[Method],
+    out: Path,
+    title: str = "Campaign",
+) -> tuple[dict[str, Any], list[RunResult]]:
     """A campaign's summary and its runs (``cpt study`` analyses the runs further)."""
     fields, methods = list(fields), list(methods)
     config = _config(ex, "campaign", fields=fields, methods=methods)
@@ -121,15 +140,22 @@ def run_campaign(ex: Execution, fields: Sequence[Field_], methods: Sequence[Meth
     cells = [Cell(field=f, method=m) for f in fields for m in methods]
     planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides)
     results, wall = _execute(ex, planned, out, name, f"campaign {name}")
-    summary = camp.summarize(config, planned, results, seed=ex.seed, wall_s=wall,
-                             pairs=camp.default_pairs(methods))  # fmt: skip
+    summary = camp.summarize(
+        config, planned, results, seed=ex.seed, wall_s=wall, pairs=camp.default_pairs(methods)
+    )
     report.write_outputs(out, summary, results, title=title)
     return summary, results
 
 
-def run_sweep(ex: Execution, param: str, values: Sequence[Any], fields: Sequence[Field_],
-              methods: Sequence[Method], out: Path, title: str = "",
-              ) -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
+def run_sweep(
+    ex: Execution,
+    param: str,
+    values: Sequence[Any],
+    fields: Sequence[Field_],
+    methods: Sequence[Method],
+    out: Path,
+    title: str = "",
+) -> tuple[dict[str, Any], list[RunResult]]:
     """A sweep's summary and its runs."""
     values, fields, methods = list(values), list(fields), list(methods)
     config = _config(ex, "sweep", param=param, values=values, fields=fields, methods=methods)
@@ -141,8 +167,9 @@ def run_sweep(ex: Execution, param: str, values: Sequence[Any], fields: Sequence
         raise CommandError(str(exc)) from None
     planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides)
     results, wall = _execute(ex, planned, out, name, f"sweep {param}")
-    summary = camp.summarize(config, planned, results, seed=ex.seed, wall_s=wall,
-                             pairs=camp.default_pairs(methods))  # fmt: skip
+    summary = camp.summarize(
+        config, planned, results, seed=ex.seed, wall_s=wall, pairs=camp.default_pairs(methods)
+    )
     labels = {p.request.run: (param, p.cell.value) for p in planned}
     report.write_outputs(out, summary, results, labels=labels, title=title or f"Sweep of {param}")
     return summary, results

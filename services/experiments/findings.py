@@ -88,8 +88,9 @@ def _salt(*names: str) -> list[int]:
     return [int.from_bytes(n.encode(), "big") % (2**63) for n in names]
 
 
-def sr_diff(cells: Sequence[Mapping[str, Any]], fa: str, a: str, fb: str, b: str,
-            seed: int) -> Comparison:  # fmt: skip
+def sr_diff(
+    cells: Sequence[Mapping[str, Any]], fa: str, a: str, fb: str, b: str, seed: int
+) -> Comparison:
     """Pooled sr of (fa, a) minus (fb, b), resampling the shared seed indices."""
     ca, cb = _cell(cells, fa, a), _cell(cells, fb, b)
     label = f"{fa}: {a} − {b} sr" if fa == fb else f"{a}: {fa} − {fb} sr"
@@ -98,8 +99,9 @@ def sr_diff(cells: Sequence[Mapping[str, Any]], fa: str, a: str, fb: str, b: str
     n = min(len(ca["seeds"]), len(cb["seeds"]))
     num_a, den_a = _counts(ca, n)
     num_b, den_b = _counts(cb, n)
-    d = paired_ratio_difference(num_a, den_a, num_b, den_b,
-                                bootstrap_rng(seed, 11, *_salt(fa, a, fb, b)))  # fmt: skip
+    d = paired_ratio_difference(
+        num_a, den_a, num_b, den_b, bootstrap_rng(seed, 11, *_salt(fa, a, fb, b))
+    )
     return Comparison(label, d["diff"], d["ci95_lo"], d["ci95_hi"], True)
 
 
@@ -109,8 +111,13 @@ def _counts(c: Mapping[str, Any], n: int) -> tuple[list[float], list[float]]:
     raise KeyError("summary cell lacks successes_per_run / trackouts_per_run")
 
 
-def mean_diff(cells: Sequence[Mapping[str, Any]], key: str, pairs: Sequence[tuple[str, str, str, str]],
-              seed: int, label: str) -> Comparison:  # fmt: skip
+def mean_diff(
+    cells: Sequence[Mapping[str, Any]],
+    key: str,
+    pairs: Sequence[tuple[str, str, str, str]],
+    seed: int,
+    label: str,
+) -> Comparison:
     """Mean over (field, seed) of a per-run value (``cys_per_run``, ``rdo_per_run``) of A minus B;
     ``pairs`` lists (field A, method A, field B, method B), pooled together."""
     xs: list[float | None] = []
@@ -133,42 +140,88 @@ def findings(summary: Mapping[str, Any]) -> list[Finding]:
     seed = int(summary["config"].get("seed", 0))
     fields = [f for f in ("M", "S", "N") if any(c["field"] == f for c in cells)]
     out: list[Finding] = []
-    out.append(Finding(
-        "cVTF has the highest sr in every field",
-        "cVTF " + " / ".join(f"{100 * PAPER_SR[(f, 'cvtf')]:.2f} %" for f in ("M", "S", "N")),
-        tuple(sr_diff(cells, f, "cvtf", f, m, seed) for f in fields for m in ("bus", "rbus", "vtf")),
-    ))  # fmt: skip
-    out.append(Finding("BUS and rBUS are alike", "alike in every field",
-                       tuple(sr_diff(cells, f, "rbus", f, "bus", seed) for f in fields),
-                       sense="alike"))  # fmt: skip
-    out.append(Finding(
-        "every method does better in M than in S and N", "all four methods",
-        tuple(sr_diff(cells, "M", m, f, m, seed) for m in ("bus", "rbus", "vtf", "cvtf")
-              for f in ("S", "N") if f in fields),
-    ))  # fmt: skip
-    out.append(Finding(
-        "VTF beats BUS and rBUS in S and N", "S and N",
-        tuple(sr_diff(cells, f, "vtf", f, b, seed) for f in ("S", "N") if f in fields
-              for b in ("bus", "rbus")),
-    ))  # fmt: skip
+    out.append(
+        Finding(
+            "cVTF has the highest sr in every field",
+            "cVTF " + " / ".join(f"{100 * PAPER_SR[(f, 'cvtf')]:.2f} %" for f in ("M", "S", "N")),
+            tuple(
+                sr_diff(cells, f, "cvtf", f, m, seed)
+                for f in fields
+                for m in ("bus", "rbus", "vtf")
+            ),
+        )
+    )
+    out.append(
+        Finding(
+            "BUS and rBUS are alike",
+            "alike in every field",
+            tuple(sr_diff(cells, f, "rbus", f, "bus", seed) for f in fields),
+            sense="alike",
+        )
+    )
+    out.append(
+        Finding(
+            "every method does better in M than in S and N",
+            "all four methods",
+            tuple(
+                sr_diff(cells, "M", m, f, m, seed)
+                for m in ("bus", "rbus", "vtf", "cvtf")
+                for f in ("S", "N")
+                if f in fields
+            ),
+        )
+    )
+    out.append(
+        Finding(
+            "VTF beats BUS and rBUS in S and N",
+            "S and N",
+            tuple(
+                sr_diff(cells, f, "vtf", f, b, seed)
+                for f in ("S", "N")
+                if f in fields
+                for b in ("bus", "rbus")
+            ),
+        )
+    )
     order = ("cvtf", "vtf", "rbus", "bus")
     paper_cys = ", ".join(f"{m} {PAPER_CYS_MEAN_ALL_FIELDS[m]:.2f}" for m in order)
-    out.append(Finding(
-        "mean cys over all fields: cVTF < VTF < rBUS < BUS", paper_cys,
-        tuple(mean_diff(cells, "cys_per_run", [(f, b, f, a) for f in fields], seed,
-                        f"all fields: {b} − {a} cys") for a, b in itertools.pairwise(order)),
-    ))  # fmt: skip
+    out.append(
+        Finding(
+            "mean cys over all fields: cVTF < VTF < rBUS < BUS",
+            paper_cys,
+            tuple(
+                mean_diff(
+                    cells,
+                    "cys_per_run",
+                    [(f, b, f, a) for f in fields],
+                    seed,
+                    f"all fields: {b} − {a} cys",
+                )
+                for a, b in itertools.pairwise(order)
+            ),
+        )
+    )
     paper_rdo = "; ".join(
         f"{f}: " + ", ".join(f"{m} {PAPER_RDO[(f, m)]:.2f}" for m in ("bus", "vtf", "cvtf"))
         for f in ("M", "S", "N")
     )
-    out.append(Finding(
-        "rdo of VTF and cVTF above BUS and rBUS in every field (Table 1)", paper_rdo,
-        tuple(mean_diff(cells, "rdo_per_run", [(f, a, f, b)], seed, f"{f}: {a} − {b} rdo")
-              for f in fields for a in ("vtf", "cvtf") for b in ("bus", "rbus")),
-    ))  # fmt: skip
-    out.append(Finding(
-        "learning beats the stay control (design §3.7; not in the paper)", "–",
-        tuple(sr_diff(cells, f, a, f, "stay", seed) for f in fields for a in ("vtf", "cvtf")),
-    ))  # fmt: skip
+    out.append(
+        Finding(
+            "rdo of VTF and cVTF above BUS and rBUS in every field (Table 1)",
+            paper_rdo,
+            tuple(
+                mean_diff(cells, "rdo_per_run", [(f, a, f, b)], seed, f"{f}: {a} − {b} rdo")
+                for f in fields
+                for a in ("vtf", "cvtf")
+                for b in ("bus", "rbus")
+            ),
+        )
+    )
+    out.append(
+        Finding(
+            "learning beats the stay control (design §3.7; not in the paper)",
+            "–",
+            tuple(sr_diff(cells, f, a, f, "stay", seed) for f in fields for a in ("vtf", "cvtf")),
+        )
+    )
     return out

@@ -37,10 +37,33 @@ PAPER_FINDINGS = (
 )
 
 TRACKOUT_COLUMNS = (
-    "run", "field", "method", "seed", "param", "value", "robot", "index", "k_start", "k_end",
-    "outcome", "t_l", "bias_deg", "branch", "sign_flips", "start_x", "start_y", "end_x", "end_y",
-    "source_dist_start_m", "source_dist_end_m", "rdo", "psi_l_deg", "n_nearby", "q_chosen", "stored",
-)  # fmt: skip
+    "run",
+    "field",
+    "method",
+    "seed",
+    "param",
+    "value",
+    "robot",
+    "index",
+    "k_start",
+    "k_end",
+    "outcome",
+    "t_l",
+    "bias_deg",
+    "branch",
+    "sign_flips",
+    "start_x",
+    "start_y",
+    "end_x",
+    "end_y",
+    "source_dist_start_m",
+    "source_dist_end_m",
+    "rdo",
+    "psi_l_deg",
+    "n_nearby",
+    "q_chosen",
+    "stored",
+)
 
 
 def write_trackouts_csv(
@@ -56,15 +79,36 @@ def write_trackouts_csv(
             req = res.request
             for r in res.trackouts:
                 rdo = trackout_rdo(r) if r.outcome == "success" else None
-                w.writerow([
-                    req.run, req.field, req.method, req.seed, param, value, r.robot, r.index,
-                    r.k_start, r.k_end, r.outcome, r.t_l, f"{math.degrees(r.bias_rad):.3f}",
-                    r.branch, r.sign_flips, f"{r.start.x:.4f}", f"{r.start.y:.4f}",
-                    f"{r.end.x:.4f}", f"{r.end.y:.4f}", f"{r.source_dist_start_m:.4f}",
-                    f"{r.source_dist_end_m:.4f}", "" if rdo is None else f"{rdo:.4f}",
-                    f"{math.degrees(r.psi_l_rad):.3f}", r.n_nearby, f"{r.q_chosen:.5f}",
-                    int(r.stored),
-                ])  # fmt: skip
+                w.writerow(
+                    [
+                        req.run,
+                        req.field,
+                        req.method,
+                        req.seed,
+                        param,
+                        value,
+                        r.robot,
+                        r.index,
+                        r.k_start,
+                        r.k_end,
+                        r.outcome,
+                        r.t_l,
+                        f"{math.degrees(r.bias_rad):.3f}",
+                        r.branch,
+                        r.sign_flips,
+                        f"{r.start.x:.4f}",
+                        f"{r.start.y:.4f}",
+                        f"{r.end.x:.4f}",
+                        f"{r.end.y:.4f}",
+                        f"{r.source_dist_start_m:.4f}",
+                        f"{r.source_dist_end_m:.4f}",
+                        "" if rdo is None else f"{rdo:.4f}",
+                        f"{math.degrees(r.psi_l_rad):.3f}",
+                        r.n_nearby,
+                        f"{r.q_chosen:.5f}",
+                        int(r.stored),
+                    ]
+                )
 
 
 def write_summary(path: Path, summary: Mapping[str, Any]) -> None:
@@ -146,10 +190,22 @@ def report_lines(summary: Mapping[str, Any], figure_names: Sequence[str], title:
     cells = summary["cells"]
     sweep = any("param" in c for c in cells)
     cfg = summary["config"]
-    lines = [f"# {title}", "", "Configuration (every setting that differs from the defaults):", "",
-             "```json", json.dumps(cfg, indent=2, default=str), "```", "",
-             f"Wall time {summary['wall_s']:.1f} s; mean per run {fmt(summary.get('run_wall_s_mean'))} s.",
-             "", "## Cells", "", *_cell_table(cells, sweep), ""]  # fmt: skip
+    lines = [
+        f"# {title}",
+        "",
+        "Configuration (every setting that differs from the defaults):",
+        "",
+        "```json",
+        json.dumps(cfg, indent=2, default=str),
+        "```",
+        "",
+        f"Wall time {summary['wall_s']:.1f} s; mean per run {fmt(summary.get('run_wall_s_mean'))} s.",
+        "",
+        "## Cells",
+        "",
+        *_cell_table(cells, sweep),
+        "",
+    ]
     lines += [
         "sr pools the cell's completed Track-Outs (cut ones excluded); the interval resamples runs. "
         "cys is per run (mean T_L at re-contact), mean and median over runs. rdo leaves out "

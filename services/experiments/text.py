@@ -19,8 +19,9 @@ def fmt(x: object, digits: int = 2, pct: bool = False) -> str:
     return str(x)
 
 
-def ci_text(ci: Sequence[float | None] | None, digits: int = 2, pct: bool = True,
-            style: str = "range") -> str:  # fmt: skip
+def ci_text(
+    ci: Sequence[float | None] | None, digits: int = 2, pct: bool = True, style: str = "range"
+) -> str:
     """A 95 % interval: ``range`` "58.1–61.0 %" (a fraction's CI, one unit), ``span``
     "lo … hi" (each end by ``fmt``), ``points`` "+1.2 … +3.4" (a difference of fractions in
     percentage points), ``signed`` "[+1.2, +3.4]" (the findings' evidence; a missing end reads 0)."""

@@ -105,8 +105,13 @@ class Collector:
         if isinstance(query, TrackerRun):
             return {"run": run, "status": "ended", "result": result.to_json()}
         m = result.metrics()
-        return {"run": run, "status": "ended", "cell": cell_summary(
-            result.request.field, result.request.method, [m], seed=result.request.seed)}  # fmt: skip
+        return {
+            "run": run,
+            "status": "ended",
+            "cell": cell_summary(
+                result.request.field, result.request.method, [m], seed=result.request.seed
+            ),
+        }
 
 
 def summary_of(results: Sequence[RunResult], seed: int = 0) -> dict[str, Any]:

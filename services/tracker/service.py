@@ -105,8 +105,15 @@ class TrackerService:
                     msg: Any = decode(sample.payload, expect=kinds)
                 except ProtocolError as exc:
                     self.bad += 1
-                    self.ctx.log.warning("bad message", extra={"key": sample.key, "code": exc.code,
-                                                                "reason": exc.reason, "bad": self.bad})  # fmt: skip
+                    self.ctx.log.warning(
+                        "bad message",
+                        extra={
+                            "key": sample.key,
+                            "code": exc.code,
+                            "reason": exc.reason,
+                            "bad": self.bad,
+                        },
+                    )
                     continue
                 handle(msg)
             self._dirty.set()
@@ -128,11 +135,18 @@ class TrackerService:
         await asyncio.sleep(self.grace_s)
         result = self.collector.finalise(run)
         status = "ended" if result is not None else "unknown"
-        self.ctx.log.info("run finalised", extra={"run": run, "status": status,
-                          "trackouts": len(result.trackouts) if result else 0})  # fmt: skip
+        self.ctx.log.info(
+            "run finalised",
+            extra={
+                "run": run,
+                "status": status,
+                "trackouts": len(result.trackouts) if result else 0,
+            },
+        )
         with contextlib.suppress(Exception):
-            await self.ctx.bus.publish(self.ctx.keys.tracker_ended(run),
-                                       pack({"run": run, "status": status}))  # fmt: skip
+            await self.ctx.bus.publish(
+                self.ctx.keys.tracker_ended(run), pack({"run": run, "status": status})
+            )
 
     async def _committer(self) -> None:
         while True:

@@ -84,8 +84,12 @@ class Replica:
             sync_timeout_s=sync_timeout_s,
         )
         self.counters = {
-            "writes": 0, "syncs": 0, "sync_failures": 0, "bad_digests": 0, "bad_ops": 0
-        }  # fmt: skip
+            "writes": 0,
+            "syncs": 0,
+            "sync_failures": 0,
+            "bad_digests": 0,
+            "bad_ops": 0,
+        }
 
     # -- service lifecycle --------------------------------------------------------------------
     async def serve(self, ctx: ServiceContext) -> None:

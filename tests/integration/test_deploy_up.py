@@ -33,9 +33,16 @@ async def test_default_deployment_starts_heals_and_stops_cleanly(
 ) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     up = spawn(
-        "deploy", "up", "--router", endpoint, "--log-dir", str(tmp_path / "logs"),
-        wait_alive=False, cwd=tmp_path, name="cpt up",
-    )  # fmt: skip
+        "deploy",
+        "up",
+        "--router",
+        endpoint,
+        "--log-dir",
+        str(tmp_path / "logs"),
+        wait_alive=False,
+        cwd=tmp_path,
+        name="cpt up",
+    )
     up.wait_log("ready", timeout_s=120)
     expected = {(i.service, i.instance) for i in load().instances()}
     assert ("router", "0") in expected
@@ -77,9 +84,20 @@ async def test_subset_joins_an_existing_router(
     router: Router, spawn: Spawn, tmp_path: Path
 ) -> None:
     up = spawn(
-        "deploy", "up", "--only", "vt_store", "--count", "vt_store=1", "--connect", router.endpoint,
-        "--log-dir", str(tmp_path / "logs"), wait_alive=False, cwd=tmp_path, name="cpt up --only",
-    )  # fmt: skip
+        "deploy",
+        "up",
+        "--only",
+        "vt_store",
+        "--count",
+        "vt_store=1",
+        "--connect",
+        router.endpoint,
+        "--log-dir",
+        str(tmp_path / "logs"),
+        wait_alive=False,
+        cwd=tmp_path,
+        name="cpt up --only",
+    )
     up.wait_log("ready", timeout_s=120)
     async with Bus(bus_settings(router.endpoint, mode="client")) as bus, bus.membership() as view:
         await view.wait_alive(bus.keys.alive("vt_store", "vt0"), timeout_s=10)

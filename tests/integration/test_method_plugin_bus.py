@@ -34,11 +34,39 @@ def test_a_plugin_method_gives_identical_records_in_process_and_over_the_bus(
     spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
     db = str(tmp_path / "tracker.sqlite")
     spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "0.3")
-    common = ["campaign", "--fields", "M", "--methods", "probe", "--runs", "2", "--seed", "40",
-              "--set", "time_limit_s=90", "--no-progress", "--name", "plug"]  # fmt: skip
+    common = [
+        "campaign",
+        "--fields",
+        "M",
+        "--methods",
+        "probe",
+        "--runs",
+        "2",
+        "--seed",
+        "40",
+        "--set",
+        "time_limit_s=90",
+        "--no-progress",
+        "--name",
+        "plug",
+    ]
     assert cli.main([*common, "--out", str(tmp_path / "inproc"), "--transport", "inproc"]) == 0
-    assert cli.main([*common, "--out", str(tmp_path / "zenoh"), "--transport", "zenoh",
-                     "--connect", router.endpoint, "--workers", "2"]) == 0  # fmt: skip
+    assert (
+        cli.main(
+            [
+                *common,
+                "--out",
+                str(tmp_path / "zenoh"),
+                "--transport",
+                "zenoh",
+                "--connect",
+                router.endpoint,
+                "--workers",
+                "2",
+            ]
+        )
+        == 0
+    )
     a = _rows(tmp_path / "inproc" / "trackouts.csv")
     b = _rows(tmp_path / "zenoh" / "trackouts.csv")
     assert a

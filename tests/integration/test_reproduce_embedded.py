@@ -21,8 +21,20 @@ def test_reproduce_over_the_embedded_deployment_writes_the_report(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)  # the deployment's logs and replica files land here
-    args = ["reproduce", "--out", "out", "--runs", "1", "--sweep-runs", "1", "--workers", "2",
-            "--set", "time_limit_s=30", "--no-progress"]  # fmt: skip
+    args = [
+        "reproduce",
+        "--out",
+        "out",
+        "--runs",
+        "1",
+        "--sweep-runs",
+        "1",
+        "--workers",
+        "2",
+        "--set",
+        "time_limit_s=30",
+        "--no-progress",
+    ]
     assert cli.main(args) == 0
     summary = json.loads(Path("out/campaign/summary.json").read_text())
     assert summary["config"]["transport"] == "zenoh"

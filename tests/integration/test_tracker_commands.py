@@ -36,8 +36,22 @@ def test_campaign_with_two_workers_equals_one_worker(tmp_path: Path) -> None:
 
 
 def test_sweep_of_a_world_parameter(tmp_path: Path) -> None:
-    args = ["sweep", "--param", "fan_period_s", "--values", "6,48", "--field", "S", "--method", "bus,stay",
-            "--runs", "1", "--out", str(tmp_path), *SHORT]  # fmt: skip
+    args = [
+        "sweep",
+        "--param",
+        "fan_period_s",
+        "--values",
+        "6,48",
+        "--field",
+        "S",
+        "--method",
+        "bus,stay",
+        "--runs",
+        "1",
+        "--out",
+        str(tmp_path),
+        *SHORT,
+    ]
     assert cli.main(args) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert [(c["value"], c["method"]) for c in s["cells"]] == [

@@ -83,8 +83,19 @@ async def _wait_ready(bus: Bus, run: str) -> None:
 
 
 def _tracker(spawn: Callable[..., ServiceProcess], router: Router, db: Path) -> ServiceProcess:
-    return spawn("services.tracker", "--mode", "client", "--connect", router.endpoint, "--db",
-                 str(db), "--grace-s", "0.2", "--id", "t0")  # fmt: skip
+    return spawn(
+        "services.tracker",
+        "--mode",
+        "client",
+        "--connect",
+        router.endpoint,
+        "--db",
+        str(db),
+        "--grace-s",
+        "0.2",
+        "--id",
+        "t0",
+    )
 
 
 async def test_streamed_run_is_stored_whole_and_survives_restarts(

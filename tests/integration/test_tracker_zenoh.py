@@ -48,11 +48,39 @@ def test_inproc_and_zenoh_campaigns_give_identical_cells(
     router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
 ) -> None:
     _services(spawn, router, tmp_path)
-    common = ["campaign", "--fields", "M,S", "--methods", "bus,vtf,cvtf", "--runs", "2", "--seed", "11",
-              "--set", "time_limit_s=40", "--no-progress", "--name", "acc"]  # fmt: skip
+    common = [
+        "campaign",
+        "--fields",
+        "M,S",
+        "--methods",
+        "bus,vtf,cvtf",
+        "--runs",
+        "2",
+        "--seed",
+        "11",
+        "--set",
+        "time_limit_s=40",
+        "--no-progress",
+        "--name",
+        "acc",
+    ]
     assert cli.main([*common, "--out", str(tmp_path / "inproc"), "--transport", "inproc"]) == 0
-    assert cli.main([*common, "--out", str(tmp_path / "zenoh"), "--transport", "zenoh",
-                     "--connect", router.endpoint, "--workers", "2"]) == 0  # fmt: skip
+    assert (
+        cli.main(
+            [
+                *common,
+                "--out",
+                str(tmp_path / "zenoh"),
+                "--transport",
+                "zenoh",
+                "--connect",
+                router.endpoint,
+                "--workers",
+                "2",
+            ]
+        )
+        == 0
+    )
     a = json.loads((tmp_path / "inproc" / "summary.json").read_text())
     b = json.loads((tmp_path / "zenoh" / "summary.json").read_text())
     assert b["config"]["transport"] == "zenoh"

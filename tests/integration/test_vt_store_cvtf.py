@@ -32,12 +32,19 @@ async def test_cvtf_run_is_the_same_whatever_the_replicas(
 ) -> None:
     replicas = {
         f"r{i}": spawn(
-            "services.vt_store", "--replica-id", f"r{i}", "--connect", router.endpoint,
-            "--data", str(tmp_path / f"r{i}.sqlite"), "--digest-interval-s", "0.1",
+            "services.vt_store",
+            "--replica-id",
+            f"r{i}",
+            "--connect",
+            router.endpoint,
+            "--data",
+            str(tmp_path / f"r{i}.sqlite"),
+            "--digest-interval-s",
+            "0.1",
             name=f"vt_store r{i}",
         )
         for i in range(n_replicas)
-    }  # fmt: skip
+    }
     spawn("services.world_sim", "--connect", router.endpoint, "--id", "simw", name="world_sim")
     spawn("services.robot_agent", "--robots", "0-3", "--connect", router.endpoint, "--id", "ra")
     request = RunRequest(
@@ -77,8 +84,16 @@ async def test_a_repeated_run_starts_from_an_empty_shared_database(
 ) -> None:
     # Replicas persist their databases; a run repeated under the same name (cpt campaign twice
     # with the same seeds) must not learn from the last one's trails (design §5: empty databases).
-    spawn("services.vt_store", "--replica-id", "r0", "--connect", router.endpoint,
-          "--data", str(tmp_path / "r0.sqlite"), name="vt_store r0")  # fmt: skip
+    spawn(
+        "services.vt_store",
+        "--replica-id",
+        "r0",
+        "--connect",
+        router.endpoint,
+        "--data",
+        str(tmp_path / "r0.sqlite"),
+        name="vt_store r0",
+    )
     spawn("services.world_sim", "--connect", router.endpoint, "--id", "simw", name="world_sim")
     spawn("services.robot_agent", "--robots", "0-3", "--connect", router.endpoint, "--id", "ra")
     request = RunRequest(run="again", field="M", method="cvtf+", seed=3)

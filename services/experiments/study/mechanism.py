@@ -55,11 +55,14 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
     # direction travelled against upwind at the last detection point (psi_L + pi, design §3.2):
     # VTF steers from it, BUS from the wind where the robot is now (Eq. 1)
     off = [
-        abs(math.degrees(wrap(math.atan2(r.end.y - r.start.y, r.end.x - r.start.x)
-                               - r.psi_l_rad - math.pi)))
+        abs(
+            math.degrees(
+                wrap(math.atan2(r.end.y - r.start.y, r.end.x - r.start.x) - r.psi_l_rad - math.pi)
+            )
+        )
         for r, d in zip(done, travelled, strict=True)
         if d >= 0.1
-    ]  # fmt: skip
+    ]
     return {
         "trackouts": len(done),
         "nearby_mean": statistics.fmean(nearby) if nearby else None,
@@ -96,8 +99,9 @@ def _value_key(value: object) -> str:
     return json.dumps(value)
 
 
-def part_study(part: Part, results: Sequence[RunResult], seed: int,
-               main: Sequence[RunResult] = ()) -> dict[str, Any]:  # fmt: skip
+def part_study(
+    part: Part, results: Sequence[RunResult], seed: int, main: Sequence[RunResult] = ()
+) -> dict[str, Any]:
     """study.json: mechanism per cell and, in a sweep, each value against the reference value
     and (``controls_from_main``) each cell against the main campaign's controls on its seeds."""
     cells: dict[tuple[str, str, str], list[RunResult]] = {}
@@ -118,17 +122,25 @@ def part_study(part: Part, results: Sequence[RunResult], seed: int,
             if value == ref or base is None:
                 continue
             d = paired_difference(
-                field, method, [r.metrics() for r in rs], method, [r.metrics() for r in base],
+                field,
+                method,
+                [r.metrics() for r in rs],
+                method,
+                [r.metrics() for r in base],
                 seed=seed,
-            )  # fmt: skip
-            vs_ref.append({"param": part.param, "value": json.loads(value),
-                           "reference": part.reference} | d)  # fmt: skip
+            )
+            vs_ref.append(
+                {"param": part.param, "value": json.loads(value), "reference": part.reference} | d
+            )
     vs_controls = []
     seeds = {r.request.seed for r in results}
     for ctrl in part.controls_from_main:
         for field in part.fields:
-            ctrl_runs = [r.metrics() for r in main if r.request.method == ctrl
-                         and r.request.field == field and r.request.seed in seeds]  # fmt: skip
+            ctrl_runs = [
+                r.metrics()
+                for r in main
+                if r.request.method == ctrl and r.request.field == field and r.request.seed in seeds
+            ]
             if not ctrl_runs:
                 continue
             for (f, method, value), rs in cells.items():
@@ -138,8 +150,12 @@ def part_study(part: Part, results: Sequence[RunResult], seed: int,
                     f, method, [r.metrics() for r in rs], ctrl, ctrl_runs, seed=seed
                 )
                 vs_controls.append({"param": part.param, "value": json.loads(value)} | d)
-    return {"part": part.name, "mechanism": mech, "vs_reference": vs_ref,
-            "vs_controls": vs_controls}  # fmt: skip
+    return {
+        "part": part.name,
+        "mechanism": mech,
+        "vs_reference": vs_ref,
+        "vs_controls": vs_controls,
+    }
 
 
 def main_results(out: Path, fields: Sequence[str], methods: Sequence[str]) -> list[RunResult]:
@@ -151,8 +167,9 @@ def main_results(out: Path, fields: Sequence[str], methods: Sequence[str]) -> li
         return []
     store = RunStore(path)
     try:
-        return [r for r in store.results() if r.request.field in fields
-                and r.request.method in methods]  # fmt: skip
+        return [
+            r for r in store.results() if r.request.field in fields and r.request.method in methods
+        ]
     finally:
         store.close()
 

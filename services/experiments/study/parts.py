@@ -252,12 +252,25 @@ def part_runs(part: Part, runs: int, sweep_runs: int, deciding_runs: int | None 
     return sweep_runs
 
 
-def part_execution(part: Part, runs: int, *, transport: Transport = "inproc", workers: int = 2,
-                   progress: bool = True, root: str = "cpt",
-                   connect: str | None = None) -> Execution:  # fmt: skip
+def part_execution(
+    part: Part,
+    runs: int,
+    *,
+    transport: Transport = "inproc",
+    workers: int = 2,
+    progress: bool = True,
+    root: str = "cpt",
+    connect: str | None = None,
+) -> Execution:
     """How one part runs: its seed base and settings, always resuming from its store."""
     return Execution(
-        runs=runs, seed=part.seed, overrides=from_sets([f"{k}={v}" for k, v in part.sets]),
-        transport=transport, workers=workers, resume=True, progress=progress, root=root,
+        runs=runs,
+        seed=part.seed,
+        overrides=from_sets([f"{k}={v}" for k, v in part.sets]),
+        transport=transport,
+        workers=workers,
+        resume=True,
+        progress=progress,
+        root=root,
         connect=connect,
-    )  # fmt: skip
+    )

@@ -20,41 +20,76 @@ from services.experiments.study.parts import PLAN, Part, part_execution, part_ru
 from services.tracker.records import RunResult
 
 
-def run_part(out: Path, part: Part, runs: int, *, transport: Transport = "inproc",
-             workers: int = 2, progress: bool = True, root: str = "cpt",
-             connect: str | None = None) -> tuple[dict[str, Any], list[RunResult]]:  # fmt: skip
+def run_part(
+    out: Path,
+    part: Part,
+    runs: int,
+    *,
+    transport: Transport = "inproc",
+    workers: int = 2,
+    progress: bool = True,
+    root: str = "cpt",
+    connect: str | None = None,
+) -> tuple[dict[str, Any], list[RunResult]]:
     """One part into ``out/<part>``: summary.json and the campaign outputs, study.json, figures."""
-    ex = part_execution(part, runs, transport=transport, workers=workers, progress=progress,
-                        root=root, connect=connect)  # fmt: skip
+    ex = part_execution(
+        part,
+        runs,
+        transport=transport,
+        workers=workers,
+        progress=progress,
+        root=root,
+        connect=connect,
+    )
     dest = out / part.name
     if part.param is None:
-        summary, results = run_campaign(ex, part.fields, part.methods, dest,
-                                        title=f"Study part {part.name}")  # fmt: skip
+        summary, results = run_campaign(
+            ex, part.fields, part.methods, dest, title=f"Study part {part.name}"
+        )
     else:
         summary, results = run_sweep(
-            ex, part.param, part.values, part.fields, part.methods, dest,
+            ex,
+            part.param,
+            part.values,
+            part.fields,
+            part.methods,
+            dest,
             title=f"Study part {part.name}: {part.question}",
-        )  # fmt: skip
-    main = (main_results(out, part.fields, part.controls_from_main)
-            if part.controls_from_main else [])  # fmt: skip
+        )
+    main = (
+        main_results(out, part.fields, part.controls_from_main) if part.controls_from_main else []
+    )
     data = part_study(part, results, seed=part.seed, main=main)
     write_study_json(dest / "study.json", data)
     if part.param is None:
-        study_figures.paired_forest(summary["paired"], study_tables.KEY_PAIRS,
-                                    dest / "figures" / "paired.png")  # fmt: skip
+        study_figures.paired_forest(
+            summary["paired"], study_tables.KEY_PAIRS, dest / "figures" / "paired.png"
+        )
         study_figures.bias_bars(data["mechanism"], summary["cells"], dest / "figures" / "bias.png")
         for f in part.fields:
-            study_figures.trackout_atlas(results, f, ("bus", "stay", "cvtf", "cvtf+"),
-                                         dest / "figures" / f"atlas_{f}.png")  # fmt: skip
+            study_figures.trackout_atlas(
+                results, f, ("bus", "stay", "cvtf", "cvtf+"), dest / "figures" / f"atlas_{f}.png"
+            )
     else:
         study_figures.sweep_lines(summary["cells"], dest / "figures" / "lines.png", part.param)
     return summary, results
 
 
-def run_study(out: Path, parts: Sequence[Part] = PLAN, *, runs: int = 30, sweep_runs: int = 20,
-              deciding_runs: int | None = None, workers: int = 2, transport: Transport = "inproc",
-              root: str = "cpt", connect: str | None = None, progress: bool = True,
-              report: Path | None = None, render_only: bool = False) -> float:  # fmt: skip
+def run_study(
+    out: Path,
+    parts: Sequence[Part] = PLAN,
+    *,
+    runs: int = 30,
+    sweep_runs: int = 20,
+    deciding_runs: int | None = None,
+    workers: int = 2,
+    transport: Transport = "inproc",
+    root: str = "cpt",
+    connect: str | None = None,
+    progress: bool = True,
+    report: Path | None = None,
+    render_only: bool = False,
+) -> float:
     """Run ``parts`` (none with ``render_only``), then render the tables; the wall time in s.
 
     ``runs`` per cell of the main campaigns, ``sweep_runs`` of the Figs. 9-11 sweeps,
@@ -65,10 +100,21 @@ def run_study(out: Path, parts: Sequence[Part] = PLAN, *, runs: int = 30, sweep_
     for part in parts if not render_only else ():
         t_part = time.perf_counter()
         n = part_runs(part, runs, sweep_runs, deciding_runs)
-        _, results = run_part(out, part, n, transport=transport, workers=workers,
-                              progress=progress, root=root, connect=connect)  # fmt: skip
-        print(f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "
-              f"-> {out / part.name}", flush=True)  # fmt: skip
+        _, results = run_part(
+            out,
+            part,
+            n,
+            transport=transport,
+            workers=workers,
+            progress=progress,
+            root=root,
+            connect=connect,
+        )
+        print(
+            f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "
+            f"-> {out / part.name}",
+            flush=True,
+        )
     blocks = study_tables.render(out, PLAN, workers)
     study_tables.write(out, blocks, report)
     wall = time.perf_counter() - t0

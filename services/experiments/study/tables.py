@@ -48,8 +48,9 @@ def main_row(c: Mapping[str, Any]) -> str:
     )
 
 
-def paired_rows(paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, str]] | None,
-                tag: bool = False) -> list[str]:  # fmt: skip
+def paired_rows(
+    paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, str]] | None, tag: bool = False
+) -> list[str]:
     head = (
         "| "
         + ("value | " if tag else "")
@@ -59,8 +60,13 @@ def paired_rows(paired: Sequence[Mapping[str, Any]], keep: Sequence[tuple[str, s
     want = None if keep is None else {f"{a}|{b}": i for i, (a, b) in enumerate(keep)}
     rows = [p for p in paired if want is None or f"{p['a']}|{p['b']}" in want]
     if want is not None:
-        rows.sort(key=lambda p: (_field_rank(p["field"]), _value_rank(p.get("value")),
-                                 want[f"{p['a']}|{p['b']}"]))  # fmt: skip
+        rows.sort(
+            key=lambda p: (
+                _field_rank(p["field"]),
+                _value_rank(p.get("value")),
+                want[f"{p['a']}|{p['b']}"],
+            )
+        )
     for p in rows:
         sr, cys = p["sr"], p["cys"]
         pre = f"| {p.get('value')} " if tag else ""
@@ -86,22 +92,28 @@ def _field_rank(field: str) -> int:
 def rdo_table(cells: Sequence[Mapping[str, Any]]) -> list[str]:
     methods = [m for m in METHOD_LABEL if any(c["method"] == m for c in cells)]
     by = {(c["field"], c["method"]): c for c in cells}
-    lines = ["| | " + " | ".join(METHOD_LABEL[m] for m in methods) + " |",
-             "|---|" + "---|" * len(methods)]  # fmt: skip
+    lines = [
+        "| | " + " | ".join(METHOD_LABEL[m] for m in methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
     for f in ("M", "S", "N"):
         row = [f"{f} group"]
         for m in methods:
             c = by.get((f, m))
             paper = PAPER_RDO.get((f, m))
-            row.append((fmt(c["rdo_mean"], 3) if c else "–")
-                       + (f" ({paper:.3f})" if paper is not None else ""))  # fmt: skip
+            row.append(
+                (fmt(c["rdo_mean"], 3) if c else "–")
+                + (f" ({paper:.3f})" if paper is not None else "")
+            )
         lines.append("| " + " | ".join(row) + " |")
     return lines
 
 
 def cys_table(cells: Sequence[Mapping[str, Any]]) -> list[str]:
-    lines = ["| method | cys mean over all fields (ours) | runs with a success | paper |",
-             "|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| method | cys mean over all fields (ours) | runs with a success | paper |",
+        "|---|---|---|---|",
+    ]
     for m in METHOD_LABEL:
         vals = [v for c in cells if c["method"] == m for v in c["cys_per_run"] if v is not None]
         if not vals:
@@ -112,8 +124,10 @@ def cys_table(cells: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def findings_table(summary: Mapping[str, Any]) -> list[str]:
-    lines = ["| finding (design §5) | paper | deciding differences, 95 % CI over seeds | verdict |",
-             "|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| finding (design §5) | paper | deciding differences, 95 % CI over seeds | verdict |",
+        "|---|---|---|---|",
+    ]
     for f in findings(summary):
         ev = "; ".join(f"{c.text()} ({c.state})" for c in f.comparisons)
         lines.append(f"| {f.claim} | {f.paper} | {ev} | **{f.verdict}** |")
@@ -125,16 +139,22 @@ def verdict_summary(summary: Mapping[str, Any]) -> list[str]:
     cells = summary["cells"]
     methods = [m for m in METHOD_LABEL if any(c["method"] == m for c in cells)]
     by = {(c["field"], c["method"]): c for c in cells}
-    lines = ["sr per field and method (successes/Track-Outs), "
-             f"{summary['config'].get('runs')} runs per cell:", "",
-             "| field | " + " | ".join(METHOD_LABEL[m] for m in methods) + " |",
-             "|---|" + "---|" * len(methods)]  # fmt: skip
+    lines = [
+        "sr per field and method (successes/Track-Outs), "
+        f"{summary['config'].get('runs')} runs per cell:",
+        "",
+        "| field | " + " | ".join(METHOD_LABEL[m] for m in methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
     for f in ("M", "S", "N"):
         row = [f]
         for m in methods:
             c = by.get((f, m))
-            row.append("–" if c is None else f"{fmt(c['sr'], pct=True)} ({c['successes']}/"
-                       f"{c['trackouts']})")  # fmt: skip
+            row.append(
+                "–"
+                if c is None
+                else f"{fmt(c['sr'], pct=True)} ({c['successes']}/{c['trackouts']})"
+            )
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "The paper's findings (details in section 3):", ""]
     lines += [f"- {f.claim}: **{f.verdict}**" for f in findings(summary)]
@@ -189,8 +209,11 @@ def mechanism_table(study: Mapping[str, Any], param: bool = False) -> list[str]:
 
 
 def sweep_table(summary: Mapping[str, Any]) -> list[str]:
-    lines = ["| value | field | method | runs | sr (succ/total) | sr 95 % CI | cys mean | "
-             "rdo mean | greedy share | timeouts |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| value | field | method | runs | sr (succ/total) | sr 95 % CI | cys mean | "
+        "rdo mean | greedy share | timeouts |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     lines += [
         f"| {c['value']} | {c['field']} | {c['method']} | {c['runs']} | "
         f"{fmt(c['sr'], pct=True)} ({c['successes']}/{c['trackouts']}) | "
@@ -205,8 +228,10 @@ def vs_reference_rows(study: Mapping[str, Any]) -> list[str]:
     rows = study.get("vs_reference", [])
     if not rows:
         return []
-    lines = ["| field | method | value − reference | seeds | Δsr (pt) | 95 % CI (pt) | Δcys |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| field | method | value − reference | seeds | Δsr (pt) | 95 % CI (pt) | Δcys |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for p in rows:
         sr = p["sr"]
         lines.append(
@@ -218,9 +243,12 @@ def vs_reference_rows(study: Mapping[str, Any]) -> list[str]:
 
 
 def _command(part: Part, runs: int, workers: int) -> list[str]:
-    return [f"Command (seed base {part.seed}, run i uses seed {part.seed} + i): "
-            f"`{part.command(runs, workers)}`; the whole study: "
-            f"`cpt study --out docs/results --only {part.name}`.", ""]  # fmt: skip
+    return [
+        f"Command (seed base {part.seed}, run i uses seed {part.seed} + i): "
+        f"`{part.command(runs, workers)}`; the whole study: "
+        f"`cpt study --out docs/results --only {part.name}`.",
+        "",
+    ]
 
 
 def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[str]]:
@@ -235,17 +263,30 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
         cmd = _command(part, n, workers)
         if part.param is None and part.name != "main":
             blocks[f"part_{part.name}"] = [
-                *cmd, f"*{part.question}*", "", MAIN_HEAD,
-                "|" + "---|" * (MAIN_HEAD.count("|") - 1), *(main_row(c) for c in summary["cells"]),
-                "", "Paired differences on common seeds:", "",
-                *paired_rows(summary["paired"], KEY_PAIRS), "",
-                "The paper's findings judged on this campaign:", "", *findings_table(summary),
-            ]  # fmt: skip
+                *cmd,
+                f"*{part.question}*",
+                "",
+                MAIN_HEAD,
+                "|" + "---|" * (MAIN_HEAD.count("|") - 1),
+                *(main_row(c) for c in summary["cells"]),
+                "",
+                "Paired differences on common seeds:",
+                "",
+                *paired_rows(summary["paired"], KEY_PAIRS),
+                "",
+                "The paper's findings judged on this campaign:",
+                "",
+                *findings_table(summary),
+            ]
             continue
         if part.param is None:
             cells = summary["cells"]
-            blocks["main"] = [*cmd, MAIN_HEAD, "|" + "---|" * (MAIN_HEAD.count("|") - 1),
-                              *(main_row(c) for c in cells)]  # fmt: skip
+            blocks["main"] = [
+                *cmd,
+                MAIN_HEAD,
+                "|" + "---|" * (MAIN_HEAD.count("|") - 1),
+                *(main_row(c) for c in cells),
+            ]
             blocks["main_paired"] = paired_rows(summary["paired"], KEY_PAIRS)
             blocks["main_rdo"] = rdo_table(cells)
             blocks["main_cys"] = cys_table(cells)
@@ -254,18 +295,35 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
             if study is not None:
                 blocks["main_mechanism"] = mechanism_table(study)
             continue
-        lines = [*cmd, f"*{part.question}* (`{part.param}`, reference {part.reference})", "",
-                 *sweep_table(summary), ""]  # fmt: skip
+        lines = [
+            *cmd,
+            f"*{part.question}* (`{part.param}`, reference {part.reference})",
+            "",
+            *sweep_table(summary),
+            "",
+        ]
         if study is not None and study.get("vs_reference"):
-            lines += ["Each value against the reference value, same method, same seeds:", "",
-                      *vs_reference_rows(study), ""]  # fmt: skip
+            lines += [
+                "Each value against the reference value, same method, same seeds:",
+                "",
+                *vs_reference_rows(study),
+                "",
+            ]
         if study is not None and study.get("vs_controls"):
-            lines += ["Each cell against the main campaign's controls on the same seeds (the "
-                      "controls do not read this setting):", "",
-                      *paired_rows(study["vs_controls"], None, tag=True), ""]  # fmt: skip
+            lines += [
+                "Each cell against the main campaign's controls on the same seeds (the "
+                "controls do not read this setting):",
+                "",
+                *paired_rows(study["vs_controls"], None, tag=True),
+                "",
+            ]
         if summary["paired"]:
-            lines += ["Methods against each other at each value, same seeds:", "",
-                      *paired_rows(summary["paired"], KEY_PAIRS, tag=True), ""]  # fmt: skip
+            lines += [
+                "Methods against each other at each value, same seeds:",
+                "",
+                *paired_rows(summary["paired"], KEY_PAIRS, tag=True),
+                "",
+            ]
         if study is not None:
             lines += ["Mechanism:", "", *mechanism_table(study, param=True), ""]
         lines.append(f"![{part.name}](results/{part.name}/figures/lines.png)")
@@ -273,8 +331,9 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
     return blocks
 
 
-_BLOCK = re.compile(r"(<!-- study:(?P<name>[a-z_0-9]+) -->\n)(?P<body>.*?)(<!-- /study:(?P=name) -->)",
-                    re.DOTALL)  # fmt: skip
+_BLOCK = re.compile(
+    r"(<!-- study:(?P<name>[a-z_0-9]+) -->\n)(?P<body>.*?)(<!-- /study:(?P=name) -->)", re.DOTALL
+)
 
 
 def fill(text: str, blocks: Mapping[str, Sequence[str]]) -> str:

@@ -15,9 +15,15 @@ SHORT_S = 90.0  # a short run keeps the suite fast; long enough for several Trac
 
 def _req(method: Method, seed: int = 3, **kw: object) -> RunRequest:
     return RunRequest.model_validate(
-        {"run": f"t-{method.replace('+', 'p')}", "field": "S", "method": method, "seed": seed,
-         "time_limit_s": SHORT_S, **kw}
-    )  # fmt: skip
+        {
+            "run": f"t-{method.replace('+', 'p')}",
+            "field": "S",
+            "method": method,
+            "seed": seed,
+            "time_limit_s": SHORT_S,
+            **kw,
+        }
+    )
 
 
 def test_same_seed_gives_the_same_records() -> None:
@@ -60,8 +66,25 @@ def test_a_bad_parameter_is_refused_before_running() -> None:
 
 
 def test_cpt_run_writes_run_json_and_a_trajectory(tmp_path: Path) -> None:
-    code = cli.main(["run", "--field", "M", "--method", "vtf+", "--seed", "2", "--out", str(tmp_path),
-                     "--set", f"time_limit_s={SHORT_S}", "--set", "fan_period_s=12", "--transport", "inproc"])  # fmt: skip
+    code = cli.main(
+        [
+            "run",
+            "--field",
+            "M",
+            "--method",
+            "vtf+",
+            "--seed",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--set",
+            f"time_limit_s={SHORT_S}",
+            "--set",
+            "fan_period_s=12",
+            "--transport",
+            "inproc",
+        ]
+    )
     assert code == 0
     data = (tmp_path / "run.json").read_text()
     assert '"fan_period_s": 12' in data

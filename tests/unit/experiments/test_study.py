@@ -129,9 +129,13 @@ def _main_summary(runs: int = 4) -> tuple[dict[str, object], list[RunResult]]:
     planned = campaign.plan("t", cells, runs, study.SEED, Overrides())
     results = [fake_run(p.request) for p in planned]
     summary = campaign.summarize(
-        {"command": "campaign", "runs": runs, "seed": study.SEED}, planned, results,
-        seed=study.SEED, wall_s=1.0, pairs=campaign.default_pairs(study.ALL_METHODS),
-    )  # fmt: skip
+        {"command": "campaign", "runs": runs, "seed": study.SEED},
+        planned,
+        results,
+        seed=study.SEED,
+        wall_s=1.0,
+        pairs=campaign.default_pairs(study.ALL_METHODS),
+    )
     return summary, results
 
 
@@ -209,11 +213,19 @@ def test_mechanism_travel_against_upwind_at_ldp_and_source_gain() -> None:
 def test_paired_rows_order_swept_values_by_size_not_as_text() -> None:
     def pair(value: object) -> dict[str, object]:
         d = {"diff": 0.0, "ci95_lo": 0.0, "ci95_hi": 0.0, "p_le_0": 1.0}
-        return {"field": "S", "a": "cvtf", "b": "bus", "seeds": 2, "value": value, "sr": d,
-                "cys": d}  # fmt: skip
+        return {
+            "field": "S",
+            "a": "cvtf",
+            "b": "bus",
+            "seeds": 2,
+            "value": value,
+            "sr": d,
+            "cys": d,
+        }
 
-    rows = study_tables.paired_rows([pair(48.0), pair(6.0), pair(12.0), pair("instant")],
-                                    study_tables.KEY_PAIRS, tag=True)  # fmt: skip
+    rows = study_tables.paired_rows(
+        [pair(48.0), pair(6.0), pair(12.0), pair("instant")], study_tables.KEY_PAIRS, tag=True
+    )
     assert [r.split("|")[1].strip() for r in rows[2:]] == ["6.0", "12.0", "48.0", "instant"]
 
 

@@ -72,10 +72,24 @@ def test_security_sections_pass_through_to_zenoh_paths(tmp_path: Path) -> None:
         )
     )
     s = parse(
-        "--tls-ca", "ca.pem", "--tls-cert", "me.pem", "--tls-key", "me.key", "--tls-mtls",
-        "--user", "robot", "--password-file", str(pw), "--access-control", str(acl),
-        "--zenoh", "transport/link/tx/lease=1500", "--zenoh", "adminspace/enabled=true",
-    )  # fmt: skip
+        "--tls-ca",
+        "ca.pem",
+        "--tls-cert",
+        "me.pem",
+        "--tls-key",
+        "me.key",
+        "--tls-mtls",
+        "--user",
+        "robot",
+        "--password-file",
+        str(pw),
+        "--access-control",
+        str(acl),
+        "--zenoh",
+        "transport/link/tx/lease=1500",
+        "--zenoh",
+        "adminspace/enabled=true",
+    )
     pairs = dict(s.zenoh_pairs())
     assert pairs["transport/link/tls/root_ca_certificate"] == "ca.pem"
     assert (

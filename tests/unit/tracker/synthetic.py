@@ -88,10 +88,17 @@ def fake_run(req: RunRequest) -> RunResult:
             )
     timeout = req.seed % 5 == 4
     return RunResult(
-        request=req, started=started, trackouts=tuple(recs), events=(),
+        request=req,
+        started=started,
+        trackouts=tuple(recs),
+        events=(),
         trajectory=Trajectory(k=tuple(range(steps)), xy=xy),
         collisions=((5, Collision(a=0, b=1, x=3.0, y=2.0)),) if req.seed % 3 == 0 else (),
-        ended=RunEnded(run=req.run, k=steps - 1, t_s=(steps - 1) * 0.5,
-                       reason="timeout" if timeout else "all_home"),
+        ended=RunEnded(
+            run=req.run,
+            k=steps - 1,
+            t_s=(steps - 1) * 0.5,
+            reason="timeout" if timeout else "all_home",
+        ),
         wall_s=0.01,
-    )  # fmt: skip
+    )

@@ -15,8 +15,9 @@ from .synthetic import fake_run
 
 
 def _request() -> RunRequest:
-    return RunRequest(run="t-M-bus-0", field="M", method="bus", seed=0,
-                      world={"fan_period_s": 48.0})  # fmt: skip
+    return RunRequest(
+        run="t-M-bus-0", field="M", method="bus", seed=0, world={"fan_period_s": 48.0}
+    )
 
 
 def test_run_result_round_trips_through_json() -> None:
@@ -95,8 +96,19 @@ def test_collector_closes_a_run_whose_end_was_missed(tmp_path: Path) -> None:
     col = Collector(RunStore(tmp_path / "c.sqlite"))
     col.on_announce(res.started)
     for k in res.trajectory.k[:10]:
-        robots = [RobotTruth(robot=r, x=pts[k][0], y=pts[k][1], theta=0.0, conc=0.0, gas=0.0,
-                             wind_u=0.0, wind_v=0.0) for r, pts in res.trajectory.xy.items()]  # fmt: skip
+        robots = [
+            RobotTruth(
+                robot=r,
+                x=pts[k][0],
+                y=pts[k][1],
+                theta=0.0,
+                conc=0.0,
+                gas=0.0,
+                wind_u=0.0,
+                wind_v=0.0,
+            )
+            for r, pts in res.trajectory.xy.items()
+        ]
         col.on_truth(TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots))
     for rec in res.trackouts[:2]:
         col.on_event(rec)

@@ -145,13 +145,31 @@ class AntiEntropyVsModel(RuleBasedStateMachine):
         import copy
 
         return copy.deepcopy(
-            (self.now, self.held, self.versions, self.cores, self.net, self.heard,
-             self.last_pull, self.last_pub, self.ticked_version)
-        )  # fmt: skip
+            (
+                self.now,
+                self.held,
+                self.versions,
+                self.cores,
+                self.net,
+                self.heard,
+                self.last_pull,
+                self.last_pub,
+                self.ticked_version,
+            )
+        )
 
     def restore(self, saved: object) -> None:
-        (self.now, self.held, self.versions, self.cores, self.net, self.heard,
-         self.last_pull, self.last_pub, self.ticked_version) = saved  # type: ignore[misc]  # fmt: skip
+        (
+            self.now,
+            self.held,
+            self.versions,
+            self.cores,
+            self.net,
+            self.heard,
+            self.last_pull,
+            self.last_pub,
+            self.ticked_version,
+        ) = saved  # type: ignore[misc]
 
 
 AntiEntropyVsModel.TestCase.settings = settings(
