@@ -82,7 +82,7 @@ class AgentParams:
         cls, params: Mapping[str, bool | int | float | str], method: str
     ) -> AgentParams:
         """Build from a request's ``params`` map; raise ``ParamError`` on anything unusable."""
-        # The registry imports the methods, which import this module: look it up at call time.
+        # The registry imports the methods (a plug-in may import this module): look it up late.
         from services.robot_agent.methods.registry import method_class
 
         try:

@@ -23,14 +23,17 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from operator import attrgetter
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from services.robot_agent.angles import wrap
-from services.robot_agent.params import AgentParams
 from services.vt_store.types import VT, Delta, VTId
+
+if TYPE_CHECKING:
+    # Typing only: the method registry that params.py looks up imports this module.
+    from services.robot_agent.params import AgentParams
 
 Branch = Literal["greedy", "explore", "random"]
 _VECTOR_MIN = 48  # below this many VTs the plain loop is faster than numpy's overhead

@@ -12,9 +12,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import services.experiments.study.figures as study_figures
+import services.experiments.study.tables as study_tables
 from services.experiments.execution import Transport, run_campaign, run_sweep
-from services.experiments.study import figures as study_figures
-from services.experiments.study import tables as study_tables
 from services.experiments.study.mechanism import main_results, part_study, write_study_json
 from services.experiments.study.parts import PLAN, Part, part_execution, part_runs
 from services.tracker.records import RunResult

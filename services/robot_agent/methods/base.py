@@ -22,15 +22,18 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
 
 from protocol.messages import ParamValue
 from protocol.methods import Family
 from services.robot_agent.behaviours import Ending as Outcome
-from services.robot_agent.params import AgentParams
 from services.vt_store.types import VT, NearQuery, WriteBatch
+
+if TYPE_CHECKING:
+    # Typing only: the method registry that params.py looks up imports this module.
+    from services.robot_agent.params import AgentParams
 
 RecordBranch = Literal["greedy", "explore", "random", "fixed", "stay"]
 Reads = Mapping[NearQuery, list[VT]]

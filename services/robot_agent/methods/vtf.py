@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import services.robot_agent.vtf as vtf
 from protocol.methods import BUILTIN_FAMILIES, Family
-from services.robot_agent import vtf
 from services.robot_agent.behaviours import Ending as Outcome
 from services.robot_agent.methods.base import Ending, MethodSetup, Reads, Situation, TrackOutMethod
 from services.vt_store.types import Insert, NearQuery, VTId, WriteBatch, vt_id
