@@ -59,7 +59,6 @@ BUILTIN_FAMILIES: dict[BuiltinMethod, Family] = {
 assert tuple(BUILTIN_FAMILIES) == get_args(BuiltinMethod), "one entry per built-in name"
 _FAMILY_BY_NAME: dict[str, Family] = {str(m): f for m, f in BUILTIN_FAMILIES.items()}
 BUILTIN_METHODS: tuple[BuiltinMethod, ...] = get_args(BuiltinMethod)
-LEARNING_BUILTINS: frozenset[str] = frozenset(m for m, f in BUILTIN_FAMILIES.items() if f.learns)
 
 
 class UnknownMethod(ValueError):

@@ -63,7 +63,6 @@ class Unavailable:
 
 
 Action = Publish | Query | WaitReplicas | Done | Refused | Unavailable
-Terminal = (Done, Refused, Unavailable)
 
 
 def enough(acks: int | None, acked: Set[str], live: Set[str]) -> bool:

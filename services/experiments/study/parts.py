@@ -22,7 +22,6 @@ from services.experiments.overrides import from_sets
 
 SEED = 1000
 ALL_METHODS: tuple[Method, ...] = ("bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+")
-CONTROLS_AND_LEARNERS: tuple[Method, ...] = ("bus", "stay", "vtf", "cvtf", "cvtf+")
 
 
 @dataclass(frozen=True)
