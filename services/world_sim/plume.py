@@ -205,16 +205,20 @@ class Plume:
         r2 = self._c[:width] + self._growth * np.array(self._rec_t)[:, None]
         absent = np.arange(width) >= np.array(self._rec_n)[:, None]
         r2[absent] = np.inf
-        d = zq[:, :, None] - z[:, None, :]
-        d2 = d.real * d.real + d.imag * d.imag
-        expo = (d2 * (-0.5 / r2)[:, None, :]).ravel()
+        # Squared distances from the real and imaginary parts apart (the same arithmetic as a
+        # complex difference, without its complex temporaries).
+        d2 = zq.real[:, :, None] - z.real[:, None, :]
+        dy = zq.imag[:, :, None] - z.imag[:, None, :]
+        d2 *= d2
+        dy *= dy
+        d2 += dy
+        expo = d2 * (-0.5 / r2)[:, None, :]
         # Most sensor-puff pairs are many radii apart: exp() only where the kernel is above
         # e^-25 (below 1e-7 ppm for any puff of this model), zero elsewhere.
-        near = np.flatnonzero(expo > _KERNEL_CUT)
         w = np.zeros(expo.shape)
-        w[near] = np.exp(expo[near])
+        np.exp(expo, out=w, where=expo > _KERNEL_CUT)
         amp = self._amp / (r2 * np.sqrt(r2))
-        out: np.ndarray = np.matmul(w.reshape(d2.shape), amp[:, :, None])[:, :, 0]
+        out: np.ndarray = np.matmul(w, amp[:, :, None])[:, :, 0]
         return out
 
     def concentration_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

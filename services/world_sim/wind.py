@@ -114,6 +114,10 @@ class WindField:
         self._hist = np.zeros((len(jets), self._keep + 4 * _BLOCK), dtype=np.complex128)
         self._air = np.zeros_like(self._hist)
         self._room_hist = np.zeros(self._hist.shape[1], dtype=np.complex128)
+        # Row views made once (the arrays are only ever shifted in place): one lookup less a puff
+        # step per jet.
+        self._hist_rows = list(self._hist)
+        self._air_rows = list(self._air)
         self._room_state = 0j
         self._filled = 0  # emissions generated so far in _hist (indices < _filled)
         self._offset = 0  # global step number of _hist[:, 0]
@@ -217,9 +221,9 @@ class WindField:
         pos += 0.5  # nearest emission: 1 step of 0.05 s turns the head by well under 1 deg
         np.maximum(pos, 0.0, out=pos)  # ages beyond the kept past read its oldest
         i0 = pos.astype(np.intp)
-        head: np.ndarray = self._hist[j][i0]
-        air: np.ndarray = self._air[j][i0]
-        inv_s = np.divide(1.0, s)
+        head: np.ndarray = self._hist_rows[j][i0]
+        air: np.ndarray = self._air_rows[j][i0]
+        inv_s = np.reciprocal(s)
         rel *= inv_s  # unit bearing from the opening
         # Angular half-width at s: tan w(s) = tan w + b0 / s (a jet of half-width b0 at the
         # opening spreading at tan w). cos(delta) = Re(head * conj(bearing)); the profile is
