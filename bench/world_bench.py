@@ -1,10 +1,11 @@
 """Benchmark of the world simulator, with pompy 0.1.1 stepping the same number of puffs beside it.
 
 Prints:
-1. the physics step cost of our world in field M at the spin-up's puff count: wind + plume + the
-   concentration at 4 robots' sensors, per physics step (dt = 0.05 s), and the same work done by
-   pompy 0.1.1 (WindModel.update + PlumeModel.update + ConcentrationValueCalculator at 4 points)
-   with as many puffs, and the ratio;
+1. the physics step cost of our world in field M at the spin-up's puff count (and topped up by
+   1000 puffs): wind + plume + the concentration at 4 robots' sensors, per physics step
+   (dt = 0.05 s), and the same work done by pompy 0.1.1 (WindModel.update + PlumeModel.update +
+   ConcentrationValueCalculator at 4 points) with as many puffs, and the ratio; the two sides'
+   blocks alternate and are timed in CPU time (the machine is shared);
 2. simulated seconds per wall second of whole World runs (``World.step``: physics sub-steps,
    sensors, camera, collisions and the Observation/TruthFrame messages) at 4, 16, 64, 256 robots,
    and the wall time of a 600 s run with 4 robots.
@@ -43,37 +44,48 @@ def _patch_pompy() -> Any:
     return pm
 
 
-def _best(block: Any, repeats: int) -> float:
-    """Smallest wall time of ``repeats`` calls of ``block`` (the machine is shared: the minimum
-    is the figure least disturbed by other processes; both sides are measured the same way)."""
-    best = math.inf
+def _interleaved(blocks: dict[str, Any], repeats: int) -> dict[str, float]:
+    """Smallest CPU time (this process) of ``repeats`` calls of each block, the blocks taking
+    turns: on a shared machine both sides then see the same load, and CPU time leaves out the
+    other processes' turns (the minimum is the figure least disturbed by them)."""
+    best = dict.fromkeys(blocks, math.inf)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        block()
-        best = min(best, time.perf_counter() - t0)
+        for name, block in blocks.items():
+            t0 = time.process_time()
+            block()
+            best[name] = min(best[name], time.process_time() - t0)
     return best
 
 
-def ours_step_cost(cycles: int, repeats: int) -> tuple[float, float]:
-    """(seconds per physics step, mean puffs) of wind + plume + 4 gas sensors' lag.
+def ours_block(cycles: int, extra_puffs: int = 0) -> tuple[Any, list[int]]:
+    """A block of ``cycles`` control cycles of wind + plume + 4 gas sensors' lag, and the puff
+    counts it saw.
 
     Runs the world's own physics path (``World._physics``: the sensors' concentrations of a
     cycle's steps are computed in one batch at its end), robots standing at their start points.
+    ``extra_puffs`` tops the plume up, before each block, with puffs spread over the plume's
+    area (as the pompy side does), for the comparison at larger counts.
     """
     w = World(RunRequest(run="bench", field="M", method="stay", n_robots=4, seed=1))
     w.reset()
     steps = w.params.substeps
     n_puffs: list[int] = []
+    rng = np.random.default_rng(1)
+    target = w.plume.n + extra_puffs
 
     def block() -> None:
         for _ in range(cycles):
+            missing = target - w.plume.n if extra_puffs else 0
+            if missing > 0:  # topped up every cycle (timed: it counts against ours)
+                z = rng.uniform(1.0, 6.5, missing) + 1j * rng.uniform(1.5, 3.5, missing)
+                w.plume.add_puffs(z, np.full(missing, 0.01**2))
             w._physics(steps, move=False)
             n_puffs.append(w.plume.n)
 
-    return _best(block, repeats) / (cycles * steps), float(np.mean(n_puffs))
+    return block, n_puffs
 
 
-def pompy_step_cost(n_puffs: int, steps: int, repeats: int) -> tuple[float, float]:
+def pompy_block(n_puffs: int, steps: int) -> tuple[Any, list[int]]:
     pm = _patch_pompy()
     from pompy.processors import ConcentrationValueCalculator
 
@@ -104,16 +116,34 @@ def pompy_step_cost(n_puffs: int, steps: int, repeats: int) -> tuple[float, floa
     def block() -> None:
         # Puffs spread over the plume's area (pompy starts them all at the source), topped up to
         # the count before each block, so every block steps as many puffs as ours.
-        missing = n_puffs - len(plume.puffs)
-        for _ in range(max(missing, 0)):
-            plume.puffs.append(pm.Puff(rng.uniform(1.0, 6.5), rng.uniform(1.5, 3.5), 0.0, 0.01))
-        for _ in range(steps):
+        for step in range(steps):
+            if step % 10 == 0:  # topped up every 10 steps, as ours every cycle
+                missing = n_puffs - len(plume.puffs)
+                for _ in range(max(missing, 0)):
+                    plume.puffs.append(
+                        pm.Puff(rng.uniform(1.0, 6.5), rng.uniform(1.5, 3.5), 0.0, 0.01)
+                    )
             wind.update(0.05)
             plume.update(0.05)
             conc.calc_conc_list(plume.puff_array, xs, ys, 0.0)
             counts.append(len(plume.puffs))
 
-    return _best(block, repeats) / steps, float(np.mean(counts))
+    return block, counts
+
+
+def compare(repeats: int, extra_puffs: int = 0) -> tuple[float, float, float, float]:
+    """(ours s/step, ours mean puffs, pompy s/step, pompy mean puffs), blocks interleaved."""
+    cycles, pompy_steps = 100, 20
+    ours, ours_n = ours_block(cycles, extra_puffs)
+    ours()  # sets the puff count pompy is given
+    pompy, pompy_n = pompy_block(round(float(np.mean(ours_n))), pompy_steps)
+    best = _interleaved({"ours": ours, "pompy": pompy}, repeats)
+    return (
+        best["ours"] / (cycles * 10),
+        float(np.mean(ours_n)),
+        best["pompy"] / pompy_steps,
+        float(np.mean(pompy_n)),
+    )
 
 
 def run_rate(n_robots: int, sim_s: float) -> tuple[float, float, float, int]:
@@ -155,13 +185,17 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer steps (a rough figure)")
     args = ap.parse_args()
     repeats = 3 if args.quick else 7
-    ours_dt, ours_puffs = ours_step_cost(100, repeats)
-    pompy_dt, pompy_puffs = pompy_step_cost(round(ours_puffs), 20, repeats)
     print("physics step (dt 0.05 s): wind + plume + concentration at 4 sensors, field M")
-    print(f"  (best of {repeats} blocks each: 1000 steps ours, 20 steps pompy)")
-    print(f"  ours   {ours_dt * 1e6:9.1f} us/step  at {ours_puffs:6.0f} puffs (spin-up count)")
-    print(f"  pompy  {pompy_dt * 1e6:9.1f} us/step  at {pompy_puffs:6.0f} puffs (0.1.1, patched)")
-    print(f"  ratio  ours / pompy step rate = {pompy_dt / ours_dt:.0f}x")
+    print(f"  (best of {repeats} interleaved blocks each, CPU time of this process: 1000 steps ours,"
+          " 20 steps pompy 0.1.1, patched)")  # fmt: skip
+    for extra in (0, 1000):
+        ours_dt, ours_puffs, pompy_dt, pompy_puffs = compare(repeats, extra)
+        what = "spin-up count" if extra == 0 else "topped up"
+        print(
+            f"  {ours_puffs:6.0f} puffs ({what}): ours {ours_dt * 1e6:8.1f} us/step, pompy "
+            f"{pompy_dt * 1e6:9.1f} us/step at {pompy_puffs:6.0f} puffs: ours / pompy step rate"
+            f" = {pompy_dt / ours_dt:.0f}x"
+        )
     print("whole World runs (10 sub-steps per 0.5 s cycle, messages included)")
     for n in (4, 16, 64, 256):
         sim_s = 600.0 if n == 4 else (120.0 if args.quick else 300.0) / (1 + n // 64)

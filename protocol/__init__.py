@@ -14,6 +14,7 @@ from protocol.messages import (
     ErrorReply,
     Observation,
     RobotDropped,
+    RobotFinished,
     RobotPose,
     RobotSetup,
     RobotTruth,
@@ -42,6 +43,7 @@ register(
     RobotDropped,
     BehaviourEvent,
     TrackOutRecord,
+    RobotFinished,
 )
 del _messages
 
@@ -59,6 +61,7 @@ __all__ = [
     "Point",
     "ProtocolError",
     "RobotDropped",
+    "RobotFinished",
     "RobotPose",
     "RobotSetup",
     "RobotTruth",

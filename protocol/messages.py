@@ -8,6 +8,7 @@ Channels and who speaks on them (keys in ``protocol.keys``):
 - ``run/<run>/robot/<i>/obs`` (pub, simulator, every cycle): ``Observation``
 - ``run/<run>/robot/<i>/cmd`` (pub, robot agent, answer to every observation): ``Command``
 - ``run/<run>/robot/<i>/event`` (pub, robot agent): ``BehaviourEvent`` | ``TrackOutRecord``
+  | ``RobotFinished`` (the robot's last message of a run)
 - ``run/<run>/truth`` (pub, simulator, every cycle): ``TruthFrame`` | ``RobotDropped``
 - ``run/<run>/end`` (pub, simulator): ``RunEnded``
 
@@ -218,6 +219,18 @@ class BehaviourEvent(Message):
     x: X
     y: Y
     t_l: Annotated[int, Field(ge=0, le=10_000_000)]
+
+
+class RobotFinished(Message):
+    """The agent of ``robot`` has published every record of the run (its cut Track-Out, if any,
+    came before this on the same key): the tracker may close the run once every robot not
+    dropped has said so, instead of waiting its grace period. Optional: a run without these
+    closes after the grace period as before."""
+
+    kind: Literal["robot_finished"] = "robot_finished"
+    run: Name
+    robot: RobotId
+    k: Cycle
 
 
 class TrackOutRecord(Message):

@@ -32,7 +32,14 @@ from typing import TypeVar
 
 from protocol import ProtocolError, decode
 from protocol.keys import Keys
-from protocol.messages import Command, ErrorReply, Observation, RunEnded, RunStarted
+from protocol.messages import (
+    Command,
+    ErrorReply,
+    Observation,
+    RobotFinished,
+    RunEnded,
+    RunStarted,
+)
 from services.robot_agent.agent import Agent
 from services.robot_agent.events import Event
 from services.robot_agent.params import AgentParams, ParamError
@@ -264,6 +271,9 @@ class AgentHost:
             end_k = k if k is not None else max(rr.last_k, 0)
             for e in rr.agent.finish(end_k):
                 await self.bus.publish(self.keys.event(run_name, i), e)
+            # Last on the same key: the tracker may close the run without its grace wait.
+            done = RobotFinished(run=run_name, robot=i, k=end_k)
+            await self.bus.publish(self.keys.event(run_name, i), done)
         self.log.info("left run", extra={"run": run_name, "why": why})
 
     async def _watch_ends(self, ends: Subscription) -> None:

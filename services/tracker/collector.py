@@ -24,6 +24,7 @@ from protocol.keys import TrackerQuery, TrackerRun, TrackerRuns, TrackerSummary
 from protocol.messages import (
     BehaviourEvent,
     RobotDropped,
+    RobotFinished,
     RunEnded,
     RunStarted,
     TrackOutRecord,
@@ -39,11 +40,17 @@ class Collector:
     def __init__(self, store: RunStore) -> None:
         self.store = store
         self.pending_end: dict[str, RunEnded] = {}  # ended, not yet finalised
+        # Robots of each announced run, and those whose agent said it published its last record
+        # (``RobotFinished``): a run whose robots have all finished closes without the grace.
+        self.robots: dict[str, set[int]] = {}
+        self.finished: dict[str, set[int]] = {}
         self.counts = {"announce": 0, "truth": 0, "event": 0, "end": 0, "finalised": 0}
 
     # -- inputs -----------------------------------------------------------------------------
     def on_announce(self, started: RunStarted) -> None:
         self.counts["announce"] += 1
+        self.robots[started.run] = {r.robot for r in started.robots}
+        self.finished[started.run] = set()
         self.store.begin(started, transport="zenoh")
 
     def on_truth(self, msg: TruthFrame | RobotDropped) -> None:
@@ -57,6 +64,17 @@ class Collector:
         self.counts["event"] += 1
         self.store.add_record(msg)
 
+    def on_finished(self, msg: RobotFinished) -> None:
+        self.finished.setdefault(msg.run, set()).add(msg.robot)
+
+    def complete(self, run: str) -> bool:
+        """The run has ended and every robot not dropped has finished: nothing more will come."""
+        ended = self.pending_end.get(run)
+        robots = self.robots.get(run)
+        if ended is None or robots is None:
+            return False
+        return robots - set(ended.dropped) <= self.finished.get(run, set())
+
     def on_end(self, ended: RunEnded) -> bool:
         """Note the end; True if the shell should schedule ``finalise`` (first time only)."""
         self.counts["end"] += 1
@@ -69,6 +87,8 @@ class Collector:
         ended = self.pending_end.pop(run, None)
         if ended is None:
             return None
+        self.robots.pop(run, None)
+        self.finished.pop(run, None)
         result = self.store.end(ended)
         self.store.commit()
         if result is not None:

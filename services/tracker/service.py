@@ -2,8 +2,9 @@
 
 Subscribes, for every run, to its announcement, ground truth, robot events and end; stores all of
 it as it arrives (committed every ``commit_s``) so a restart loses nothing received; finalises a
-run ``grace_s`` after its end (the robots' cut Track-Outs come after the simulator's end message)
-and then publishes ``<root>/v1/tracker/ended/<run>`` (a map ``{"run", "status"}``) for whoever
+run ``grace_s`` after its end (the robots' cut Track-Outs come after the simulator's end message),
+or as soon as every robot not dropped has sent ``RobotFinished`` (its agent's last message of the
+run, after its cut record), and then publishes ``<root>/v1/tracker/ended/<run>`` (a map ``{"run", "status"}``) for whoever
 waits on it. Answers ``<root>/v1/tracker/**`` queries as documented in ``collector.py``; replies
 are msgpack maps readable by any Zenoh client.
 """
@@ -22,6 +23,7 @@ from protocol.errors import ProtocolError
 from protocol.messages import (
     BehaviourEvent,
     RobotDropped,
+    RobotFinished,
     RunEnded,
     RunStarted,
     TrackOutRecord,
@@ -48,6 +50,7 @@ class TrackerService:
         self.commit_s = commit_s
         self.bad = 0
         self._dirty = asyncio.Event()
+        self._grace: dict[str, asyncio.Task[None]] = {}  # run -> its grace-period finaliser
 
     async def run(self) -> None:
         ctx, keys = self.ctx, self.ctx.keys
@@ -94,7 +97,9 @@ class TrackerService:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
             tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
-            tg.create_task(self._consume(events, (BehaviourEvent, TrackOutRecord), self._event))
+            tg.create_task(
+                self._consume(events, (BehaviourEvent, TrackOutRecord, RobotFinished), self._event)
+            )
             tg.create_task(self._consume(ends, (RunEnded,), self._end))
             tg.create_task(self._committer())
 
@@ -124,15 +129,31 @@ class TrackerService:
     def _truth(self, msg: TruthFrame | RobotDropped) -> None:
         self.collector.on_truth(msg)
 
-    def _event(self, msg: BehaviourEvent | TrackOutRecord) -> None:
-        self.collector.on_event(msg)
+    def _event(self, msg: BehaviourEvent | TrackOutRecord | RobotFinished) -> None:
+        if isinstance(msg, RobotFinished):
+            self.collector.on_finished(msg)
+            self._close_if_complete(msg.run)
+        else:
+            self.collector.on_event(msg)
 
     def _end(self, msg: RunEnded) -> None:
         if self.collector.on_end(msg):
-            self.ctx.tg.create_task(self._finalise_later(msg.run))
+            self._grace[msg.run] = self.ctx.tg.create_task(self._finalise_later(msg.run))
+            self._close_if_complete(msg.run)
 
-    async def _finalise_later(self, run: str) -> None:
-        await asyncio.sleep(self.grace_s)
+    def _close_if_complete(self, run: str) -> None:
+        """Every robot's last record is in: close the run now rather than after the grace."""
+        if self.collector.complete(run):
+            task = self._grace.pop(run, None)
+            if task is not None:
+                task.cancel()
+            self.ctx.tg.create_task(self._finalise_later(run, wait_s=0.0))
+
+    async def _finalise_later(self, run: str, wait_s: float | None = None) -> None:
+        await asyncio.sleep(self.grace_s if wait_s is None else wait_s)
+        self._grace.pop(run, None)
+        if run not in self.collector.pending_end:
+            return  # closed already (every robot finished first)
         result = self.collector.finalise(run)
         status = "ended" if result is not None else "unknown"
         self.ctx.log.info(

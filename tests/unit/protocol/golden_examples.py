@@ -16,6 +16,7 @@ from protocol import (
     Observation,
     Point,
     RobotDropped,
+    RobotFinished,
     RobotPose,
     RobotSetup,
     RobotTruth,
@@ -117,6 +118,7 @@ def examples() -> dict[str, Message]:
             n_puffs=900,
         ),
         RobotDropped(run="run-7", robot=3, k=40, reason="liveliness token lost"),
+        RobotFinished(run="run-7", robot=1, k=42),
         BehaviourEvent(
             run="run-7",
             robot=1,

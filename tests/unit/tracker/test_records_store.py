@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from protocol.keys import TrackerMetrics
-from protocol.messages import RobotTruth, RunEnded, RunRequest, TruthFrame
+from protocol.messages import RobotFinished, RobotTruth, RunEnded, RunRequest, TruthFrame
 from services.tracker.collector import Collector
 from services.tracker.records import RunResult, TrajectoryBuilder
 from services.tracker.storage import RunStore
@@ -120,3 +120,22 @@ def test_collector_closes_a_run_whose_end_was_missed(tmp_path: Path) -> None:
     assert col.recover() == []
     assert col.answer(TrackerMetrics(res.run))["status"] == "ended"
     assert col.on_end(res.ended) is False  # a late end of a closed run changes nothing
+
+
+def test_collector_is_complete_once_every_robot_not_dropped_has_finished(tmp_path: Path) -> None:
+    res = fake_run(_request())
+    col = Collector(RunStore(tmp_path / "c.sqlite"))
+    col.on_announce(res.started)
+    robots = [s.robot for s in res.started.robots]
+    assert len(robots) >= 2
+    dropped, rest = robots[0], robots[1:]
+    for r in rest[:-1]:
+        col.on_finished(RobotFinished(run=res.run, robot=r, k=res.ended.k))
+    assert not col.complete(res.run)  # not ended yet
+    ended = res.ended.model_copy(update={"dropped": [dropped]})
+    assert col.on_end(ended)
+    assert not col.complete(res.run)  # the last live robot has not finished
+    col.on_finished(RobotFinished(run=res.run, robot=rest[-1], k=res.ended.k))
+    assert col.complete(res.run)  # the dropped robot is not waited for
+    assert col.finalise(res.run) is not None
+    assert not col.complete(res.run)  # closed: nothing left to close
