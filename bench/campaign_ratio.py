@@ -49,11 +49,29 @@ def deployment(base: Path, sims: int, agents: int) -> Path:
     return path
 
 
-def campaign(out: Path, transport: str, args: argparse.Namespace, workers: int,
-             connect: str | None) -> float:  # fmt: skip
-    argv = ["campaign", "--fields", args.fields, "--methods", args.methods, "--runs",
-            str(args.runs), "--seed", "0", "--workers", str(workers), "--no-progress",
-            "--name", "bench", "--transport", transport, "--out", str(out)]  # fmt: skip
+def campaign(
+    out: Path, transport: str, args: argparse.Namespace, workers: int, connect: str | None
+) -> float:
+    argv = [
+        "campaign",
+        "--fields",
+        args.fields,
+        "--methods",
+        args.methods,
+        "--runs",
+        str(args.runs),
+        "--seed",
+        "0",
+        "--workers",
+        str(workers),
+        "--no-progress",
+        "--name",
+        "bench",
+        "--transport",
+        transport,
+        "--out",
+        str(out),
+    ]
     if connect:
         argv += ["--connect", connect]
     t0 = time.perf_counter()
@@ -91,9 +109,11 @@ def main() -> None:
     p.add_argument("--agents", type=int, default=1)
     args = p.parse_args()
     n = len(args.fields.split(",")) * len(args.methods.split(",")) * args.runs
-    print(f"campaign: fields {args.fields}, methods {args.methods}, {args.runs} runs each = {n} "
-          f"runs; bus deployment: {args.sims} simulator(s), {args.agents} agent process(es), "
-          "start and stop included")  # fmt: skip
+    print(
+        f"campaign: fields {args.fields}, methods {args.methods}, {args.runs} runs each = {n} "
+        f"runs; bus deployment: {args.sims} simulator(s), {args.agents} agent process(es), "
+        "start and stop included"
+    )
     for workers in [int(w) for w in args.workers.split(",")]:
         ratios = []
         for r in range(args.rounds):
@@ -102,9 +122,11 @@ def main() -> None:
             bus = bus_campaign(base, args, workers)
             same = cells(base / "inproc") == cells(base / "zenoh")
             ratios.append(bus / inproc)
-            print(f"  workers {workers} round {r + 1}: in process {inproc:6.1f} s "
-                  f"({n / inproc:.2f} runs/s), bus {bus:6.1f} s ({n / bus:.2f} runs/s), "
-                  f"bus / in process {bus / inproc:.2f}x, cells identical: {same}")  # fmt: skip
+            print(
+                f"  workers {workers} round {r + 1}: in process {inproc:6.1f} s "
+                f"({n / inproc:.2f} runs/s), bus {bus:6.1f} s ({n / bus:.2f} runs/s), "
+                f"bus / in process {bus / inproc:.2f}x, cells identical: {same}"
+            )
         if args.rounds > 1:
             print(f"  workers {workers}: median ratio {statistics.median(ratios):.2f}x")
 

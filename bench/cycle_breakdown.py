@@ -264,8 +264,9 @@ def main() -> None:
     ap.add_argument("--pings", type=int, default=200, help="round trips before and after the run")
     ap.add_argument("--connect", default=None, help="a running deployment (with echo 'bench')")
     args = ap.parse_args()
-    req = RunRequest(run=f"cycle-bd-{int(time.time())}", field=args.field, method=args.method,
-                     seed=args.seed)  # fmt: skip
+    req = RunRequest(
+        run=f"cycle-bd-{int(time.time())}", field=args.field, method=args.method, seed=args.seed
+    )
     print(report(req, args.pings, args.connect))
 
 

@@ -81,10 +81,13 @@ def cpu_by_role(endpoint: str) -> dict[str, float]:
         if port not in text or "deploy" in text.split(" -m ", 1)[-1][:7]:
             continue
         role = next(
-            (r for r in ("world_sim", "robot_agent", "router", "tracker") if f"services.{r}" in text
-             or f"services.runtime.{r}" in text),
+            (
+                r
+                for r in ("world_sim", "robot_agent", "router", "tracker")
+                if f"services.{r}" in text or f"services.runtime.{r}" in text
+            ),
             None,
-        )  # fmt: skip
+        )
         if role is not None:
             out[role] += (int(stat[11]) + int(stat[12])) / tick
     return out
@@ -94,8 +97,9 @@ async def one_fleet(endpoint: str, n: int, sim_s: float) -> dict[str, object]:
     settings = SessionSettings(mode="client", connect=(endpoint,), listen=(), root="cpt")
     keys = settings.keys
     run = f"fleet-{n}-{int(time.time())}"
-    req = RunRequest(run=run, field="M", method="bus", n_robots=n, seed=1, clock="realtime",
-                     time_limit_s=sim_s)  # fmt: skip
+    req = RunRequest(
+        run=run, field="M", method="bus", n_robots=n, seed=1, clock="realtime", time_limit_s=sim_s
+    )
     obs_t: dict[int, float] = {}
     cmd_t: list[tuple[int, float]] = []
     async with Bus(settings) as bus:
@@ -164,8 +168,10 @@ def main() -> None:
     ap.add_argument("--sim-s", type=float, default=20.0)
     ap.add_argument("--agents", type=int, default=4)
     args = ap.parse_args()
-    print(f"fleet in real time: field M, method BUS, 2 Hz, {args.sim_s:.0f} s per run, "
-          f"robots over {args.agents} agent processes")  # fmt: skip
+    print(
+        f"fleet in real time: field M, method BUS, 2 Hz, {args.sim_s:.0f} s per run, "
+        f"robots over {args.agents} agent processes"
+    )
     for n in [int(x) for x in args.robots.split(",")]:
         base = Path(tempfile.mkdtemp(prefix="cpt-bench-fleet-"))
         with contextlib.ExitStack() as stack:

@@ -192,6 +192,9 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         )
         print(f"  write 1 insert + 50 deltas   : {fmt_us(write)}   acked by 3 replicas")
 
+        # Three replicas, a write acknowledged once 2 of them have it in their WAL (k = 2).
+        await flood(procs, ep, "flood3", n_flood, "pubsub", 2, "three replicas, k=2")
+
         # One replica alone: stop the other two, flood it from several writer processes.
         procs["r1"].stop(signal.SIGKILL)
         procs["r2"].stop(signal.SIGKILL)
@@ -199,40 +202,14 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         flood_db = "flood"
         total = 0
         for writes, count in (("query", n_flood // 3), ("pubsub", n_flood)):
-            per_proc = count // FLOOD_PROCS
-            cpu0 = cpu_s(procs["r0"].p.pid)
-            t0 = time.perf_counter()
-            writers = [
-                await asyncio.create_subprocess_exec(
-                    sys.executable,
-                    __file__,
-                    "--writer",
-                    str(i),
-                    "--connect",
-                    ep,
-                    "--count",
-                    str(per_proc),
-                    "--db",
-                    f"{flood_db}-{writes}",
-                    "--writes",
-                    writes,
-                    cwd=REPO,
-                    stdout=asyncio.subprocess.PIPE,
-                )
-                for i in range(FLOOD_PROCS)
-            ]
-            outs = await asyncio.gather(*(w.communicate() for w in writers))
-            reports = [json.loads(out) for out, _ in outs]
-            n_done = sum(r["n"] for r in reports)
-            total += n_done
-            cpu_per_write = (cpu_s(procs["r0"].p.pid) - cpu0) / n_done
-            # The total over the whole span (first writer's start to last writer's end).
-            span = max(r["t1"] for r in reports) - min(r["t0"] for r in reports)
-            print(
-                f"  one replica, writes={writes}, {FLOOD_PROCS} writer processes x {FLOOD_TASKS} "
-                f"concurrent: {n_done:,} batches (1 insert + 2 deltas) in {span:.2f} s = "
-                f"{n_done / span:,.0f} writes/s acked (wall {time.perf_counter() - t0:.1f} s); "
-                f"replica CPU {cpu_per_write * 1e6:.0f} us/write"
+            total += await flood(
+                procs,
+                ep,
+                f"{flood_db}-{writes}",
+                count,
+                writes,
+                None,
+                f"one replica, writes={writes}",
             )
 
         # Restart r1: it missed all of the flood.
@@ -257,14 +234,67 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         )
 
 
+async def flood(
+    procs: dict[str, Proc],
+    ep: str,
+    db: str,
+    count: int,
+    writes: Literal["query", "pubsub"],
+    acks: int | None,
+    label: str,
+) -> int:
+    """``count`` write batches from FLOOD_PROCS writer processes; prints the acked rate."""
+    per_proc = count // FLOOD_PROCS
+    cpu0 = cpu_s(procs["r0"].p.pid)
+    t0 = time.perf_counter()
+    extra = ["--acks", str(acks)] if acks is not None else []
+    writers = [
+        await asyncio.create_subprocess_exec(
+            sys.executable,
+            __file__,
+            "--writer",
+            str(i),
+            "--connect",
+            ep,
+            "--count",
+            str(per_proc),
+            "--db",
+            db,
+            "--writes",
+            writes,
+            *extra,
+            cwd=REPO,
+            stdout=asyncio.subprocess.PIPE,
+        )
+        for i in range(FLOOD_PROCS)
+    ]
+    outs = await asyncio.gather(*(w.communicate() for w in writers))
+    reports = [json.loads(out) for out, _ in outs]
+    n_done = sum(r["n"] for r in reports)
+    cpu_per_write = (cpu_s(procs["r0"].p.pid) - cpu0) / n_done
+    # The total over the whole span (first writer's start to last writer's end).
+    span = max(r["t1"] for r in reports) - min(r["t0"] for r in reports)
+    print(
+        f"  {label}, {FLOOD_PROCS} writer processes x {FLOOD_TASKS} concurrent: {n_done:,} "
+        f"batches (1 insert + 2 deltas) in {span:.2f} s = {n_done / span:,.0f} writes/s acked "
+        f"(wall {time.perf_counter() - t0:.1f} s); replica r0 CPU {cpu_per_write * 1e6:.0f} us/write"
+    )
+    return n_done
+
+
 async def flood_writer(
-    index: int, ep: str, count: int, db: str, writes: Literal["query", "pubsub"]
+    index: int,
+    ep: str,
+    count: int,
+    db: str,
+    writes: Literal["query", "pubsub"],
+    acks: int | None = None,
 ) -> dict[str, float]:
     """One writer process: FLOOD_TASKS concurrent robots writing count batches in all."""
     settings = SessionSettings(mode="peer", connect=(ep,), listen=("tcp/127.0.0.1:0",))
     async with (
         Bus(settings) as bus,
-        BusStore(bus, capacity=FLOOD_CAPACITY, wait_s=60.0, writes=writes) as store,
+        BusStore(bus, acks=acks, capacity=FLOOD_CAPACITY, wait_s=60.0, writes=writes) as store,
     ):
         per = count // FLOOD_TASKS
 
@@ -295,12 +325,15 @@ def main() -> None:
     ap.add_argument(
         "--writes", default="query", choices=("query", "pubsub"), help=argparse.SUPPRESS
     )
+    ap.add_argument("--acks", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.writer is not None:
         print(
             json.dumps(
                 asyncio.run(
-                    flood_writer(args.writer, args.connect, args.count, args.db, args.writes)
+                    flood_writer(
+                        args.writer, args.connect, args.count, args.db, args.writes, args.acks
+                    )
                 )
             )
         )

@@ -186,8 +186,10 @@ def main() -> None:
     args = ap.parse_args()
     repeats = 3 if args.quick else 7
     print("physics step (dt 0.05 s): wind + plume + concentration at 4 sensors, field M")
-    print(f"  (best of {repeats} interleaved blocks each, CPU time of this process: 1000 steps ours,"
-          " 20 steps pompy 0.1.1, patched)")  # fmt: skip
+    print(
+        f"  (best of {repeats} interleaved blocks each, CPU time of this process: 1000 steps ours,"
+        " 20 steps pompy 0.1.1, patched)"
+    )
     for extra in (0, 1000):
         ours_dt, ours_puffs, pompy_dt, pompy_puffs = compare(repeats, extra)
         what = "spin-up count" if extra == 0 else "topped up"

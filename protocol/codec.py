@@ -111,7 +111,12 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
         raise ProtocolError("unknown_kind", f"kind {kind!r} is not one of: {names}")
     try:
         message = model.model_validate(obj)
-        mismatch = _non_canonical(obj, to_wire(message), ())
+        wire = to_wire(message)
+        # Our encoder's bytes are canonical: when the payload is exactly what encoding the
+        # validated message gives, the walk below cannot find anything (models refuse NaN, the
+        # one value unequal to itself), so it runs only for bytes from other encoders.
+        same = msgpack.packb(wire, use_bin_type=True) == data
+        mismatch = None if same else _non_canonical(obj, wire, ())
     except ValidationError as exc:
         raise ProtocolError("invalid", f"{kind}: {_explain(exc)}") from None
     except RecursionError:
@@ -166,10 +171,21 @@ def _explain(exc: ValidationError) -> str:
 
 
 def _depth(obj: Any, level: int = 0) -> int:
+    """Nesting depth of ``obj`` seen from ``level`` (a container one deeper than its items),
+    stopping once past MAX_DEPTH; leaves are not visited one call each (this runs on every
+    payload received)."""
     if level > MAX_DEPTH:
         return level
     if isinstance(obj, dict):
-        return max((_depth(v, level + 1) for v in obj.values()), default=level + 1)
-    if isinstance(obj, list):
-        return max((_depth(v, level + 1) for v in obj), default=level + 1)
-    return level
+        items: Any = obj.values()
+    elif isinstance(obj, list):
+        items = obj
+    else:
+        return level
+    deepest = level + 1
+    for v in items:
+        if isinstance(v, dict | list):
+            deepest = max(deepest, _depth(v, level + 1))
+            if deepest > MAX_DEPTH:
+                break
+    return deepest
