@@ -24,6 +24,7 @@ from protocol.messages import (
     BehaviourEvent,
     Command,
     ErrorReply,
+    RobotFinished,
     RunEnded,
     RunRequest,
     RunStarted,
@@ -75,7 +76,9 @@ async def drive(
 
         async def pump() -> None:
             async for s in evs:
-                events.put_nowait(decode(s.payload, [BehaviourEvent, TrackOutRecord, ErrorReply]))
+                events.put_nowait(
+                    decode(s.payload, [BehaviourEvent, TrackOutRecord, RobotFinished, ErrorReply])
+                )
 
         pump_task = asyncio.create_task(pump())
         try:

@@ -22,6 +22,7 @@ from protocol import decode
 from protocol.messages import (
     BehaviourEvent,
     ErrorReply,
+    RobotFinished,
     RunAccepted,
     RunEnded,
     RunRequest,
@@ -62,12 +63,12 @@ async def run_over_bus(
 
         async def take_events() -> None:
             async for s in events:
-                e = decode(s.payload, [BehaviourEvent, TrackOutRecord, ErrorReply])
+                e = decode(s.payload, [BehaviourEvent, TrackOutRecord, RobotFinished, ErrorReply])
                 if isinstance(e, TrackOutRecord):
                     records.append(e)
                 elif isinstance(e, BehaviourEvent):
                     behaviours.append(e)
-                else:
+                elif isinstance(e, ErrorReply):
                     errors.append(e)
                 progress.set()
 
