@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import resource
 import statistics
 import tempfile
 import time
@@ -81,15 +82,28 @@ def campaign(
     return time.perf_counter() - t0
 
 
-def bus_campaign(base: Path, args: argparse.Namespace, workers: int) -> float:
-    """Deployment start, campaign, deployment stop: the wall time of all three."""
+def bus_campaign(base: Path, args: argparse.Namespace, workers: int) -> tuple[float, str]:
+    """Deployment start, campaign, deployment stop: the wall time of all three, and the split."""
     t0 = time.perf_counter()
     with contextlib.ExitStack() as stack:
         endpoint = stack.enter_context(
             embedded_deployment("cpt", base / "logs", deployment(base, args.sims, args.agents))
         )
+        t1 = time.perf_counter()
         campaign(base / "zenoh", "zenoh", args, workers, endpoint)
-    return time.perf_counter() - t0
+        t2 = time.perf_counter()
+    t3 = time.perf_counter()
+    return t3 - t0, f"start {t1 - t0:.1f} s + campaign {t2 - t1:.1f} s + stop {t3 - t2:.1f} s"
+
+
+def cpu_s() -> float:
+    """CPU seconds of this process and of every descendant that has exited and been waited for
+    (a deployment's services count once it has stopped)."""
+    total = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        r = resource.getrusage(who)
+        total += r.ru_utime + r.ru_stime
+    return total
 
 
 def cells(out: Path) -> list[dict[str, object]]:
@@ -118,14 +132,19 @@ def main() -> None:
         ratios = []
         for r in range(args.rounds):
             base = Path(tempfile.mkdtemp(prefix="cpt-bench-ratio-"))
+            c0 = cpu_s()
             inproc = campaign(base / "inproc", "inproc", args, workers, None)
-            bus = bus_campaign(base, args, workers)
+            c1 = cpu_s()
+            bus, split = bus_campaign(base, args, workers)
+            c2 = cpu_s()
             same = cells(base / "inproc") == cells(base / "zenoh")
             ratios.append(bus / inproc)
             print(
                 f"  workers {workers} round {r + 1}: in process {inproc:6.1f} s "
                 f"({n / inproc:.2f} runs/s), bus {bus:6.1f} s ({n / bus:.2f} runs/s), "
-                f"bus / in process {bus / inproc:.2f}x, cells identical: {same}"
+                f"bus / in process {bus / inproc:.2f}x, cells identical: {same}\n"
+                f"    bus: {split}; CPU: in process {c1 - c0:.1f} s, bus {c2 - c1:.1f} s "
+                "(every process of the deployment)"
             )
         if args.rounds > 1:
             print(f"  workers {workers}: median ratio {statistics.median(ratios):.2f}x")

@@ -15,8 +15,8 @@ process stamps every observation and command on arrival. It prints:
 - **cost per robot per cycle**: CPU time (from /proc) of the world, the agent processes and the
   router over the run, divided by robots x cycles.
 
-A fleet larger than the arena's start grid holds (field M: 256 start points at the default
-spacing) is refused by the world (``bad_params``) and reported as such.
+A fleet the protocol refuses (``RunRequest.n_robots`` is at most 256 in v1) or the world refuses
+(``bad_params``: more robots than the arena's start grid holds) is reported as such.
 """
 
 from __future__ import annotations
@@ -35,6 +35,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from pydantic import ValidationError  # noqa: E402
 
 from deploy.deployment import DEFAULT_FILE  # noqa: E402
 from protocol import decode  # noqa: E402
@@ -173,6 +175,11 @@ def main() -> None:
         f"robots over {args.agents} agent processes"
     )
     for n in [int(x) for x in args.robots.split(",")]:
+        try:
+            RunRequest(run="probe", field="M", method="bus", n_robots=n)
+        except ValidationError as exc:
+            print(f"  {n:5d} robots: refused by the protocol: {exc.errors()[0]['msg']}")
+            continue
         base = Path(tempfile.mkdtemp(prefix="cpt-bench-fleet-"))
         with contextlib.ExitStack() as stack:
             ep = stack.enter_context(

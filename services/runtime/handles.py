@@ -212,12 +212,19 @@ def drain(handler: Any, bridge: Bridge[Sample], batch_max: int) -> None:
         except Exception:  # ZError: the channel closed (undeclared or session closed)
             return
         batch = [to_sample(first)]
+        closed = False
         while len(batch) < batch_max:
-            nxt = handler.try_recv()
+            try:
+                nxt = handler.try_recv()
+            except Exception:  # ZError: closed between recv() and here; hand over what came
+                closed = True
+                break
             if nxt is None:
                 break
             batch.append(to_sample(nxt))
         bridge.put_many(batch)
+        if closed:
+            return
 
 
 def reply_err(q: zenoh.Query, err: ErrorReply) -> None:
