@@ -80,6 +80,47 @@ def inproc(n_queries: int) -> None:
         )
 
 
+def replica_core(actors: int = 48, per_actor: int = 100) -> None:
+    """A replica's own work per write, without the bus: decode the write, apply it, commit the
+    group to the WAL (one transaction per ``actors`` writes, as a flood's groups come), encode
+    its acknowledgement. The rest of a write's cost over the bus is Zenoh and the bridge."""
+    import types
+
+    from protocol import decode, encode
+    from protocol.keys import Keys
+    from protocol.vt import VtAck, VtWrite
+    from services.vt_store.ledger import Ledger
+    from services.vt_store.persist import Persistence
+    from services.vt_store.replica import Replica
+    from services.vt_store.wire import write_message
+
+    with tempfile.TemporaryDirectory(prefix="vt_core") as tmp:
+        shell = types.SimpleNamespace(keys=Keys("cpt"))  # the replica needs only its keys here
+        rep = Replica("r0", shell, Persistence(Path(tmp) / "r0.sqlite"))  # type: ignore[arg-type]
+        ledger = Ledger()
+        payloads = []
+        for k in range(per_actor):
+            for a in range(actors):
+                actor = f"a{a}"
+                vid = vt_id(k, a, actor)
+                prev = vt_id(k - 1, a, actor) if k else vid
+                batch = WriteBatch(k=k, actor=actor, inserts=[Insert(vid, 1.0, 2.0, 1.2, 2.0, 1.0)],
+                                   deltas=[Delta(prev, 0.5), Delta(vid, 0.1)])  # fmt: skip
+                payloads.append(encode(write_message(ledger.records("core", batch), 40_000)))
+        c0 = time.process_time()
+        for g in range(0, len(payloads), actors):
+            msgs = [decode(p, [VtWrite]) for p in payloads[g : g + actors]]
+            rep._commit(msgs)
+            for m in msgs:
+                encode(VtAck(db=m.db, replica="r0", actor=m.actor, seq=m.seq))
+        per = (time.process_time() - c0) / len(payloads)
+        rep.persistence.close()
+    print(
+        f"  replica core per write (decode + apply + WAL commit in groups of {actors} + ack "
+        f"encode), no bus: {per * 1e6:.0f} us CPU -> at most {1 / per:,.0f} writes/s on one core"
+    )
+
+
 # -- processes ----------------------------------------------------------------------------------
 def cpu_s(pid: int) -> float:
     """User + system CPU seconds a process has used (Linux /proc)."""
@@ -342,6 +383,7 @@ def main() -> None:
     n_flood = 2000 if args.quick else 10_000
     if not args.quick:
         inproc(1000)
+    replica_core()
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     procs: dict[str, Proc] = {}
