@@ -65,7 +65,10 @@ class Collector:
         self.store.add_record(msg)
 
     def on_finished(self, msg: RobotFinished) -> None:
-        self.finished.setdefault(msg.run, set()).add(msg.robot)
+        # Only for runs announced and not yet closed (a late one, or one of a run this tracker
+        # did not see start, changes nothing: the grace period closes those).
+        if msg.run in self.finished:
+            self.finished[msg.run].add(msg.robot)
 
     def complete(self, run: str) -> bool:
         """The run has ended and every robot not dropped has finished: nothing more will come."""
