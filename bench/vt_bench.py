@@ -104,8 +104,12 @@ def replica_core(actors: int = 48, per_actor: int = 100) -> None:
                 actor = f"a{a}"
                 vid = vt_id(k, a, actor)
                 prev = vt_id(k - 1, a, actor) if k else vid
-                batch = WriteBatch(k=k, actor=actor, inserts=[Insert(vid, 1.0, 2.0, 1.2, 2.0, 1.0)],
-                                   deltas=[Delta(prev, 0.5), Delta(vid, 0.1)])  # fmt: skip
+                batch = WriteBatch(
+                    k=k,
+                    actor=actor,
+                    inserts=[Insert(vid, 1.0, 2.0, 1.2, 2.0, 1.0)],
+                    deltas=[Delta(prev, 0.5), Delta(vid, 0.1)],
+                )
                 payloads.append(encode(write_message(ledger.records("core", batch), 40_000)))
         c0 = time.process_time()
         for g in range(0, len(payloads), actors):
