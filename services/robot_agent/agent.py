@@ -119,6 +119,16 @@ class Agent:
             return self.method.reads_at_end(self._situation(obs.k, p, self.t_l))
         return []
 
+    def preview(self, obs: Observation) -> tuple[Transition, Situation] | None:
+        """What ``step(obs, ...)`` will do this cycle, and the Situation its method will see then
+        (pure; None once home or done). The research environments ask it to pause before a
+        decision (services/research)."""
+        if self.behaviour in ("done", "home"):
+            return None
+        p = self.perception.peek(obs)
+        tr = self._transition(p)
+        return tr, self._situation(obs.k, p, tr.t_l)
+
     # -- the cycle --------------------------------------------------------------------------
     def step(self, obs: Observation, reads: dict[NearQuery, list[VT]]) -> AgentStep:
         if obs.robot != self.robot:

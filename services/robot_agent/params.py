@@ -58,6 +58,9 @@ class AgentParams:
     robot_radius_m: float = 0.15  # body radius used by the potential field [ours]
     goal_tol_m: float = 0.1  # a casting / parking goal counts as reached within this [ours]
     wind_samples: int = 4  # moving average of the absolute wind: 2 s at 0.5 s cycles (design §3.2)
+    # -- the policy method (services/research): a callable obs -> action by import path --
+    policy: str = ""  # "package.module:attribute"
+    policy_arg: str = ""  # if set, the attribute is a factory called with it (e.g. a file path)
     # -- run (taken from RunStarted by the Agent) --
     cycle_s: float = 0.5
     time_limit_s: float = 600.0
@@ -204,6 +207,8 @@ _WIRE: dict[str, tuple[str, Callable[[object], object]]] = {
     "min_nearby": ("min_nearby", _integer),
     "sector_apex": ("sector_apex", _text),
     "gate_on": ("gate_on", _text),
+    "policy": ("policy", _text),
+    "policy_arg": ("policy_arg", _text),
     "store_failures": ("store_failures", _flag),
     "bus_bias_deg": ("bus_bias_rad", _degrees),
     "detection_margin": ("detection_margin", _number),
