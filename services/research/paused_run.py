@@ -109,12 +109,12 @@ class Pause:
 
 
 class PausedRun:
-    """A run whose controlled robots take their decisions from ``resume(actions)``."""
+    """A run whose controlled robots (None: all) take their decisions from ``resume(actions)``."""
 
     def __init__(
         self,
         request: RunRequest,
-        controlled: Iterable[int],
+        controlled: Iterable[int] | None,
         method: str = "policy",
         level: Level = "trackout",
     ) -> None:
@@ -125,7 +125,7 @@ class PausedRun:
         started: RunStarted = self.world.started
         self.started = started
         ids = {s.robot for s in started.robots}
-        self.controlled = sorted(set(controlled))
+        self.controlled = sorted(ids if controlled is None else set(controlled))
         if not set(self.controlled) <= ids:
             raise ValueError(f"robots {self.controlled} are not all in the run ({sorted(ids)})")
         base = AgentParams.from_params(request.params, request.method)
@@ -162,6 +162,11 @@ class PausedRun:
         return f"{self.started.run}-r{robot}"
 
     # -- driving ----------------------------------------------------------------------------
+    @property
+    def pending(self) -> list[Decision]:
+        """The decisions of the latest pause, waiting for ``resume``."""
+        return list(self._pending)
+
     def begin(self) -> Pause:
         """Run to the first pause."""
         return next(self._gen)

@@ -77,6 +77,7 @@ class PolicyMethod(TrackOutMethod):
         self.bias_rad = 0.0
         self.heading_rad = 0.0
         self.start_xy = (0.0, 0.0)
+        self.n_nearby = 0
         self.last_observation: Obs | None = None  # the decision's (tests compare the wirings)
 
     # -- what the policy sees ---------------------------------------------------------------
@@ -101,6 +102,7 @@ class PolicyMethod(TrackOutMethod):
     def start(self, s: Situation, reads: Reads) -> None:
         obs = self.observe(s, reads)
         self.last_observation = obs
+        self.n_nearby = int(obs[-1])  # VTs within d_th (the observation's last entry)
         self.bias_rad = bias_of(self.decide(obs), self.params)
         self.heading_rad = vtf.heading(s.psi_l, self.bias_rad)
         self.start_xy = (s.x, s.y)
@@ -116,7 +118,13 @@ class PolicyMethod(TrackOutMethod):
             setup = self.setup
             ins = Insert(vt_id(s.k, setup.robot, setup.actor), *self.start_xy, s.x, s.y, q)
             writes = WriteBatch(k=s.k, actor=setup.actor, inserts=[ins], deltas=[])
-        return Ending(bias_rad=self.bias_rad, branch="fixed", stored=stored, writes=writes)
+        return Ending(
+            bias_rad=self.bias_rad,
+            branch="fixed",
+            n_nearby=self.n_nearby,
+            stored=stored,
+            writes=writes,
+        )
 
 
 class SharedPolicyMethod(PolicyMethod):
