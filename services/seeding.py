@@ -23,3 +23,10 @@ def robot_seed(seed: int, robot: int) -> np.random.SeedSequence:
 
 def robot_rng(seed: int, robot: int) -> np.random.Generator:
     return np.random.default_rng(robot_seed(seed, robot))
+
+
+TRAINING_STREAM = 2  # a learner trained outside a run (services/research): its own draws
+
+
+def training_rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, TRAINING_STREAM]))
