@@ -25,12 +25,13 @@ from typing import Any, cast
 import numpy as np
 
 from protocol.messages import Field_, Method
+from services.experiments import campaign as camp
+from services.experiments import inproc, report
+from services.experiments.overrides import Overrides
+from services.experiments.text import fmt
 from services.research.bandit import LinearTS
 from services.research.trackout_env import DEV_SEEDS, TrackOutEnv
 from services.seeding import training_rng
-from services.tracker import campaign as camp
-from services.tracker import inproc, report
-from services.tracker.overrides import Overrides
 
 POLICY_REF = "services.research.bandit:load"
 EVAL_METHODS = ("policy", "bus", "stay")
@@ -87,7 +88,6 @@ def evaluate(
 
 
 def table(summary: dict[str, Any]) -> list[str]:
-    fmt = report.fmt
     lines = [
         "| method | runs | Track-Outs | sr | sr 95 % CI | CYS mean |",
         "|---|---|---|---|---|---|",

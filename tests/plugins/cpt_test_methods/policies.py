@@ -9,8 +9,10 @@ SEEN: list[npt.NDArray[np.float32]] = []  # what ``recording`` was shown, in ord
 
 
 def choose(obs: npt.NDArray[np.float32]) -> int:
-    """A bias index that depends on the observation (position, time, nearby VTs)."""
-    return int(abs(float(obs[0]) * 10.0 + float(obs[1]) * 7.0 + float(obs[13]))) % 8
+    """A bias index that depends on the observation (position, time, VTs near)."""
+    return (
+        int(abs(float(obs[0]) * 10.0 + float(obs[1]) * 7.0 + float(obs[13]) + float(obs[-1]))) % 8
+    )
 
 
 def recording(obs: npt.NDArray[np.float32]) -> int:

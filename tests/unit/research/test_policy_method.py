@@ -12,13 +12,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from services.experiments import inproc
 from services.research.fleet_env import FleetEnv
 from services.research.observation import bias_of
 from services.research.policy_method import load_policy
 from services.research.trackout_env import TrackOutEnv, make_request
 from services.robot_agent import AgentParams, ParamError
 from services.robot_agent.vtf import action_biases
-from services.tracker import inproc
 
 PARAMS = AgentParams()
 
