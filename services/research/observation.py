@@ -26,6 +26,7 @@ An action is the bias of Eq. 5: an index i into ``vtf.action_biases`` (discrete)
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -46,6 +47,7 @@ def observation_size(n_actions: int) -> int:
     return _BASE + HISTORY_CYCLES + 2 * n_actions + 1
 
 
+@functools.cache
 def observation_bounds(params: AgentParams) -> tuple[Obs, Obs]:
     """Finite bounds of every entry (for a Box space): generous where physics sets none."""
     m = params.n_actions
@@ -66,6 +68,7 @@ def observation_bounds(params: AgentParams) -> tuple[Obs, Obs]:
         + [float(params.fifo_n)] * (m + 1),
         dtype=np.float32,
     )
+    low.flags.writeable = high.flags.writeable = False  # cached: shared by every caller
     return low, high
 
 
@@ -102,7 +105,7 @@ def observation(s: Situation, params: AgentParams, near: Sequence[VT] | None) ->
         out[q0 + m : q0 + 2 * m] = est.counts
         out[q0 + 2 * m] = est.n_nearby
     low, high = observation_bounds(params)
-    return np.clip(out, low, high)
+    return np.clip(out, low, high)  # the bounds are generous: a clip is a no-op in a real run
 
 
 def bias_of(action: object, params: AgentParams) -> float:
