@@ -29,6 +29,7 @@ PACKAGES = (
     "services.robot_agent",
     "services.tracker",
     "services.experiments",
+    "services.research",
     "deploy",
 )
 TOP = ("protocol", "services", "deploy")

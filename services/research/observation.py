@@ -21,7 +21,7 @@ database, the VTs within d_th of the robot summarised by Eq. 6:
     last             VTs within d_th of the robot
 
 An action is the bias of Eq. 5: an index i into ``vtf.action_biases`` (discrete), or a number in
-[-1, 1] scaled by beta_bar (continuous). The heading is theta = psi_L + pi + beta (SPEC 3.4).
+[-1, 1] scaled by beta_bar (continuous). The heading is theta = psi_L + pi + beta (design §3.4).
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ agent service over the bus) loads the same one::
   after a success, stores the Track-Out as a VT with Q = r = lambda - T_L (the reward of Eq. 2,
   as VTF's random branch stores it), so the robots' trails tell each other where re-contact came
   quickly.
-The heading is held for the whole Track-Out: theta = psi_L + pi + beta (SPEC 3.4).
+The heading is held for the whole Track-Out: theta = psi_L + pi + beta (design §3.4).
 """
 
 from __future__ import annotations
