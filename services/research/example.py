@@ -126,24 +126,41 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2, help="evaluation runs at once")
     p.add_argument("--out", type=Path, default=Path("research-example"), help="output directory")
     args = p.parse_args(argv)
-    for first, n, what in ((args.train_seed, args.train_episodes, "training"),
-                           (args.eval_seed, args.eval_runs, "evaluation")):  # fmt: skip
+    for first, n, what in (
+        (args.train_seed, args.train_episodes, "training"),
+        (args.eval_seed, args.eval_runs, "evaluation"),
+    ):
         if first < 0 or first + n > DEV_SEEDS:
             p.error(f"{what} seeds {first}..{first + n - 1}: seeds {DEV_SEEDS}+ are held out")
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    bandit, log = train(args.train_episodes, args.train_seed, field=args.field,
-                        others=args.others, n_robots=args.n_robots)  # fmt: skip
+    bandit, log = train(
+        args.train_episodes,
+        args.train_seed,
+        field=args.field,
+        others=args.others,
+        n_robots=args.n_robots,
+    )
     decisions = sum(n for _, n, _ in log)
     t_train = time.perf_counter() - t0
-    print(f"trained on {len(log)} runs, {decisions} decisions in {t_train:.0f} s "
-          f"({decisions / t_train:.1f} decisions/s); plays per arm: {bandit.n.tolist()}")  # fmt: skip
+    print(
+        f"trained on {len(log)} runs, {decisions} decisions in {t_train:.0f} s "
+        f"({decisions / t_train:.1f} decisions/s); plays per arm: {bandit.n.tolist()}"
+    )
     policy_file = args.out / "bandit.npy"
     bandit.policy().save(policy_file)
-    summary = evaluate(policy_file, args.eval_runs, args.eval_seed, field=args.field,
-                       workers=args.workers, out=args.out)  # fmt: skip
-    print(f"\nfield {args.field}, seeds {args.eval_seed}..{args.eval_seed + args.eval_runs - 1}, "
-          f"{summary['wall_s']:.0f} s:\n")  # fmt: skip
+    summary = evaluate(
+        policy_file,
+        args.eval_runs,
+        args.eval_seed,
+        field=args.field,
+        workers=args.workers,
+        out=args.out,
+    )
+    print(
+        f"\nfield {args.field}, seeds {args.eval_seed}..{args.eval_seed + args.eval_runs - 1}, "
+        f"{summary['wall_s']:.0f} s:\n"
+    )
     print("\n".join(table(summary)))
     print(f"\n-> {args.out}/ (bandit.npy, summary.json, trackouts.csv, report.md)")
     return 0

@@ -34,12 +34,41 @@ def test_a_policy_gives_identical_records_in_process_and_over_the_bus(
     spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
     db = str(tmp_path / "tracker.sqlite")
     spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "0.3")
-    common = ["campaign", "--fields", "S", "--methods", "policy,cpolicy", "--runs", "1",
-              "--seed", "40", "--set", "time_limit_s=120", "--no-progress", "--name", "pol",
-              "--set", "policy=cpt_test_methods.policies:choose"]  # fmt: skip
+    common = [
+        "campaign",
+        "--fields",
+        "S",
+        "--methods",
+        "policy,cpolicy",
+        "--runs",
+        "1",
+        "--seed",
+        "40",
+        "--set",
+        "time_limit_s=120",
+        "--no-progress",
+        "--name",
+        "pol",
+        "--set",
+        "policy=cpt_test_methods.policies:choose",
+    ]
     assert cli.main([*common, "--out", str(tmp_path / "inproc"), "--transport", "inproc"]) == 0
-    assert cli.main([*common, "--out", str(tmp_path / "zenoh"), "--transport", "zenoh",
-                     "--connect", router.endpoint, "--workers", "2"]) == 0  # fmt: skip
+    assert (
+        cli.main(
+            [
+                *common,
+                "--out",
+                str(tmp_path / "zenoh"),
+                "--transport",
+                "zenoh",
+                "--connect",
+                router.endpoint,
+                "--workers",
+                "2",
+            ]
+        )
+        == 0
+    )
     a = _rows(tmp_path / "inproc" / "trackouts.csv")
     b = _rows(tmp_path / "zenoh" / "trackouts.csv")
     assert {r["method"] for r in a} == {"policy", "cpolicy"}

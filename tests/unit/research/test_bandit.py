@@ -46,8 +46,14 @@ def test_a_trained_policy_saves_and_loads_as_a_method_policy(tmp_path: Path) -> 
 
 
 def test_the_table_shows_every_cell_and_pair() -> None:
-    cell = {"method": "policy", "runs": 2, "trackouts": 10, "sr": 0.5, "sr_ci95": [0.2, 0.8],
-            "cys_mean": 7.0}  # fmt: skip
+    cell = {
+        "method": "policy",
+        "runs": 2,
+        "trackouts": 10,
+        "sr": 0.5,
+        "sr_ci95": [0.2, 0.8],
+        "cys_mean": 7.0,
+    }
     diff = {"diff": 0.1, "ci95_lo": -0.1, "ci95_hi": 0.3, "p_le_0": 0.2}
     pair = {"a": "policy", "b": "bus", "seeds": 2, "sr": diff, "cys": diff}
     lines = table({"cells": [cell], "paired": [pair]})
