@@ -31,6 +31,9 @@ Radius = Annotated[float, Field(ge=0.0, le=1e6)]
 Digest = Annotated[str, Field(pattern=r"^[0-9a-f]{1,64}$")]
 MAX_BATCH_INSERTS = 64
 MAX_BATCH_PARTIALS = 1024
+MAX_CTX = 8  # numbers of a VT's context (design §6.3)
+# A context-aware method's numbers kept with a VT (design §6.3); empty for the paper's VTs.
+Ctx = Annotated[list[Finite], Field(max_length=MAX_CTX)]
 MAX_PART_RECORDS = 20_000  # records per reply part; a part stays well under the 4 MiB payload cap
 
 
@@ -50,6 +53,7 @@ class VtInsert(Record):
     ex: Finite
     ey: Finite
     q0: Finite
+    ctx: Ctx = Field(default_factory=list)
 
 
 class VtPartial(Record):
@@ -107,6 +111,7 @@ class VtItem(Record):
     ex: Finite
     ey: Finite
     q: Finite
+    ctx: Ctx = Field(default_factory=list)
 
 
 class VtNearReply(Message):
@@ -163,6 +168,7 @@ class VtInsertRec(Record):
     ex: Finite
     ey: Finite
     q0: Finite
+    ctx: Ctx = Field(default_factory=list)
 
 
 class VtSlotRec(Record):

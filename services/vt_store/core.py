@@ -49,6 +49,7 @@ class InsertRec(NamedTuple):
     ex: float  # end s', m
     ey: float
     q0: float
+    ctx: tuple[float, ...] = ()  # a context-aware method's context (design §6.3); immutable
 
 
 class SlotRec(NamedTuple):
@@ -237,7 +238,7 @@ class Database:
             r = e.rec
             h.update(
                 f"e {_id_text(i)} {r.k} {_hex(r.sx)} {_hex(r.sy)} {_hex(r.ex)} {_hex(r.ey)} "
-                f"{_hex(r.q0)}\n".encode()
+                f"{_hex(r.q0)}{_ctx_text(r.ctx)}\n".encode()
             )
             _hash_slots(h, e.slots)
         for i in sorted(twin._orphans):
@@ -349,7 +350,12 @@ class Database:
 
 def _vt(e: _Entry) -> VT:
     r = e.rec
-    return VT(r.id, r.sx, r.sy, r.ex, r.ey, e.q)
+    return VT(r.id, r.sx, r.sy, r.ex, r.ey, e.q, r.ctx)
+
+
+def _ctx_text(ctx: tuple[float, ...]) -> str:
+    # Empty for the paper's VTs, so their digests are what they were before contexts existed.
+    return " c " + " ".join(_hex(c) for c in ctx) if ctx else ""
 
 
 def _id_text(i: VTId | None) -> str:

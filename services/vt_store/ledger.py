@@ -50,7 +50,7 @@ def check_batch(batch: WriteBatch) -> None:
             f"{len(batch.deltas)} deltas; at most {MAX_INSERTS} and {MAX_DELTAS}"
         )
     for ins in batch.inserts:
-        values = (ins.sx, ins.sy, ins.ex, ins.ey, ins.q0)
+        values = (ins.sx, ins.sy, ins.ex, ins.ey, ins.q0, *ins.ctx)
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"insert {ins.id} has a value that is not finite: {values}")
     for d in batch.deltas:
@@ -84,7 +84,14 @@ class Ledger:
         state.partials.update(new)
         inserts = tuple(
             InsertRec(
-                i.id, batch.k, float(i.sx), float(i.sy), float(i.ex), float(i.ey), float(i.q0)
+                i.id,
+                batch.k,
+                float(i.sx),
+                float(i.sy),
+                float(i.ex),
+                float(i.ey),
+                float(i.q0),
+                tuple(float(c) for c in i.ctx),
             )
             for i in batch.inserts
         )

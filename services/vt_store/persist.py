@@ -30,6 +30,7 @@ CREATE TABLE IF NOT EXISTS dbs (
 CREATE TABLE IF NOT EXISTS inserts (
     db TEXT NOT NULL, ord INTEGER NOT NULL, origin TEXT NOT NULL, k INTEGER NOT NULL,
     sx REAL NOT NULL, sy REAL NOT NULL, ex REAL NOT NULL, ey REAL NOT NULL, q0 REAL NOT NULL,
+    ctx TEXT NOT NULL DEFAULT '',
     PRIMARY KEY (db, ord, origin)
 );
 CREATE TABLE IF NOT EXISTS slots (
@@ -50,6 +51,9 @@ class Persistence:
         self._conn.execute("PRAGMA journal_mode=WAL")
         self._conn.execute("PRAGMA synchronous=NORMAL")
         self._conn.executescript(_SCHEMA)
+        columns = {row[1] for row in self._conn.execute("PRAGMA table_info(inserts)")}
+        if "ctx" not in columns:  # a file written before VTs had a context (design §6.3)
+            self._conn.execute("ALTER TABLE inserts ADD COLUMN ctx TEXT NOT NULL DEFAULT ''")
 
     def close(self) -> None:
         self._conn.close()
@@ -63,9 +67,10 @@ class Persistence:
             if f_order is not None:
                 db.apply_floor(VTId(f_order, f_origin))
             inserts = [
-                InsertRec(VTId(o, org), k, sx, sy, ex, ey, q0)
-                for o, org, k, sx, sy, ex, ey, q0 in c.execute(
-                    "SELECT ord, origin, k, sx, sy, ex, ey, q0 FROM inserts WHERE db=?", (name,)
+                InsertRec(VTId(o, org), k, sx, sy, ex, ey, q0, _ctx_from_text(ctx))
+                for o, org, k, sx, sy, ex, ey, q0, ctx in c.execute(
+                    "SELECT ord, origin, k, sx, sy, ex, ey, q0, ctx FROM inserts WHERE db=?",
+                    (name,),
                 )
             ]
             slots = [
@@ -96,8 +101,12 @@ class Persistence:
     def add(self, db: str, inserts: Iterable[InsertRec], slots: Iterable[SlotRec]) -> None:
         c = self._conn
         c.executemany(
-            "INSERT OR IGNORE INTO inserts VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            [(db, r.id.order, r.id.origin, r.k, r.sx, r.sy, r.ex, r.ey, r.q0) for r in inserts],
+            "INSERT OR IGNORE INTO inserts (db, ord, origin, k, sx, sy, ex, ey, q0, ctx) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            [
+                (db, r.id.order, r.id.origin, r.k, r.sx, r.sy, r.ex, r.ey, r.q0, _ctx_text(r.ctx))
+                for r in inserts
+            ],
         )
         c.executemany(
             "INSERT OR IGNORE INTO slots VALUES (?, ?, ?, ?, ?, ?, ?)",
@@ -127,3 +136,11 @@ class Persistence:
         args = (db, floor.order, floor.order, floor.origin)
         c.execute(f"DELETE FROM inserts WHERE {below}", args)
         c.execute(f"DELETE FROM slots WHERE {below}", args)
+
+
+def _ctx_text(ctx: tuple[float, ...]) -> str:
+    return " ".join(float(c).hex() for c in ctx)  # exact, like the REAL columns
+
+
+def _ctx_from_text(text: str) -> tuple[float, ...]:
+    return tuple(float.fromhex(t) for t in text.split())

@@ -40,6 +40,9 @@ class VT:
     ex: float  # end position s', m
     ey: float
     q: float
+    # What a context-aware method keeps of the Track-Out (design §6.3), e.g. (psi_L, u, action);
+    # empty for the paper's VTs. Immutable, like the geometry.
+    ctx: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +53,7 @@ class Insert:
     ex: float
     ey: float
     q0: float
+    ctx: tuple[float, ...] = ()  # see VT.ctx
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,7 +28,14 @@ def write_message(rec: Records, capacity: int) -> VtWrite:
         capacity=capacity,
         inserts=[
             VtInsert(
-                order=i.id.order, origin=i.id.origin, sx=i.sx, sy=i.sy, ex=i.ex, ey=i.ey, q0=i.q0
+                order=i.id.order,
+                origin=i.id.origin,
+                sx=i.sx,
+                sy=i.sy,
+                ex=i.ex,
+                ey=i.ey,
+                q0=i.q0,
+                ctx=list(i.ctx),
             )
             for i in rec.inserts
         ],
@@ -40,7 +47,8 @@ def write_message(rec: Records, capacity: int) -> VtWrite:
 
 def write_records(msg: VtWrite) -> tuple[list[InsertRec], list[SlotRec]]:
     inserts = [
-        InsertRec(VTId(i.order, i.origin), msg.k, i.sx, i.sy, i.ex, i.ey, i.q0) for i in msg.inserts
+        InsertRec(VTId(i.order, i.origin), msg.k, i.sx, i.sy, i.ex, i.ey, i.q0, tuple(i.ctx))
+        for i in msg.inserts
     ]
     slots = [
         SlotRec(VTId(p.order, p.origin), msg.actor, msg.seq, msg.k, p.partial) for p in msg.partials
@@ -50,12 +58,19 @@ def write_records(msg: VtWrite) -> tuple[list[InsertRec], list[SlotRec]]:
 
 def item(vt: VT) -> VtItem:
     return VtItem(
-        order=vt.id.order, origin=vt.id.origin, sx=vt.sx, sy=vt.sy, ex=vt.ex, ey=vt.ey, q=vt.q
+        order=vt.id.order,
+        origin=vt.id.origin,
+        sx=vt.sx,
+        sy=vt.sy,
+        ex=vt.ex,
+        ey=vt.ey,
+        q=vt.q,
+        ctx=list(vt.ctx),
     )
 
 
 def from_item(it: VtItem) -> VT:
-    return VT(VTId(it.order, it.origin), it.sx, it.sy, it.ex, it.ey, it.q)
+    return VT(VTId(it.order, it.origin), it.sx, it.sy, it.ex, it.ey, it.q, tuple(it.ctx))
 
 
 def stats_message(db: Database, replica: str, caught_up: bool) -> VtStats:
@@ -85,6 +100,7 @@ def state_parts(db: Database, replica: str) -> list[VtState]:
             ex=r.ex,
             ey=r.ey,
             q0=r.q0,
+            ctx=list(r.ctx),
         )
         for r in inserts
     ]
@@ -115,7 +131,8 @@ def state_parts(db: Database, replica: str) -> list[VtState]:
 
 def state_records(msg: VtState) -> tuple[list[InsertRec], list[SlotRec], VTId | None]:
     inserts = [
-        InsertRec(VTId(r.order, r.origin), r.k, r.sx, r.sy, r.ex, r.ey, r.q0) for r in msg.inserts
+        InsertRec(VTId(r.order, r.origin), r.k, r.sx, r.sy, r.ex, r.ey, r.q0, tuple(r.ctx))
+        for r in msg.inserts
     ]
     slots = [SlotRec(VTId(s.order, s.origin), s.actor, s.seq, s.k, s.partial) for s in msg.slots]
     floor = (
