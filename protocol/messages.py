@@ -74,6 +74,10 @@ class RunRequest(Message):
     time_limit_s: Annotated[float, Field(gt=0.0, le=86_400.0)] = 600.0
     params: Params = Field(default_factory=dict)  # robot-agent parameters (design §3.6)
     world: Params = Field(default_factory=dict)  # world parameters (design §4)
+    # Fleet memory (design §6.2): the run is run ``memory_index`` of a sequence whose VT
+    # databases are named after ``memory`` and kept from run to run (None: fresh databases).
+    memory: Name | None = None
+    memory_index: Annotated[int, Field(ge=0, le=1_000_000)] = 0
 
 
 class RunAccepted(Message):

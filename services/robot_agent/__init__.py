@@ -24,7 +24,7 @@ Run parameters (``RunRequest.params``; design §3.6 names, units in the name whe
 ``lambda`` 18, ``delta`` 0.5, ``epsilon`` 0.01, ``gamma`` 0.9, ``alpha`` 0.5, ``M`` 8,
 ``beta_bar_deg`` 90, ``N`` 200, ``min_nearby`` M (1 for vtf+ / cvtf+), ``sector_apex`` "start"
 (or "query"), ``store_failures`` false, ``bus_bias_deg`` 10, ``detection_margin`` 4.0 (ADC
-counts), ``v_max_m_s`` 0.15, ``turn_rate_deg_s`` 30, ``d_th_m`` 0.45, ``d_big_m`` 4, ``d_ss_m``
+counts), ``v_max_m_s`` 0.15, ``turn_rate_deg_s`` 30, ``d_th_m`` 0.45, ``vt_radius_m`` 0.45, ``success_before_lambda`` false, ``d_big_m`` 4, ``d_ss_m``
 0.8, ``robot_radius_m`` 0.15, ``goal_tol_m`` 0.1, ``wind_samples`` 4. The cycle length and the
 time limit come from the run (``RunStarted.cycle_s``, ``RunRequest.time_limit_s``).
 """

@@ -86,7 +86,13 @@ class Agent:
         at_source = math.hypot(p.x - self.source[0], p.y - self.source[1]) <= self.params.d_th_m
         at_end = math.hypot(p.x - self.end[0], p.y - self.end[1]) <= self.params.goal_tol_m
         return advance(
-            self.behaviour, self.t_l, p.detected, at_source, at_end, self.params.lambda_cycles
+            self.behaviour,
+            self.t_l,
+            p.detected,
+            at_source,
+            at_end,
+            self.params.lambda_cycles,
+            strict=self.params.success_before_lambda,
         )
 
     def _situation(self, k: int, p: Percept, t_l: int) -> Situation:

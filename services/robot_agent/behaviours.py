@@ -46,8 +46,13 @@ def advance(
     at_source: bool,
     at_end: bool,
     lambda_cycles: int,
+    strict: bool = False,
 ) -> Transition:
-    """The behaviour and T_L of this cycle, given the last cycle's and this cycle's detection."""
+    """The behaviour and T_L of this cycle, given the last cycle's and this cycle's detection.
+
+    ``strict``: the paper-literal reading of Fig. 5 (design §6.1), a re-contact counts as a
+    success only while T_L < lambda; by default a detection at T_L = lambda still counts.
+    """
     if behaviour == "done":
         return Transition("done", t_l)
     if behaviour == "home":
@@ -64,7 +69,7 @@ def advance(
         reached = t_l + 1
         ending: Ending = "cut"
         if detected:
-            ending = "success" if reached <= lambda_cycles else "failure"
+            ending = _recontact(reached, lambda_cycles, strict)
         return Transition("home", t_next, end_trackout=ending, t_l_reached=reached)
     if behaviour == "track_in":
         if t_next >= 3:
@@ -72,14 +77,19 @@ def advance(
         return Transition("track_in", t_next)
     if behaviour == "track_out":
         reached = t_l + 1
+        if detected:
+            ending = _recontact(reached, lambda_cycles, strict)
+            return Transition("track_in", 0, end_trackout=ending, t_l_reached=reached)
         if reached > lambda_cycles:
-            if detected:
-                return Transition("track_in", 0, end_trackout="failure", t_l_reached=reached)
             return Transition(
                 "reacquire", t_next, end_trackout="failure", t_l_reached=reached, start_casting=True
             )
-        if detected:
-            return Transition("track_in", 0, end_trackout="success", t_l_reached=reached)
         return Transition("track_out", t_next)
     # reacquire
     return Transition("track_in", 0) if detected else Transition("reacquire", t_next)
+
+
+def _recontact(reached: int, lambda_cycles: int, strict: bool) -> Ending:
+    """A detection ends the Track-Out: a success within the window, a failure past it."""
+    ok = reached < lambda_cycles if strict else reached <= lambda_cycles
+    return "success" if ok else "failure"

@@ -44,6 +44,11 @@ class AgentParams:
     gate_on: GateOn = "nearby"
     sector_apex: SectorApex = "start"  # apex of the association sector: the VT's start or s
     store_failures: bool = False  # also push failed Track-Outs (r = 0) into the database
+    # Fig. 5 read literally (design §6.1): a re-contact at T_L = lambda is a failure.
+    success_before_lambda: bool = False
+    # Radius of a VT neighbourhood (Eq. 6 "nearby", the gate), apart from d_th's other uses
+    # (APF repulsion range, source radius): design §6.2.
+    vt_radius_m: float = 0.45
     bus_bias_rad: float = math.radians(10.0)  # |beta| of BUS / rBUS (Eq. 1, Eq. 9)
     # -- detection (design §3.1) --
     # Margin m of Eq. 8 in sensor counts. The world's gas reading is in 10-bit ADC counts with
@@ -139,7 +144,7 @@ class AgentParams:
             0.0 < self.turn_rate_rad_s <= math.radians(720) or math.isinf(self.turn_rate_rad_s),
             "turn_rate_deg_s must be in (0, 720], or 'instant'",
         )
-        for name in ("d_th_m", "d_big_m", "d_ss_m", "robot_radius_m", "goal_tol_m"):
+        for name in ("d_th_m", "vt_radius_m", "d_big_m", "d_ss_m", "robot_radius_m", "goal_tol_m"):
             need(getattr(self, name) > 0.0, f"{name} must be > 0")
         need(1 <= self.wind_samples <= 100, "wind_samples must be in [1, 100]")
         need(self.cycle_s > 0.0, "cycle_s must be > 0")
@@ -210,6 +215,8 @@ _WIRE: dict[str, tuple[str, Callable[[object], object]]] = {
     "policy": ("policy", _text),
     "policy_arg": ("policy_arg", _text),
     "store_failures": ("store_failures", _flag),
+    "success_before_lambda": ("success_before_lambda", _flag),
+    "vt_radius_m": ("vt_radius_m", _number),
     "bus_bias_deg": ("bus_bias_rad", _degrees),
     "detection_margin": ("detection_margin", _number),
     "v_max_m_s": ("v_max_m_s", _number),

@@ -46,6 +46,7 @@ from services.robot_agent.params import AgentParams, ParamError
 from services.runtime import Bus, ServiceContext, Subscription
 from services.seeding import robot_rng
 from services.vt_store import InprocStore
+from services.vt_store.fleet_memory import AsyncSequenceView, memory_db
 from services.vt_store.types import VT, AsyncStoreClient, NearQuery, WriteBatch
 
 ACTIVE_QUERY_TIMEOUT_S = 2.0
@@ -225,15 +226,24 @@ class AgentHost:
     ) -> tuple[AsyncStoreClient | None, str | None]:
         if not params.learns:
             return None, None
-        if not params.shared_db:
+        memory = started.request.memory
+        if not params.shared_db and memory is None:
             return _LocalStore(params.fifo_n), f"{started.run}-r{robot}"
-        db = started.vt_db or started.run
+        # A fleet-memory sequence (design §6.2) keeps every database it names, the robots'
+        # own ones too, in the replicated store, so that they outlive this process and the run.
+        if params.shared_db:
+            db = started.vt_db or started.run
+        else:
+            assert memory is not None
+            db = memory_db(memory, robot)
         if self._shared is None:
             self._shared = await self._open_shared_store()
         create = getattr(self._shared, "create", None)
         if create is not None:
             create(db, params.fifo_n)
-        return self._shared, db
+        if memory is None:
+            return self._shared, db
+        return AsyncSequenceView(self._shared, started.request.memory_index), db
 
     async def _open_shared_store(self) -> AsyncStoreClient:
         """The VT store's bus client, opened once (it waits for a live replica).

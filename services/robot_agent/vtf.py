@@ -4,7 +4,7 @@ Pure functions over the VTs the store returned:
 
 - ``action_biases``: the discrete bias set of Eq. 5.
 - ``estimate``: the LWA Q approximation of Eq. 6 at a state s with wind psi: nearby VTs (start
-  within d_th of s), association of each with the action whose sector holds its end point, and
+  within vt_radius of s, design §6.2), association of each with the action whose sector holds its end point, and
   per action the weighted mean of their Q with K(d) = 1/(1 + d), d in metres.
 - ``decide``: policy improvement (Fig. 5 lines 1 to 8): the random branch when the gate is not met,
   otherwise epsilon-greedy with ties broken at random.
@@ -109,7 +109,7 @@ def estimate(
     n_nearby = 0
     for j, vt in enumerate(vts):
         d = math.hypot(vt.sx - x, vt.sy - y)
-        if d > params.d_th_m:
+        if d > params.vt_radius_m:
             continue
         n_nearby += 1
         if params.sector_apex == "start":
@@ -146,7 +146,7 @@ def _estimate_vector(
     n = len(vts)
     sx, sy, ex, ey, q = (np.fromiter(map(f, vts), dtype=np.float64, count=n) for f in _FIELDS)
     d = np.hypot(sx - x, sy - y)
-    near = d <= params.d_th_m
+    near = d <= params.vt_radius_m
     ax, ay = (sx, sy) if params.sector_apex == "start" else (x, y)
     dx = ex - ax
     dy = ey - ay
@@ -181,7 +181,8 @@ def _estimate_vector(
 def gate_met(est: QEstimate, params: AgentParams) -> bool:
     """Enough VTs for the epsilon-greedy branch (Fig. 5 line 2, design §3.5 and 3.7).
 
-    vtf / cvtf count the VTs within d_th of s (design §3.5: "fewer than M nearby" -> random), even
+    vtf / cvtf count the VTs within vt_radius_m (default d_th) of s (design §3.5: "fewer than M
+    nearby" -> random), even
     when none of them is associated with an action (then every Q is 0 and the greedy choice is a
     random tie-break, still counted as greedy); vtf+ / cvtf+ count associated VTs (design §3.7).
     """

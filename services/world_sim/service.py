@@ -143,7 +143,9 @@ class Simulator:
             # A fresh shared database per run instance: replicas persist their databases, so a
             # run repeated under the same name must not start from the last one's trails
             # (design §5: every run starts with empty VT databases).
-            world = World(req, sim_id=self.sim_id, vt_db=fresh_db_name(run))
+            # A run of a fleet-memory sequence opens the sequence's database (design §6.2).
+            db = req.memory if req.memory is not None else fresh_db_name(run)
+            world = World(req, sim_id=self.sim_id, vt_db=db)
         except ValueError as exc:
             self.reject("bad_params", str(exc), q.key)
             q.reply_err(ErrorReply(code="bad_params", message=str(exc)[:4096]))

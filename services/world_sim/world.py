@@ -52,7 +52,8 @@ _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
 
 class World:
     def __init__(self, request: RunRequest, sim_id: str = "sim0", vt_db: str | None = None) -> None:
-        """``vt_db`` names the shared VT database of a cVTF run (default: the run's name)."""
+        """``vt_db`` names the shared VT database of a cVTF run (default: the run's fleet
+        memory if it has one, design §6.2, else the run's name)."""
         self.request = request
         self.params = p = WorldParams.from_params(request.world)
         self.layout: Layout = layout_for_field(request.field)
@@ -112,7 +113,7 @@ class World:
                 for i, (s, e) in enumerate(zip(starts, ends, strict=True))
             ],
             cycle_s=p.cycle_s,
-            vt_db=(vt_db or request.run) if shares_db(request.method) else None,
+            vt_db=(vt_db or request.memory or request.run) if shares_db(request.method) else None,
         )
 
     # -- public API ------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """VTF (paper Section 3.1): learn the Track-Out bias from virtual trails in a private database.
 
-At the start, the VTs within d_th of s give the Eq. 6 estimate and the epsilon-greedy decision
-(Fig. 5 lines 1 to 8), and the heading is held for the whole Track-Out. At a success or failure,
+At the start, the VTs within vt_radius_m (default d_th) of s give the Eq. 6 estimate and the
+epsilon-greedy decision (Fig. 5 lines 1 to 8), and the heading is held for the whole Track-Out. At a success or failure,
 policy evaluation (lines 9 to 16) becomes one write batch: the new VT (Eq. 3, or r on the random
 branch) and the Eq. 7 deltas. The cores are in ``services.robot_agent.vtf``; the database is
 whatever the family says (cVTF: the shared one, read again at the end, since other robots may
@@ -29,10 +29,10 @@ class Vtf(TrackOutMethod):
         self.heading_rad = 0.0
 
     def reads_at_start(self, s: Situation) -> list[NearQuery]:
-        return [NearQuery(s.x, s.y, self.params.d_th_m)]
+        return [NearQuery(s.x, s.y, self.params.vt_radius_m)]
 
     def start(self, s: Situation, reads: Reads) -> None:
-        near = reads[NearQuery(s.x, s.y, self.params.d_th_m)]
+        near = reads[NearQuery(s.x, s.y, self.params.vt_radius_m)]
         est = vtf.estimate(near, s.x, s.y, s.psi_l, self.params)
         self.decision = vtf.decide(est, self.params, self.setup.rng)
         self.heading_rad = vtf.heading(s.psi_l, self.decision.bias_rad)
@@ -45,7 +45,7 @@ class Vtf(TrackOutMethod):
         d = self.decision
         if d is None or d.branch == "random":
             return []
-        r = self.params.d_th_m
+        r = self.params.vt_radius_m
         qs = [NearQuery(s.x, s.y, r)]
         # A shared database may have moved the Q of the VTs the decision used: read them again
         # for Eq. 7. A private one cannot have changed since the decision.

@@ -75,3 +75,23 @@ def test_a_detection_on_reaching_the_source_ends_the_track_out_as_a_success() ->
     assert (tr.new, tr.end_trackout, tr.t_l_reached) == ("home", "success", 6)
     late = advance("track_out", LAM, True, at_source=True, at_end=False, lambda_cycles=LAM)
     assert (late.end_trackout, late.t_l_reached) == ("failure", LAM + 1)
+
+
+def test_paper_literal_a_detection_at_lambda_is_a_failure_one_before_a_success() -> None:
+    """design §6.1: with ``strict`` a re-contact counts only while T_L < lambda."""
+
+    def run(gap: int) -> Transition:
+        behaviour, t_l = "wait", 0
+        tr = Transition("wait", 0)
+        for det in [True] + [False] * gap + [True]:
+            tr = advance(behaviour, t_l, det, False, False, LAM, strict=True)
+            behaviour, t_l = tr.new, tr.t_l
+        return tr
+
+    at_lambda, before = run(LAM - 1), run(LAM - 2)
+    assert (at_lambda.end_trackout, at_lambda.t_l_reached, at_lambda.new) == (
+        "failure",
+        LAM,
+        "track_in",
+    )
+    assert (before.end_trackout, before.t_l_reached) == ("success", LAM - 1)

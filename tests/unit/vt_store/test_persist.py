@@ -72,3 +72,33 @@ def test_evicted_and_superseded_rows_are_deleted(tmp_path: Path) -> None:
     assert _rows(path, "inserts") == 2
     assert _rows(path, "slots") == 0
     assert Persistence(path).load()["d"].digest() == db.digest()
+
+
+def test_a_vt_context_survives_a_reload_exactly(tmp_path: Path) -> None:
+    path = tmp_path / "ctx.sqlite"
+    p = Persistence(path)
+    db = Database("d", 10)
+    ctx = (0.1, -1.0 / 3.0, 5.0)
+    ins = Insert(vt_id(1, 0, "r0"), 0.5, 0.5, 0.7, 0.5, 1.0, ctx=ctx)
+    _write(p, db, Ledger(), WriteBatch(k=1, actor="r0", inserts=[ins]))
+    digest = db.digest()
+    p.close()
+    back = Persistence(path).load()["d"]
+    assert back.digest() == digest
+    assert [v.ctx for v in back.near(0.5, 0.5, 1.0, k=2)] == [ctx]
+
+
+def test_a_file_written_before_contexts_existed_is_migrated(tmp_path: Path) -> None:
+    path = tmp_path / "old.sqlite"
+    with sqlite3.connect(path) as c:
+        c.executescript(
+            "CREATE TABLE dbs (name TEXT PRIMARY KEY, capacity INTEGER NOT NULL, "
+            "floor_order INTEGER, floor_origin TEXT);"
+            "CREATE TABLE inserts (db TEXT NOT NULL, ord INTEGER NOT NULL, origin TEXT NOT NULL,"
+            " k INTEGER NOT NULL, sx REAL NOT NULL, sy REAL NOT NULL, ex REAL NOT NULL,"
+            " ey REAL NOT NULL, q0 REAL NOT NULL, PRIMARY KEY (db, ord, origin));"
+            "INSERT INTO dbs VALUES ('d', 5, NULL, NULL);"
+            "INSERT INTO inserts VALUES ('d', 4096, 'r0', 1, 1.0, 1.0, 1.2, 1.0, 2.0);"
+        )
+    (vt,) = Persistence(path).load()["d"].near(1.0, 1.0, 0.5, k=5)
+    assert (vt.q, vt.ctx) == (2.0, ())
