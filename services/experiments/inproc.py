@@ -29,6 +29,8 @@ from protocol.messages import (
 )
 from services.seeding import robot_rng
 from services.tracker.records import RunResult, TrajectoryBuilder
+from services.vt_store.fleet_memory import SequenceView, check_run_length, memory_db
+from services.vt_store.types import StoreClient
 
 
 class RunSetupError(ValueError):
@@ -36,12 +38,14 @@ class RunSetupError(ValueError):
 
 
 def database_for(started: RunStarted, robot: int, shared: bool) -> str:
-    """The VT database a robot reads and writes (design §3.4: cVTF shared, VTF private)."""
+    """The VT database a robot reads and writes (design §3.4: cVTF shared, VTF private; a run of
+    a fleet-memory sequence names its private ones after the memory, design §6.2)."""
     if shared:
         if started.vt_db is None:
             raise RunSetupError(f"run {started.run} is {started.request.method} but has no vt_db")
         return started.vt_db
-    return f"{started.run}-r{robot}"
+    memory = started.request.memory
+    return f"{started.run}-r{robot}" if memory is None else memory_db(memory, robot)
 
 
 def validate(request: RunRequest) -> None:
@@ -59,10 +63,14 @@ def validate(request: RunRequest) -> None:
         raise RunSetupError(f"run {request.run}: {exc}") from None
 
 
-def run(request: RunRequest, abort_at: int | None = None) -> RunResult:
+def run(
+    request: RunRequest, abort_at: int | None = None, store: StoreClient | None = None
+) -> RunResult:
     """Run one request to its end in this process and return everything the tracker would store.
 
     ``abort_at``: abort the run at that cycle, as an ``AbortRun`` over the bus would (tests).
+    ``store``: the VT store to use (a fleet-memory sequence's, ``run_sequence``); default a
+    fresh one, so the run starts with empty databases (SPEC 5).
     """
     from services.robot_agent import Agent, AgentParams
     from services.vt_store import InprocStore
@@ -72,7 +80,8 @@ def run(request: RunRequest, abort_at: int | None = None) -> RunResult:
     world = World(request, sim_id="inproc")
     started: RunStarted = world.started
     params = AgentParams.from_params(request.params, request.method)
-    store = InprocStore(capacity=params.fifo_n)
+    if store is None:
+        store = InprocStore(capacity=params.fifo_n)
     agents = {
         s.robot: Agent(
             started,
@@ -137,3 +146,29 @@ def run(request: RunRequest, abort_at: int | None = None) -> RunResult:
         wall_s=time.perf_counter() - t0,
         transport="inproc",
     ).sorted()
+
+
+def run_sequence(requests: list[RunRequest]) -> list[RunResult]:
+    """The runs of one fleet-memory sequence, in order, over one store (design §6.2).
+
+    Run i must name the sequence's memory with ``memory_index`` i; each run reads and writes
+    through a ``SequenceView`` (the sequence's clock), so run i starts with what runs 0 to i-1
+    left, as over the bus, where the replicated store keeps the named databases.
+    """
+    from services.robot_agent import AgentParams
+    from services.vt_store import InprocStore
+    from services.world_sim.params import WorldParams
+
+    if not requests:
+        return []
+    memory = requests[0].memory
+    for i, req in enumerate(requests):
+        if req.memory is None or req.memory != memory or req.memory_index != i:
+            raise RunSetupError(
+                f"run {req.run} is not run {i} of sequence {memory!r} "
+                f"(memory={req.memory!r}, memory_index={req.memory_index})"
+            )
+        check_run_length(req.time_limit_s, WorldParams.from_params(req.world).cycle_s)
+    params = AgentParams.from_params(requests[0].params, requests[0].method)
+    store = InprocStore(capacity=params.fifo_n)
+    return [run(req, store=SequenceView(store, i)) for i, req in enumerate(requests)]
