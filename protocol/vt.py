@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 from protocol.base import Cycle, Finite, Message, Name
 from protocol.codec import register
@@ -43,7 +43,19 @@ class Record(BaseModel):
     model_config = ConfigDict(frozen=True, extra="ignore", allow_inf_nan=False)
 
 
-class VtInsert(Record):
+class _Contextual(Record):
+    """A record with a ``ctx`` list that goes on the wire only when it is not empty, so the
+    paper's VTs encode as they did before contexts existed (additive evolution within v1)."""
+
+    @model_serializer(mode="wrap")
+    def _omit_empty_ctx(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
+        data: dict[str, object] = handler(self)
+        if not data.get("ctx"):
+            data.pop("ctx", None)
+        return data
+
+
+class VtInsert(_Contextual):
     """A new VT of the write's cycle: id (order, origin), start s, end s' (m), initial Q."""
 
     order: Order
@@ -101,7 +113,7 @@ class VtNear(Message):
     k: Cycle | None = None
 
 
-class VtItem(Record):
+class VtItem(_Contextual):
     """A VT as read: id (order, origin), start, end, current Q."""
 
     order: Order
@@ -159,7 +171,7 @@ class VtDigest(Message):
     capacity: Capacity
 
 
-class VtInsertRec(Record):
+class VtInsertRec(_Contextual):
     order: Order
     origin: Name
     k: Cycle
