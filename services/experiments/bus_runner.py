@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import hashlib
 import os
 import signal
 import socket
@@ -112,6 +113,23 @@ class BusRunner:
         finally:
             with self._lock:
                 self._runs.discard(fut)
+
+    def run_sequence(self, requests: list[RunRequest]) -> list[RunResult]:
+        """The runs of one fleet-memory sequence (design §6.2), in order, one after the other.
+
+        Replicas persist their databases, so the sequence's memory gets a name fresh to this
+        execution (a rerun must not start from the trails of an earlier one); every run of the
+        sequence names that same database, which the replicated store keeps between the runs.
+        The results carry the planned requests, so they compare equal to in-process ones.
+        """
+        token = f"{time.time_ns()}-{threading.get_ident()}"
+        out = []
+        for req in requests:
+            assert req.memory is not None, "a sequence's runs name their memory"
+            digest = hashlib.sha256(f"{req.memory}/{token}".encode()).hexdigest()[:20]
+            fresh = req.model_copy(update={"memory": f"mem-{digest}"})
+            out.append(dataclasses.replace(self.run_one(fresh), request=req))
+        return out
 
     def cancel_all(self, timeout_s: float = 5.0) -> None:
         """Interrupted (Ctrl-C): cancel the runs under way, which aborts each one on the bus."""

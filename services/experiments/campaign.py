@@ -34,12 +34,14 @@ from rich.text import Text
 from protocol.messages import Field_, Method, ParamValue, RunRequest
 from services.experiments.overrides import Overrides
 from services.experiments.paired import paired_difference
+from services.experiments.sequences import memory_name, sr_by_index, units
 from services.tracker import VERSION
 from services.tracker.metrics import RunMetrics, cell_summary
 from services.tracker.records import RunResult
 from services.tracker.storage import RunStore
 
 RunOne = Callable[[RunRequest], RunResult]
+RunSequence = Callable[[list[RunRequest]], list[RunResult]]
 
 
 class RunControlError(RuntimeError):
@@ -77,10 +79,24 @@ def campaign_name(config: dict[str, Any]) -> str:
     return "c" + digest[:8]
 
 
-def make_request(name: str, cell: Cell, index: int, seed: int, base: Overrides) -> RunRequest:
-    over = base.merged(cell.overrides)
+def _cell_prefix(name: str, cell: Cell) -> str:
     tag = "" if cell.param is None else f"-v{_value_slug(cell.value)}"
-    run = f"{name}-{cell.field}-{method_slug(cell.method)}{tag}-{index:03d}"[:64]
+    return f"{name}-{cell.field}-{method_slug(cell.method)}{tag}"
+
+
+def make_request(
+    name: str, cell: Cell, index: int, seed: int, base: Overrides, sequence: int = 0
+) -> RunRequest:
+    """Run ``index`` of a cell; with ``sequence`` K > 1 it is run index % K of the cell's
+    fleet-memory sequence index // K (design §6.2)."""
+    over = base.merged(cell.overrides)
+    run = f"{_cell_prefix(name, cell)}-{index:03d}"[:64]
+    memory: dict[str, object] = {}
+    if sequence > 1:
+        memory = {
+            "memory": memory_name(_cell_prefix(name, cell), index // sequence),
+            "memory_index": index % sequence,
+        }
     return RunRequest.model_validate(
         {
             "run": run,
@@ -90,6 +106,7 @@ def make_request(name: str, cell: Cell, index: int, seed: int, base: Overrides) 
             **over.request,
             "params": over.params,
             "world": over.world,
+            **memory,
         }
     )
 
@@ -100,11 +117,17 @@ def _value_slug(value: object) -> str:
 
 
 def plan(
-    name: str, cells: Sequence[Cell], runs: int, base_seed: int, base: Overrides
+    name: str,
+    cells: Sequence[Cell],
+    runs: int,
+    base_seed: int,
+    base: Overrides,
+    sequence: int = 0,
 ) -> list[Planned]:
-    """Every run of every cell; run i of each cell uses seed base_seed + i."""
+    """Every run of every cell; run i of each cell uses seed base_seed + i (with ``sequence``
+    K > 1, in fleet-memory sequences of K consecutive seeds)."""
     return [
-        Planned(cell, make_request(name, cell, i, base_seed + i, base))
+        Planned(cell, make_request(name, cell, i, base_seed + i, base, sequence))
         for i in range(runs)
         for cell in cells
     ]
@@ -146,21 +169,28 @@ def execute(
     description: str = "runs",
     console: Console | None = None,
     on_interrupt: Callable[[], None] | None = None,
+    run_sequence: RunSequence | None = None,
 ) -> list[RunResult]:
     """Run every request; results in request order. Each result goes into ``store`` as it comes;
     with ``resume``, requests whose result is already there (same request) are not run again.
+
+    The runs of a fleet-memory sequence (``RunRequest.memory``) go to ``run_sequence`` as one
+    unit, in order; with ``resume`` a sequence is kept only if every run of it is there (its
+    memory cannot be rebuilt from a part).
 
     ``pool="process"`` needs a picklable ``run_one`` (a module-level function); runs over the bus
     spend their time waiting, so they use ``pool="thread"``.
     """
     done: dict[str, RunResult] = {}
-    todo: list[RunRequest] = []
-    for req in requests:
-        old = store.get_result(req.run) if store is not None and resume else None
-        if old is not None and old.request == req:
-            done[req.run] = old
+    todo: list[list[RunRequest]] = []
+    for unit in units(requests):
+        old = [store.get_result(r.run) if store is not None and resume else None for r in unit]
+        if all(o is not None and o.request == r for o, r in zip(old, unit, strict=True)):
+            done.update({r.run: o for r, o in zip(unit, old, strict=True) if o is not None})
         else:
-            todo.append(req)
+            todo.append(unit)
+    if any(len(u) > 1 or u[0].memory is not None for u in todo) and run_sequence is None:
+        raise RunControlError("this wiring cannot run fleet-memory sequences")
     bar = _progress(console or Console(stderr=True)) if progress else None
     task = bar.add_task(description, total=len(requests), completed=len(done)) if bar else None
 
@@ -174,7 +204,7 @@ def execute(
     if bar is not None:
         bar.start()
     try:
-        _run_all(todo, run_one, workers, pool, finished, on_interrupt)
+        _run_all(todo, run_one, run_sequence, workers, pool, finished, on_interrupt)
     finally:
         if bar is not None:
             bar.stop()
@@ -182,8 +212,9 @@ def execute(
 
 
 def _run_all(
-    todo: Sequence[RunRequest],
+    todo: Sequence[list[RunRequest]],
     run_one: RunOne,
+    run_sequence: RunSequence | None,
     workers: int,
     pool: str,
     finished: Callable[[RunResult], None],
@@ -191,20 +222,30 @@ def _run_all(
 ) -> None:
     # On Ctrl-C (or a failed run) ``on_interrupt`` runs before the pool is left, since leaving
     # it waits for the runs under way: over the bus it aborts them, so the wait is short.
+    def submit(ex: Executor | None, unit: list[RunRequest]) -> Any:
+        if unit[0].memory is None:
+            return ex.submit(run_one, unit[0]) if ex else [run_one(unit[0])]
+        assert run_sequence is not None
+        return ex.submit(run_sequence, unit) if ex else run_sequence(unit)
+
+    def take(out: RunResult | list[RunResult]) -> None:
+        for result in out if isinstance(out, list) else [out]:
+            finished(result)
+
     if workers <= 1 or len(todo) <= 1:
         try:
-            for req in todo:
-                finished(run_one(req))
+            for unit in todo:
+                take(submit(None, unit))
         except KeyboardInterrupt:
             if on_interrupt is not None:
                 on_interrupt()
             raise
         return
     with _executor(pool, min(workers, len(todo))) as ex:
-        futures = [ex.submit(run_one, req) for req in todo]
+        futures = [submit(ex, unit) for unit in todo]
         try:
             for fut in as_completed(futures):
-                finished(fut.result())
+                take(fut.result())
         except BaseException:
             for fut in futures:
                 fut.cancel()
@@ -250,8 +291,11 @@ def summarize(
         (c, [r.metrics() for r in rs]) for c, rs in grouped
     ]
     cells = []
-    for cell, ms in metrics:
+    for n, ((cell, ms), (_, rs)) in enumerate(zip(metrics, grouped, strict=True)):
         entry = cell_summary(cell.field, cell.method, ms, seed=seed)
+        if any(r.request.memory is not None for r in rs):
+            # Fleet memory (design §6.2): the learning curve, intervals over sequences.
+            entry["sr_by_index"] = sr_by_index(rs, seed=seed, salt=n)
         if cell.param is not None:
             entry = {"param": cell.param, "value": cell.value, **entry}
         cells.append(entry)

@@ -91,6 +91,14 @@ def _many(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="keep results already in OUT/runs.sqlite for identical requests",
     )
+    p.add_argument(
+        "--sequence",
+        type=int,
+        default=0,
+        metavar="K",
+        help="fleet memory (design §6.2): each cell's runs in sequences of K "
+        "consecutive seeds that keep their VT databases from run to run",
+    )
 
 
 def _fields(text: str) -> list[Field_]:
@@ -126,6 +134,7 @@ def _execution(args: argparse.Namespace, runs: int | None = None) -> Execution:
         progress=not args.no_progress,
         root=args.root,
         connect=args.connect,
+        sequence=getattr(args, "sequence", 0),
     )
 
 
@@ -139,12 +148,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     req = camp.make_request(name, cell, 0, args.seed, ex.overrides)
     req = req.model_copy(update={"run": f"{name}-{cell.field}-{camp.method_slug(cell.method)}"})
     validate([req])
-    with transport(ex) as (run_one, _pool, on_interrupt):
+    with transport(ex) as w:
         try:
-            result = run_one(req)
+            result = w.run_one(req)
         except KeyboardInterrupt:
-            if on_interrupt is not None:
-                on_interrupt()
+            if w.on_interrupt is not None:
+                w.on_interrupt()
             raise
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

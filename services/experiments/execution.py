@@ -19,7 +19,7 @@ from typing import Any, Literal
 from protocol.messages import Field_, Method, RunRequest
 from services.experiments import campaign as camp
 from services.experiments import report
-from services.experiments.campaign import Cell, Planned, RunOne
+from services.experiments.campaign import Cell, Planned, RunOne, RunSequence
 from services.experiments.overrides import OverrideError, Overrides
 from services.experiments.sweep import sweep_cells
 from services.tracker.records import RunResult
@@ -47,20 +47,32 @@ class Execution:
     progress: bool = True
     root: str = "cpt"  # zenoh: key root of the deployment
     connect: str | None = None  # zenoh: router endpoint (default: embedded)
+    sequence: int = 0  # K > 1: fleet-memory sequences of K runs per cell (design §6.2)
+
+
+@dataclass(frozen=True)
+class Wiring:
+    """What runs a campaign's runs: one run, one fleet-memory sequence, the pool kind, and what
+    to do on an interrupt."""
+
+    run_one: RunOne
+    run_sequence: RunSequence
+    pool: str
+    on_interrupt: Callable[[], None] | None
 
 
 @contextmanager
-def transport(ex: Execution) -> Iterator[tuple[RunOne, str, Callable[[], None] | None]]:
-    """The run_one callable, the pool kind and the interrupt handler of the chosen wiring."""
+def transport(ex: Execution) -> Iterator[Wiring]:
+    """The chosen wiring's run callables, pool kind and interrupt handler."""
     if ex.transport == "inproc":
         from services.experiments import inproc
 
-        yield inproc.run, "process", None
+        yield Wiring(inproc.run, inproc.run_sequence, "process", None)
         return
     from services.experiments.bus_runner import bus_transport
 
     with bus_transport(root=ex.root, connect=ex.connect) as runner:
-        yield runner.run_one, "thread", runner.cancel_all
+        yield Wiring(runner.run_one, runner.run_sequence, "thread", runner.cancel_all)
 
 
 def validate(requests: Sequence[RunRequest]) -> None:
@@ -87,18 +99,19 @@ def _execute(
     store = RunStore(out / "runs.sqlite")
     t0 = time.perf_counter()
     try:
-        with transport(ex) as (run_one, pool, on_interrupt):
+        with transport(ex) as w:
             results = camp.execute(
                 requests,
-                run_one,
+                w.run_one,
                 workers=ex.workers,
-                pool=pool,
+                pool=w.pool,
                 store=store,
                 campaign=name,
                 resume=ex.resume,
                 progress=ex.progress,
                 description=description,
-                on_interrupt=on_interrupt,
+                on_interrupt=w.on_interrupt,
+                run_sequence=w.run_sequence,
             )
     finally:
         store.close()
@@ -106,7 +119,7 @@ def _execute(
 
 
 def _config(ex: Execution, command: str, **extra: Any) -> dict[str, Any]:
-    return {
+    out = {
         "command": command,
         **extra,
         "runs": ex.runs,
@@ -115,6 +128,9 @@ def _config(ex: Execution, command: str, **extra: Any) -> dict[str, Any]:
         "transport": ex.transport,
         "workers": ex.workers,
     }
+    if ex.sequence > 1:  # only then, so the names of earlier campaigns stay what they were
+        out["sequence"] = ex.sequence
+    return out
 
 
 def _name(ex: Execution, config: dict[str, Any]) -> str:
@@ -138,7 +154,7 @@ def run_campaign(
     name = _name(ex, config)
     config["name"] = name
     cells = [Cell(field=f, method=m) for f in fields for m in methods]
-    planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides)
+    planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides, ex.sequence)
     results, wall = _execute(ex, planned, out, name, f"campaign {name}")
     summary = camp.summarize(
         config, planned, results, seed=ex.seed, wall_s=wall, pairs=camp.default_pairs(methods)
@@ -165,7 +181,7 @@ def run_sweep(
         cells = sweep_cells(param, values, fields, methods)
     except OverrideError as exc:
         raise CommandError(str(exc)) from None
-    planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides)
+    planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides, ex.sequence)
     results, wall = _execute(ex, planned, out, name, f"sweep {param}")
     summary = camp.summarize(
         config, planned, results, seed=ex.seed, wall_s=wall, pairs=camp.default_pairs(methods)
