@@ -34,7 +34,7 @@ from rich.text import Text
 from protocol.messages import Field_, Method, ParamValue, RunRequest
 from services.experiments.overrides import Overrides
 from services.experiments.paired import paired_difference
-from services.experiments.sequences import memory_name, sr_by_index, units
+from services.experiments.sequences import memory_name, sr_by_index, table_of, table_rows, units
 from services.tracker import VERSION
 from services.tracker.metrics import RunMetrics, cell_summary
 from services.tracker.records import RunResult
@@ -295,7 +295,9 @@ def summarize(
         entry = cell_summary(cell.field, cell.method, ms, seed=seed)
         if any(r.request.memory is not None for r in rs):
             # Fleet memory (design §6.2): the learning curve, intervals over sequences.
-            entry["sr_by_index"] = sr_by_index(rs, seed=seed, salt=n)
+            table = table_of(rs)
+            entry["sr_by_index"] = sr_by_index(table, seed=seed, salt=n)
+            entry["sequence_counts"] = table_rows(table)  # [first seed, position, succ, total]
         if cell.param is not None:
             entry = {"param": cell.param, "value": cell.value, **entry}
         cells.append(entry)

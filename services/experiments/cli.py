@@ -32,7 +32,14 @@ from services.experiments.execution import (
     transport,
     validate,
 )
-from services.experiments.overrides import OverrideError, Overrides, from_sets, from_toml
+from services.experiments.overrides import (
+    PRESETS,
+    OverrideError,
+    Overrides,
+    from_preset,
+    from_sets,
+    from_toml,
+)
 from services.experiments.sweep import (
     DECIDING_SWEEPS,
     REPRODUCE_FIELDS,
@@ -77,6 +84,9 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="FILE.toml",
         help="settings from a TOML file (before --set); repeatable",
     )
+    p.add_argument("--preset", action="append", default=[], metavar="NAME",
+                   help="a named setting before --config and --set: "
+                        f"{', '.join(sorted(PRESETS))}; repeatable")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--connect", default=None, help="zenoh: router endpoint (default: embedded)")
     p.add_argument("--root", default="cpt", help="zenoh: key root of the deployment")
@@ -121,6 +131,8 @@ def _methods(text: str) -> list[Method]:
 def _execution(args: argparse.Namespace, runs: int | None = None) -> Execution:
     """The typed settings of a command's options (``cpt run`` has no --runs: one run)."""
     over = Overrides()
+    for name in args.preset:
+        over = over.merged(from_preset(name))
     for path in args.config:
         over = over.merged(from_toml(path))
     return Execution(

@@ -130,6 +130,24 @@ def from_sets(items: Iterable[str]) -> Overrides:
     return out
 
 
+# Named settings (``--preset NAME``): each a set of ``--set`` items under one name.
+PRESETS: dict[str, tuple[tuple[str, ParamValue], ...]] = {
+    # design §6.1, Fig. 5 read literally: every Track-Out pushes a VT (failures with r = 0), and
+    # a re-contact is a success only while T_L < lambda.
+    "paper-literal": (("store_failures", True), ("success_before_lambda", True)),
+}
+
+
+def from_preset(name: str) -> Overrides:
+    sets = PRESETS.get(name)
+    if sets is None:
+        raise OverrideError(f"--preset {name!r}: unknown; presets: {', '.join(sorted(PRESETS))}")
+    out = Overrides()
+    for key, value in sets:
+        out = out.merged(route(key, value))
+    return out
+
+
 def from_toml(path: str | Path) -> Overrides:
     try:
         data: dict[str, Any] = tomllib.loads(Path(path).read_text())

@@ -57,22 +57,37 @@ def units(requests: Sequence[RunRequest]) -> list[list[RunRequest]]:
     return out
 
 
+Table = dict[int, dict[int, tuple[int, int]]]  # sequence -> position -> (successes, Track-Outs)
+
+
 def _sequence_key(r: RunResult) -> int:
     """The seed of the sequence's first run: the same for every cell's sequence of those seeds."""
     return r.request.seed - r.request.memory_index
 
 
-def _table(results: Sequence[RunResult]) -> dict[int, dict[int, tuple[int, int]]]:
-    """sequence key -> position -> (successes, Track-Outs)."""
-    out: dict[int, dict[int, tuple[int, int]]] = defaultdict(dict)
+def table_of(results: Sequence[RunResult]) -> Table:
+    """A cell's runs as counts per sequence (keyed by its first seed) and position."""
+    out: Table = defaultdict(dict)
     for r in results:
         m = r.metrics()
         out[_sequence_key(r)][r.request.memory_index] = (m.successes, m.trackouts)
-    return out
+    return dict(out)
+
+
+def table_rows(table: Table) -> list[list[int]]:
+    """The counts as summary.json keeps them: [first seed, position, successes, Track-Outs]."""
+    return [[k, i, *table[k][i]] for k in sorted(table) for i in sorted(table[k])]
+
+
+def table_from_rows(rows: Sequence[Sequence[int]]) -> Table:
+    out: Table = defaultdict(dict)
+    for k, i, succ, total in rows:
+        out[int(k)][int(i)] = (int(succ), int(total))
+    return dict(out)
 
 
 def _counts(
-    table: dict[int, dict[int, tuple[int, int]]], keys: Sequence[int], positions: Sequence[int]
+    table: Table, keys: Sequence[int], positions: Sequence[int]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per sequence (rows of ``keys``): successes and Track-Outs summed over ``positions``."""
     num = np.array([sum(table[k].get(i, (0, 0))[0] for i in positions) for k in keys], float)
@@ -83,21 +98,23 @@ def _counts(
 def _ratio(num: np.ndarray, den: np.ndarray, idx: np.ndarray) -> np.ndarray:
     tot = den[idx].sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(tot > 0, num[idx].sum(axis=1) / np.where(tot > 0, tot, 1.0), np.nan)
+        out: np.ndarray = np.where(
+            tot > 0, num[idx].sum(axis=1) / np.where(tot > 0, tot, 1.0), np.nan
+        )
+    return out
 
 
-def positions_of(results: Sequence[RunResult]) -> list[int]:
-    return sorted({r.request.memory_index for r in results})
+def positions_of(table: Table) -> list[int]:
+    return sorted({i for per in table.values() for i in per})
 
 
-def sr_by_index(results: Sequence[RunResult], *, seed: int, salt: int) -> list[dict[str, Any]]:
+def sr_by_index(table: Table, *, seed: int, salt: int) -> list[dict[str, Any]]:
     """Pooled sr at each position of the sequence, with a 95 % interval over sequences."""
-    table = _table(results)
     keys = sorted(table)
     out = []
     rng = bootstrap_rng(seed, SEQUENCE_SALT, salt)
     idx = rng.integers(0, len(keys), size=(N_BOOT, len(keys))) if keys else None
-    for i in positions_of(results):
+    for i in positions_of(table):
         num, den = _counts(table, keys, [i])
         sr = float(num.sum() / den.sum()) if den.sum() > 0 else None
         ci = percentiles(_ratio(num, den, idx)) if idx is not None and den.sum() > 0 else None
@@ -132,19 +149,13 @@ def _bootstrap(point: float | None, stat: Stat, n: int, rng: np.random.Generator
 
 
 def paired_over_sequences(
-    a: Sequence[RunResult],
-    b: Sequence[RunResult],
-    *,
-    seed: int,
-    salt: int,
-    positions: Sequence[int] | None = None,
+    a: Table, b: Table, *, seed: int, salt: int, positions: Sequence[int] | None = None
 ) -> dict[str, Any]:
     """Pooled sr of A minus B over the sequences both ran (paired by seeds), resampling them."""
-    ta, tb = _table(a), _table(b)
-    keys = sorted(set(ta) & set(tb))
-    pos = list(positions) if positions is not None else sorted(set(positions_of(a)))
-    na, da = _counts(ta, keys, pos)
-    nb, db = _counts(tb, keys, pos)
+    keys = sorted(set(a) & set(b))
+    pos = list(positions) if positions is not None else positions_of(a)
+    na, da = _counts(a, keys, pos)
+    nb, db = _counts(b, keys, pos)
     point = None
     if keys and da.sum() > 0 and db.sum() > 0:
         point = float(na.sum() / da.sum() - nb.sum() / db.sum())
@@ -159,28 +170,19 @@ def halves(positions: Sequence[int]) -> tuple[list[int], list[int]]:
     return pos[:cut], pos[cut:]
 
 
-def rise(
-    a: Sequence[RunResult],
-    b: Sequence[RunResult] | None = None,
-    *,
-    seed: int,
-    salt: int,
-) -> dict[str, Any]:
+def rise(a: Table, b: Table | None = None, *, seed: int, salt: int) -> dict[str, Any]:
     """sr over the late half minus the early half of A's sequences; with B, that of A minus B's
     (does A's curve rise more than B's, on the same sequences?)."""
-    ta = _table(a)
-    tb = _table(b) if b is not None else None
-    keys = sorted(set(ta) & set(tb)) if tb is not None else sorted(ta)
+    keys = sorted(set(a) & set(b)) if b is not None else sorted(a)
     early, late = halves(positions_of(a))
-    ea, eda = _counts(ta, keys, early)
-    la, lda = _counts(ta, keys, late)
-    if tb is not None:
-        eb, edb = _counts(tb, keys, early)
-        lb, ldb = _counts(tb, keys, late)
+    ea, eda = _counts(a, keys, early)
+    la, lda = _counts(a, keys, late)
+    eb, edb = _counts(b, keys, early) if b is not None else (ea, eda)
+    lb, ldb = _counts(b, keys, late) if b is not None else (la, lda)
 
     def stat(idx: np.ndarray) -> np.ndarray:
         d: np.ndarray = _ratio(la, lda, idx) - _ratio(ea, eda, idx)
-        if tb is not None:
+        if b is not None:
             d = d - (_ratio(lb, ldb, idx) - _ratio(eb, edb, idx))
         return d
 

@@ -18,7 +18,7 @@ from typing import Literal
 
 from protocol.messages import Field_, Method, ParamValue
 from services.experiments.execution import Execution, Transport
-from services.experiments.overrides import from_sets
+from services.experiments.overrides import PRESETS, from_sets
 
 SEED = 1000
 ALL_METHODS: tuple[Method, ...] = ("bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+")
@@ -204,6 +204,26 @@ PLAN: tuple[Part, ...] = (
         (50, 200, 1000),
         200,
         controls_from_main=VTF_ONLY_CONTROLS,
+        runs="deciding",
+    ),
+    Part(
+        "paper_literal",
+        "the main campaign with the paper-literal preset (design §6.1): failures stored with "
+        "r = 0, a re-contact at T_L = lambda a failure",
+        ("M", "S", "N"),
+        ("bus", "rbus", "vtf", "cvtf", "stay", "cvtf+"),
+        sets=PRESETS["paper-literal"],
+        runs="deciding",
+    ),
+    Part(
+        "vt_radius",
+        "the VT neighbourhood radius apart from d_th (design §6.2), failures stored",
+        ("S",),
+        ("cvtf", "cvtf+"),
+        "vt_radius_m",
+        (0.45, 0.9, 1.35),
+        0.45,
+        sets=(("store_failures", True),),
         runs="deciding",
     ),
     Part(

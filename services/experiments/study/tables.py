@@ -328,6 +328,29 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
             lines += ["Mechanism:", "", *mechanism_table(study, param=True), ""]
         lines.append(f"![{part.name}](results/{part.name}/figures/lines.png)")
         blocks[f"part_{part.name}"] = lines
+    blocks.update(learning_blocks(out))
+    return blocks
+
+
+def learning_blocks(out: Path) -> dict[str, list[str]]:
+    """Fleet memory and the held-out verdict (design §6), from their campaigns' summaries."""
+    from services.experiments.study import learning
+
+    blocks: dict[str, list[str]] = {}
+    for name in ("heldout", "fleet_dev"):
+        summary = load(out / name / "summary.json")
+        if summary is None:
+            continue
+        cfg = summary["config"]
+        cmd = (f"Command: `cpt campaign --fields {','.join(cfg['fields'])} --methods "
+               f"{','.join(cfg['methods'])} --runs {cfg['runs']} --sequence {cfg['sequence']} "
+               f"--seed {cfg['seed']} --transport {cfg['transport']} --workers {cfg['workers']} "
+               f"--name {cfg['name']} --resume --out docs/results/{name}`.")  # fmt: skip
+        blocks[f"{name}_curves"] = [cmd, "", *learning.curves_table(summary)]
+        blocks[f"{name}_by_index"] = learning.by_index_table(summary)
+        if name == "heldout":
+            blocks["heldout_verdict"] = learning.verdict_table(summary)
+        learning.curve_figure(summary, out / name / "figures" / "learning_curve.png")
     return blocks
 
 
