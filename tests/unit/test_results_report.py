@@ -104,3 +104,66 @@ def test_paired_differences_match_summary_json(data: tuple[str, dict[str, Any]])
         lo, hi = (float(x) for x in r[4].split("…"))
         assert _close(lo, p["sr"]["ci95_lo"], 1, 100.0)
         assert _close(hi, p["sr"]["ci95_hi"], 1, 100.0)
+
+
+HELDOUT = ROOT / "docs" / "results" / "heldout" / "summary.json"
+
+
+@pytest.fixture(scope="module")
+def heldout() -> tuple[str, dict[str, Any]]:
+    assert HELDOUT.exists(), "docs/results/heldout/summary.json is committed (design §6.4)"
+    return REPORT.read_text(), json.loads(HELDOUT.read_text())
+
+
+def test_held_out_verdict_matches_the_family_recomputed_from_summary_json(
+    heldout: tuple[str, dict[str, Any]],
+) -> None:
+    """Every number of the held-out verdict table, recomputed (Holm included) from the cells'
+    sequence counts in docs/results/heldout/summary.json."""
+    from services.experiments.study import learning
+
+    text, summary = heldout
+    body = block(text, "heldout_verdict")
+    assert body is not None, "docs/results.md has no <!-- study:heldout_verdict --> block"
+    family = {(r["field"], r["comparison"]): r for r in learning.family(summary)}
+    rows = _rows(body)
+    assert {(r[0], r[1]) for r in rows} == set(family)
+    for r in rows:
+        f = family[(r[0], r[1])]
+        assert int(r[2]) == f["sequences"]
+        assert _close(_num(r[3]), f["diff"], 1, 100.0)
+        lo, hi = (float(x) for x in r[4].split("…"))
+        assert _close(lo, f["ci95_lo"], 1, 100.0)
+        assert _close(hi, f["ci95_hi"], 1, 100.0)
+        assert _close(float(r[5]), f["p_le_0"], 4)
+        assert _close(float(r[6]), f["p_holm"], 4)
+        assert ("holds" in r[7] and "not" not in r[7]) == f["holds"]
+
+
+def test_held_out_curves_match_summary_json(heldout: tuple[str, dict[str, Any]]) -> None:
+    from services.experiments.study import learning
+
+    text, summary = heldout
+    body = block(text, "heldout_curves")
+    assert body is not None
+    want = {(r["field"], r["method"]): r for r in learning.curve_rows(summary)}
+    rows = _rows(body)
+    assert {(r[0], r[1]) for r in rows} == set(want)
+    cells = {(c["field"], c["method"]): c for c in summary["cells"]}
+    for r in rows:
+        w, c = want[(r[0], r[1])], cells[(r[0], r[1])]
+        assert int(r[2]) == w["sequences"]
+        m = re.fullmatch(r"(–|[\d.]+ %) \((\d+)/(\d+)\)", r[3])
+        assert m, r[3]
+        assert (int(m.group(2)), int(m.group(3))) == (c["successes"], c["trackouts"])
+        assert _close(_num(m.group(1)), c["sr"], 1, 100.0)
+        assert _close(_num(r[4]), w["early"], 1, 100.0)
+        assert _close(_num(r[5]), w["late"], 1, 100.0)
+        assert _close(_num(r[6]), w["rise"]["diff"], 1, 100.0)
+    by_index = _rows(block(text, "heldout_by_index") or "")
+    assert len(by_index) == len(want)
+    for r in by_index:
+        curve = {p["index"]: p["sr"] for p in cells[(r[0], r[1])]["sr_by_index"]}
+        assert [_num(x) for x in r[2:]] == [
+            None if curve[i] is None else round(100.0 * curve[i]) for i in sorted(curve)
+        ]

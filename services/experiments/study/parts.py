@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 from protocol.messages import Field_, Method, ParamValue
 from services.experiments.execution import Execution, Transport
@@ -43,6 +43,7 @@ class Part:
     # Controls that do not read ``param`` (VTF-only settings): taken from the main campaign's runs
     # on the same seeds instead of being run again for every value.
     controls_from_main: tuple[Method, ...] = ()
+    sequence: int = 0  # K > 1: fleet-memory sequences of K runs (design §6.2)
 
     @property
     def kind(self) -> str:
@@ -51,6 +52,8 @@ class Part:
     def command(self, runs: int, workers: int = 2) -> str:
         """The exact command that computes this part alone (stated under each table)."""
         sets = "".join(f" --set {k}={v}" for k, v in self.sets)
+        if self.sequence > 1:
+            sets += f" --sequence {self.sequence}"
         common = (
             f"--runs {runs} --seed {self.seed} --transport inproc --workers {workers}{sets} "
             f"--out docs/results/{self.name} --resume"
@@ -67,6 +70,8 @@ class Part:
 
 
 VTF_ONLY_CONTROLS: tuple[Method, ...] = ("bus", "stay")
+FLEET_METHODS = ("bus", "rbus", "stay", "vtf", "cvtf", "cvtf+", "vtf-ctx", "cvtf-ctx",
+                 "cvtf-ctx-frozen")  # fmt: skip
 LEARNERS: tuple[Method, ...] = ("bus", "stay", "cvtf", "cvtf+")
 
 PLAN: tuple[Part, ...] = (
@@ -227,6 +232,17 @@ PLAN: tuple[Part, ...] = (
         runs="deciding",
     ),
     Part(
+        "fleet_dev",
+        "fleet memory on development seeds (design §6.2): the learners and their frozen form "
+        "in sequences of 10 runs",
+        ("M", "S", "N"),
+        # plug-in methods (design §6.3) are not in the built-in Method literal
+        cast("tuple[Method, ...]", FLEET_METHODS),
+        seed=5000,
+        sequence=10,
+        runs="deciding",
+    ),
+    Part(
         "main_m2",
         "the main campaign at detection margin m = 2, where sr is at the paper's level",
         ("M", "S", "N"),
@@ -292,4 +308,5 @@ def part_execution(
         progress=progress,
         root=root,
         connect=connect,
+        sequence=part.sequence,
     )
