@@ -238,7 +238,6 @@ PLAN: tuple[Part, ...] = (
         ("M", "S", "N"),
         # plug-in methods (design §6.3) are not in the built-in Method literal
         cast("tuple[Method, ...]", FLEET_METHODS),
-        seed=5000,
         sequence=10,
         runs="deciding",
     ),
