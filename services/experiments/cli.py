@@ -84,9 +84,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="FILE.toml",
         help="settings from a TOML file (before --set); repeatable",
     )
-    p.add_argument("--preset", action="append", default=[], metavar="NAME",
-                   help="a named setting before --config and --set: "
-                        f"{', '.join(sorted(PRESETS))}; repeatable")  # fmt: skip
+    p.add_argument(
+        "--preset",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help=f"a named setting before --config and --set: {', '.join(sorted(PRESETS))}; repeatable",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--connect", default=None, help="zenoh: router endpoint (default: embedded)")
     p.add_argument("--root", default="cpt", help="zenoh: key root of the deployment")

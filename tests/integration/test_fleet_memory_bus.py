@@ -24,17 +24,33 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(600
 
 def _replica(spawn: Callable[..., ServiceProcess], router: Router, data: Path) -> ServiceProcess:
     return spawn(
-        "services.vt_store", "--replica-id", "r0", "--connect", router.endpoint,
-        "--data", str(data), "--digest-interval-s", "0.1", name="vt_store r0",
-    )  # fmt: skip
+        "services.vt_store",
+        "--replica-id",
+        "r0",
+        "--connect",
+        router.endpoint,
+        "--data",
+        str(data),
+        "--digest-interval-s",
+        "0.1",
+        name="vt_store r0",
+    )
 
 
 def _others(spawn: Callable[..., ServiceProcess], router: Router, tmp: Path) -> None:
     bus = ["--mode", "client", "--connect", router.endpoint]
     spawn("services.world_sim", *bus, "--id", "sim0")
     spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
-    spawn("services.tracker", *bus, "--id", "t0", "--db", str(tmp / "tracker.sqlite"),
-          "--grace-s", "0.3")  # fmt: skip
+    spawn(
+        "services.tracker",
+        *bus,
+        "--id",
+        "t0",
+        "--db",
+        str(tmp / "tracker.sqlite"),
+        "--grace-s",
+        "0.3",
+    )
 
 
 def test_a_sequence_campaign_gives_the_same_cells_in_process_and_over_the_bus(
@@ -42,12 +58,41 @@ def test_a_sequence_campaign_gives_the_same_cells_in_process_and_over_the_bus(
 ) -> None:
     _replica(spawn, router, tmp_path / "vt.sqlite")
     _others(spawn, router, tmp_path)
-    common = ["campaign", "--fields", "S", "--methods", "cvtf-ctx,vtf-ctx", "--runs", "3",
-              "--sequence", "3", "--seed", "5100", "--set", "time_limit_s=60", "--no-progress",
-              "--name", "fleet"]  # fmt: skip
+    common = [
+        "campaign",
+        "--fields",
+        "S",
+        "--methods",
+        "cvtf-ctx,vtf-ctx",
+        "--runs",
+        "3",
+        "--sequence",
+        "3",
+        "--seed",
+        "5100",
+        "--set",
+        "time_limit_s=60",
+        "--no-progress",
+        "--name",
+        "fleet",
+    ]
     assert cli.main([*common, "--out", str(tmp_path / "inproc"), "--transport", "inproc"]) == 0
-    assert cli.main([*common, "--out", str(tmp_path / "zenoh"), "--transport", "zenoh",
-                     "--connect", router.endpoint, "--workers", "2"]) == 0  # fmt: skip
+    assert (
+        cli.main(
+            [
+                *common,
+                "--out",
+                str(tmp_path / "zenoh"),
+                "--transport",
+                "zenoh",
+                "--connect",
+                router.endpoint,
+                "--workers",
+                "2",
+            ]
+        )
+        == 0
+    )
     a = json.loads((tmp_path / "inproc" / "summary.json").read_text())
     b = json.loads((tmp_path / "zenoh" / "summary.json").read_text())
     assert a["cells"] == b["cells"]

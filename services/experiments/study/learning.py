@@ -41,12 +41,32 @@ FROZEN = "cvtf-ctx-frozen"
 BASELINES = ("bus", "rbus", "stay")
 FIELDS = ("M", "S", "N")
 ALPHA = 0.05
-ORDER = ("bus", "rbus", "stay", "vtf", "cvtf", "vtf-frozen", "cvtf-frozen", "vtf-ctx",
-         "cvtf-ctx", "vtf-ctx-frozen", "cvtf-ctx-frozen")  # fmt: skip
-COLOUR = {"bus": "#4c72b0", "rbus": "#55a868", "stay": "#8c8c8c", "vtf": "#dd8452",
-          "cvtf": "#c44e52", "vtf-ctx": "#f0b27a", "cvtf-ctx": "#8172b3",
-          "cvtf-ctx-frozen": "#000000", "vtf-frozen": "#937860", "cvtf-frozen": "#da8bc3",
-          "vtf-ctx-frozen": "#64b5cd"}  # fmt: skip
+ORDER = (
+    "bus",
+    "rbus",
+    "stay",
+    "vtf",
+    "cvtf",
+    "vtf-frozen",
+    "cvtf-frozen",
+    "vtf-ctx",
+    "cvtf-ctx",
+    "vtf-ctx-frozen",
+    "cvtf-ctx-frozen",
+)
+COLOUR = {
+    "bus": "#4c72b0",
+    "rbus": "#55a868",
+    "stay": "#8c8c8c",
+    "vtf": "#dd8452",
+    "cvtf": "#c44e52",
+    "vtf-ctx": "#f0b27a",
+    "cvtf-ctx": "#8172b3",
+    "cvtf-ctx-frozen": "#000000",
+    "vtf-frozen": "#937860",
+    "cvtf-frozen": "#da8bc3",
+    "vtf-ctx-frozen": "#64b5cd",
+}
 
 
 def _tables(summary: Mapping[str, Any]) -> dict[tuple[str, str], Table]:
@@ -136,8 +156,10 @@ def _rank(method: str) -> int:
 
 def curves_table(summary: Mapping[str, Any]) -> list[str]:
     rows = sorted(curve_rows(summary), key=lambda r: (FIELDS.index(r["field"]), _rank(r["method"])))
-    head = ("| field | method | sequences | sr (succ/total) | sr runs 0–4 | sr runs 5–9 "
-            "| rise (pt) | rise 95 % CI (pt) | greedy share |")  # fmt: skip
+    head = (
+        "| field | method | sequences | sr (succ/total) | sr runs 0–4 | sr runs 5–9 "
+        "| rise (pt) | rise 95 % CI (pt) | greedy share |"
+    )
     return [head, "|" + "---|" * 9] + [
         f"| {r['field']} | {r['method']} | {r['sequences']} | {_pct(r['sr'])} "
         f"({r['successes']}/{r['trackouts']}) | {_pct(r['early'])} | {_pct(r['late'])} | "
@@ -152,23 +174,33 @@ def by_index_table(summary: Mapping[str, Any]) -> list[str]:
     if not cells:
         return []
     idx = [p["index"] for p in cells[0]["sr_by_index"]]
-    lines = ["| field | method | " + " | ".join(f"run {i}" for i in idx) + " |",
-             "|" + "---|" * (2 + len(idx))]  # fmt: skip
+    lines = [
+        "| field | method | " + " | ".join(f"run {i}" for i in idx) + " |",
+        "|" + "---|" * (2 + len(idx)),
+    ]
     for c in cells:
         vals = {p["index"]: p["sr"] for p in c["sr_by_index"]}
-        lines.append(f"| {c['field']} | {c['method']} | "
-                     + " | ".join(_pct(vals.get(i), 0) for i in idx) + " |")  # fmt: skip
+        lines.append(
+            f"| {c['field']} | {c['method']} | "
+            + " | ".join(_pct(vals.get(i), 0) for i in idx)
+            + " |"
+        )
     return lines
 
 
 def verdict_table(summary: Mapping[str, Any]) -> list[str]:
-    lines = ["| field | comparison (A − B, pooled sr) | sequences | Δ (pt) | 95 % CI (pt) "
-             "| p (one-sided) | p Holm | verdict |", "|" + "---|" * 8]  # fmt: skip
+    lines = [
+        "| field | comparison (A − B, pooled sr) | sequences | Δ (pt) | 95 % CI (pt) "
+        "| p (one-sided) | p Holm | verdict |",
+        "|" + "---|" * 8,
+    ]
     for r in family(summary):
         p = "–" if r["p_le_0"] is None else f"{r['p_le_0']:.4f}"
         verdict = "**holds**" if r["holds"] else "does not hold"
-        lines.append(f"| {r['field']} | {r['comparison']} | {r['sequences']} | {_pt(r['diff'])} | "
-                     f"{_ci(r)} | {p} | {r['p_holm']:.4f} | {verdict} |")  # fmt: skip
+        lines.append(
+            f"| {r['field']} | {r['comparison']} | {r['sequences']} | {_pt(r['diff'])} | "
+            f"{_ci(r)} | {p} | {r['p_holm']:.4f} | {verdict} |"
+        )
     return lines
 
 
@@ -176,19 +208,32 @@ def curve_figure(summary: Mapping[str, Any], path: Path, title: str = "") -> Pat
     """sr at each position of the sequence, one panel per field, 95 % bands over sequences."""
     cells = [c for c in summary["cells"] if "sr_by_index" in c and "param" not in c]
     fields = [f for f in FIELDS if any(c["field"] == f for c in cells)]
-    fig, axes = plt.subplots(1, max(1, len(fields)), figsize=(4.2 * max(1, len(fields)), 3.6),
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        1, max(1, len(fields)), figsize=(4.2 * max(1, len(fields)), 3.6), squeeze=False
+    )
     for ax, f in zip(axes[0], fields, strict=False):
         for c in sorted((c for c in cells if c["field"] == f), key=lambda c: _rank(c["method"])):
             pts = [p for p in c["sr_by_index"] if p["sr"] is not None]
             xs = [p["index"] for p in pts]
             colour = COLOUR.get(c["method"], "#333333")
-            ax.plot(xs, [p["sr"] for p in pts], marker="o", ms=3, color=colour,
-                    label=c["method"], lw=2.0 if c["method"] == LEARNER else 1.0)  # fmt: skip
+            ax.plot(
+                xs,
+                [p["sr"] for p in pts],
+                marker="o",
+                ms=3,
+                color=colour,
+                label=c["method"],
+                lw=2.0 if c["method"] == LEARNER else 1.0,
+            )
             band = [p for p in pts if p["sr_ci95"] is not None]
             if c["method"] in (LEARNER, FROZEN) and band:
-                ax.fill_between([p["index"] for p in band], [p["sr_ci95"][0] for p in band],
-                                [p["sr_ci95"][1] for p in band], color=colour, alpha=0.15)  # fmt: skip
+                ax.fill_between(
+                    [p["index"] for p in band],
+                    [p["sr_ci95"][0] for p in band],
+                    [p["sr_ci95"][1] for p in band],
+                    color=colour,
+                    alpha=0.15,
+                )
         ax.set_title(f"field {f}")
         ax.set_xlabel("run in the sequence")
         ax.set_ylabel("pooled sr")

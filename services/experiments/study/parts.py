@@ -70,8 +70,17 @@ class Part:
 
 
 VTF_ONLY_CONTROLS: tuple[Method, ...] = ("bus", "stay")
-FLEET_METHODS = ("bus", "rbus", "stay", "vtf", "cvtf", "cvtf+", "vtf-ctx", "cvtf-ctx",
-                 "cvtf-ctx-frozen")  # fmt: skip
+FLEET_METHODS = (
+    "bus",
+    "rbus",
+    "stay",
+    "vtf",
+    "cvtf",
+    "cvtf+",
+    "vtf-ctx",
+    "cvtf-ctx",
+    "cvtf-ctx-frozen",
+)
 LEARNERS: tuple[Method, ...] = ("bus", "stay", "cvtf", "cvtf+")
 
 PLAN: tuple[Part, ...] = (

@@ -342,10 +342,12 @@ def learning_blocks(out: Path) -> dict[str, list[str]]:
         if summary is None:
             continue
         cfg = summary["config"]
-        cmd = (f"Command: `cpt campaign --fields {','.join(cfg['fields'])} --methods "
-               f"{','.join(cfg['methods'])} --runs {cfg['runs']} --sequence {cfg['sequence']} "
-               f"--seed {cfg['seed']} --transport {cfg['transport']} --workers {cfg['workers']} "
-               f"--name {cfg['name']} --resume --out docs/results/{name}`.")  # fmt: skip
+        cmd = (
+            f"Command: `cpt campaign --fields {','.join(cfg['fields'])} --methods "
+            f"{','.join(cfg['methods'])} --runs {cfg['runs']} --sequence {cfg['sequence']} "
+            f"--seed {cfg['seed']} --transport {cfg['transport']} --workers {cfg['workers']} "
+            f"--name {cfg['name']} --resume --out docs/results/{name}`."
+        )
         blocks[f"{name}_curves"] = [cmd, "", *learning.curves_table(summary)]
         blocks[f"{name}_by_index"] = learning.by_index_table(summary)
         if name == "heldout":

@@ -36,8 +36,10 @@ def _decisions(results: list[RunResult]) -> list[tuple[int, int, str, float, str
 def test_the_frozen_forms_are_one_random_policy_run_for_run() -> None:
     """vtf-frozen, cvtf-frozen, vtf-ctx-frozen and cvtf-ctx-frozen never write, so their
     databases stay empty along a sequence and all four draw the same random biases."""
-    runs = {m: run_sequence(_sequence(m)) for m in ("vtf-frozen", "cvtf-frozen",
-                                                    "vtf-ctx-frozen", "cvtf-ctx-frozen")}  # fmt: skip
+    runs = {
+        m: run_sequence(_sequence(m))
+        for m in ("vtf-frozen", "cvtf-frozen", "vtf-ctx-frozen", "cvtf-ctx-frozen")
+    }
     first = _decisions(runs["vtf-frozen"])
     assert first
     for results in runs.values():

@@ -123,10 +123,18 @@ def _summary() -> dict[str, Any]:
         for m, t in tables.items():
             succ = sum(s for per in t.values() for s, _ in per.values())
             tot = sum(n for per in t.values() for _, n in per.values())
-            cells.append({"field": f, "method": m, "sr": succ / tot, "successes": succ,
-                          "trackouts": tot, "greedy_share": None,
-                          "sr_by_index": sr_by_index(t, seed=9000, salt=0),
-                          "sequence_counts": table_rows(t)})  # fmt: skip
+            cells.append(
+                {
+                    "field": f,
+                    "method": m,
+                    "sr": succ / tot,
+                    "successes": succ,
+                    "trackouts": tot,
+                    "greedy_share": None,
+                    "sr_by_index": sr_by_index(t, seed=9000, salt=0),
+                    "sequence_counts": table_rows(t),
+                }
+            )
     return {"config": {"seed": 9000}, "cells": cells}
 
 
