@@ -72,7 +72,7 @@ def test_evidence_fades_with_distance_in_position_psi_and_turn() -> None:
 
 
 @given(
-    turn=st.floats(-math.pi, math.pi),
+    turn=st.floats(-3.0, 3.0),  # away from the wrap at +-pi, where the sign is a convention
     psi_l=st.floats(-math.pi, math.pi),
 )
 def test_the_squashed_turn_keeps_the_sign_and_stays_inside_minus_one_one(
