@@ -70,7 +70,7 @@ def run(
 
     ``abort_at``: abort the run at that cycle, as an ``AbortRun`` over the bus would (tests).
     ``store``: the VT store to use (a fleet-memory sequence's, ``run_sequence``); default a
-    fresh one, so the run starts with empty databases (SPEC 5).
+    fresh one, so the run starts with empty databases (design §5).
     """
     from services.robot_agent import Agent, AgentParams
     from services.vt_store import InprocStore

@@ -334,7 +334,12 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
 
 def learning_blocks(out: Path) -> dict[str, list[str]]:
     """Fleet memory and the held-out verdict (design §6), from their campaigns' summaries."""
-    from services.experiments.study import learning
+    from services.experiments.study.learning import (
+        by_index_table,
+        curve_figure,
+        curves_table,
+        verdict_table,
+    )
 
     blocks: dict[str, list[str]] = {}
     for name in ("heldout", "fleet_dev"):
@@ -348,11 +353,11 @@ def learning_blocks(out: Path) -> dict[str, list[str]]:
             f"--seed {cfg['seed']} --transport {cfg['transport']} --workers {cfg['workers']} "
             f"--name {cfg['name']} --resume --out docs/results/{name}`."
         )
-        blocks[f"{name}_curves"] = [cmd, "", *learning.curves_table(summary)]
-        blocks[f"{name}_by_index"] = learning.by_index_table(summary)
+        blocks[f"{name}_curves"] = [cmd, "", *curves_table(summary)]
+        blocks[f"{name}_by_index"] = by_index_table(summary)
         if name == "heldout":
-            blocks["heldout_verdict"] = learning.verdict_table(summary)
-        learning.curve_figure(summary, out / name / "figures" / "learning_curve.png")
+            blocks["heldout_verdict"] = verdict_table(summary)
+        curve_figure(summary, out / name / "figures" / "learning_curve.png")
     return blocks
 
 
