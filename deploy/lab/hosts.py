@@ -113,7 +113,7 @@ class Host:
             start_new_session=True,  # its own group: the lab can signal it and its children
         )
         if log is not None and stdout is None:
-            out.close()  # type: ignore[attr-defined]  # the child holds its own descriptor
+            out.close()  # type: ignore[union-attr]  # the child holds its own descriptor
         self.procs.append(proc)
         return proc
 

@@ -21,6 +21,7 @@ Control, one JSON object per stdin line, each answered with a line ``ok`` (or ``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import fcntl
 import heapq
@@ -129,10 +130,8 @@ class Wire:
 
     @staticmethod
     def _write(fd: int, frame: bytes) -> None:
-        try:
+        with contextlib.suppress(OSError):  # a full or downed TAP drops it, as a real link would
             os.write(fd, frame)
-        except (BlockingIOError, OSError):
-            pass  # a full or downed TAP drops the frame, as a real link would
 
     def pump(self) -> None:
         while True:
