@@ -6,7 +6,8 @@ A deployment is a TOML file (``deploy/deployments/local.toml`` is the one-machin
     root = "cpt"                        # key root of every service
     router = "tcp/127.0.0.1:7447"       # the router's endpoint: it listens, the others connect
     # router_listen = ["tcp/0.0.0.0:7447"]  # optional: what the router listens on instead
-    mode = "peer"                       # session mode of the services (peer: direct links)
+    mode = "peer"                       # session mode of the services (peer: direct links;
+                                        # default client once [security] authenticates)
 
     [security]                          # optional: Zenoh TLS / user-password / access control
     tls_ca = "certs/ca.pem"             # paths are relative to this file
@@ -53,7 +54,8 @@ class Bus(_Strict):
     # What the router listens on, if not just ``router`` (e.g. ["tcp/0.0.0.0:7447"] to accept
     # other machines while local services still connect to tcp/127.0.0.1:7447).
     router_listen: list[str] | None = None
-    mode: Literal["peer", "client"] = "peer"
+    # None: "peer" on an open bus, "client" once [security] authenticates (see Deployment).
+    mode: Literal["peer", "client"] | None = None
     lease_ms: int | None = Field(default=None, ge=100)
 
 
@@ -69,6 +71,11 @@ class Security(_Strict):
     auth_dictionary: str | None = None  # router only: the user:password lines it accepts
     access_control: str | None = None  # router only: JSON of Zenoh's access_control section
     zenoh_config: str | None = None  # a Zenoh JSON5 file every child uses as its base
+
+    @property
+    def authenticates(self) -> bool:
+        """Sessions must prove who they are (user/password or a TLS certificate)."""
+        return bool(self.user or self.auth_dictionary or self.access_control or self.tls_cert)
 
     def flags(self, *, router: bool) -> list[str]:
         out: list[str] = []
@@ -122,6 +129,30 @@ class Deployment(_Strict):
     security: Security = Security()
     services: dict[str, Service] = Field(default_factory=dict)
 
+    @model_validator(mode="after")
+    def _secured_means_clients(self) -> Deployment:
+        """A secured bus routes everything through the router. Zenoh peers open direct links
+        to each other, which neither the router's user/password dictionary nor its access
+        control sees: with authentication, two peers refuse each other's links and the router
+        does not relay between peers, so services ran but never saw each other (issue 12:
+        ``cpt up`` never printed ``ready``). Unset, the mode follows the security; asked for
+        explicitly, peers beside authentication are refused with the reason."""
+        bus = self.deployment
+        if bus.mode is None:
+            mode = "client" if self.security.authenticates else "peer"
+            object.__setattr__(self, "deployment", bus.model_copy(update={"mode": mode}))
+        elif bus.mode == "peer" and self.security.authenticates:
+            raise ValueError(
+                "mode = 'peer' with [security] authentication: peers link to each other directly, "
+                "past the router's authentication and access control, and refuse each other; "
+                "use mode = 'client' (the default when [security] authenticates)"
+            )
+        return self
+
+    @property
+    def mode(self) -> Literal["peer", "client"]:
+        return self.deployment.mode or "peer"
+
     def instances(self) -> list[Instance]:
         """Every process to run, the router first, then the services in file order."""
         names = sorted(self.services, key=lambda n: n != ROUTER)  # stable: file order otherwise
@@ -156,10 +187,39 @@ class Instance:
         if is_router:
             session += ["--listen", ",".join(bus.router_listen or [bus.router])]
         else:
-            session += ["--mode", bus.mode, "--connect", bus.router]
+            session += ["--mode", d.mode, "--connect", bus.router]
         if bus.lease_ms is not None:
             session += ["--lease-ms", str(bus.lease_ms)]
         return [self.spec.module, *session, *d.security.flags(router=is_router), *args]
+
+
+def local_endpoint(listen: str) -> str:
+    """Where a process on the router's machine connects to reach a router listening on
+    ``listen``: a wildcard address (0.0.0.0, [::]) becomes loopback, a specific one stays."""
+    proto, sep, rest = listen.partition("/")
+    host, _, port = rest.rpartition(":")
+    if not sep or not port:
+        return listen
+    if host in ("0.0.0.0", "[::]", "::"):
+        host = "127.0.0.1" if host == "0.0.0.0" else "[::1]"
+    return f"{proto}/{host}:{port}"
+
+
+def _split(endpoint: str) -> tuple[str, str, str]:
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = rest.rpartition(":")
+    return proto, host, port
+
+
+def reaches(endpoint: str, listen: list[str]) -> bool:
+    """Does connecting to ``endpoint`` reach a router on this machine listening on ``listen``?
+    A wildcard listen (0.0.0.0, [::]) is reached at any of the machine's addresses."""
+    proto, host, port = _split(endpoint)
+    for e in listen:
+        lp, lh, lport = _split(e)
+        if (lp, lport) == (proto, port) and (lh in ("0.0.0.0", "[::]", "::") or lh == host):
+            return True
+    return False
 
 
 def load(path: Path | str | None = None) -> Deployment:
@@ -185,7 +245,15 @@ def load(path: Path | str | None = None) -> Deployment:
 
 
 def check(d: Deployment, where: str = "deployment") -> None:
-    """Refuse what cannot run: unknown modules, bad ids. Never fake a missing service."""
+    """Refuse what cannot run: unknown modules, bad ids, services that would wait for a router
+    where it does not listen. Never fake a missing service."""
+    bus = d.deployment
+    if ROUTER in d.services and bus.router_listen and not reaches(bus.router, bus.router_listen):
+        raise DeploymentError(
+            f"{where}: the router listens on {', '.join(bus.router_listen)} but the services "
+            f"would connect to {bus.router}, where nothing listens; give router = one of "
+            f"the listen endpoints (or let `cpt up --router-listen` choose it)"
+        )
     for name, spec in d.services.items():
         try:
             check_id(name, "service")
@@ -226,6 +294,10 @@ def override(
         bus["router_listen"] = None
     if router_listen:
         bus["router_listen"] = list(router_listen)
+        if router is None and not reaches(bus["router"], list(router_listen)):
+            # Local children connect where the router really listens (issue 12: with
+            # --router-listen tcp/<address>:7447 they used to wait on 127.0.0.1 forever).
+            bus["router"] = local_endpoint(router_listen[0])
     if connect is not None:
         bus["router"] = connect
         bus["mode"] = mode or "client"

@@ -7,8 +7,10 @@ exits is restarted after an exponential backoff (0.5 s doubling to 30 s, reset o
 for a minute); after five failures in a row the whole deployment stops with an error rather
 than flapping forever. Stopping sends SIGTERM to every service, then to the router, and SIGKILL
 to whatever outlives its shutdown bound. Children run in their own sessions (a terminal's Ctrl-C
-reaches only the supervisor); if the supervisor itself is SIGKILLed they keep running and show
-in ``cpt status``.
+reaches only the supervisor); if the supervisor itself is SIGKILLed, each child gets SIGTERM
+from the kernel and stops (``services.runtime.lifeline``). A token already alive under a
+child's key before it starts (another deployment, or orphans) stops the deployment with a
+message naming them, rather than starting a second copy.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 
 from deploy.deployment import ROUTER, Deployment, Instance
 from services.runtime import Membership, ServiceContext
+from services.runtime.lifeline import parent_env
 
 BACKOFF_FIRST_S = 0.5
 BACKOFF_MAX_S = 30.0
@@ -83,6 +86,13 @@ class Supervisor:
                 routers = [c for c in self.children if c.inst.service == ROUTER]
                 others = [c for c in self.children if c.inst.service != ROUTER]
                 for group in (routers, others):
+                    clash = sorted(c.inst.label for c in group if c.key in view.alive)
+                    if clash:
+                        raise DeployFailed(
+                            f"already alive on {self.d.deployment.router}: {', '.join(clash)}; "
+                            "another deployment runs these ids, or the orphans of a `cpt up` "
+                            "that was killed: `cpt status` lists them; stop them or pick other ids"
+                        )
                     for c in group:
                         tg.create_task(self._keep(c, view), name=f"keep {c.inst.label}")
                     await self._wait_first_alive(group)
@@ -151,7 +161,8 @@ class Supervisor:
             backoff = min(backoff * 2, BACKOFF_MAX_S)
 
     async def _start(self, c: Child) -> None:
-        env = {**os.environ, **c.inst.spec.env, "PYTHONUNBUFFERED": "1"}
+        # parent_env: the child dies with this supervisor, even if it is SIGKILLed (lifeline).
+        env = {**os.environ, **c.inst.spec.env, "PYTHONUNBUFFERED": "1", **parent_env()}
         with c.log_path.open("ab") as log:
             log.write(
                 f"\n=== cpt up: start {c.starts + 1} of {c.inst.label}: python -m {' '.join(c.argv)}\n".encode()

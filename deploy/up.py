@@ -15,8 +15,16 @@ import socket
 import sys
 from pathlib import Path
 
-from deploy.deployment import DEFAULT_FILE, Deployment, DeploymentError, load, override
-from deploy.supervisor import KILL_MARGIN_S, Child, Supervisor, table
+from deploy.deployment import (
+    DEFAULT_FILE,
+    ROUTER,
+    Deployment,
+    DeploymentError,
+    load,
+    local_endpoint,
+    override,
+)
+from deploy.supervisor import KILL_MARGIN_S, Child, DeployFailed, Supervisor, table
 from services.runtime import (
     ServiceContext,
     SessionSettings,
@@ -116,21 +124,36 @@ def build(args: argparse.Namespace) -> Deployment:
 
 
 def supervisor_settings(d: Deployment) -> SessionSettings:
-    """The supervisor's own session: like its children's, so it sees what they see."""
+    """The supervisor's own session: it sees what its children see. Always a peer, because a
+    client cannot open before its router exists (the supervisor starts the router); it listens
+    only when the children are peers (client children reach it through the router)."""
     bus = d.deployment
     argv = [
         "--mode",
-        bus.mode,
+        "peer",
         "--connect",
         bus.router,
         "--root",
         bus.root,
         *d.security.flags(router=False),
     ]
-    argv += ["--listen", "tcp/127.0.0.1:0" if bus.mode == "peer" else "none"]
+    argv += ["--listen", "tcp/127.0.0.1:0" if d.mode == "peer" else "none"]
     p = argparse.ArgumentParser()
     add_session_args(p)
     return settings_from_args(p.parse_args(argv))
+
+
+def _listening(endpoint: str) -> bool:
+    """Something accepts TCP connections where the router should listen (tcp/ and tls/)."""
+    proto, _, rest = local_endpoint(endpoint).partition("/")
+    host, _, port = rest.rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit() or port == "0":
+        return False
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=1.0):
+            return True
+    except OSError:
+        return False
 
 
 def _say(text: str) -> None:
@@ -152,6 +175,16 @@ def run(args: argparse.Namespace) -> int:
         for inst in d.instances():
             print(f"{inst.label}: python -m {' '.join(inst.argv(d))}")
         return 0
+    if ROUTER in d.services:
+        taken = [e for e in d.deployment.router_listen or [d.deployment.router] if _listening(e)]
+        if taken:
+            print(
+                f"cpt up: {', '.join(taken)} is already in use: another deployment (or the "
+                "orphans of a `cpt up` that was killed) runs there; `cpt status` lists what is "
+                "alive. Stop it first, or use --router ENDPOINT for another port.",
+                file=sys.stderr,
+            )
+            return 1
     log_dir = Path(args.log_dir).resolve()
     sup_id = args.id or "deploy-" + re.sub(r"[^A-Za-z0-9_-]", "-", socket.gethostname())[:50]
 
@@ -167,7 +200,11 @@ def run(args: argparse.Namespace) -> int:
             _say(f"ready: {n} processes alive on {d.deployment.router} (Ctrl-C stops them all)")
             ctx.log.info("ready", extra={"processes": n, "router": d.deployment.router})
 
-        await sup.run(ready)
+        try:
+            await sup.run(ready)
+        except DeployFailed as exc:
+            _say(f"cpt up: {exc}")
+            raise
 
     bound = max(s.shutdown_s for s in d.services.values()) * 2 + 2 * KILL_MARGIN_S
     return run_service(

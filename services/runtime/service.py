@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 from protocol.keys import Keys, check_id
 from services.runtime.bus import Bus, Token
+from services.runtime.lifeline import die_with_parent
 from services.runtime.logs import configure_logging
 from services.runtime.settings import SessionSettings
 
@@ -80,6 +81,7 @@ def run_service(
     check_id(service, "service")
     check_id(instance, "instance")
     log = configure_logging(service, instance, log_level)
+    die_with_parent()  # a child of `cpt up` stops when its supervisor dies, even by SIGKILL
     try:
         return asyncio.run(_run(service, instance, main, settings, shutdown_s, ready, log))
     except KeyboardInterrupt:  # a signal before the handlers were installed
