@@ -14,6 +14,7 @@ COMMANDS: tuple[str, ...] = (
     "deploy.up",  # cpt up
     "deploy.status",  # cpt status
     "deploy.router_cmd",  # cpt router
+    "deploy.security.init",  # cpt security init
     "services.vt_store.cli",  # cpt store ...
     "services.experiments.cli",  # cpt run / campaign / sweep / reproduce / study
 )

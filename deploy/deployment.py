@@ -33,6 +33,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from deploy.security.policy import ROLES, SERVICE_ROLES
 from protocol.keys import DEFAULT_ROOT, check_id
 from services.runtime.settings import DEFAULT_ROUTER_ENDPOINT
 
@@ -71,11 +72,26 @@ class Security(_Strict):
     auth_dictionary: str | None = None  # router only: the user:password lines it accepts
     access_control: str | None = None  # router only: JSON of Zenoh's access_control section
     zenoh_config: str | None = None  # a Zenoh JSON5 file every child uses as its base
+    # A directory of <role>.password files (cpt security init): each service authenticates as
+    # its own role (Service.role, else by its name: deploy.security.policy.SERVICE_ROLES).
+    credentials: str | None = None
 
     @property
     def authenticates(self) -> bool:
         """Sessions must prove who they are (user/password or a TLS certificate)."""
-        return bool(self.user or self.auth_dictionary or self.access_control or self.tls_cert)
+        return bool(
+            self.user
+            or self.credentials
+            or self.auth_dictionary
+            or self.access_control
+            or self.tls_cert
+        )
+
+    def role_flags(self, role: str | None) -> list[str]:
+        """``--user/--password-file`` of ``role`` from the credentials directory."""
+        if self.credentials is None or role is None:
+            return []
+        return ["--user", role, "--password-file", str(Path(self.credentials) / f"{role}.password")]
 
     def flags(self, *, router: bool) -> list[str]:
         out: list[str] = []
@@ -109,6 +125,7 @@ class Service(_Strict):
     ready_timeout_s: float = Field(default=60.0, gt=0)
     shutdown_s: float = Field(default=5.0, gt=0)
     restart: bool = True
+    role: str | None = None  # with [security] credentials: the user it authenticates as
 
     @model_validator(mode="after")
     def _ids_or_count(self) -> Service:
@@ -190,7 +207,12 @@ class Instance:
             session += ["--mode", d.mode, "--connect", bus.router]
         if bus.lease_ms is not None:
             session += ["--lease-ms", str(bus.lease_ms)]
-        return [self.spec.module, *session, *d.security.flags(router=is_router), *args]
+        sec = d.security.flags(router=is_router) + d.security.role_flags(self.role)
+        return [self.spec.module, *session, *sec, *args]
+
+    @property
+    def role(self) -> str | None:
+        return self.spec.role or SERVICE_ROLES.get(self.service)
 
 
 def local_endpoint(listen: str) -> str:
@@ -255,6 +277,11 @@ def check(d: Deployment, where: str = "deployment") -> None:
             f"the listen endpoints (or let `cpt up --router-listen` choose it)"
         )
     for name, spec in d.services.items():
+        if d.security.credentials and not (spec.role or name in SERVICE_ROLES):
+            raise DeploymentError(
+                f"{where}: service {name} has no role to authenticate as; set role = one of "
+                f"{', '.join(ROLES)}"
+            )
         try:
             check_id(name, "service")
             for i in spec.instance_ids():

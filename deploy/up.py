@@ -136,6 +136,7 @@ def supervisor_settings(d: Deployment) -> SessionSettings:
         "--root",
         bus.root,
         *d.security.flags(router=False),
+        *d.security.role_flags("supervisor"),
     ]
     argv += ["--listen", "tcp/127.0.0.1:0" if d.mode == "peer" else "none"]
     p = argparse.ArgumentParser()

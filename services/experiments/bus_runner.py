@@ -36,6 +36,7 @@ from protocol.errors import ProtocolError
 from protocol.messages import AbortRun, ErrorReply, RunAccepted, RunRequest
 from services.experiments.campaign import RunControlError
 from services.runtime import DEFAULT_ROUTER_ENDPOINT, Bus, SessionSettings
+from services.runtime.reachability import SessionRefused
 from services.tracker.records import RunResult
 
 START_TIMEOUT_S = 15.0
@@ -277,6 +278,8 @@ def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[Bus
             runner = stack.enter_context(BusRunner(_settings(root, DEFAULT_ROUTER_ENDPOINT)))
             if runner.missing_services():
                 runner = None
+        except SessionRefused as exc:  # a secured deployment is there: say so, embed nothing
+            raise RunControlError(str(exc)) from None
         except ConnectionError:
             runner = None
         if runner is None:

@@ -48,6 +48,7 @@ from services.runtime.handles import (
     to_sample,
 )
 from services.runtime.membership import Membership, membership
+from services.runtime.reachability import open_failure
 from services.runtime.settings import SessionSettings
 
 log = logging.getLogger("cpt.runtime.bus")
@@ -100,11 +101,9 @@ class Bus:
             # Opening a peer waits up to ~0.5 s for its first connect attempt: off the loop.
             self._session = await asyncio.to_thread(zenoh.open, config)
         except Exception as exc:
-            raise ConnectionError(
-                f"could not open a Zenoh {self.settings.mode} session "
-                f"(connect {list(self.settings.connect)}, listen {list(self.settings.listen)}): {exc}; "
-                f"is a router running? start one with: python -m services.runtime.router"
-            ) from None
+            s = self.settings
+            secured = bool(s.auth.user or s.tls.connect_certificate)
+            raise open_failure(s.mode, s.connect, s.listen, exc, secured) from None
 
     def close(self) -> None:
         session, self._session = self._session, None

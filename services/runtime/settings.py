@@ -20,6 +20,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from protocol.keys import DEFAULT_ROOT, Keys, check_id
+from services.runtime.credentials import session_fields
 
 Mode = Literal["router", "peer", "client"]
 
@@ -184,6 +185,20 @@ def add_session_args(parser: argparse.ArgumentParser, *, default_id: str = "0") 
         metavar="PATH=JSON",
         help="raw Zenoh config override, e.g. transport/link/tx/lease=2000 (repeatable)",
     )
+    g.add_argument(
+        "--security",
+        default=None,
+        metavar="DIR",
+        help="join the secured deployment of DIR (made by `cpt security init DIR`)",
+    )
+    g.add_argument(
+        "--role",
+        default=None,
+        help="with --security: the role to authenticate as (default observer: read-only)",
+    )
+    g.add_argument(
+        "--host", default=None, help="with --security: whose certificate (default the first host)"
+    )
     g.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING, ERROR")
 
 
@@ -199,6 +214,9 @@ def settings_from_args(
 ) -> SessionSettings:
     """Settings from the flags of ``add_session_args``; flags not given keep ``base``'s values."""
     base = base or SessionSettings()
+    if getattr(args, "security", None):
+        fields = session_fields(args.security, args.role, args.host)
+        base = SessionSettings.model_validate(base.model_dump() | fields)
     check_id(args.id, "instance id")
     update: dict[str, Any] = {}
     if args.mode is not None:

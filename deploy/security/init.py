@@ -1,0 +1,188 @@
+"""``cpt security init DIR``: everything a secured deployment needs, in one directory.
+
+    cpt security init secure/                       # one machine, router on tls/127.0.0.1:7447
+    cpt security init secure/ --host A=10.0.0.5 --host B=10.0.0.6 --router tls/10.0.0.5:7447
+    cpt up -f secure/deployment.toml                # prints `ready` like the plain one
+    cpt status --security secure/                   # observer credentials (read-only)
+
+Writes (private keys and passwords mode 0600)::
+
+    DIR/certs/ca.pem, ca.key          the deployment's own certificate authority
+    DIR/certs/<host>.pem, <host>.key  one certificate per host (names and addresses as SANs)
+    DIR/secrets/<role>.password       one user per role (deploy.security.policy.ROLES)
+    DIR/secrets/users.txt             the router's user:password dictionary
+    DIR/acl.json                      least-privilege access control derived from the key contract
+    DIR/security.toml                 what `--security DIR` reads (router, CA, hosts, roles)
+    DIR/deployment.toml               the default deployment, secured: TLS with mutual
+                                      authentication, a user per service, access control
+
+Keep ``ca.key`` offline once the host certificates exist; copy to each machine the directory
+without it (and with only that machine's host key, if you like).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+import sys
+from pathlib import Path
+
+from deploy.deployment import DEFAULT_FILE, ROUTER, Deployment, DeploymentError, load
+from deploy.security.certs import HostSpec, make_ca, make_host
+from deploy.security.policy import ROLES, access_control
+from protocol.keys import DEFAULT_ROOT, Keys, check_id
+
+DEFAULT_SECURE_ROUTER = "tls/127.0.0.1:7447"
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "security",
+        help="create the certificates, users and access control of a secured deployment",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = p.add_subparsers(dest="security_command", metavar="COMMAND", required=True)
+    i = sub.add_parser("init", help="write DIR (see cpt security --help)")
+    i.add_argument("dir", type=Path, metavar="DIR")
+    i.add_argument(
+        "--host",
+        action="append",
+        default=None,
+        metavar="NAME[=ADDR,...]",
+        help="a machine and the addresses it is reached at (repeatable; default localhost)",
+    )
+    i.add_argument(
+        "--router",
+        default=DEFAULT_SECURE_ROUTER,
+        help=f"the router endpoint (default {DEFAULT_SECURE_ROUTER})",
+    )
+    i.add_argument("--root", default=DEFAULT_ROOT, help="key root (default cpt)")
+    i.add_argument(
+        "--deployment", "-f", type=Path, default=None, help="services to secure (default local)"
+    )
+    i.add_argument("--force", action="store_true", help="overwrite an existing DIR")
+    i.set_defaults(func=run)
+
+
+def parse_hosts(values: list[str] | None) -> list[HostSpec]:
+    out = []
+    for v in values or ["localhost"]:
+        name, _, addrs = v.partition("=")
+        check_id(name, "host name")
+        out.append(HostSpec(name, tuple(a.strip() for a in addrs.split(",") if a.strip())))
+    if len({h.name for h in out}) != len(out):
+        raise DeploymentError("--host: every host needs its own name")
+    return out
+
+
+def _secret_file(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+
+
+def _toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return str(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return json.dumps(str(v))  # a TOML basic string is a JSON string
+
+
+def deployment_toml(base: Deployment, router: str, root: str, host: str) -> str:
+    """The services of ``base``, on a TLS router, each authenticating as its role."""
+    lines = [
+        "# A secured deployment written by `cpt security init`: TLS with mutual authentication,",
+        "# one user per role, least-privilege access control on the router. Every service runs",
+        "# as a Zenoh client, so all traffic crosses the router and its access control.",
+        "#   cpt up -f <this file>                   start it (prints `ready`)",
+        "#   cpt status --security <this directory>  look at it (observer: read-only)",
+        "",
+        "[deployment]",
+        f"root = {_toml_value(root)}",
+        f"router = {_toml_value(router)}",
+        'mode = "client"',
+        "",
+        "[security]                      # paths relative to this file",
+        'tls_ca = "certs/ca.pem"',
+        f"tls_cert = {_toml_value(f'certs/{host}.pem')}   # this machine's (cpt up --host NAME)",
+        f"tls_key = {_toml_value(f'certs/{host}.key')}",
+        "mtls = true",
+        'credentials = "secrets"         # <role>.password: each service authenticates as its role',
+        'auth_dictionary = "secrets/users.txt"   # router only',
+        'access_control = "acl.json"             # router only',
+    ]
+    for name, spec in base.services.items():
+        lines += ["", f"[services.{name}]", f"module = {_toml_value(spec.module)}"]
+        if spec.ids is not None:
+            lines.append(f"ids = {_toml_value(spec.ids)}")
+        elif spec.count is not None:
+            lines += [f"count = {spec.count}", f"id_prefix = {_toml_value(spec.id_prefix)}"]
+        if spec.args:
+            lines.append(f"args = {_toml_value(spec.args)}")
+        for k, v in spec.instance_args.items():
+            lines.append(f"instance_args.{k} = {_toml_value(v)}")
+        if spec.role:
+            lines.append(f"role = {_toml_value(spec.role)}")
+    return "\n".join(lines) + "\n"
+
+
+def init(
+    out: Path,
+    hosts: list[HostSpec],
+    *,
+    router: str = DEFAULT_SECURE_ROUTER,
+    root: str = DEFAULT_ROOT,
+    deployment: Path | None = None,
+) -> None:
+    """Write the whole directory (see the module's docstring)."""
+    base = load(deployment or DEFAULT_FILE)
+    if ROUTER not in base.services:
+        raise DeploymentError("the deployment to secure has no router service")
+    certs, secrets_dir = out / "certs", out / "secrets"
+    ca, ca_key = make_ca(certs)
+    host_files = {h.name: make_host(certs, h, ca, ca_key) for h in hosts}
+    secrets_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
+    passwords = {role: secrets.token_urlsafe(24) for role in ROLES}
+    for role, pw in passwords.items():
+        _secret_file(secrets_dir / f"{role}.password", pw + "\n")
+    _secret_file(secrets_dir / "users.txt", "".join(f"{r}:{p}\n" for r, p in passwords.items()))
+    (out / "acl.json").write_text(json.dumps(access_control(Keys(root)), indent=1) + "\n")
+    index = [
+        "# Read by `--security DIR` (services.runtime.credentials).",
+        f"router = {_toml_value(router)}",
+        f"root = {_toml_value(root)}",
+        'ca = "certs/ca.pem"',
+        'credentials = "secrets"',
+    ]
+    for name, (pem, key) in host_files.items():
+        index += ["", f"[hosts.{name}]", f'cert = "certs/{pem.name}"', f'key = "certs/{key.name}"']
+    (out / "security.toml").write_text("\n".join(index) + "\n")
+    (out / "deployment.toml").write_text(deployment_toml(base, router, root, hosts[0].name))
+    load(out / "deployment.toml")  # what we wrote must load
+
+
+def run(args: argparse.Namespace) -> int:
+    out: Path = args.dir
+    if (out / "security.toml").exists() and not args.force:
+        print(
+            f"cpt security init: {out} already holds a deployment's secrets (--force)",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        hosts = parse_hosts(args.host)
+        out.mkdir(parents=True, exist_ok=True)
+        init(out, hosts, router=args.router, root=args.root, deployment=args.deployment)
+    except (DeploymentError, ValueError) as exc:
+        print(f"cpt security init: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}: CA and certificates for {', '.join(h.name for h in hosts)}, "
+          f"users {', '.join(ROLES)}, acl.json, deployment.toml")  # fmt: skip
+    print(f"start it with: cpt up -f {out / 'deployment.toml'}")
+    return 0

@@ -1,0 +1,153 @@
+"""Least privilege on the bus: what each role may send, derived from the key contract.
+
+One Zenoh user per role. The router's access control (Zenoh's ``access_control`` section) denies
+by default and allows each role, on the messages it *sends to the router* (``ingress``), exactly
+the keys its service uses, built by ``protocol.keys`` (never written here by hand). What a
+session may *receive* (``egress``) is allowed on the whole root: it is bounded by what it may
+subscribe to or query, which the ingress rules decide. Every session runs as a Zenoh client (see
+``deploy.deployment``), so all traffic crosses the router and these rules.
+
+Roles and why they hold what they hold:
+
+- ``world``: answers run control (``run/*/start``, ``run/*/abort``, ``sim/*/runs``), publishes a
+  run's announce, observations, truth frames and end, subscribes to the robots' commands.
+- ``robot``: subscribes to announces, ends and its observations; publishes commands and events;
+  is a VT store client (writes, reads, acknowledgements). It cannot answer ``run/*/start`` nor
+  publish truth frames.
+- ``store``: a VT store replica (its queryables, the operation log and digests, anti-entropy).
+- ``tracker``: subscribes to every run's channels, answers ``tracker/**``, publishes its notices.
+- ``operator``: starts and aborts runs and reads results (``cpt run``, ``campaign``, ...).
+- ``observer``: reads (``cpt status``, ``cpt store stats|ls|dump|near``, tracker queries, run
+  channels); cannot start runs nor change the store.
+- ``supervisor``: ``cpt up`` itself (liveliness only, and its own token).
+- ``router``: other routers (a router-to-router link carries everything).
+
+Everyone may read liveliness (who is alive); a token may only be declared under one's own
+services' names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from protocol.keys import Keys
+
+ROLES = ("router", "world", "robot", "store", "tracker", "operator", "observer", "supervisor")
+# The role each service of a deployment runs as (deploy/deployment.py).
+SERVICE_ROLES = {
+    "router": "router",
+    "world_sim": "world",
+    "robot_agent": "robot",
+    "vt_store": "store",
+    "tracker": "tracker",
+}
+
+PUT = ("put", "delete")
+SUB = ("declare_subscriber",)
+QUERY = ("query",)
+ANSWER = ("declare_queryable", "reply")
+TOKEN = ("liveliness_token",)
+LIVELINESS_READ = ("liveliness_query", "declare_liveliness_subscriber")
+EVERY_MESSAGE = PUT + SUB + QUERY + ANSWER + TOKEN + LIVELINESS_READ
+
+
+@dataclass(frozen=True)
+class Grant:
+    messages: tuple[str, ...]
+    keys: tuple[str, ...]
+
+
+def _vt(k: Keys, *verbs: str) -> tuple[str, ...]:
+    return tuple(k.vt("*", verb, "*") for verb in verbs)
+
+
+def grants(k: Keys) -> dict[str, list[Grant]]:
+    """Role -> what it may send to the router (ingress)."""
+    run_channels = (k.run_announce("*"), k.run_end("*"), k.truth("*"), k.event("*", "*"))
+    store_reads = _vt(k, "stats", "dump", "near")
+    store_client = [
+        Grant(PUT, _vt(k, "ops")),
+        Grant(SUB, _vt(k, "ack")),
+        Grant(QUERY, _vt(k, "write", "near", "stats", "dump")),
+    ]
+    out: dict[str, list[Grant]] = {
+        "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**",))],
+        "world": [
+            Grant(ANSWER, (k.run_start("*"), k.run_abort("*"), k.runs_active("*"))),
+            Grant(PUT, (k.run_announce("*"), k.run_end("*"), k.truth("*"), k.obs("*", "*"))),
+            Grant(SUB, (k.cmd("*", "*"),)),
+            Grant(TOKEN, (k.alive_all("world_sim"),)),
+        ],
+        "robot": [
+            Grant(SUB, (k.run_announce("*"), k.run_end("*"), k.obs("*", "*"))),
+            Grant(PUT, (k.cmd("*", "*"), k.event("*", "*"))),
+            Grant(QUERY, (k.runs_active("*"),)),
+            *store_client,
+            Grant(TOKEN, (k.alive_all("robot_agent"), k.alive_all("robot"))),
+        ],
+        "store": [
+            Grant(ANSWER, _vt(k, "write", "stats", "sync", "near", "dump")),
+            Grant(SUB, _vt(k, "ops", "digest")),
+            Grant(PUT, _vt(k, "ack", "digest")),
+            Grant(QUERY, _vt(k, "sync", "stats")),
+            Grant(TOKEN, (k.alive_all("vt_store"),)),
+        ],
+        "tracker": [
+            Grant(SUB, run_channels),
+            Grant(ANSWER, (k.tracker("**"),)),
+            Grant(PUT, (k.tracker("ended", "*"),)),
+            Grant(QUERY, (k.runs_active("*"),)),
+            Grant(TOKEN, (k.alive_all("tracker"),)),
+        ],
+        "operator": [
+            Grant(QUERY, (k.run_start("*"), k.run_abort("*"), k.tracker("**"), *store_reads)),
+            Grant(SUB, (k.tracker("ended", "*"), *run_channels)),
+        ],
+        "observer": [
+            Grant(QUERY, (k.tracker("**"), *store_reads)),
+            Grant(SUB, run_channels),
+        ],
+        "supervisor": [Grant(TOKEN, (k.alive_all("deploy"),))],
+    }
+    for role in ROLES:
+        out[role].append(Grant(LIVELINESS_READ, (k.alive_all(),)))
+    return out
+
+
+def access_control(k: Keys) -> dict[str, Any]:
+    """Zenoh's ``access_control`` section (zenoh 1.x: rules, subjects, policies; deny by default)."""
+    rules: list[dict[str, Any]] = [
+        {
+            "id": "receive",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": list(EVERY_MESSAGE),
+            "key_exprs": [f"{k.base}/**"],
+        }
+    ]
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for role, role_grants in grants(k).items():
+        ids = []
+        for i, g in enumerate(role_grants):
+            rid = f"{role}-{i}"
+            ids.append(rid)
+            rules.append(
+                {
+                    "id": rid,
+                    "permission": "allow",
+                    "flows": ["ingress"],
+                    "messages": list(g.messages),
+                    "key_exprs": list(g.keys),
+                }
+            )
+        subjects.append({"id": role, "usernames": [role]})
+        policies.append({"id": role, "rules": ["receive", *ids], "subjects": [role]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
