@@ -126,6 +126,9 @@ class Service(_Strict):
     shutdown_s: float = Field(default=5.0, gt=0)
     restart: bool = True
     role: str | None = None  # with [security] credentials: the user it authenticates as
+    # The service name in its liveliness token, if not this table's name (e.g. a second
+    # router table whose processes announce themselves as alive/router/<id>).
+    alive_as: str | None = None
 
     @model_validator(mode="after")
     def _ids_or_count(self) -> Service:

@@ -72,7 +72,7 @@ class Supervisor:
                 inst,
                 inst.argv(d),
                 log_dir / f"{inst.service}-{inst.instance}.log",
-                ctx.keys.alive(inst.service, inst.instance),
+                ctx.keys.alive(inst.spec.alive_as or inst.service, inst.instance),
             )
             for inst in d.instances()
         ]
