@@ -190,3 +190,24 @@ def test_with_two_routers_killing_one_leaves_runs_completing(tmp_path: Path) -> 
         got = finish_run(proc, tmp_path / "run")
         print(json.dumps(got["ended"]), got.get("dropped"))
         assert got["ended"]["reason"] in ("timeout", "all_home")
+
+
+def test_realtime_clock_across_hosts_counts_late_cycles(
+    placement: Placement, tmp_path: Path
+) -> None:
+    lab = placement.lab
+    b = lab.host("B")
+    # Real time steps every cycle_s (0.5 s) whatever the robots do; B's commands take a
+    # round trip of about 2 x 250 ms through the router on A, so many miss their tick.
+    args = ["--field", "S", "--method", "bus", "--seed", "16", "--set", "time_limit_s=10",
+            "--set", "clock=realtime", "--no-progress", "--name", "rt"]  # fmt: skip
+    world_log = placement.workdir / "logs-A" / "world_sim-sim0.log"
+    try:
+        lab.shape(b, delay_ms=250, jitter_ms=50)
+        got = finish_run(start_run(placement, tmp_path / "run", args), tmp_path / "run")
+    finally:
+        lab.unshape(b)
+    ended = wait_log(world_log, "run ended", run="rt-S-bus", timeout_s=30)
+    assert ended["clock"] == "realtime"
+    assert got["ended"]["reason"] in ("timeout", "all_home")
+    assert ended["late_commands"] > 0
