@@ -314,6 +314,7 @@ def override(
     mode: str | None = None,
     robots: str | None = None,
     counts: dict[str, int] | None = None,
+    host: str | None = None,
 ) -> Deployment:
     """Apply ``cpt up`` flags. ``connect`` joins an existing router: no router is started and the
     services default to client mode (every link through that router, nothing to open here)."""
@@ -336,6 +337,17 @@ def override(
         bus["mode"] = mode
     if root is not None:
         bus["root"] = root
+    if host is not None:
+        # This machine's certificate from the same directory (cpt security init writes
+        # certs/<host>.pem and .key for every host).
+        sec = data["security"]
+        if not sec.get("tls_cert"):
+            raise DeploymentError("--host: the deployment has no [security] tls_cert")
+        certs = Path(sec["tls_cert"]).parent
+        pem, key = certs / f"{check_id(host, 'host')}.pem", certs / f"{host}.key"
+        if not pem.exists() or not key.exists():
+            raise DeploymentError(f"--host {host}: no {pem} and {key}")
+        sec["tls_cert"], sec["tls_key"] = str(pem), str(key)
     services: dict[str, Any] = data["services"]
     for name, n in (counts or {}).items():
         if name not in services:

@@ -92,6 +92,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="run N instances of SERVICE (e.g. vt_store=3)",
     )
     p.add_argument(
+        "--host",
+        default=None,
+        metavar="NAME",
+        help="secured deployments: use this machine's certificate (certs/NAME.pem of the file)",
+    )
+    p.add_argument(
         "--log-dir", default=".cpt/logs", help="where each child's log goes (default .cpt/logs)"
     )
     p.add_argument(
@@ -120,6 +126,7 @@ def build(args: argparse.Namespace) -> Deployment:
         mode=args.mode,
         robots=args.robots,
         counts=counts,
+        host=args.host,
     )
 
 
