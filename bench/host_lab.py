@@ -104,15 +104,16 @@ def partition_d_fig(pl: Placement, tmp: Path) -> Figures:
         lab.shape(h, delay_ms=20)
     try:
         proc = start_run(pl, tmp / "pd", args)
-        wait_log(log, "run accepted", run="bpartd-S-cvtf")
+        wait_log(log, "run announced", run="bpartd-S-cvtf")
         lab.cut(d)
         t_cut = time.perf_counter()
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=20)
         lab.heal(d)
+        healed = time.time()
         cut_s = time.perf_counter() - t_cut
         run_ended_before_heal = proc.poll() is not None
-        check = check_replicas(pl, expect=3, timeout_s=30)
+        check = check_replicas(pl, expect=3, timeout_s=30, since=healed)
         got = finish_run(proc, tmp / "pd")
     finally:
         lab.heal(d)
@@ -132,7 +133,7 @@ def partition_c_fig(pl: Placement, tmp: Path) -> Figures:
     lab.shape(b, delay_ms=20)
     try:
         proc = start_run(pl, tmp / "pc", _run_args("bpartc", seed=23))
-        wait_log(log, "run accepted", run="bpartc-S-bus")
+        wait_log(log, "run announced", run="bpartc-S-bus")
         t_cut = time.time()
         lab.cut(c)
         dropped = wait_log(log, "robot dropped", run="bpartc-S-bus")
@@ -166,7 +167,7 @@ def _kill_router_mid_run(pl: Placement, tmp: Path, name: str) -> Figures:
     pl.lab.shape(b, delay_ms=20)
     try:
         proc = start_run(pl, tmp / name, _run_args(name, seed=25))
-        wait_log(log, "run accepted", run=f"{name}-S-bus")
+        wait_log(log, "run announced", run=f"{name}-S-bus")
         t_kill = time.time()
         os.kill(_router_pid(pl), signal.SIGKILL)
         code = proc.wait(timeout=300)

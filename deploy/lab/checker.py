@@ -5,8 +5,8 @@
 Asks every replica for the stats of every database (``vt/*/stats/*``) until all of the
 ``--expect`` replicas answer with the same size and digest (the digest covers every write a
 replica holds, so equal digests mean no acknowledged write is missing from any of them), or the
-timeout passes. Prints one JSON object: ``converged``, ``converge_s`` (from the start of the
-check), ``replicas`` and ``databases`` (db -> replica -> [size, digest]), ``differing`` (the
+timeout passes. Prints one JSON object: ``converged``, ``converge_s`` (from ``--since``, an
+epoch time such as a partition's heal, else from the start of the check), ``replicas`` and ``databases`` (db -> replica -> [size, digest]), ``differing`` (the
 databases on which the replicas still disagree). Exit code 0 if converged.
 """
 
@@ -48,8 +48,12 @@ def differing(snap: dict[str, dict[str, tuple[int, str]]], replicas: set[str]) -
     )
 
 
-async def check(settings: SessionSettings, expect: int, timeout_s: float) -> dict[str, Any]:
+async def check(
+    settings: SessionSettings, expect: int, timeout_s: float, since: float | None = None
+) -> dict[str, Any]:
+    """``since``: a wall-clock time (e.g. the heal of a partition) ``converge_s`` counts from."""
     t0 = time.perf_counter()
+    origin = since if since is not None else time.time()
     async with Bus(settings) as bus, bus.membership(bus.keys.alive_all("vt_store")) as view:
         deadline = t0 + timeout_s
         while True:
@@ -60,7 +64,7 @@ async def check(settings: SessionSettings, expect: int, timeout_s: float) -> dic
             if done or time.perf_counter() >= deadline:
                 return {
                     "converged": done,
-                    "converge_s": round(time.perf_counter() - t0, 3),
+                    "converge_s": round(time.time() - origin, 3),
                     "replicas": sorted(replicas),
                     "databases": {
                         db: {r: list(v) for r, v in per.items()} for db, per in snap.items()
@@ -75,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     add_session_args(p, default_id="checker")
     p.add_argument("--expect", type=int, default=3, help="replicas that must take part")
     p.add_argument("--timeout-s", type=float, default=30.0)
+    p.add_argument("--since", type=float, default=None, help="epoch s converge_s counts from")
     args = p.parse_args(argv)
     out = asyncio.run(
         check(settings_from_args(args, base=CHECK_DEFAULTS), args.expect, args.timeout_s)

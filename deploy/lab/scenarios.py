@@ -105,12 +105,16 @@ def wait_log(path: Path, msg: str, timeout_s: float = 60.0, **fields: object) ->
         time.sleep(0.05)  # a log file written by another process: no event to wait on
 
 
-def check_replicas(pl: Placement, expect: int = 3, timeout_s: float = 30.0) -> dict[str, Any]:
-    """``deploy.lab.checker`` on host A: do all replicas hold the same writes (and how soon)?"""
+def check_replicas(
+    pl: Placement, expect: int = 3, timeout_s: float = 30.0, since: float | None = None
+) -> dict[str, Any]:
+    """``deploy.lab.checker`` on host A: do all replicas hold the same writes (and how soon
+    after ``since``, an epoch time)?"""
     a = pl.lab.hosts[0]
+    when = ["--since", repr(since)] if since is not None else []
     done = a.run(
         sys.executable, "-m", "deploy.lab.checker", *pl.connect_args(), "--expect", str(expect),
-        "--timeout-s", str(timeout_s), timeout_s=timeout_s + 30,
+        "--timeout-s", str(timeout_s), *when, timeout_s=timeout_s + 30,
     )  # fmt: skip
     if not done.stdout.strip():
         raise ScenarioError(f"checker failed:\n{done.stderr[-3000:]}")

@@ -87,7 +87,7 @@ def test_replica_host_partitioned_during_a_cvtf_run(placement: Placement, tmp_pa
         for h in (b, c):
             lab.shape(h, delay_ms=20)
         proc = start_run(placement, tmp_path / "run", args)
-        wait_log(world_log, "run accepted", run="partd-S-cvtf", timeout_s=60)
+        wait_log(world_log, "run announced", run="partd-S-cvtf", timeout_s=60)
         lab.cut(d)  # D's tokens vanish after the lease: its replicas leave the writers' quorum
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=20)  # the partition lasts 20 s, or until the run ends
@@ -114,7 +114,7 @@ def test_robot_host_partitioned_mid_run_is_dropped_and_rejoins(
     try:
         lab.shape(b, delay_ms=20)
         proc = start_run(placement, tmp_path / "run", args)
-        wait_log(world_log, "run accepted", run="partc-S-bus", timeout_s=60)
+        wait_log(world_log, "run announced", run="partc-S-bus", timeout_s=60)
         lab.cut(c)
         dropped = wait_log(world_log, "robot dropped", run="partc-S-bus", timeout_s=30)
         got = finish_run(proc, tmp_path / "run")
@@ -155,7 +155,7 @@ def test_router_killed_mid_run_is_restarted_and_no_run_hangs(
     try:
         lab.shape(b, delay_ms=20)
         proc = start_run(placement, tmp_path / "run", args)
-        wait_log(world_log, "run accepted", run="rkill-S-bus", timeout_s=60)
+        wait_log(world_log, "run announced", run="rkill-S-bus", timeout_s=60)
         alive = '"msg": "child alive", "child": "router/0"'
         before = sum(alive in ln for ln in placement.up["A"].lines)
         os.kill(_router_pid(placement), signal.SIGKILL)
@@ -185,7 +185,7 @@ def test_with_two_routers_killing_one_leaves_runs_completing(tmp_path: Path) -> 
         world_log = pl.workdir / "logs-A" / "world_sim-sim0.log"
         lab.shape(b, delay_ms=20)
         proc = start_run(pl, tmp_path / "run", args)
-        wait_log(world_log, "run accepted", run="tworouters-S-bus", timeout_s=60)
+        wait_log(world_log, "run announced", run="tworouters-S-bus", timeout_s=60)
         os.kill(_router_pid(pl), signal.SIGKILL)
         got = finish_run(proc, tmp_path / "run")
         print(json.dumps(got["ended"]), got.get("dropped"))
