@@ -14,7 +14,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -108,7 +107,7 @@ def test_robot_host_partitioned_mid_run_is_dropped_and_rejoins(
 ) -> None:
     lab = placement.lab
     b, c = lab.host("B"), lab.host("C")
-    args = ["--field", "S", "--method", "bus", "--seed", "13", "--set", "time_limit_s=200",
+    args = ["--field", "S", "--method", "bus", "--seed", "13", "--set", "time_limit_s=100",
             "--no-progress", "--name", "partc"]  # fmt: skip
     world_log = placement.workdir / "logs-A" / "world_sim-sim0.log"
     try:
@@ -125,7 +124,6 @@ def test_robot_host_partitioned_mid_run_is_dropped_and_rejoins(
     assert sorted(got["ended"]["dropped"]) == [2, 3]
     assert {d["robot"] for d in got["dropped"]} == {2, 3}  # recorded by the tracker, with reasons
     # Back on the network, C's robots take part in the next run.
-    placement.up["C"].host.run(sys.executable, "-c", "pass")
     again = finish_run(
         start_run(placement, tmp_path / "next", [*args[:-1], "partc2"]), tmp_path / "next"
     )
@@ -149,7 +147,7 @@ def test_router_killed_mid_run_is_restarted_and_no_run_hangs(
 ) -> None:
     lab = placement.lab
     b = lab.host("B")
-    args = ["--field", "S", "--method", "bus", "--seed", "14", "--set", "time_limit_s=200",
+    args = ["--field", "S", "--method", "bus", "--seed", "14", "--set", "time_limit_s=100",
             "--no-progress", "--name", "rkill"]  # fmt: skip
     world_log = placement.workdir / "logs-A" / "world_sim-sim0.log"
     try:
@@ -180,7 +178,7 @@ def test_with_two_routers_killing_one_leaves_runs_completing(tmp_path: Path) -> 
     with Lab(4) as lab:
         pl = start(lab, tmp_path / "w", routers=2)
         b = lab.host("B")
-        args = ["--field", "S", "--method", "bus", "--seed", "15", "--set", "time_limit_s=200",
+        args = ["--field", "S", "--method", "bus", "--seed", "15", "--set", "time_limit_s=100",
                 "--no-progress", "--name", "tworouters"]  # fmt: skip
         world_log = pl.workdir / "logs-A" / "world_sim-sim0.log"
         lab.shape(b, delay_ms=20)
@@ -188,7 +186,6 @@ def test_with_two_routers_killing_one_leaves_runs_completing(tmp_path: Path) -> 
         wait_log(world_log, "run announced", run="tworouters-S-bus", timeout_s=60)
         os.kill(_router_pid(pl), signal.SIGKILL)
         got = finish_run(proc, tmp_path / "run")
-        print(json.dumps(got["ended"]), got.get("dropped"))
         assert got["ended"]["reason"] in ("timeout", "all_home")
 
 
