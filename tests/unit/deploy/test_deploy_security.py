@@ -1,0 +1,98 @@
+"""``cpt security init``: what it writes, and the policy it derives (no processes started; the
+lab test tests/integration/lab/test_lab_security.py checks what a router really refuses)."""
+
+from __future__ import annotations
+
+import ipaddress
+import stat
+from pathlib import Path
+
+import pytest
+from cryptography import x509
+from cryptography.hazmat.primitives.asymmetric import ec
+
+from deploy.deployment import load
+from deploy.security.init import init, parse_hosts
+from deploy.security.policy import ANSWER, PUT, ROLES, access_control, grants
+from protocol.keys import Keys
+from services.runtime import SessionSettings
+from services.runtime.bus import zenoh_config
+from services.runtime.credentials import SecurityDirError, session_fields
+
+
+@pytest.fixture(scope="module")
+def secure(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("secure")
+    init(out, parse_hosts(["A=10.47.0.1", "B=10.47.0.2"]), router="tls/10.47.0.1:7447")
+    return out
+
+
+def _may(role: str, messages: tuple[str, ...], key: str) -> bool:
+    return any(set(g.messages) & set(messages) and key in g.keys for g in grants(Keys())[role])
+
+
+def test_roles_keep_to_their_keys() -> None:
+    k = Keys()
+    assert _may("world", ANSWER, k.run_start("*"))
+    assert not _may("robot", ANSWER, k.run_start("*"))  # a robot cannot answer run start
+    assert _may("world", PUT, k.truth("*"))
+    assert not _may("robot", PUT, k.truth("*"))  # nor publish truth frames
+    for verb in ("write", "ops"):
+        assert not any(_may("observer", m, k.vt("*", verb, "*")) for m in ("put", "query"))
+    assert not _may("observer", ("query",), k.run_start("*"))
+    assert _may("operator", ("query",), k.run_start("*"))
+    acl = access_control(k)
+    assert acl["default_permission"] == "deny"
+    assert {s["id"] for s in acl["subjects"]} == set(ROLES)
+    for rule in acl["rules"]:
+        assert all(e.startswith(k.base + "/") for e in rule["key_exprs"])
+
+
+def test_zenoh_accepts_the_access_control(secure: Path) -> None:
+    import json
+
+    acl = json.loads((secure / "acl.json").read_text())
+    zenoh_config(SessionSettings(mode="router", access_control=acl))  # raises if rejected
+
+
+def test_certificates_chain_to_the_ca_and_name_their_hosts(secure: Path) -> None:
+    ca = x509.load_pem_x509_certificate((secure / "certs" / "ca.pem").read_bytes())
+    host = x509.load_pem_x509_certificate((secure / "certs" / "A.pem").read_bytes())
+    host.verify_directly_issued_by(ca)
+    sans = host.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert ipaddress.ip_address("10.47.0.1") in sans.get_values_for_type(x509.IPAddress)
+    assert ipaddress.ip_address("127.0.0.1") in sans.get_values_for_type(x509.IPAddress)
+    pub = ca.public_key()
+    assert isinstance(pub, ec.EllipticCurvePublicKey)
+
+
+def test_secrets_are_private_and_the_deployment_loads(secure: Path) -> None:
+    for f in [
+        *(secure / "secrets").iterdir(),
+        secure / "certs" / "ca.key",
+        secure / "certs" / "A.key",
+    ]:
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
+    d = load(secure / "deployment.toml")
+    assert d.deployment.router == "tls/10.47.0.1:7447"
+    assert d.mode == "client"
+    users = {}
+    for inst in d.instances():
+        argv = inst.argv(d)
+        users[inst.service] = argv[argv.index("--user") + 1]
+        assert "--tls-mtls" in argv
+    assert users == {"router": "router", "vt_store": "store", "tracker": "tracker",
+                     "world_sim": "world", "robot_agent": "robot"}  # fmt: skip
+
+
+def test_security_dir_gives_a_role_its_session(secure: Path) -> None:
+    f = session_fields(secure, None, None)
+    assert f["auth"]["user"] == "observer"  # read-only unless asked
+    assert f["mode"] == "client"
+    assert f["connect"] == ("tls/10.47.0.1:7447",)
+    assert f["tls"]["connect_certificate"].endswith("A.pem")
+    assert session_fields(secure, "operator", "B")["tls"]["connect_certificate"].endswith("B.pem")
+    with pytest.raises(SecurityDirError, match="no role"):
+        session_fields(secure, "admin", None)
+    with pytest.raises(SecurityDirError, match="cpt security init"):
+        session_fields(secure / "nope", None, None)
