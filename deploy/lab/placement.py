@@ -52,7 +52,8 @@ def host_files(lab: Lab, workdir: Path, routers: int = 1) -> dict[str, Path]:
     """One deployment file per host of the placement."""
     a = lab.hosts[0]
     routes = [a.endpoint(PORT + i) for i in range(routers)]
-    agent = {"module": "services.robot_agent"}
+    agent: dict[str, object] = {"module": "services.robot_agent"}
+    grace = ["--sim-grace-s", "5"] if routers > 1 else []  # see the world's --drop-grace-s
     store = {"module": "services.vt_store", "args": ["--data", str(workdir / "vt-{id}.sqlite")]}
     a_services: dict[str, dict[str, object]] = {
         "router": {"module": "services.runtime.router", "ids": ["0"]}
@@ -70,16 +71,18 @@ def host_files(lab: Lab, workdir: Path, routers: int = 1) -> dict[str, Path]:
         "vt_store": {**store, "ids": ["vt0"], "args": [*store["args"], *both]},  # type: ignore[list-item]
         "tracker": {"module": "services.tracker", "ids": ["0"],
                     "args": ["--db", str(workdir / "tracker.sqlite"), "--grace-s", "0.3", *both]},
-        "world_sim": {"module": "services.world_sim", "ids": ["sim0"], "args": both},
+        # With two routers a client failing over loses its tokens for a moment: keep its robots.
+        "world_sim": {"module": "services.world_sim", "ids": ["sim0"],
+                      "args": [*both, *(["--drop-grace-s", "5"] if routers > 1 else [])]},
     }  # fmt: skip
     files = {
         # Two routers: A's services are clients too (each on one router, failing over to the
         # other), since peers joined to both routers did not see the second router's token.
         "A": _toml(f"tcp/127.0.0.1:{PORT}", a_services, LEASE_MS, "client" if routers > 1 else "peer"),
         "B": _toml(routes[0], {"robot_agent": {**agent, "ids": ["robots0-1"],
-                               "args": ["--robots", "0-1"]}}, LEASE_MS),
+                               "args": ["--robots", "0-1", *grace]}}, LEASE_MS),
         "C": _toml(routes[0], {"robot_agent": {**agent, "ids": ["robots2-3"],
-                               "args": ["--robots", "2-3"]}}, LEASE_MS),
+                               "args": ["--robots", "2-3", *grace]}}, LEASE_MS),
         "D": _toml(routes[0], {"vt_store": {**store, "ids": ["vt1", "vt2"]}}, LEASE_MS),
     }  # fmt: skip
     workdir.mkdir(parents=True, exist_ok=True)

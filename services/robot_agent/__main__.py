@@ -24,6 +24,12 @@ def cli(argv: list[str] | None = None) -> int:
         default="0-3",
         help="robot ids to host: a range or list, e.g. 0-3 or 0,2,5-7 (default 0-3)",
     )
+    p.add_argument(
+        "--sim-grace-s",
+        type=float,
+        default=0.0,
+        help="leave a simulator's runs only if its token is not back within this (fail-over)",
+    )
     add_session_args(p)
     args = p.parse_args(argv)
     try:
@@ -33,7 +39,7 @@ def cli(argv: list[str] | None = None) -> int:
     return run_service(
         "robot_agent",
         args.id,
-        functools.partial(main, robots=robots),
+        functools.partial(main, robots=robots, sim_grace_s=args.sim_grace_s),
         settings_from_args(args),
         shutdown_s=5.0,
         log_level=args.log_level,

@@ -128,6 +128,9 @@ class AgentHost:
     tg: asyncio.TaskGroup
     runs: dict[str, _Run] = field(default_factory=dict)
     bad_messages: int = 0
+    # Leave a simulator's runs only if its token is not back within this (0: at once). A
+    # client failing over to a second router loses every token for a moment.
+    sim_grace_s: float = 0.0
     _shared: AsyncStoreClient | None = None
     _stack: contextlib.AsyncExitStack = field(default_factory=contextlib.AsyncExitStack)
 
@@ -298,13 +301,30 @@ class AgentHost:
         A liveliness subscription with history, not a snapshot: zenoh 1.10 sometimes answers a
         liveliness snapshot incompletely, and a missed member's leave would go unseen.
         """
+        back: dict[str, asyncio.Event] = {}
         async for sample in sims:
-            if sample.kind != "delete":
-                continue
             for sim in self.keys.alive_ids([sample.key]):  # a foreign token names no simulator
-                for name, run in list(self.runs.items()):
-                    if run.started.sim == sim:
-                        await self.leave(name, k=None, why=f"simulator {sim} went away")
+                if sample.kind != "delete":
+                    if sim in back:
+                        back.pop(sim).set()
+                    continue
+                if self.sim_grace_s > 0:
+                    back[sim] = asyncio.Event()
+                    self.tg.create_task(self._leave_unless_back(sim, back[sim]))
+                else:
+                    await self._leave_runs_of(sim)
+
+    async def _leave_unless_back(self, sim: str, back: asyncio.Event) -> None:
+        try:
+            async with asyncio.timeout(self.sim_grace_s):
+                await back.wait()
+        except TimeoutError:
+            await self._leave_runs_of(sim)
+
+    async def _leave_runs_of(self, sim: str) -> None:
+        for name, run in list(self.runs.items()):
+            if run.started.sim == sim:
+                await self.leave(name, k=None, why=f"simulator {sim} went away")
 
     # -- the control cycle ------------------------------------------------------------------
     async def _run_robots(self, run: _Run) -> None:
@@ -362,6 +382,6 @@ class AgentHost:
             await self.bus.publish(self.keys.event(started.run, robot), e)
 
 
-async def main(ctx: ServiceContext, robots: list[int]) -> None:
-    host = AgentHost(ctx.bus, ctx.keys, robots, ctx.log, ctx.tg)
+async def main(ctx: ServiceContext, robots: list[int], sim_grace_s: float = 0.0) -> None:
+    host = AgentHost(ctx.bus, ctx.keys, robots, ctx.log, ctx.tg, sim_grace_s=sim_grace_s)
     await host.serve()

@@ -45,6 +45,12 @@ def cli(argv: list[str] | None = None) -> int:
         default=d.cycle_timeout_s,
         help="lock-step: drop a robot whose command is missing this long",
     )
+    p.add_argument(
+        "--drop-grace-s",
+        type=float,
+        default=d.drop_grace_s,
+        help="drop a robot whose token vanished only if it is not back within this (fail-over)",
+    )
     p.add_argument("--max-runs", type=int, default=d.max_runs, help="runs at once (default 64)")
     add_session_args(p)
     args = p.parse_args(argv)
@@ -54,6 +60,7 @@ def cli(argv: list[str] | None = None) -> int:
         resend_s=args.resend_s,
         cycle_timeout_s=args.cycle_timeout_s,
         max_runs=args.max_runs,
+        drop_grace_s=args.drop_grace_s,
     )
     return run_service(
         "world_sim",

@@ -164,7 +164,8 @@ def test_router_killed_mid_run_is_restarted_and_no_run_hangs(
     log = (tmp_path / "run.log").read_text(errors="replace")
     if code == 0:
         got = json.loads((tmp_path / "run" / "run.json").read_text())
-        assert got["ended"]["reason"] in ("timeout", "all_home", "aborted")
+        # the robots lost their only router: dropped (no_robots), or the run finished first
+        assert got["ended"]["reason"] in ("timeout", "all_home", "aborted", "no_robots")
     else:
         assert "abort" in log or "did not end" in log, log[-2000:]
     # Services reconnect by themselves: the next run completes with every robot.
@@ -187,6 +188,7 @@ def test_with_two_routers_killing_one_leaves_runs_completing(tmp_path: Path) -> 
         os.kill(_router_pid(pl), signal.SIGKILL)
         got = finish_run(proc, tmp_path / "run")
         assert got["ended"]["reason"] in ("timeout", "all_home")
+        assert got["ended"]["dropped"] == []  # the robots failed over within the grace
 
 
 def test_realtime_clock_across_hosts_counts_late_cycles(
