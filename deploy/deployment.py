@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from deploy.security.policy import ROLES, SERVICE_ROLES
 from protocol.keys import DEFAULT_ROOT, check_id
+from services.runtime.endpoints import parse_endpoint
 from services.runtime.settings import DEFAULT_ROUTER_ENDPOINT
 
 DEFAULT_FILE = Path(__file__).resolve().parent / "deployments" / "local.toml"
@@ -221,28 +222,20 @@ class Instance:
 def local_endpoint(listen: str) -> str:
     """Where a process on the router's machine connects to reach a router listening on
     ``listen``: a wildcard address (0.0.0.0, [::]) becomes loopback, a specific one stays."""
-    proto, sep, rest = listen.partition("/")
-    host, _, port = rest.rpartition(":")
-    if not sep or not port:
-        return listen
-    if host in ("0.0.0.0", "[::]", "::"):
-        host = "127.0.0.1" if host == "0.0.0.0" else "[::1]"
-    return f"{proto}/{host}:{port}"
-
-
-def _split(endpoint: str) -> tuple[str, str, str]:
-    proto, _, rest = endpoint.partition("/")
-    host, _, port = rest.rpartition(":")
-    return proto, host, port
+    ep = parse_endpoint(listen)
+    return listen if ep is None else str(ep.local)
 
 
 def reaches(endpoint: str, listen: list[str]) -> bool:
     """Does connecting to ``endpoint`` reach a router on this machine listening on ``listen``?
     A wildcard listen (0.0.0.0, [::]) is reached at any of the machine's addresses."""
-    proto, host, port = _split(endpoint)
-    for e in listen:
-        lp, lh, lport = _split(e)
-        if (lp, lport) == (proto, port) and (lh in ("0.0.0.0", "[::]", "::") or lh == host):
+    want = parse_endpoint(endpoint)
+    if want is None:
+        return endpoint in listen
+    for text in listen:
+        ep = parse_endpoint(text)
+        same_port = ep is not None and (ep.proto, ep.port) == (want.proto, want.port)
+        if same_port and ep is not None and (ep.wildcard or ep.host == want.host):
             return True
     return False
 

@@ -21,7 +21,6 @@ from deploy.deployment import (
     Deployment,
     DeploymentError,
     load,
-    local_endpoint,
     override,
 )
 from deploy.supervisor import KILL_MARGIN_S, Child, DeployFailed, Supervisor, table
@@ -32,6 +31,7 @@ from services.runtime import (
     run_service,
     settings_from_args,
 )
+from services.runtime.reachability import listening
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -151,19 +151,6 @@ def supervisor_settings(d: Deployment) -> SessionSettings:
     return settings_from_args(p.parse_args(argv))
 
 
-def _listening(endpoint: str) -> bool:
-    """Something accepts TCP connections where the router should listen (tcp/ and tls/)."""
-    proto, _, rest = local_endpoint(endpoint).partition("/")
-    host, _, port = rest.rpartition(":")
-    if proto not in ("tcp", "tls") or not port.isdigit() or port == "0":
-        return False
-    try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=1.0):
-            return True
-    except OSError:
-        return False
-
-
 def _say(text: str) -> None:
     print(text, flush=True)
 
@@ -184,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{inst.label}: python -m {' '.join(inst.argv(d))}")
         return 0
     if ROUTER in d.services:
-        taken = [e for e in d.deployment.router_listen or [d.deployment.router] if _listening(e)]
+        taken = [e for e in d.deployment.router_listen or [d.deployment.router] if listening(e)]
         if taken:
             print(
                 f"cpt up: {', '.join(taken)} is already in use: another deployment (or the "

@@ -30,7 +30,7 @@ CHECK_DEFAULTS = SessionSettings(mode="client", listen=())
 async def snapshot(bus: Bus, timeout_s: float = 2.0) -> dict[str, dict[str, tuple[int, str]]]:
     """db -> replica -> (size, digest), from one stats query."""
     out: dict[str, dict[str, tuple[int, str]]] = {}
-    for r in await bus.query(bus.keys.vt("*", "stats", "*"), timeout_s=timeout_s):
+    for r in await bus.query(bus.keys.vt_stats(), timeout_s=timeout_s):
         if not r.ok:
             continue
         try:
@@ -57,7 +57,7 @@ async def check(
     async with Bus(settings) as bus, bus.membership(bus.keys.alive_all("vt_store")) as view:
         deadline = t0 + timeout_s
         while True:
-            replicas = {k.rsplit("/", 1)[-1] for k in view.alive}
+            replicas = set(bus.keys.alive_ids(view.alive, "vt_store"))
             snap = await snapshot(bus)
             bad = differing(snap, replicas)
             done = len(replicas) >= expect and not bad

@@ -58,18 +58,14 @@ class Grant:
     keys: tuple[str, ...]
 
 
-def _vt(k: Keys, *verbs: str) -> tuple[str, ...]:
-    return tuple(k.vt("*", verb, "*") for verb in verbs)
-
-
 def grants(k: Keys) -> dict[str, list[Grant]]:
     """Role -> what it may send to the router (ingress)."""
     run_channels = (k.run_announce("*"), k.run_end("*"), k.truth("*"), k.event("*", "*"))
-    store_reads = _vt(k, "stats", "dump", "near")
+    store_reads = (k.vt_stats(), k.vt_dump(), k.vt_near())
     store_client = [
-        Grant(PUT, _vt(k, "ops")),
-        Grant(SUB, _vt(k, "ack")),
-        Grant(QUERY, _vt(k, "write", "near", "stats", "dump")),
+        Grant(PUT, (k.vt_ops(),)),
+        Grant(SUB, (k.vt_ack(),)),
+        Grant(QUERY, (k.vt_write(), *store_reads)),
     ]
     out: dict[str, list[Grant]] = {
         "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**",))],
@@ -87,25 +83,25 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
             Grant(TOKEN, (k.alive_all("robot_agent"), k.alive_all("robot"))),
         ],
         "store": [
-            Grant(ANSWER, _vt(k, "write", "stats", "sync", "near", "dump")),
-            Grant(SUB, _vt(k, "ops", "digest")),
-            Grant(PUT, _vt(k, "ack", "digest")),
-            Grant(QUERY, _vt(k, "sync", "stats")),
+            Grant(ANSWER, (k.vt_write(), k.vt_sync(), *store_reads)),
+            Grant(SUB, (k.vt_ops(), k.vt_digest())),
+            Grant(PUT, (k.vt_ack(), k.vt_digest())),
+            Grant(QUERY, (k.vt_sync(), k.vt_stats())),
             Grant(TOKEN, (k.alive_all("vt_store"),)),
         ],
         "tracker": [
             Grant(SUB, run_channels),
-            Grant(ANSWER, (k.tracker("**"),)),
-            Grant(PUT, (k.tracker("ended", "*"),)),
+            Grant(ANSWER, (k.tracker_queries(),)),
+            Grant(PUT, (k.tracker_ended(),)),
             Grant(QUERY, (k.runs_active("*"),)),
             Grant(TOKEN, (k.alive_all("tracker"),)),
         ],
         "operator": [
-            Grant(QUERY, (k.run_start("*"), k.run_abort("*"), k.tracker("**"), *store_reads)),
-            Grant(SUB, (k.tracker("ended", "*"), *run_channels)),
+            Grant(QUERY, (k.run_start("*"), k.run_abort("*"), k.tracker_queries(), *store_reads)),
+            Grant(SUB, (k.tracker_ended(), *run_channels)),
         ],
         "observer": [
-            Grant(QUERY, (k.tracker("**"), *store_reads)),
+            Grant(QUERY, (k.tracker_queries(), *store_reads)),
             Grant(SUB, run_channels),
         ],
         "supervisor": [Grant(TOKEN, (k.alive_all("deploy"),))],

@@ -28,6 +28,7 @@ from protocol.messages import ErrorReply
 from protocol.vt import VtAck, VtStats, VtWrite
 from services.runtime import Bus, SessionSettings
 from services.runtime.credentials import session_fields
+from services.runtime.endpoints import parse_endpoint
 
 PROBE_DB = "security-probe"
 WAIT_S = 2.0
@@ -61,7 +62,8 @@ async def _opens(s: SessionSettings) -> bool:
 async def probe(directory: Path, router: str | None = None) -> dict[str, Any]:
     d = directory
     index_router = router or session_fields(d, "observer", None)["connect"][0]
-    plain = "tcp/" + index_router.partition("/")[2]
+    parsed = parse_endpoint(index_router)
+    plain = str(parsed.with_proto("tcp")) if parsed is not None else index_router
     attempts: list[dict[str, Any]] = []
 
     def note(name: str, expected: str, outcome: str) -> None:
@@ -105,19 +107,19 @@ async def probe(directory: Path, router: str | None = None) -> dict[str, Any]:
         note("observer: liveliness (cpt status)", "allowed", "allowed" if alive else "refused")
 
         write = VtWrite(db=PROBE_DB, k=0, actor="probe", seq=1)
-        robot_acks = await _replies(robot, k.vt(PROBE_DB, "write", "*"), encode(write), VtAck)
+        robot_acks = await _replies(robot, k.vt_write(PROBE_DB), encode(write), VtAck)
         note("robot: VT store write (control)", "allowed", "allowed" if robot_acks else "refused")
-        before = await _replies(obs, k.vt(PROBE_DB, "stats", "*"), None, VtStats)
+        before = await _replies(obs, k.vt_stats(PROBE_DB), None, VtStats)
         note("observer: store stats", "allowed", "allowed" if before else "refused")
         forged = VtWrite(db=PROBE_DB, k=0, actor="probe", seq=2)
-        obs_acks = await _replies(obs, k.vt(PROBE_DB, "write", "*"), encode(forged), VtAck)
-        await obs.publish(k.vt(PROBE_DB, "ops", "probe"), encode(forged))
-        after = await _replies(obs, k.vt(PROBE_DB, "stats", "*"), None, VtStats)
+        obs_acks = await _replies(obs, k.vt_write(PROBE_DB), encode(forged), VtAck)
+        await obs.publish(k.vt_ops(PROBE_DB, "probe"), encode(forged))
+        after = await _replies(obs, k.vt_stats(PROBE_DB), None, VtStats)
         digests = {m.replica: m.digest for m in before}
         changed = bool(obs_acks) or {m.replica: m.digest for m in after} != digests
         note("observer: VT store write", "refused", "allowed" if changed else "refused")
 
-        tracker = await obs.query(k.tracker("runs"), timeout_s=WAIT_S)
+        tracker = await obs.query(k.tracker_runs(), timeout_s=WAIT_S)
         note(
             "observer: tracker query",
             "allowed",

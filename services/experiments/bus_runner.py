@@ -40,6 +40,8 @@ from services.runtime.reachability import SessionRefused
 from services.tracker.records import RunResult
 
 START_TIMEOUT_S = 15.0
+START_ATTEMPTS = 4  # asks of run/<run>/start while nobody answers (1 + 2 + 3 s apart)
+START_RETRY_S = 1.0
 QUERY_TIMEOUT_S = 10.0
 END_MARGIN_S = 120.0  # wall time allowed beyond the run's own time limit (lock-step runs faster)
 REQUIRED = ("world_sim", "tracker", "robot_agent")
@@ -162,10 +164,17 @@ class BusRunner:
         return dataclasses.replace(result, wall_s=time.perf_counter() - t0, transport="zenoh")
 
     async def _start(self, req: RunRequest) -> None:
-        replies = await self.bus.query(
-            self.keys.run_start(req.run), payload=req, timeout_s=START_TIMEOUT_S, target="best"
-        )
-        if not replies:
+        """Ask a simulator to start the run. No answer at all (a router restarting: the query
+        or its reply lost) is asked again a few times; a ``run_exists`` refusal of a repeated
+        ask means the first one got through, so the run is under way and is followed."""
+        for attempt in range(START_ATTEMPTS):
+            replies = await self.bus.query(
+                self.keys.run_start(req.run), payload=req, timeout_s=START_TIMEOUT_S, target="best"
+            )
+            if replies:
+                break
+            await asyncio.sleep(START_RETRY_S * (attempt + 1))  # backoff while routes come back
+        else:
             raise RunControlError(
                 f"no world simulator answers {self.keys.run_start(req.run)}; start the services "
                 "(`cpt up`) or use --transport inproc"
@@ -176,6 +185,8 @@ class BusRunner:
         except ProtocolError as exc:
             raise RunControlError(f"run {req.run}: bad reply to start: {exc.reason}") from None
         if isinstance(msg, ErrorReply):
+            if msg.code == "run_exists" and attempt > 0:
+                return  # our earlier ask started it; only its answer was lost
             raise RunControlError(f"run {req.run} refused: {msg.code}: {msg.message}")
 
     async def _abort(self, run: str, reason: str) -> None:
@@ -263,10 +274,18 @@ def _settings(root: str, endpoint: str) -> SessionSettings:
 
 
 @contextlib.contextmanager
-def bus_transport(root: str = "cpt", connect: str | None = None) -> Iterator[BusRunner]:
+def bus_transport(
+    root: str = "cpt", connect: str | None = None, settings: SessionSettings | None = None
+) -> Iterator[BusRunner]:
     """A ``BusRunner`` (``run_one``, ``cancel_all``) over the bus at ``connect``; without it, over the local deployment on 7447 if
     one is running there with every service, else over an embedded deployment started for this
-    command (and stopped after it)."""
+    command (and stopped after it). ``settings`` (a secured deployment's, ``--security``): that
+    session exactly, never an embedded deployment."""
+    if settings is not None:
+        with BusRunner(settings) as secured:
+            _require(secured, ",".join(settings.connect), settings.root)
+            yield secured
+        return
     if connect is not None:
         with BusRunner(_settings(root, connect)) as direct:
             _require(direct, connect, root)

@@ -48,6 +48,8 @@ from services.experiments.sweep import (
     parse_values,
 )
 from services.experiments.text import fmt
+from services.runtime import SessionSettings
+from services.runtime.credentials import SecurityDirError, session_fields
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
@@ -94,6 +96,17 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--connect", default=None, help="zenoh: router endpoint (default: embedded)")
     p.add_argument("--root", default="cpt", help="zenoh: key root of the deployment")
+    p.add_argument(
+        "--security",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="zenoh: join the secured deployment of DIR (cpt security init)",
+    )
+    p.add_argument(
+        "--role", default=None, help="with --security: observer (default, read-only) or operator"
+    )
+    p.add_argument("--host", default=None, help="with --security: whose certificate")
 
 
 def _many(p: argparse.ArgumentParser) -> None:
@@ -151,7 +164,21 @@ def _execution(args: argparse.Namespace, runs: int | None = None) -> Execution:
         root=args.root,
         connect=args.connect,
         sequence=getattr(args, "sequence", 0),
+        security=_secured(args),
     )
+
+
+def _secured(args: argparse.Namespace) -> SessionSettings | None:
+    """The session of ``--security DIR`` (role ``--role``, default observer), if given."""
+    if getattr(args, "security", None) is None:
+        return None
+    try:
+        fields = session_fields(args.security, args.role, args.host)
+    except SecurityDirError as exc:
+        raise CommandError(str(exc)) from None
+    if args.connect:
+        fields["connect"] = (args.connect,)
+    return SessionSettings.model_validate(fields)
 
 
 # -- commands -----------------------------------------------------------------------------

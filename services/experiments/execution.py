@@ -22,6 +22,7 @@ from services.experiments import report
 from services.experiments.campaign import Cell, Planned, RunOne, RunSequence
 from services.experiments.overrides import OverrideError, Overrides
 from services.experiments.sweep import sweep_cells
+from services.runtime import SessionSettings
 from services.tracker.records import RunResult
 from services.tracker.storage import RunStore
 
@@ -48,6 +49,8 @@ class Execution:
     root: str = "cpt"  # zenoh: key root of the deployment
     connect: str | None = None  # zenoh: router endpoint (default: embedded)
     sequence: int = 0  # K > 1: fleet-memory sequences of K runs per cell (design §6.2)
+    # zenoh: a secured deployment's session (--security DIR): used as is, never embedded
+    security: SessionSettings | None = None
 
 
 @dataclass(frozen=True)
@@ -71,7 +74,7 @@ def transport(ex: Execution) -> Iterator[Wiring]:
         return
     from services.experiments.bus_runner import bus_transport
 
-    with bus_transport(root=ex.root, connect=ex.connect) as runner:
+    with bus_transport(root=ex.root, connect=ex.connect, settings=ex.security) as runner:
         yield Wiring(runner.run_one, runner.run_sequence, "thread", runner.cancel_all)
 
 

@@ -12,22 +12,21 @@ from __future__ import annotations
 
 import socket
 
+from services.runtime.endpoints import parse_endpoint
+
 
 class SessionRefused(ConnectionError):
     """A router listens at the endpoint but refused the session (credentials missing/wrong)."""
 
 
 def listening(endpoint: str, timeout_s: float = 1.0) -> bool:
-    """Something accepts TCP connections at a ``tcp/`` or ``tls/`` endpoint."""
-    proto, _, rest = endpoint.partition("/")
-    host, _, port = rest.rpartition(":")
-    if proto not in ("tcp", "tls") or not port.isdigit() or int(port) == 0:
+    """Something accepts TCP connections at a ``tcp/`` or ``tls/`` endpoint (a wildcard
+    address is tried on loopback)."""
+    ep = parse_endpoint(endpoint)
+    if ep is None or ep.proto not in ("tcp", "tls") or ep.port == 0:
         return False
-    host = host.strip("[]")
-    if host in ("0.0.0.0", "::"):
-        host = "127.0.0.1" if host == "0.0.0.0" else "::1"
     try:
-        with socket.create_connection((host, int(port)), timeout=timeout_s):
+        with socket.create_connection((ep.local.host.strip("[]"), ep.port), timeout=timeout_s):
             return True
     except OSError:
         return False

@@ -47,6 +47,18 @@ def test_secured_deployment_refuses_strangers_and_keeps_roles_to_their_keys(
     assert wrong == [], wrong
     assert report["refused"] >= 9  # 5 sessions, 4 role actions: none got through
 
+    # A real run over the secured bus, from B: the operator may, the observer may not.
+    common = ["--field", "S", "--method", "cvtf", "--set", "time_limit_s=10", "--no-progress",
+              "--security", str(sec), "--host", "B", "--connect", f"tls/{a.addr}:7447"]  # fmt: skip
+    op = b.run(sys.executable, "-m", "deploy", "run", *common, "--role", "operator",
+               "--out", str(tmp_path / "op"), timeout_s=180)  # fmt: skip
+    assert op.returncode == 0, op.stderr[-2000:]
+    assert (tmp_path / "op" / "run.json").exists()
+    obs = b.run(sys.executable, "-m", "deploy", "run", *common, "--name", "obs",
+                "--out", str(tmp_path / "obs"), timeout_s=180)  # fmt: skip
+    assert obs.returncode != 0
+    assert "no world simulator answers" in obs.stderr + obs.stdout
+
     # On A, without credentials: refused, with the way out; never a missing router.
     status = a.run(sys.executable, "-m", "deploy", "status", "--connect", "tls/127.0.0.1:7447")
     assert status.returncode == 1

@@ -37,8 +37,8 @@ def test_roles_keep_to_their_keys() -> None:
     assert not _may("robot", ANSWER, k.run_start("*"))  # a robot cannot answer run start
     assert _may("world", PUT, k.truth("*"))
     assert not _may("robot", PUT, k.truth("*"))  # nor publish truth frames
-    for verb in ("write", "ops"):
-        assert not any(_may("observer", m, k.vt("*", verb, "*")) for m in ("put", "query"))
+    for key in (k.vt_write(), k.vt_ops()):
+        assert not any(_may("observer", m, key) for m in ("put", "query"))
     assert not _may("observer", ("query",), k.run_start("*"))
     assert _may("operator", ("query",), k.run_start("*"))
     acl = access_control(k)
