@@ -23,7 +23,8 @@ from pathlib import Path
 from deploy.lab.hosts import Host, Lab
 
 PORT = 7447
-LEASE_MS = 2000  # link lease: a cut host's tokens vanish within about this (and its robots drop)
+LEASE_MS = 4000  # link lease: a cut host's tokens vanish within about this (and its robots drop);
+# 2 s proved too tight on a loaded 2-core machine (keep-alives of a live host missed)
 
 
 def _toml(

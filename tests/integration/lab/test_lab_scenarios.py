@@ -121,7 +121,7 @@ def test_robot_host_partitioned_mid_run_is_dropped_and_rejoins(
         lab.heal(c)
         lab.unshape(b)
     assert dropped["robot"] in (2, 3)
-    assert sorted(got["ended"]["dropped"]) == [2, 3]
+    assert sorted(got["ended"]["dropped"]) == [2, 3], got["dropped"]
     assert {d["robot"] for d in got["dropped"]} == {2, 3}  # recorded by the tracker, with reasons
     # Back on the network, C's robots take part in the next run.
     again = finish_run(
