@@ -23,8 +23,8 @@ from pathlib import Path
 from deploy.lab.hosts import Host, Lab
 
 PORT = 7447
-LEASE_MS = 4000  # link lease: a cut host's tokens vanish within about this (and its robots drop);
-# 2 s proved too tight on a loaded 2-core machine (keep-alives of a live host missed)
+LEASE_MS = 6000  # link lease: a cut host's tokens vanish within about this (and its robots drop);
+# 2 s (and 4 s) proved too tight on a loaded 2-core machine: a live host's keep-alives were missed
 
 
 def _toml(

@@ -96,7 +96,7 @@ def test_replica_host_partitioned_during_a_cvtf_run(placement: Placement, tmp_pa
         lab.heal(d)
         for h in (b, c):
             lab.unshape(h)
-    assert run_metrics(got) == run_metrics(want)
+    assert run_metrics(got) == run_metrics(want), (got["ended"], got["dropped"])
     check = check_replicas(placement, expect=3)
     assert check["converged"], json.dumps(check)[:2000]
     assert check["databases"], "the cVTF run wrote nothing: the check would be empty"
