@@ -14,6 +14,7 @@ import json
 import os
 import signal
 import subprocess
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -39,10 +40,12 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow, requires_lab]
 
 
 @pytest.fixture(scope="module")
-def placement(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Placement]:
-    work = tmp_path_factory.mktemp("lab4")
-    with Lab(4) as lab:
-        yield start(lab, work)
+def placement() -> Iterator[Placement]:
+    # A directory of its own, not under pytest's basetemp: the placement's tracker and
+    # replicas keep their databases there for the whole module, and concurrent pytest
+    # sessions of the same user prune each other's older basetemps.
+    with tempfile.TemporaryDirectory(prefix="cpt-lab4-") as work, Lab(4) as lab:
+        yield start(lab, Path(work))
 
 
 @pytest.fixture(scope="module")
