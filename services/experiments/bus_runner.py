@@ -35,13 +35,14 @@ from protocol.codec import decode, unpack
 from protocol.errors import ProtocolError
 from protocol.messages import AbortRun, ErrorReply, RunAccepted, RunRequest
 from services.experiments.campaign import RunControlError
-from services.runtime import DEFAULT_ROUTER_ENDPOINT, Bus, SessionSettings
+from services.runtime import DEFAULT_ROUTER_ENDPOINT, Bus, SessionSettings, Subscription
 from services.runtime.reachability import SessionRefused
 from services.tracker.records import RunResult
 
 START_TIMEOUT_S = 15.0
 START_ATTEMPTS = 4  # asks of run/<run>/start while nobody answers (1 + 2 + 3 s apart)
 START_RETRY_S = 1.0
+POLL_S = 10.0  # without the tracker's notice, ask its record this often
 QUERY_TIMEOUT_S = 10.0
 END_MARGIN_S = 120.0  # wall time allowed beyond the run's own time limit (lock-step runs faster)
 REQUIRED = ("world_sim", "tracker", "robot_agent")
@@ -148,7 +149,7 @@ class BusRunner:
         async with bus.subscribe(keys.tracker_ended(req.run), maxsize=4) as ended:
             await self._start(req)
             try:
-                await ended.get(timeout_s=req.time_limit_s + END_MARGIN_S)
+                await self._until_ended(req, ended)
             except BaseException as exc:
                 await self._abort(req.run, f"run control gave up: {type(exc).__name__}")
                 if isinstance(exc, TimeoutError):
@@ -162,6 +163,26 @@ class BusRunner:
             raise RunControlError(f"tracker has no result for run {req.run}: {data}")
         result = RunResult.from_json(data["result"])
         return dataclasses.replace(result, wall_s=time.perf_counter() - t0, transport="zenoh")
+
+    async def _until_ended(self, req: RunRequest, ended: Subscription) -> None:
+        """The tracker's notice, or (every ``POLL_S`` without it) the tracker's record saying
+        the run has ended: a notice published while this session was reconnecting (its router
+        restarted) is missed, and the run must not then wait for the whole margin.
+        ``TimeoutError`` after the run's limit plus ``END_MARGIN_S``."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + req.time_limit_s + END_MARGIN_S
+        while True:
+            left = deadline - loop.time()
+            if left <= 0:
+                raise TimeoutError
+            try:
+                await ended.get(timeout_s=min(POLL_S, left))
+                return
+            except TimeoutError:
+                with contextlib.suppress(RunControlError, TimeoutError, ProtocolError):
+                    data = await self._ask(self.keys.tracker_run(req.run))
+                    if data.get("status") == "ended":
+                        return
 
     async def _start(self, req: RunRequest) -> None:
         """Ask a simulator to start the run. No answer at all (a router restarting: the query
