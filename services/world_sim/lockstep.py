@@ -97,6 +97,7 @@ class Barrier(Generic[C]):
     started_s: float = 0.0  # when the current cycle's wait began
     last_send_s: float = 0.0
     t0_s: float | None = None  # realtime: when cycle 0's wait began
+    late: int = 0  # realtime: (robot, cycle) pairs whose command missed the cycle's tick
 
     # -- events ------------------------------------------------------------------------------
     def cycle_started(self, k: int, awaiting: Iterable[int], now_s: float) -> list[Action[C]]:
@@ -184,6 +185,10 @@ class Barrier(Generic[C]):
             if now_s < self.t0_s + (self.k + 1) * self.settings.cycle_s:
                 return []
             self.commands.clear()
+            # A command for this cycle not in by the tick is late: the previous one is applied.
+            self.late += sum(
+                1 for r in self.awaiting if (c := self.latest.get(r)) is None or c.k < self.k
+            )
             got = {r: c for r, c in self.latest.items() if r in self.live}
         else:
             if self._missing() or now_s < self._paced_until():

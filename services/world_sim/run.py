@@ -32,6 +32,7 @@ class RunState:
     advance: Advance[Command] | None = None  # the barrier's verdict, taken by the cycle loop
     task: asyncio.Task[None] | None = None
     last_obs: dict[int, Observation] = field(default_factory=dict)
+    graces: set[asyncio.Task[None]] = field(default_factory=set)  # robots whose token vanished
 
 
 class _RunOver(Exception):
@@ -48,6 +49,7 @@ class RunTask:
     subscriber_timeout_s: float
     reject: Callable[[str, str, str], None]  # (reason, detail, key)
     finish: Callable[[str, RunEnded], Awaitable[None]]
+    drop_grace_s: float = 0.0  # a vanished token may come back this long (router fail-over)
 
     async def run(self, run: str, st: RunState) -> None:
         w = st.world
@@ -63,6 +65,7 @@ class RunTask:
                 await self._await_robots(run, st)
                 await self.bus.publish(self.keys.run_announce(run), w.started)
                 st.announced = True
+                self.log.info("run announced", extra={"run": run, "robots": list(w.ids)})
                 await self._await_subscribers(run, w.awaiting)
                 truth = w.truth
                 while True:
@@ -186,10 +189,27 @@ class RunTask:
         async for ev in self.robots.events():
             if ev.kind == "leave":
                 for chunk in self.keys.alive_ids([ev.key]):  # a foreign token names no robot
+                    if self.drop_grace_s > 0:
+                        t = loop.create_task(self._drop_unless_back(run, st, int(chunk), ev.key))
+                        st.graces.add(t)
+                        t.add_done_callback(st.graces.discard)
+                        continue
                     actions = st.barrier.robot_lost(
                         int(chunk), "liveliness token vanished", loop.time()
                     )
                     await self._execute(run, st, actions)
+
+    async def _drop_unless_back(self, run: str, st: RunState, robot: int, key: str) -> None:
+        """Drop ``robot`` unless its token is back within the grace (a router fail-over)."""
+        try:
+            await self.robots.wait_alive(key, timeout_s=self.drop_grace_s)
+        except TimeoutError:
+            if st.world.ended is None:
+                now = asyncio.get_running_loop().time()
+                actions = st.barrier.robot_lost(robot, "liveliness token vanished", now)
+                await self._execute(run, st, actions)
+        else:
+            self.log.info("robot back", extra={"run": run, "robot": robot})
 
     async def _take_commands(self, run: str, st: RunState, sub: Subscription) -> None:
         loop = asyncio.get_running_loop()

@@ -67,6 +67,9 @@ class SimSettings:
     # lock-step: at most this many simulated seconds per wall second (None: as fast as the
     # robots answer); the same commands are applied, so results do not depend on it
     pace: float | None = None
+    # A robot whose token vanishes is dropped after this grace unless its token comes back (0:
+    # at once). A client failing over to a second router loses its tokens for a moment.
+    drop_grace_s: float = 0.0
 
 
 class Simulator:
@@ -174,6 +177,7 @@ class Simulator:
             subscriber_timeout_s=s.subscriber_timeout_s,
             reject=self.reject,
             finish=self._finish,
+            drop_grace_s=s.drop_grace_s,
         )
         st.task = self.tg.create_task(task.run(run, st))
         self.log.info(
@@ -214,14 +218,22 @@ class Simulator:
 
     async def _finish(self, run: str, ended: RunEnded) -> None:
         """Publish the run's end once and forget it."""
-        if self.runs.pop(run, None) is None:
+        st = self.runs.pop(run, None)
+        if st is None:
             return
         with contextlib.suppress(Exception):
             async with asyncio.timeout(2.0):
                 await self.bus.publish(self.keys.run_end(run), ended)
         self.log.info(
             "run ended",
-            extra={"run": run, "reason": ended.reason, "k": ended.k, "dropped": ended.dropped},
+            extra={
+                "run": run,
+                "reason": ended.reason,
+                "k": ended.k,
+                "dropped": ended.dropped,
+                "clock": st.barrier.clock,
+                "late_commands": st.barrier.late,
+            },
         )
 
 
