@@ -63,12 +63,12 @@ class QuorumVsModel(RuleBasedStateMachine):
                 self.over = a
             elif isinstance(a, Unavailable):
                 assert self.first_query is not None
-                assert self.now - self.first_query >= WAIT_S
+                assert self.first_query + WAIT_S - self.now <= 0  # the machine's own arithmetic
                 assert not self.model_enough()
                 self.over = a
             elif isinstance(a, Query):
                 if self.phase == "published":
-                    assert self.now - self.last_event >= RESEND_S, "fell back too early"
+                    assert self.now >= self.last_event + RESEND_S, "fell back too early"
                     self.phase, self.first_query = "querying", self.now
             elif isinstance(a, WaitReplicas):
                 assert not self.live
@@ -110,7 +110,7 @@ class QuorumVsModel(RuleBasedStateMachine):
         if (
             self.over is None
             and self.phase == "published"
-            and self.now - self.last_event >= RESEND_S
+            and self.now >= self.last_event + RESEND_S
         ):
             assert out != [], "the resend timer expired silently"
         self.judge(out)
