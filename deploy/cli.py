@@ -16,6 +16,7 @@ COMMANDS: tuple[str, ...] = (
     "deploy.router_cmd",  # cpt router
     "services.vt_store.cli",  # cpt store ...
     "services.experiments.cli",  # cpt run / campaign / sweep / reproduce / study
+    "services.viewer.cli",  # cpt view / export
 )
 
 

@@ -216,6 +216,7 @@ def override(
     mode: str | None = None,
     robots: str | None = None,
     counts: dict[str, int] | None = None,
+    viewer_http: str | None = None,
 ) -> Deployment:
     """Apply ``cpt up`` flags. ``connect`` joins an existing router: no router is started and the
     services default to client mode (every link through that router, nothing to open here)."""
@@ -254,6 +255,9 @@ def override(
         agent["args"] = _without_flag(agent["args"], "--robots")
         agent["ids"], agent["count"] = [rid], None
         agent["instance_args"] = {rid: ["--robots", robots]}
+    if viewer_http is not None and "viewer" in services:
+        viewer = services["viewer"]
+        viewer["args"] = [*_without_flag(viewer["args"], "--http"), "--http", viewer_http]
     if only:
         unknown = [s for s in only if s not in services]
         if unknown:

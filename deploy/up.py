@@ -24,6 +24,7 @@ from services.runtime import (
     run_service,
     settings_from_args,
 )
+from services.viewer.address import http_of_args, parse_http, url_of
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -89,6 +90,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--id", default=None, help="this supervisor's instance id (default deploy-<host>)"
     )
+    p.add_argument(
+        "--viewer-http",
+        default=None,
+        metavar="HOST:PORT",
+        help="where the viewer serves its page (default from the file, 127.0.0.1:7480)",
+    )
     p.add_argument("--dry-run", action="store_true", help="print the command lines and exit")
     p.add_argument("--log-level", default="INFO")
     p.set_defaults(func=run)
@@ -112,6 +119,7 @@ def build(args: argparse.Namespace) -> Deployment:
         mode=args.mode,
         robots=args.robots,
         counts=counts,
+        viewer_http=args.viewer_http,
     )
 
 
@@ -131,6 +139,15 @@ def supervisor_settings(d: Deployment) -> SessionSettings:
     p = argparse.ArgumentParser()
     add_session_args(p)
     return settings_from_args(p.parse_args(argv))
+
+
+def viewer_url(d: Deployment) -> str | None:
+    """The URL of the deployment's viewer page (None: no viewer, or it picks a free port)."""
+    spec = d.services.get("viewer")
+    if spec is None:
+        return None
+    host, port = parse_http(http_of_args(spec.args))
+    return url_of(host, port) if port else None
 
 
 def _say(text: str) -> None:
@@ -164,6 +181,9 @@ def run(args: argparse.Namespace) -> int:
 
         def ready(children: list[Child]) -> None:
             _say(table(children, d))
+            url = viewer_url(d)
+            if url is not None:
+                _say(f"viewer: {url}")
             _say(f"ready: {n} processes alive on {d.deployment.router} (Ctrl-C stops them all)")
             ctx.log.info("ready", extra={"processes": n, "router": d.deployment.router})
 

@@ -25,6 +25,7 @@ from protocol.messages import (
     TrackOutRecord,
     TruthFrame,
 )
+from protocol.scene import PlumeFrame
 
 register(
     RobotPose,
@@ -58,6 +59,7 @@ __all__ = [
     "Keys",
     "Message",
     "Observation",
+    "PlumeFrame",
     "Point",
     "ProtocolError",
     "RobotDropped",

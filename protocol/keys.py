@@ -192,6 +192,10 @@ class Keys:
     def truth(self, run: str = _ANY) -> str:
         return f"{self.base}/run/{self._run(run)}/truth"
 
+    def plume(self, run: str = "*") -> str:
+        """The decimated plume frames of a run (``PlumeFrame``, for watchers only)."""
+        return f"{self.base}/run/{self._run(run)}/plume"
+
     def obs(self, run: str, robot: int | str) -> str:
         return f"{self.base}/run/{self._run(run)}/robot/{self._robot(robot)}/obs"
 

@@ -85,6 +85,11 @@ class Plume:
         out: np.ndarray = self._c[: self.n] + self._growth * self.t_s
         return out
 
+    @property
+    def amplitude_ppm_m3(self) -> float:
+        """Q / (2 pi)^1.5: a puff of radius r contributes this / r^3 at its centre."""
+        return float(self._amp)
+
     def add_puffs(self, z: np.ndarray, r2: np.ndarray) -> None:
         """Place puffs directly (tests and warm starts)."""
         k = len(z)

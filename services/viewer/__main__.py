@@ -1,0 +1,30 @@
+"""``python -m services.viewer``: the live web view of runs (see services/viewer/service.py)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from services.runtime import add_session_args, run_service, settings_from_args
+from services.viewer.address import DEFAULT_HTTP
+from services.viewer.app import add_viewer_args, entry_for
+
+
+def cli(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m services.viewer", description=__doc__)
+    add_session_args(p)
+    add_viewer_args(p)
+    args = p.parse_args(argv)
+    return run_service(
+        "viewer",
+        args.id,
+        entry_for(args.http or DEFAULT_HTTP, args.vt_poll_s),
+        settings_from_args(args),
+        shutdown_s=5.0,
+        ready="manual",
+        log_level=args.log_level,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(cli())
