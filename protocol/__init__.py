@@ -45,6 +45,7 @@ register(
     BehaviourEvent,
     TrackOutRecord,
     RobotFinished,
+    PlumeFrame,
 )
 del _messages
 

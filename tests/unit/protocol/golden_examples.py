@@ -27,6 +27,7 @@ from protocol import (
     TrackOutRecord,
     TruthFrame,
 )
+from protocol.scene import PlumeFrame
 from protocol.vt import (
     VtAck,
     VtDigest,
@@ -150,6 +151,28 @@ def examples() -> dict[str, Message]:
             n_nearby=5,
             q_chosen=0.42,
             stored=True,
+        ),
+        PlumeFrame(
+            run="run-7",
+            k=40,
+            t_s=20.0,
+            x0_m=0.5,
+            y0_m=0.5,
+            cell_m=1.0,
+            nx=3,
+            ny=2,
+            levels=bytes([0, 1, 128, 255, 7, 0]),
+            c_floor_ppm=0.01,
+            c_max_ppm=1000.0,
+            wind_x0_m=1.0,
+            wind_y0_m=1.0,
+            wind_cell_m=2.0,
+            wind_nx=2,
+            wind_ny=1,
+            wind_u=[0.5, -0.25],
+            wind_v=[0.0, 0.125],
+            n_puffs=812,
+            c_peak_ppm=1250.5,
         ),
         *_vt_examples(),
     ]

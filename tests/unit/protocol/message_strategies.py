@@ -89,7 +89,53 @@ def for_type(tp: Any, metadata: list[Any] | None = None) -> st.SearchStrategy[An
     )
 
 
+@st.composite
+def _plume_frames(draw: st.DrawFn) -> Any:
+    """PlumeFrame: its grids' lengths must match their shapes (a cross-field rule)."""
+    from protocol.scene import PlumeFrame
+
+    nx, ny = draw(st.integers(1, 8)), draw(st.integers(1, 8))
+    wnx, wny = draw(st.integers(1, 4)), draw(st.integers(1, 4))
+    floor = draw(st.floats(1e-6, 1.0))
+    wind = st.lists(st.floats(-20.0, 20.0), min_size=wnx * wny, max_size=wnx * wny)
+    fields = {
+        name: for_type(info.annotation, list(info.metadata))
+        for name, info in PlumeFrame.model_fields.items()
+        if name
+        not in (
+            "kind",
+            "v",
+            "nx",
+            "ny",
+            "levels",
+            "wind_nx",
+            "wind_ny",
+            "wind_u",
+            "wind_v",
+            "c_floor_ppm",
+            "c_max_ppm",
+        )
+    }
+    return draw(
+        st.builds(
+            PlumeFrame,
+            nx=st.just(nx),
+            ny=st.just(ny),
+            levels=st.binary(min_size=nx * ny, max_size=nx * ny),
+            wind_nx=st.just(wnx),
+            wind_ny=st.just(wny),
+            wind_u=wind,
+            wind_v=wind,
+            c_floor_ppm=st.just(floor),
+            c_max_ppm=st.floats(floor * 2, 1e12),
+            **fields,
+        )
+    )
+
+
 def for_model(model: type[BaseModel]) -> st.SearchStrategy[Any]:
+    if "kind" in model.model_fields and model.model_fields["kind"].default == "plume":
+        return _plume_frames()
     fields = {
         name: for_type(info.annotation, list(info.metadata))
         for name, info in model.model_fields.items()
