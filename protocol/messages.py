@@ -78,6 +78,9 @@ class RunRequest(Message):
     # databases are named after ``memory`` and kept from run to run (None: fresh databases).
     memory: Name | None = None
     memory_index: Annotated[int, Field(ge=0, le=1_000_000)] = 0
+    # Lock-step only: at most this many simulated seconds per wall second, so a person can
+    # watch (docs/viewer.md); None runs as fast as the commands come. Results do not depend on it.
+    pace: Annotated[float, Field(gt=0.0, le=1000.0)] | None = None
 
 
 class RunAccepted(Message):
