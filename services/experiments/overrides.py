@@ -22,7 +22,7 @@ from typing import Any
 
 from protocol.messages import ParamValue
 
-REQUEST_FIELDS = frozenset({"n_robots", "time_limit_s", "clock"})
+REQUEST_FIELDS = frozenset({"n_robots", "time_limit_s", "clock", "pace"})
 
 
 class OverrideError(ValueError):

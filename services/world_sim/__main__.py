@@ -46,6 +46,12 @@ def cli(argv: list[str] | None = None) -> int:
         help="lock-step: drop a robot whose command is missing this long",
     )
     p.add_argument("--max-runs", type=int, default=d.max_runs, help="runs at once (default 64)")
+    p.add_argument(
+        "--plume-every",
+        type=int,
+        default=d.plume_every,
+        help="cycles between plume frames for watchers (0: none)",
+    )
     add_session_args(p)
     args = p.parse_args(argv)
     settings = SimSettings(
@@ -54,6 +60,7 @@ def cli(argv: list[str] | None = None) -> int:
         resend_s=args.resend_s,
         cycle_timeout_s=args.cycle_timeout_s,
         max_runs=args.max_runs,
+        plume_every=args.plume_every,
     )
     return run_service(
         "world_sim",

@@ -20,7 +20,10 @@ from protocol.keys import Keys
 from protocol.messages import Command, Observation, RunEnded, TruthFrame
 from services.runtime import Bus, Membership, Subscription
 from services.world_sim.lockstep import Action, Advance, Barrier, Drop, Reject, Resend
+from services.world_sim.plume_frame import DEFAULT_EVERY, FrameGrid, frame_of
 from services.world_sim.world import World
+
+_FRAME_GRID = FrameGrid()
 
 
 @dataclass
@@ -48,6 +51,7 @@ class RunTask:
     subscriber_timeout_s: float
     reject: Callable[[str, str, str], None]  # (reason, detail, key)
     finish: Callable[[str, RunEnded], Awaitable[None]]
+    plume_every: int = DEFAULT_EVERY  # cycles between PlumeFrames for watchers (0: none)
 
     async def run(self, run: str, st: RunState) -> None:
         w = st.world
@@ -136,6 +140,11 @@ class RunTask:
             await self.bus.publish(self.keys.obs(run, o.robot), o, express=True)
         if truth is not None:
             await self.bus.publish(self.keys.truth(run), truth)
+            if self.plume_every and truth.k % self.plume_every == 0:
+                # For watchers only (docs/viewer.md): well under a millisecond, nobody waits for it.
+                w = st.world
+                frame = frame_of(run, truth.k, truth.t_s, w.plume, w.wind, _FRAME_GRID)
+                await self.bus.publish(self.keys.plume(run), frame)
 
     async def _await_robots(self, run: str, st: RunState) -> None:
         """Wait (bounded) until every robot's token is alive; drop the missing ones.

@@ -13,7 +13,10 @@ waits, at most ``--join-timeout-s``, for the liveliness tokens ``alive/robot/<i>
 and drops the missing ones; publishes ``RunStarted`` on ``run/<run>/announce``; waits (bounded)
 for each robot's observation subscriber; then every cycle publishes each robot's ``Observation``
 on ``robot/<i>/obs`` and the ``TruthFrame`` (and any ``RobotDropped``) on ``truth``, applies the
-``Command``s from ``robot/<i>/cmd``, and ends with ``RunEnded`` on ``end``.
+``Command``s from ``robot/<i>/cmd``, and ends with ``RunEnded`` on ``end``. Every
+``--plume-every`` cycles (default 4) it also publishes a ``PlumeFrame`` on ``run/<run>/plume``
+for watchers (docs/viewer.md). A run's ``RunRequest.pace`` holds each lock-step cycle to at least
+``cycle_s / pace`` of wall time, so a person can watch it.
 
 Clocks (decided by the pure barrier in services/world_sim/lockstep.py; services/world_sim/run.py
 is the shell of one run): **lockstep** advances as soon as every live robot's command for cycle k is in (results
@@ -48,6 +51,7 @@ from protocol.messages import (
 )
 from services.runtime import Bus, IncomingQuery, Membership, ServiceContext
 from services.world_sim.lockstep import Barrier, BarrierSettings
+from services.world_sim.plume_frame import DEFAULT_EVERY
 from services.world_sim.run import RunState, RunTask
 from services.world_sim.world import World
 
@@ -66,7 +70,8 @@ class SimSettings:
     max_runs: int = 64
     # lock-step: at most this many simulated seconds per wall second (None: as fast as the
     # robots answer); the same commands are applied, so results do not depend on it
-    pace: float | None = None
+    pace: float | None = None  # a run's own RunRequest.pace wins
+    plume_every: int = DEFAULT_EVERY  # cycles between PlumeFrames for watchers (0: none)
 
 
 class Simulator:
@@ -159,7 +164,7 @@ class Simulator:
                 resend_s=s.resend_s,
                 cycle_timeout_s=s.cycle_timeout_s,
                 cycle_s=world.params.cycle_s,
-                pace=s.pace,
+                pace=req.pace if req.pace is not None else s.pace,
             ),
         )
         st = RunState(world, barrier)
@@ -174,6 +179,7 @@ class Simulator:
             subscriber_timeout_s=s.subscriber_timeout_s,
             reject=self.reject,
             finish=self._finish,
+            plume_every=s.plume_every,
         )
         st.task = self.tg.create_task(task.run(run, st))
         self.log.info(

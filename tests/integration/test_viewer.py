@@ -205,7 +205,7 @@ def test_a_paced_run_moves_on_the_page(deployment: Deployment, browser: Any) -> 
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     page, problems = _page(browser)
     page.goto(d.url + f"#live/{run}")
-    proc = cpt_run(d, "paced", "--pace", "4")
+    proc = cpt_run(d, "paced", "--pace", "4", "--set", "time_limit_s=40")
     try:
         page.wait_for_function("Number(document.getElementById('arena').dataset.k) >= 8",
                                timeout=TIMEOUT_S * 1000)  # fmt: skip

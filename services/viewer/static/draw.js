@@ -143,12 +143,12 @@ CPT.Painter = class {
     ctx.strokeStyle = "rgba(70, 110, 160, 0.55)";
     ctx.fillStyle = "rgba(70, 110, 160, 0.55)";
     ctx.lineWidth = 1.2 * this.px;
-    const perMps = 0.35; // metres of arrow per m/s
+    const perMps = 0.4; // metres of arrow per m/s: the 0.5 m grid holds 1.1 m/s without overlap
     for (let j = 0; j < w.ny; j++) {
       for (let i = 0; i < w.nx; i++) {
         const u = w.u[j * w.nx + i], v = w.v[j * w.nx + i];
         const speed = Math.hypot(u, v);
-        if (speed < 0.02) continue;
+        if (speed < 0.08) continue; // the still room: no arrow rather than a speck
         const len = Math.min(0.45, speed * perMps);
         const x = w.x0 + i * w.cell, y = w.y0 + j * w.cell;
         const ex = x + (u / speed) * len, ey = y + (v / speed) * len;
@@ -156,7 +156,7 @@ CPT.Painter = class {
         ctx.moveTo(this.X(x), this.Y(y));
         ctx.lineTo(this.X(ex), this.Y(ey));
         ctx.stroke();
-        this.arrowHead(ex, ey, Math.atan2(v, u), 0.07);
+        this.arrowHead(ex, ey, Math.atan2(v, u), Math.min(0.07, 0.35 * len));
       }
     }
   }
