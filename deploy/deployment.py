@@ -255,7 +255,9 @@ def override(
         agent["args"] = _without_flag(agent["args"], "--robots")
         agent["ids"], agent["count"] = [rid], None
         agent["instance_args"] = {rid: ["--robots", robots]}
-    if viewer_http is not None and "viewer" in services:
+    if viewer_http == "off":
+        services.pop("viewer", None)  # batch commands' embedded deployments: nobody watches
+    elif viewer_http is not None and "viewer" in services:
         viewer = services["viewer"]
         viewer["args"] = [*_without_flag(viewer["args"], "--http"), "--http", viewer_http]
     if only:

@@ -94,7 +94,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--viewer-http",
         default=None,
         metavar="HOST:PORT",
-        help="where the viewer serves its page (default from the file, 127.0.0.1:7480)",
+        help="where the viewer serves its page (default from the file, 127.0.0.1:7480; "
+        "port 0: a free one; off: no viewer)",
     )
     p.add_argument("--dry-run", action="store_true", help="print the command lines and exit")
     p.add_argument("--log-level", default="INFO")

@@ -39,6 +39,8 @@ async def test_default_deployment_starts_heals_and_stops_cleanly(
         endpoint,
         "--log-dir",
         str(tmp_path / "logs"),
+        "--viewer-http",
+        "127.0.0.1:0",
         wait_alive=False,
         cwd=tmp_path,
         name="cpt up",
