@@ -206,6 +206,7 @@ def embedded_deployment(root: str, log_dir: Path, deployment: Path | None = None
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     log_dir.mkdir(parents=True, exist_ok=True)
+    # No viewer: nobody knows a private deployment's page, and 7480 may be someone else's.
     cmd = [
         sys.executable,
         "-m",
@@ -219,6 +220,8 @@ def embedded_deployment(root: str, log_dir: Path, deployment: Path | None = None
         str(log_dir),
         "--id",
         f"embedded-{os.getpid()}",
+        "--viewer-http",
+        "off",
     ]
     if deployment is not None:
         cmd += ["--deployment", str(deployment)]

@@ -240,7 +240,7 @@ class Viewer:
         )
 
     async def runs(self) -> list[dict[str, Any]]:
-        """Every run the tracker knows, newest first, with sr and counts for the ended ones."""
+        """Every run the tracker knows, with sr and counts for the ended ones."""
         listed = (await self.ask_tracker("runs"))["runs"]
         ended = [
             r["run"] for r in listed if r["status"] == "ended" and r["run"] not in self._metrics
@@ -264,7 +264,7 @@ class Viewer:
                     }
 
         async with asyncio.TaskGroup() as tg:
-            for run in ended[-256:]:  # a page of the newest; the rest on a later refresh
+            for run in ended[-256:]:  # at most 256 asked per refresh; the rest on later ones
                 tg.create_task(one(run))
         out = []
         for r in listed:

@@ -2,7 +2,7 @@
 
 Routes (docs/viewer.md):
 - ``GET /``: the page; ``GET /static/<file>``: its JavaScript and CSS (package data, no CDN);
-- ``GET /api/runs``: every run the tracker knows (field, method, state, sr, counts), newest
+- ``GET /api/runs``: every run the tracker knows (field, method, state, sr, counts), live ones
   first, plus the runs the viewer is watching live;
 - ``GET /api/runs/<run>``: the tracker's record of the run (``tracker/run/<run>``);
 - ``GET /api/runs/<run>/replay``: the replay bundle of an ended run (``replay.py``);
@@ -73,7 +73,12 @@ async def runs(request: web.Request) -> web.StreamResponse:
         listed = await viewer.runs()
     except TrackerUnavailable as exc:
         return _json({"runs": [], "live": viewer.live(), "error": str(exc)})
-    return _json({"runs": listed[::-1], "live": viewer.live()})
+    # Live runs first, then those under way, then the ended ones (by name, last first: the
+    # tracker keeps no start times, and run names carry their campaign and seed).
+    rank = {"running": 1, "ended": 2}
+    ordered = sorted(listed, key=lambda r: r["run"], reverse=True)
+    ordered.sort(key=lambda r: 0 if r.get("live") else rank.get(str(r["status"]), 3))
+    return _json({"runs": ordered, "live": viewer.live()})
 
 
 async def run_record(request: web.Request) -> web.StreamResponse:
