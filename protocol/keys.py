@@ -192,7 +192,7 @@ class Keys:
     def truth(self, run: str = _ANY) -> str:
         return f"{self.base}/run/{self._run(run)}/truth"
 
-    def plume(self, run: str = "*") -> str:
+    def plume(self, run: str = _ANY) -> str:
         """The decimated plume frames of a run (``PlumeFrame``, for watchers only)."""
         return f"{self.base}/run/{self._run(run)}/plume"
 

@@ -81,7 +81,7 @@ def view(args: argparse.Namespace) -> int:
 
 async def _record_over_bus(settings: SessionSettings, run: str) -> dict[str, Any]:
     async with Bus(settings) as bus:
-        key = bus.keys.tracker("run", run)
+        key = bus.keys.tracker_run(run)
         replies = await bus.query(key, timeout_s=5.0)
     for r in replies:
         if r.ok:

@@ -173,7 +173,7 @@ class Viewer:
 
     async def dump_vts(self, db: str) -> list[dict[str, Any]] | None:
         """The VTs of a database from one replica (None: no replica answered)."""
-        replies = await self.ctx.bus.query(self.keys.vt(db, "dump", "*"), timeout_s=QUERY_TIMEOUT_S)
+        replies = await self.ctx.bus.query(self.keys.vt_dump(db), timeout_s=QUERY_TIMEOUT_S)
         parts = []
         for r in replies:
             if r.ok:
@@ -226,8 +226,8 @@ class Viewer:
                 del self.watchers[run]
 
     # -- the tracker --------------------------------------------------------------------------
-    async def ask_tracker(self, *chunks: str) -> dict[str, Any]:
-        key = self.keys.tracker(*chunks)
+    async def ask_tracker(self, key: str) -> dict[str, Any]:
+        """The tracker's answer to the query ``key`` (a ``Keys.tracker_*`` key)."""
         replies = await self.ctx.bus.query(key, timeout_s=QUERY_TIMEOUT_S)
         for r in replies:
             if r.ok:
@@ -241,7 +241,7 @@ class Viewer:
 
     async def runs(self) -> list[dict[str, Any]]:
         """Every run the tracker knows, with sr and counts for the ended ones."""
-        listed = (await self.ask_tracker("runs"))["runs"]
+        listed = (await self.ask_tracker(self.keys.tracker_runs()))["runs"]
         ended = [
             r["run"] for r in listed if r["status"] == "ended" and r["run"] not in self._metrics
         ]
@@ -250,7 +250,7 @@ class Viewer:
         async def one(run: str) -> None:
             async with sem:
                 with contextlib.suppress(TrackerUnavailable, ProtocolError, KeyError):
-                    cell = (await self.ask_tracker("metrics", run))["cell"]
+                    cell = (await self.ask_tracker(self.keys.tracker_metrics(run)))["cell"]
                     self._metrics[run] = {
                         k: cell.get(k)
                         for k in (
@@ -279,7 +279,7 @@ class Viewer:
         return out
 
     async def record(self, run: str) -> dict[str, Any]:
-        return await self.ask_tracker("run", run)
+        return await self.ask_tracker(self.keys.tracker_run(run))
 
     async def replay(self, run: str) -> dict[str, Any] | None:
         """The replay bundle of an ended run (None: the tracker has no ended record of it)."""

@@ -51,6 +51,8 @@ def test_layout() -> None:
     assert k.cmd("r1", 2) == "cpt/v1/run/r1/robot/2/cmd"
     assert k.event() == "cpt/v1/run/*/robot/*/event"
     assert k.truth("r1") == "cpt/v1/run/r1/truth"
+    assert k.plume("r1") == "cpt/v1/run/r1/plume"
+    assert k.plume() == "cpt/v1/run/*/plume"
     assert k.run_start("r1") == "cpt/v1/run/r1/start"
     assert k.run_abort() == "cpt/v1/run/*/abort"
     assert k.runs_active() == "cpt/v1/sim/*/runs"
