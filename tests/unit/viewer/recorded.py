@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import cache
 
 from protocol.messages import RobotTruth, RunRequest, TruthFrame
-from services.tracker import inproc
+from services.experiments import inproc
 from services.tracker.records import RunResult
 
 
