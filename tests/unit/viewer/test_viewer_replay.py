@@ -5,12 +5,42 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 from mcap.reader import make_reader
 from recorded import recorded_run
 
 from services.viewer.mcap_export import export
 from services.viewer.replay import headings, replay_of, replay_plume
+
+
+def conforms(value: Any, schema: dict[str, Any], where: str = "$") -> None:
+    """A small JSON Schema check (the subset the export's schemas use)."""
+    kind = schema.get("type")
+    if "enum" in schema:
+        assert value in schema["enum"], f"{where}: {value!r} not in {schema['enum']}"
+    if kind == "object":
+        assert isinstance(value, dict), where
+        props = schema.get("properties", {})
+        assert set(schema.get("required", [])) <= set(value), f"{where}: missing fields"
+        assert set(value) <= set(props), (
+            f"{where}: fields {set(value) - set(props)} not in the schema"
+        )
+        for k, v in value.items():
+            conforms(v, props[k], f"{where}.{k}")
+    elif kind == "array":
+        assert isinstance(value, list), where
+        for i, v in enumerate(value):
+            conforms(v, schema["items"], f"{where}[{i}]")
+    elif kind == "number":
+        assert type(value) in (int, float), where
+    elif kind == "integer":
+        assert type(value) is int, where
+        assert value >= schema.get("minimum", value), where
+    elif kind == "string":
+        assert isinstance(value, str), where
+    elif kind == "boolean":
+        assert isinstance(value, bool), where
 
 
 def test_headings_follow_the_motion_and_hold_when_still() -> None:
@@ -78,6 +108,9 @@ def test_mcap_export_reads_back_with_foxglove_schemas(tmp_path: Path) -> None:
         assert math.isclose(q["x"] ** 2 + q["y"] ** 2 + q["z"] ** 2 + q["w"] ** 2, 1.0)
         times = [m.log_time for _, _, m in reader.iter_messages(log_time_order=False)]
         assert times == sorted(times), "messages are written in log-time order"
+        # every message conforms to the JSON Schema its channel names
+        for schema, _channel, message in reader.iter_messages():
+            conforms(json.loads(message.data), json.loads(schema.data))
         grid = json.loads(next(m.data for _, _, m in reader.iter_messages(topics=["/plume"])))
         assert grid["column_count"] * grid["row_stride"] // grid["column_count"] == 35
         assert grid["fields"] == [{"name": "concentration_level", "offset": 0, "type": 1}]
