@@ -263,3 +263,47 @@ def test_the_replay_of_a_finished_run_shows_its_trackouts(
     page.evaluate(f"window.cptViewer.showReplayAt({int(last * 0.6)})")
     page.screenshot(path=str(ARTEFACTS / "replay-middle.png"), full_page=True)
     assert not problems, problems
+
+
+async def test_cpt_view_serves_the_page_against_a_running_deployment(
+    deployment: Deployment,
+) -> None:
+    """``cpt view`` serves the same page against a running deployment (then ``cpt export`` asks
+    its tracker over the bus for the same recorded run and writes it as MCAP)."""
+    d, run = deployment, "export-S-cvtf"
+    finish(cpt_run(d, "export"))
+    http = f"127.0.0.1:{free_port()}"
+    view = start_process("deploy", "view", "--connect", d.endpoint, "--http", http, name="cpt view",
+                         cwd=d.cwd)  # fmt: skip
+    try:
+        serving = view.wait_log("viewer serving", timeout_s=TIMEOUT_S)
+        assert serving["url"] == f"http://{http}/"
+        async with aiohttp.ClientSession(timeout=aiohttp.ClientTimeout(total=TIMEOUT_S)) as s:
+            row = await until_ended(s, f"http://{http}/", run)
+        assert row["method"] == "cvtf"
+    finally:
+        assert view.terminate() == 0
+        view.close()
+
+
+def test_cpt_export_asks_the_tracker_over_the_bus(deployment: Deployment, tmp_path: Path) -> None:
+    d, run = deployment, "export-S-cvtf"
+    out = tmp_path / "run.mcap"
+    proc = subprocess.run(
+        [sys.executable, "-m", "deploy", "export", run, "--mcap", str(out), "--connect", d.endpoint],
+        cwd=d.cwd, capture_output=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr.decode()[-2000:]
+    from mcap.reader import make_reader
+
+    with out.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    topics = {c.topic for c in summary.channels.values()}
+    assert {"/arena", "/robots", "/trackouts", "/vts", "/plume", "/wind", "/robot/0/pose"} <= topics
+    missing = subprocess.run(
+        [sys.executable, "-m", "deploy", "export", "never-ran", "--mcap", str(out), "--connect",
+         d.endpoint], cwd=d.cwd, capture_output=True, timeout=120,
+    )  # fmt: skip
+    assert missing.returncode == 1
+    assert b"no ended record" in missing.stderr
