@@ -214,3 +214,6 @@ class RunTask:
                 if isinstance(a, Reject):
                     self.reject(a.reason, a.detail, sample.key)
             await self._execute(run, st, [a for a in actions if not isinstance(a, Reject)])
+            # Wake the cycle loop even without an Advance: the barrier's next deadline may have
+            # moved (the last command is in, a paced cycle now waits for its pace, not a resend).
+            st.arrived.set()

@@ -224,6 +224,25 @@ def test_a_paced_run_moves_on_the_page(deployment: Deployment, browser: Any) -> 
     finally:
         finish(proc)
     assert not problems, problems
+    # the pace changed the wall clock only: the Track-Outs completed before its time limit are
+    # those the unpaced run of the same seed had by then
+    paced, unpaced = _record(d, run), _record(d, "api-S-cvtf")
+    limit_k = paced["ended"]["k"]
+
+    def before_limit(rec: dict[str, Any]) -> list[dict[str, Any]]:
+        return [{k: v for k, v in t.items() if k != "run"} for t in rec["trackouts"]
+                if t["outcome"] != "cut" and t["k_end"] < limit_k]  # fmt: skip
+
+    assert before_limit(paced), "the paced run should complete Track-Outs before its limit"
+    assert before_limit(paced) == before_limit(unpaced)
+
+
+def _record(d: Deployment, run: str) -> dict[str, Any]:
+    import urllib.request
+
+    with urllib.request.urlopen(d.url + f"api/runs/{run}", timeout=TIMEOUT_S) as resp:
+        result: dict[str, Any] = json.loads(resp.read())["result"]
+    return result
 
 
 def test_the_replay_of_a_finished_run_shows_its_trackouts(
