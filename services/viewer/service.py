@@ -34,7 +34,7 @@ from protocol.messages import (
 )
 from protocol.scene import PlumeFrame
 from protocol.vt import VtDump
-from services.runtime import ServiceContext, Subscription
+from services.runtime import Reply, ServiceContext, Subscription
 from services.viewer.clients import ClientQueue
 from services.viewer.replay import replay_of, replay_plume
 from services.viewer.scene import RunScene
@@ -143,10 +143,7 @@ class Viewer:
 
     async def _adopt(self, run: str) -> None:
         try:
-            replies = await self.ctx.bus.query(
-                self.keys.runs_active("*"), timeout_s=QUERY_TIMEOUT_S
-            )
-            for r in replies:
+            for r in await self._ask_simulators():
                 if not r.ok:
                     continue
                 with contextlib.suppress(ProtocolError):
@@ -156,6 +153,13 @@ class Viewer:
         finally:
             await asyncio.sleep(QUERY_TIMEOUT_S)  # ask again for this run at most this often
             self._asking.discard(run)
+
+    async def _ask_simulators(self) -> list[Reply]:
+        try:
+            return await self.ctx.bus.query(self.keys.runs_active("*"), timeout_s=QUERY_TIMEOUT_S)
+        except Exception as exc:  # a side task: never let it end the service
+            self.ctx.log.warning("asking the simulators failed", extra={"error": repr(exc)})
+            return []
 
     # -- VTs ----------------------------------------------------------------------------------
     async def _poll_vts(self) -> None:
@@ -167,7 +171,11 @@ class Viewer:
 
     async def _read_vts(self, run: str, scene: RunScene) -> None:
         db = str(scene.arena["vt_db"])
-        vts = await self.dump_vts(db)
+        try:
+            vts = await self.dump_vts(db)
+        except Exception as exc:  # a side task: never let it end the service
+            self.ctx.log.warning("VT dump failed", extra={"run": run, "db": db, "error": repr(exc)})
+            return
         if vts is not None:
             self._send(run, scene.on_vts(vts))
 
@@ -291,7 +299,7 @@ class Viewer:
         if result is None:
             return None
         # Recomputing the plume takes seconds: off the loop, so live updates keep flowing.
-        bundle = await asyncio.to_thread(lambda: replay_of(result, replay_plume(result)))
+        bundle = await asyncio.to_thread(self._bundle, run, result)
         db = result["started"].get("vt_db")
         if db:
             vts = await self.dump_vts(str(db))
@@ -301,6 +309,14 @@ class Viewer:
         while len(self._replays) > MAX_REPLAYS:
             self._replays.popitem(last=False)
         return bundle
+
+    def _bundle(self, run: str, result: dict[str, Any]) -> dict[str, Any]:
+        try:
+            plume = replay_plume(result)
+        except ValueError as exc:  # a record from another version of the world's parameters
+            self.ctx.log.warning("no plume for the replay", extra={"run": run, "error": str(exc)})
+            plume = []
+        return replay_of(result, plume)
 
     def live(self) -> list[dict[str, Any]]:
         return [
