@@ -49,6 +49,15 @@ CPT.qColour = function (q, qMin, qMax) {
   return `rgba(${r}, ${g}, ${b}, 0.8)`;
 };
 
+// The VTs to draw: the store's (cVTF's shared database), else (a VTF robot's database is private,
+// not on the bus) each Track-Out that stored one, start -> end, its Q unknown.
+CPT.vtsOf = function (scene) {
+  if (scene.vts && scene.vts.length) return scene.vts;
+  if (scene.arena.vt_db) return [];
+  return (scene.trackouts || []).filter((t) => t.stored)
+    .map((t) => ({ sx: t.start[0], sy: t.start[1], ex: t.end[0], ey: t.end[1], q: null }));
+};
+
 CPT.Painter = class {
   constructor(canvas) {
     this.canvas = canvas;
@@ -89,7 +98,7 @@ CPT.Painter = class {
     if (scene.plume) this.drawWind(scene.plume.wind);
     this.drawWalls(a);
     this.drawPoints(a);
-    this.drawVts(scene.vts || []);
+    this.drawVts(CPT.vtsOf(scene));
     this.drawTrackouts(scene.trackouts || [], scene.open || []);
     this.drawRobots(scene);
     return this.drawnRobots(scene);
