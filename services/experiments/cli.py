@@ -160,6 +160,9 @@ def _execution(args: argparse.Namespace, runs: int | None = None) -> Execution:
 def cmd_run(args: argparse.Namespace) -> int:
     if args.pace is not None:
         args.sets = [*args.sets, f"pace={args.pace}"]
+        if args.transport == "inproc":
+            print("cpt run: --pace paces the world service; in process it has nothing to watch "
+                  "and runs at full speed", file=sys.stderr)  # fmt: skip
     ex = _execution(args)
     cell = Cell(field=_fields(args.field)[0], method=_methods(args.method)[0])
     name = args.name or f"run-s{args.seed}"
