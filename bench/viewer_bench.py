@@ -41,8 +41,12 @@ def bench_field(field: str, grid: FrameGrid, cycles: int = 40) -> str:
     def cycles_run() -> None:
         for _ in range(cycles):
             k = w.k
-            w.step({r: Command(run="bench", robot=r, k=k, v_m_s=0.2, omega_rad_s=0.3 * (r - 1.5))
-                    for r in w.awaiting})  # fmt: skip
+            w.step(
+                {
+                    r: Command(run="bench", robot=r, k=k, v_m_s=0.2, omega_rad_s=0.3 * (r - 1.5))
+                    for r in w.awaiting
+                }
+            )
 
     cycle_s = _best(cycles_run, 3) / cycles
     frame_s = _best(lambda: frame_of("bench", w.k, w.t_s, w.plume, w.wind, grid), 20)
@@ -51,8 +55,10 @@ def bench_field(field: str, grid: FrameGrid, cycles: int = 40) -> str:
     assert truth is not None
     fold_s = _best(lambda: json.dumps(scene.on_truth(truth.model_copy(update={"k": w.k}))), 200)
     share = frame_s / DEFAULT_EVERY / cycle_s
-    return (f"{field:>5} {cycle_s * 1e3:9.2f} {frame_s * 1e3:9.2f} {share:7.1%} {size:8d} "
-            f"{fold_s * 1e6:8.1f}")  # fmt: skip
+    return (
+        f"{field:>5} {cycle_s * 1e3:9.2f} {frame_s * 1e3:9.2f} {share:7.1%} {size:8d} "
+        f"{fold_s * 1e6:8.1f}"
+    )
 
 
 def main() -> None:

@@ -161,8 +161,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.pace is not None:
         args.sets = [*args.sets, f"pace={args.pace}"]
         if args.transport == "inproc":
-            print("cpt run: --pace paces the world service; in process it has nothing to watch "
-                  "and runs at full speed", file=sys.stderr)  # fmt: skip
+            print(
+                "cpt run: --pace paces the world service; in process it has nothing to watch "
+                "and runs at full speed",
+                file=sys.stderr,
+            )
     ex = _execution(args)
     cell = Cell(field=_fields(args.field)[0], method=_methods(args.method)[0])
     name = args.name or f"run-s{args.seed}"
@@ -295,9 +298,14 @@ def register(sub: Any) -> None:
     p.add_argument("--method", default="cvtf", help=", ".join(METHODS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--name", default=None, help="run-id prefix")
-    p.add_argument("--pace", type=float, default=None, metavar="X",
-                   help="lock-step at most X simulated s per wall s, to watch it (cpt up prints "
-                        "the viewer's URL); the result does not depend on it")  # fmt: skip
+    p.add_argument(
+        "--pace",
+        type=float,
+        default=None,
+        metavar="X",
+        help="lock-step at most X simulated s per wall s, to watch it (cpt up prints "
+        "the viewer's URL); the result does not depend on it",
+    )
     _common(p)
     p.set_defaults(func=_guarded(cmd_run), resume=False)
 

@@ -41,7 +41,7 @@ TRAIL_POINTS = 240  # trail length drawn per robot: 2 minutes of 0.5 s cycles
 
 
 def heading_of(rec: TrackOutRecord) -> float:
-    """The Track-Out's heading, theta = psi_L + pi + beta (SPEC 3.4; BUS: its mean bias)."""
+    """The Track-Out's heading, theta = psi_L + pi + beta (design §3.4; BUS: its mean bias)."""
     return math.remainder(rec.psi_l_rad + math.pi + rec.bias_rad, 2.0 * math.pi)
 
 

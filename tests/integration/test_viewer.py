@@ -58,8 +58,18 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
     cwd = tmp_path_factory.mktemp("viewer-up")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     http = f"127.0.0.1:{free_port()}"
-    up = start_process("deploy", "up", "--router", endpoint, "--viewer-http", http,
-                       "--log-dir", str(cwd / "logs"), name="cpt up", cwd=cwd)  # fmt: skip
+    up = start_process(
+        "deploy",
+        "up",
+        "--router",
+        endpoint,
+        "--viewer-http",
+        http,
+        "--log-dir",
+        str(cwd / "logs"),
+        name="cpt up",
+        cwd=cwd,
+    )
     try:
         up.wait_log("ready", timeout_s=180)
         yield Deployment(endpoint, f"http://{http}/", up, cwd)
@@ -72,11 +82,31 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
 def cpt_run(d: Deployment, name: str, *extra: str) -> subprocess.Popen[bytes]:
     """``cpt run`` against the deployment, as a user types it (returns at once)."""
     return subprocess.Popen(
-        [sys.executable, "-m", "deploy", "run", "--field", "S", "--method", "cvtf", "--seed", "5",
-         "--name", name, "--out", str(d.cwd / name), "--connect", d.endpoint, "--no-progress",
-         *extra],
-        cwd=d.cwd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "deploy",
+            "run",
+            "--field",
+            "S",
+            "--method",
+            "cvtf",
+            "--seed",
+            "5",
+            "--name",
+            name,
+            "--out",
+            str(d.cwd / name),
+            "--connect",
+            d.endpoint,
+            "--no-progress",
+            *extra,
+        ],
+        cwd=d.cwd,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
 
 
 def finish(proc: subprocess.Popen[bytes], timeout_s: float = 240.0) -> str:
@@ -142,8 +172,11 @@ async def test_api_and_stream_agree_with_the_tracker(deployment: Deployment) -> 
         done = [t for t in result["trackouts"] if t["outcome"] != "cut"]
         wins = sum(1 for t in done if t["outcome"] == "success")
         assert (row["field"], row["method"], row["trackouts"], row["successes"]) == (
-            "S", "cvtf", len(done), wins,
-        )  # fmt: skip
+            "S",
+            "cvtf",
+            len(done),
+            wins,
+        )
         assert row["sr"] == pytest.approx(wins / len(done))
         streamed = [m["trackout"] for m in seen if m["type"] == "trackout"]
         assert len(streamed) == len(result["trackouts"])
@@ -171,9 +204,12 @@ def browser() -> Iterator[Any]:
     profile = Path(tempfile.mkdtemp(prefix="cpt-chromium-"))
     with sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
-            str(profile), executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS,
+            str(profile),
+            executable_path=str(CHROMIUM),
+            headless=True,
+            args=CHROMIUM_ARGS,
             viewport={"width": 1400, "height": 900},
-        )  # fmt: skip
+        )
         try:
             yield ctx
         finally:
@@ -207,13 +243,16 @@ def test_a_paced_run_moves_on_the_page(deployment: Deployment, browser: Any) -> 
     page.goto(d.url + f"#live/{run}")
     proc = cpt_run(d, "paced", "--pace", "4", "--set", "time_limit_s=40")
     try:
-        page.wait_for_function("Number(document.getElementById('arena').dataset.k) >= 8",
-                               timeout=TIMEOUT_S * 1000)  # fmt: skip
+        page.wait_for_function(
+            "Number(document.getElementById('arena').dataset.k) >= 8", timeout=TIMEOUT_S * 1000
+        )
         first = _drawn(page)
         shot1 = page.locator("#arena").screenshot(path=str(ARTEFACTS / "live-1.png"))
         k1 = int(page.get_attribute("#arena", "data-k") or 0)
-        page.wait_for_function(f"Number(document.getElementById('arena').dataset.k) >= {k1 + 12}",
-                               timeout=TIMEOUT_S * 1000)  # fmt: skip
+        page.wait_for_function(
+            f"Number(document.getElementById('arena').dataset.k) >= {k1 + 12}",
+            timeout=TIMEOUT_S * 1000,
+        )
         second = _drawn(page)
         shot2 = page.locator("#arena").screenshot(path=str(ARTEFACTS / "live-2.png"))
         page.screenshot(path=str(ARTEFACTS / "live-page.png"), full_page=True)
@@ -230,8 +269,11 @@ def test_a_paced_run_moves_on_the_page(deployment: Deployment, browser: Any) -> 
     limit_k = paced["ended"]["k"]
 
     def before_limit(rec: dict[str, Any]) -> list[dict[str, Any]]:
-        return [{k: v for k, v in t.items() if k != "run"} for t in rec["trackouts"]
-                if t["outcome"] != "cut" and t["k_end"] < limit_k]  # fmt: skip
+        return [
+            {k: v for k, v in t.items() if k != "run"}
+            for t in rec["trackouts"]
+            if t["outcome"] != "cut" and t["k_end"] < limit_k
+        ]
 
     assert before_limit(paced), "the paced run should complete Track-Outs before its limit"
     assert before_limit(paced) == before_limit(unpaced)
@@ -256,17 +298,21 @@ def test_the_replay_of_a_finished_run_shows_its_trackouts(
     # the list of runs shows it with its metrics; a click starts its replay
     row = page.locator(f"#runs-body tr[data-run='{run}']")
     row.wait_for(timeout=TIMEOUT_S * 1000)
-    page.wait_for_function(f"document.querySelector(\"#runs-body tr[data-run='{run}'] td.state\").textContent === 'ended'",
-                           timeout=TIMEOUT_S * 1000)  # fmt: skip
+    page.wait_for_function(
+        f"document.querySelector(\"#runs-body tr[data-run='{run}'] td.state\").textContent === 'ended'",
+        timeout=TIMEOUT_S * 1000,
+    )
     row.click()
-    page.wait_for_function("document.getElementById('arena').dataset.mode === 'replay'",
-                           timeout=TIMEOUT_S * 1000)  # fmt: skip
+    page.wait_for_function(
+        "document.getElementById('arena').dataset.mode === 'replay'", timeout=TIMEOUT_S * 1000
+    )
     total = page.evaluate("window.cptViewer.replay().bundle.trackouts.length")
     assert total > 0
     last = page.evaluate("window.cptViewer.replay().bundle.ks.length - 1")
     page.evaluate(f"window.cptViewer.showReplayAt({last})")
-    page.wait_for_function(f"Number(document.getElementById('arena').dataset.trackouts) === {total}",
-                           timeout=10_000)  # fmt: skip
+    page.wait_for_function(
+        f"Number(document.getElementById('arena').dataset.trackouts) === {total}", timeout=10_000
+    )
     shown = int(page.inner_text("#n-to"))
     assert shown == page.evaluate(
         "window.cptViewer.replay().bundle.trackouts.filter(t => t.outcome !== 'cut').length"
@@ -276,8 +322,10 @@ def test_the_replay_of_a_finished_run_shows_its_trackouts(
     page.evaluate(f"window.cptViewer.showReplayAt({last // 2})")
     page.select_option("#speed", "32")
     page.click("#play")
-    page.wait_for_function(f"Number(document.getElementById('slider').value) > {last // 2 + 5}",
-                           timeout=TIMEOUT_S * 1000)  # fmt: skip
+    page.wait_for_function(
+        f"Number(document.getElementById('slider').value) > {last // 2 + 5}",
+        timeout=TIMEOUT_S * 1000,
+    )
     page.click("#play")
     page.evaluate(f"window.cptViewer.showReplayAt({int(last * 0.6)})")
     page.screenshot(path=str(ARTEFACTS / "replay-middle.png"), full_page=True)
@@ -292,8 +340,9 @@ async def test_cpt_view_serves_the_page_against_a_running_deployment(
     d, run = deployment, "export-S-cvtf"
     finish(cpt_run(d, "export"))
     http = f"127.0.0.1:{free_port()}"
-    view = start_process("deploy", "view", "--connect", d.endpoint, "--http", http, name="cpt view",
-                         cwd=d.cwd)  # fmt: skip
+    view = start_process(
+        "deploy", "view", "--connect", d.endpoint, "--http", http, name="cpt view", cwd=d.cwd
+    )
     try:
         serving = view.wait_log("viewer serving", timeout_s=TIMEOUT_S)
         assert serving["url"] == f"http://{http}/"
@@ -309,9 +358,21 @@ def test_cpt_export_asks_the_tracker_over_the_bus(deployment: Deployment, tmp_pa
     d, run = deployment, "export-S-cvtf"
     out = tmp_path / "run.mcap"
     proc = subprocess.run(
-        [sys.executable, "-m", "deploy", "export", run, "--mcap", str(out), "--connect", d.endpoint],
-        cwd=d.cwd, capture_output=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "deploy",
+            "export",
+            run,
+            "--mcap",
+            str(out),
+            "--connect",
+            d.endpoint,
+        ],
+        cwd=d.cwd,
+        capture_output=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr.decode()[-2000:]
     from mcap.reader import make_reader
 
@@ -321,8 +382,20 @@ def test_cpt_export_asks_the_tracker_over_the_bus(deployment: Deployment, tmp_pa
     topics = {c.topic for c in summary.channels.values()}
     assert {"/arena", "/robots", "/trackouts", "/vts", "/plume", "/wind", "/robot/0/pose"} <= topics
     missing = subprocess.run(
-        [sys.executable, "-m", "deploy", "export", "never-ran", "--mcap", str(out), "--connect",
-         d.endpoint], cwd=d.cwd, capture_output=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "deploy",
+            "export",
+            "never-ran",
+            "--mcap",
+            str(out),
+            "--connect",
+            d.endpoint,
+        ],
+        cwd=d.cwd,
+        capture_output=True,
+        timeout=120,
+    )
     assert missing.returncode == 1
     assert b"no ended record" in missing.stderr

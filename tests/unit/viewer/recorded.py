@@ -21,9 +21,17 @@ def truth_frames(res: RunResult) -> list[TruthFrame]:
     out = []
     for i, k in enumerate(res.trajectory.k):
         robots = [
-            RobotTruth(robot=r, x=pts[i][0], y=pts[i][1], theta=0.0, conc=0.0, gas=0.0,
-                       wind_u=0.0, wind_v=0.0)
+            RobotTruth(
+                robot=r,
+                x=pts[i][0],
+                y=pts[i][1],
+                theta=0.0,
+                conc=0.0,
+                gas=0.0,
+                wind_u=0.0,
+                wind_v=0.0,
+            )
             for r, pts in res.trajectory.xy.items()
-        ]  # fmt: skip
+        ]
         out.append(TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots))
     return out

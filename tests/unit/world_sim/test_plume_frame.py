@@ -28,8 +28,12 @@ def _live_frames(req: RunRequest, cycles: int, every: int) -> list[PlumeFrame]:
     grid = FrameGrid()
     out = [frame_of(req.run, 0, 0.0, w.plume, w.wind, grid)]
     for k in range(1, cycles + 1):
-        w.step({r: Command(run=req.run, robot=r, k=k - 1, v_m_s=0.3, omega_rad_s=0.4 * (r - 1.5))
-                for r in w.awaiting})  # fmt: skip
+        w.step(
+            {
+                r: Command(run=req.run, robot=r, k=k - 1, v_m_s=0.3, omega_rad_s=0.4 * (r - 1.5))
+                for r in w.awaiting
+            }
+        )
         if k % every == 0:
             out.append(frame_of(req.run, k, w.t_s, w.plume, w.wind, grid))
     return out
