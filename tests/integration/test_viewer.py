@@ -19,7 +19,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -191,34 +191,42 @@ async def test_api_and_stream_agree_with_the_tracker(deployment: Deployment) -> 
 
 
 # -- the browser --------------------------------------------------------------------------------
+# Playwright's async API, one Chromium per test: its sync API runs its own event loop on
+# greenlets in the test process, which outlives the test and upsets later asyncio tests.
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
+def _need_chromium() -> None:
     if not CHROMIUM.exists():
         if os.environ.get("CI"):
             pytest.fail(f"{CHROMIUM} is missing: .ci/run installs Debian's chromium")
         pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)")
-    from playwright.sync_api import sync_playwright
+
+
+@contextlib.asynccontextmanager
+async def chromium() -> AsyncIterator[Any]:
+    _need_chromium()
+    from playwright.async_api import async_playwright
 
     profile = Path(tempfile.mkdtemp(prefix="cpt-chromium-"))
-    with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(profile),
-            executable_path=str(CHROMIUM),
-            headless=True,
-            args=CHROMIUM_ARGS,
-            viewport={"width": 1400, "height": 900},
-        )
-        try:
-            yield ctx
-        finally:
-            ctx.close()
-            shutil.rmtree(profile, ignore_errors=True)
+    try:
+        async with async_playwright() as p:
+            ctx = await p.chromium.launch_persistent_context(
+                str(profile),
+                executable_path=str(CHROMIUM),
+                headless=True,
+                args=CHROMIUM_ARGS,
+                viewport={"width": 1400, "height": 900},
+            )
+            try:
+                yield ctx
+            finally:
+                await ctx.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
 
 
-def _page(browser: Any) -> tuple[Any, list[str]]:
-    page = browser.new_page()
+async def _page(browser: Any) -> tuple[Any, list[str]]:
+    page = await browser.new_page()
     problems: list[str] = []
     page.on(
         "console",
@@ -230,42 +238,46 @@ def _page(browser: Any) -> tuple[Any, list[str]]:
     return page, problems
 
 
-def _drawn(page: Any) -> dict[str, list[int]]:
-    raw = page.get_attribute("#arena", "data-drawn")
+async def _drawn(page: Any) -> dict[str, list[int]]:
+    raw = await page.get_attribute("#arena", "data-drawn")
     assert raw, "the page exposes where it drew the robots"
     return dict(json.loads(raw))
 
 
-def test_a_paced_run_moves_on_the_page(deployment: Deployment, browser: Any) -> None:
+async def test_a_paced_run_moves_on_the_page(deployment: Deployment) -> None:
     d, run = deployment, "paced-S-cvtf"
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
-    page, problems = _page(browser)
-    page.goto(d.url + f"#live/{run}")
-    proc = cpt_run(d, "paced", "--pace", "4", "--set", "time_limit_s=40")
-    try:
-        page.wait_for_function(
-            "Number(document.getElementById('arena').dataset.k) >= 8", timeout=TIMEOUT_S * 1000
-        )
-        first = _drawn(page)
-        shot1 = page.locator("#arena").screenshot(path=str(ARTEFACTS / "live-1.png"))
-        k1 = int(page.get_attribute("#arena", "data-k") or 0)
-        page.wait_for_function(
-            f"Number(document.getElementById('arena').dataset.k) >= {k1 + 12}",
-            timeout=TIMEOUT_S * 1000,
-        )
-        second = _drawn(page)
-        shot2 = page.locator("#arena").screenshot(path=str(ARTEFACTS / "live-2.png"))
-        page.screenshot(path=str(ARTEFACTS / "live-page.png"), full_page=True)
-        assert first.keys() == second.keys()
-        assert first != second, "the robots' drawn positions change during the run"
-        assert shot1 != shot2, "the canvas pixels change too"
-        assert page.locator("#run-meta").inner_text().endswith("live")
-    finally:
-        finish(proc)
-    assert not problems, problems
+    async with chromium() as browser:
+        page, problems = await _page(browser)
+        await page.goto(d.url + f"#live/{run}")
+        proc = cpt_run(d, "paced", "--pace", "4", "--set", "time_limit_s=40")
+        try:
+            await page.wait_for_function(
+                "Number(document.getElementById('arena').dataset.k) >= 8",
+                timeout=TIMEOUT_S * 1000,
+            )
+            first = await _drawn(page)
+            shot1 = await page.locator("#arena").screenshot(path=str(ARTEFACTS / "live-1.png"))
+            k1 = int(await page.get_attribute("#arena", "data-k") or 0)
+            await page.wait_for_function(
+                f"Number(document.getElementById('arena').dataset.k) >= {k1 + 12}",
+                timeout=TIMEOUT_S * 1000,
+            )
+            second = await _drawn(page)
+            shot2 = await page.locator("#arena").screenshot(path=str(ARTEFACTS / "live-2.png"))
+            await page.screenshot(path=str(ARTEFACTS / "live-page.png"), full_page=True)
+            assert first.keys() == second.keys()
+            assert first != second, "the robots' drawn positions change during the run"
+            assert shot1 != shot2, "the canvas pixels change too"
+            assert (await page.locator("#run-meta").inner_text()).endswith("live")
+        finally:
+            finish(proc)
+        assert not problems, problems
     # the pace changed the wall clock only: the Track-Outs completed before its time limit are
     # those the unpaced run of the same seed had by then
-    paced, unpaced = _record(d, run), _record(d, "api-S-cvtf")
+    async with aiohttp.ClientSession(timeout=aiohttp.ClientTimeout(total=TIMEOUT_S)) as session:
+        paced = (await get_json(session, d.url + f"api/runs/{run}"))["result"]
+        unpaced = (await get_json(session, d.url + "api/runs/api-S-cvtf"))["result"]
     limit_k = paced["ended"]["k"]
 
     def before_limit(rec: dict[str, Any]) -> list[dict[str, Any]]:
@@ -279,57 +291,49 @@ def test_a_paced_run_moves_on_the_page(deployment: Deployment, browser: Any) -> 
     assert before_limit(paced) == before_limit(unpaced)
 
 
-def _record(d: Deployment, run: str) -> dict[str, Any]:
-    import urllib.request
-
-    with urllib.request.urlopen(d.url + f"api/runs/{run}", timeout=TIMEOUT_S) as resp:
-        result: dict[str, Any] = json.loads(resp.read())["result"]
-    return result
-
-
-def test_the_replay_of_a_finished_run_shows_its_trackouts(
-    deployment: Deployment, browser: Any
-) -> None:
+async def test_the_replay_of_a_finished_run_shows_its_trackouts(deployment: Deployment) -> None:
     d = deployment
     run = "replay-S-cvtf"
     finish(cpt_run(d, "replay"))
-    page, problems = _page(browser)
-    page.goto(d.url)
-    # the list of runs shows it with its metrics; a click starts its replay
-    row = page.locator(f"#runs-body tr[data-run='{run}']")
-    row.wait_for(timeout=TIMEOUT_S * 1000)
-    page.wait_for_function(
-        f"document.querySelector(\"#runs-body tr[data-run='{run}'] td.state\").textContent === 'ended'",
-        timeout=TIMEOUT_S * 1000,
-    )
-    row.click()
-    page.wait_for_function(
-        "document.getElementById('arena').dataset.mode === 'replay'", timeout=TIMEOUT_S * 1000
-    )
-    total = page.evaluate("window.cptViewer.replay().bundle.trackouts.length")
-    assert total > 0
-    last = page.evaluate("window.cptViewer.replay().bundle.ks.length - 1")
-    page.evaluate(f"window.cptViewer.showReplayAt({last})")
-    page.wait_for_function(
-        f"Number(document.getElementById('arena').dataset.trackouts) === {total}", timeout=10_000
-    )
-    shown = int(page.inner_text("#n-to"))
-    assert shown == page.evaluate(
-        "window.cptViewer.replay().bundle.trackouts.filter(t => t.outcome !== 'cut').length"
-    )
-    page.screenshot(path=str(ARTEFACTS / "replay-end.png"), full_page=True)
-    # playing from the middle moves the slider on by itself
-    page.evaluate(f"window.cptViewer.showReplayAt({last // 2})")
-    page.select_option("#speed", "32")
-    page.click("#play")
-    page.wait_for_function(
-        f"Number(document.getElementById('slider').value) > {last // 2 + 5}",
-        timeout=TIMEOUT_S * 1000,
-    )
-    page.click("#play")
-    page.evaluate(f"window.cptViewer.showReplayAt({int(last * 0.6)})")
-    page.screenshot(path=str(ARTEFACTS / "replay-middle.png"), full_page=True)
-    assert not problems, problems
+    async with chromium() as browser:
+        page, problems = await _page(browser)
+        await page.goto(d.url)
+        # the list of runs shows it with its metrics; a click starts its replay
+        row = page.locator(f"#runs-body tr[data-run='{run}']")
+        await row.wait_for(timeout=TIMEOUT_S * 1000)
+        await page.wait_for_function(
+            f"document.querySelector(\"#runs-body tr[data-run='{run}'] td.state\").textContent === 'ended'",
+            timeout=TIMEOUT_S * 1000,
+        )
+        await row.click()
+        await page.wait_for_function(
+            "document.getElementById('arena').dataset.mode === 'replay'", timeout=TIMEOUT_S * 1000
+        )
+        total = await page.evaluate("window.cptViewer.replay().bundle.trackouts.length")
+        assert total > 0
+        last = await page.evaluate("window.cptViewer.replay().bundle.ks.length - 1")
+        await page.evaluate(f"window.cptViewer.showReplayAt({last})")
+        await page.wait_for_function(
+            f"Number(document.getElementById('arena').dataset.trackouts) === {total}",
+            timeout=10_000,
+        )
+        shown = int(await page.inner_text("#n-to"))
+        assert shown == await page.evaluate(
+            "window.cptViewer.replay().bundle.trackouts.filter(t => t.outcome !== 'cut').length"
+        )
+        await page.screenshot(path=str(ARTEFACTS / "replay-end.png"), full_page=True)
+        # playing from the middle moves the slider on by itself
+        await page.evaluate(f"window.cptViewer.showReplayAt({last // 2})")
+        await page.select_option("#speed", "32")
+        await page.click("#play")
+        await page.wait_for_function(
+            f"Number(document.getElementById('slider').value) > {last // 2 + 5}",
+            timeout=TIMEOUT_S * 1000,
+        )
+        await page.click("#play")
+        await page.evaluate(f"window.cptViewer.showReplayAt({int(last * 0.6)})")
+        await page.screenshot(path=str(ARTEFACTS / "replay-middle.png"), full_page=True)
+        assert not problems, problems
 
 
 async def test_cpt_view_serves_the_page_against_a_running_deployment(
