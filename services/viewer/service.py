@@ -27,6 +27,7 @@ from protocol import ProtocolError, decode, unpack
 from protocol.messages import (
     BehaviourEvent,
     RobotDropped,
+    RobotFinished,
     RunEnded,
     RunStarted,
     TrackOutRecord,
@@ -75,7 +76,9 @@ class Viewer:
             ready()
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
             tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
-            tg.create_task(self._consume(events, (BehaviourEvent, TrackOutRecord), self._event))
+            tg.create_task(
+                self._consume(events, (BehaviourEvent, TrackOutRecord, RobotFinished), self._event)
+            )
             tg.create_task(self._consume(plume, (PlumeFrame,), self._plume))
             tg.create_task(self._consume(ends, (RunEnded,), self._end))
             tg.create_task(self._poll_vts())
@@ -117,7 +120,9 @@ class Viewer:
             return
         self._send(msg.run, scene.on_truth(msg))
 
-    async def _event(self, msg: BehaviourEvent | TrackOutRecord) -> None:
+    async def _event(self, msg: BehaviourEvent | TrackOutRecord | RobotFinished) -> None:
+        if isinstance(msg, RobotFinished):
+            return  # the agent's last message of a run: for the tracker, nothing to draw
         scene = self.scenes.get(msg.run)
         if scene is not None:
             self._send(msg.run, scene.on_event(msg))

@@ -188,6 +188,9 @@ async def test_api_and_stream_agree_with_the_tracker(deployment: Deployment) -> 
         assert bundle["plume"], "the replay carries the plume"
         assert bundle["vts"], "a cVTF run's VTs come from the store"
         assert all(v["q"] is not None for v in bundle["vts"])
+    # every message the viewer saw on the run's channels was one it understands
+    log = (d.cwd / "logs" / "viewer-0.log").read_text()
+    assert '"bad message"' not in log
 
 
 # -- the browser --------------------------------------------------------------------------------
