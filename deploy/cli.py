@@ -17,6 +17,7 @@ COMMANDS: tuple[str, ...] = (
     "deploy.security.init",  # cpt security init
     "services.vt_store.cli",  # cpt store ...
     "services.experiments.cli",  # cpt run / campaign / sweep / reproduce / study
+    "services.viewer.cli",  # cpt view / export
 )
 
 

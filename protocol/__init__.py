@@ -25,6 +25,7 @@ from protocol.messages import (
     TrackOutRecord,
     TruthFrame,
 )
+from protocol.scene import PlumeFrame
 
 register(
     RobotPose,
@@ -44,6 +45,7 @@ register(
     BehaviourEvent,
     TrackOutRecord,
     RobotFinished,
+    PlumeFrame,
 )
 del _messages
 
@@ -58,6 +60,7 @@ __all__ = [
     "Keys",
     "Message",
     "Observation",
+    "PlumeFrame",
     "Point",
     "ProtocolError",
     "RobotDropped",

@@ -52,6 +52,12 @@ def cli(argv: list[str] | None = None) -> int:
         help="drop a robot whose token vanished only if it is not back within this (fail-over)",
     )
     p.add_argument("--max-runs", type=int, default=d.max_runs, help="runs at once (default 64)")
+    p.add_argument(
+        "--plume-every",
+        type=int,
+        default=d.plume_every,
+        help="cycles between plume frames for watchers (0: none)",
+    )
     add_session_args(p)
     args = p.parse_args(argv)
     settings = SimSettings(
@@ -61,6 +67,7 @@ def cli(argv: list[str] | None = None) -> int:
         cycle_timeout_s=args.cycle_timeout_s,
         max_runs=args.max_runs,
         drop_grace_s=args.drop_grace_s,
+        plume_every=args.plume_every,
     )
     return run_service(
         "world_sim",
