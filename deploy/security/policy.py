@@ -19,6 +19,8 @@ Roles and why they hold what they hold:
 - ``operator``: starts and aborts runs and reads results (``cpt run``, ``campaign``, ...).
 - ``observer``: reads (``cpt status``, ``cpt store stats|ls|dump|near``, tracker queries, run
   channels); cannot start runs nor change the store.
+- ``viewer``: the web viewer service: what an observer reads, plus the plume frames, the active
+  runs and its own token.
 - ``supervisor``: ``cpt up`` itself (liveliness only, and its own token).
 - ``router``: other routers (a router-to-router link carries everything).
 
@@ -33,7 +35,17 @@ from typing import Any
 
 from protocol.keys import Keys
 
-ROLES = ("router", "world", "robot", "store", "tracker", "operator", "observer", "supervisor")
+ROLES = (
+    "router",
+    "world",
+    "robot",
+    "store",
+    "tracker",
+    "operator",
+    "observer",
+    "viewer",
+    "supervisor",
+)
 # The role each service of a deployment runs as (deploy/deployment.py).
 SERVICE_ROLES = {
     "router": "router",
@@ -41,6 +53,7 @@ SERVICE_ROLES = {
     "robot_agent": "robot",
     "vt_store": "store",
     "tracker": "tracker",
+    "viewer": "viewer",
 }
 
 PUT = ("put", "delete")
@@ -60,7 +73,13 @@ class Grant:
 
 def grants(k: Keys) -> dict[str, list[Grant]]:
     """Role -> what it may send to the router (ingress)."""
-    run_channels = (k.run_announce("*"), k.run_end("*"), k.truth("*"), k.event("*", "*"))
+    run_channels = (
+        k.run_announce("*"),
+        k.run_end("*"),
+        k.truth("*"),
+        k.event("*", "*"),
+        k.plume("*"),
+    )
     store_reads = (k.vt_stats(), k.vt_dump(), k.vt_near())
     store_client = [
         Grant(PUT, (k.vt_ops(),)),
@@ -71,7 +90,10 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
         "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**",))],
         "world": [
             Grant(ANSWER, (k.run_start("*"), k.run_abort("*"), k.runs_active("*"))),
-            Grant(PUT, (k.run_announce("*"), k.run_end("*"), k.truth("*"), k.obs("*", "*"))),
+            Grant(
+                PUT,
+                (k.run_announce("*"), k.run_end("*"), k.truth("*"), k.obs("*", "*"), k.plume("*")),
+            ),
             Grant(SUB, (k.cmd("*", "*"),)),
             Grant(TOKEN, (k.alive_all("world_sim"),)),
         ],
@@ -103,6 +125,11 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
         "observer": [
             Grant(QUERY, (k.tracker_queries(), *store_reads)),
             Grant(SUB, run_channels),
+        ],
+        "viewer": [
+            Grant(QUERY, (k.tracker_queries(), k.runs_active("*"), *store_reads)),
+            Grant(SUB, run_channels),
+            Grant(TOKEN, (k.alive_all("viewer"),)),
         ],
         "supervisor": [Grant(TOKEN, (k.alive_all("deploy"),))],
     }

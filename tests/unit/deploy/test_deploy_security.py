@@ -82,7 +82,7 @@ def test_secrets_are_private_and_the_deployment_loads(secure: Path) -> None:
         users[inst.service] = argv[argv.index("--user") + 1]
         assert "--tls-mtls" in argv
     assert users == {"router": "router", "vt_store": "store", "tracker": "tracker",
-                     "world_sim": "world", "robot_agent": "robot"}  # fmt: skip
+                     "world_sim": "world", "robot_agent": "robot", "viewer": "viewer"}  # fmt: skip
 
 
 def test_security_dir_gives_a_role_its_session(secure: Path) -> None:
