@@ -82,7 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--since", type=float, default=None, help="epoch s converge_s counts from")
     args = p.parse_args(argv)
     out = asyncio.run(
-        check(settings_from_args(args, base=CHECK_DEFAULTS), args.expect, args.timeout_s)
+        check(
+            settings_from_args(args, base=CHECK_DEFAULTS), args.expect, args.timeout_s, args.since
+        )
     )
     print(json.dumps(out))
     return 0 if out["converged"] else 1
