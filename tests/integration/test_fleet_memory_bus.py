@@ -8,15 +8,15 @@ sequence keeps in the replicated store too) and cvtf-ctx (the run's shared one).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from bus_campaigns import campaign_both, start_services, summary
 from conftest import Router, ServiceProcess
 
 from protocol.messages import RunRequest
-from services.experiments import cli, inproc
+from services.experiments import inproc
 from services.experiments.bus_runner import bus_transport
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(600)]
@@ -37,64 +37,15 @@ def _replica(spawn: Callable[..., ServiceProcess], router: Router, data: Path) -
     )
 
 
-def _others(spawn: Callable[..., ServiceProcess], router: Router, tmp: Path) -> None:
-    bus = ["--mode", "client", "--connect", router.endpoint]
-    spawn("services.world_sim", *bus, "--id", "sim0")
-    spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
-    spawn(
-        "services.tracker",
-        *bus,
-        "--id",
-        "t0",
-        "--db",
-        str(tmp / "tracker.sqlite"),
-        "--grace-s",
-        "0.3",
-    )
-
-
 def test_a_sequence_campaign_gives_the_same_cells_in_process_and_over_the_bus(
     router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
 ) -> None:
     _replica(spawn, router, tmp_path / "vt.sqlite")
-    _others(spawn, router, tmp_path)
-    common = [
-        "campaign",
-        "--fields",
-        "S",
-        "--methods",
-        "cvtf-ctx,vtf-ctx",
-        "--runs",
-        "3",
-        "--sequence",
-        "3",
-        "--seed",
-        "5100",
-        "--set",
-        "time_limit_s=60",
-        "--no-progress",
-        "--name",
-        "fleet",
-    ]
-    assert cli.main([*common, "--out", str(tmp_path / "inproc"), "--transport", "inproc"]) == 0
-    assert (
-        cli.main(
-            [
-                *common,
-                "--out",
-                str(tmp_path / "zenoh"),
-                "--transport",
-                "zenoh",
-                "--connect",
-                router.endpoint,
-                "--workers",
-                "2",
-            ]
-        )
-        == 0
-    )
-    a = json.loads((tmp_path / "inproc" / "summary.json").read_text())
-    b = json.loads((tmp_path / "zenoh" / "summary.json").read_text())
+    start_services(spawn, router, tmp_path, replica=False)
+    args = ["--fields", "S", "--methods", "cvtf-ctx,vtf-ctx", "--runs", "3", "--sequence", "3"]
+    args += ["--seed", "5100", "--set", "time_limit_s=60", "--no-progress", "--name", "fleet"]
+    inproc, zenoh = campaign_both(router, tmp_path, args)
+    a, b = summary(inproc), summary(zenoh)
     assert a["cells"] == b["cells"]
     for cell in a["cells"]:
         curve = cell["sr_by_index"]
@@ -109,7 +60,7 @@ def test_the_sequence_database_survives_a_replica_killed_between_runs(
 ) -> None:
     data = tmp_path / "vt.sqlite"
     replica = _replica(spawn, router, data)
-    _others(spawn, router, tmp_path)
+    start_services(spawn, router, tmp_path, replica=False)
     requests = [
         RunRequest(
             run=f"kill-{i}",

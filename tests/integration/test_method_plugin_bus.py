@@ -4,22 +4,14 @@ that find it through PYTHONPATH: the same Track-Out records, read for read."""
 
 from __future__ import annotations
 
-import csv
-import json
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from bus_campaigns import campaign_both, start_services, summary, trackout_rows
 from conftest import Router, ServiceProcess
 
-from services.experiments import cli
-
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
-
-
-def _rows(path: Path) -> list[dict[str, str]]:
-    with path.open() as fh:
-        return sorted(csv.DictReader(fh), key=lambda r: (r["run"], r["robot"], r["index"]))
 
 
 def test_a_plugin_method_gives_identical_records_in_process_and_over_the_bus(
@@ -28,52 +20,14 @@ def test_a_plugin_method_gives_identical_records_in_process_and_over_the_bus(
     spawn: Callable[..., ServiceProcess],
     tmp_path: Path,
 ) -> None:
-    bus = ["--mode", "client", "--connect", router.endpoint]
-    spawn("services.vt_store", *bus, "--id", "r0", "--data", str(tmp_path / "vt.sqlite"))
-    spawn("services.world_sim", *bus, "--id", "sim0")
-    spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
-    db = str(tmp_path / "tracker.sqlite")
-    spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "0.3")
-    common = [
-        "campaign",
-        "--fields",
-        "M",
-        "--methods",
-        "probe",
-        "--runs",
-        "2",
-        "--seed",
-        "40",
-        "--set",
-        "time_limit_s=90",
-        "--no-progress",
-        "--name",
-        "plug",
-    ]
-    assert cli.main([*common, "--out", str(tmp_path / "inproc"), "--transport", "inproc"]) == 0
-    assert (
-        cli.main(
-            [
-                *common,
-                "--out",
-                str(tmp_path / "zenoh"),
-                "--transport",
-                "zenoh",
-                "--connect",
-                router.endpoint,
-                "--workers",
-                "2",
-            ]
-        )
-        == 0
-    )
-    a = _rows(tmp_path / "inproc" / "trackouts.csv")
-    b = _rows(tmp_path / "zenoh" / "trackouts.csv")
+    start_services(spawn, router, tmp_path)
+    args = ["--fields", "M", "--methods", "probe", "--runs", "2", "--seed", "40"]
+    args += ["--set", "time_limit_s=90", "--no-progress", "--name", "plug"]
+    inproc, zenoh = campaign_both(router, tmp_path, args)
+    a, b = trackout_rows(inproc), trackout_rows(zenoh)
     assert a
     assert {r["method"] for r in a} == {"probe"}
     # The shared database was read: some Track-Out saw trails another Track-Out stored.
     assert any(int(r["n_nearby"]) > 0 for r in a)
     assert a == b
-    sa = json.loads((tmp_path / "inproc" / "summary.json").read_text())
-    sb = json.loads((tmp_path / "zenoh" / "summary.json").read_text())
-    assert sa["cells"] == sb["cells"]
+    assert summary(inproc)["cells"] == summary(zenoh)["cells"]

@@ -9,14 +9,12 @@ identical, metric for metric.
 from __future__ import annotations
 
 import importlib.util
-import json
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from bus_campaigns import campaign_both, start_services, summary
 from conftest import Router, ServiceProcess
-
-from services.experiments import cli
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -26,63 +24,15 @@ needs_world_service = pytest.mark.skipif(
 )
 
 
-def _services(spawn: Callable[..., ServiceProcess], router: Router, tmp: Path) -> None:
-    bus = ["--mode", "client", "--connect", router.endpoint]
-    spawn("services.vt_store", *bus, "--id", "r0", "--data", str(tmp / "vt.sqlite"))
-    spawn("services.world_sim", *bus, "--id", "sim0")
-    spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
-    spawn(
-        "services.tracker",
-        *bus,
-        "--id",
-        "t0",
-        "--db",
-        str(tmp / "tracker.sqlite"),
-        "--grace-s",
-        "0.3",
-    )
-
-
 @needs_world_service
 def test_inproc_and_zenoh_campaigns_give_identical_cells(
     router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
 ) -> None:
-    _services(spawn, router, tmp_path)
-    common = [
-        "campaign",
-        "--fields",
-        "M,S",
-        "--methods",
-        "bus,vtf,cvtf",
-        "--runs",
-        "2",
-        "--seed",
-        "11",
-        "--set",
-        "time_limit_s=40",
-        "--no-progress",
-        "--name",
-        "acc",
-    ]
-    assert cli.main([*common, "--out", str(tmp_path / "inproc"), "--transport", "inproc"]) == 0
-    assert (
-        cli.main(
-            [
-                *common,
-                "--out",
-                str(tmp_path / "zenoh"),
-                "--transport",
-                "zenoh",
-                "--connect",
-                router.endpoint,
-                "--workers",
-                "2",
-            ]
-        )
-        == 0
-    )
-    a = json.loads((tmp_path / "inproc" / "summary.json").read_text())
-    b = json.loads((tmp_path / "zenoh" / "summary.json").read_text())
+    start_services(spawn, router, tmp_path)
+    args = ["--fields", "M,S", "--methods", "bus,vtf,cvtf", "--runs", "2", "--seed", "11"]
+    args += ["--set", "time_limit_s=40", "--no-progress", "--name", "acc"]
+    inproc, zenoh = campaign_both(router, tmp_path, args)
+    a, b = summary(inproc), summary(zenoh)
     assert b["config"]["transport"] == "zenoh"
     assert a["cells"] == b["cells"]
     assert a["paired"] == b["paired"]
