@@ -18,9 +18,13 @@ import sys
 import threading
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
+from typing import Any
 
+from protocol.codec import decode
+from protocol.errors import ProtocolError
 from protocol.keys import Keys, check_id
 from services.runtime.bus import Bus, Token
+from services.runtime.handles import Sample
 from services.runtime.lifeline import die_with_parent
 from services.runtime.logs import configure_logging
 from services.runtime.settings import SessionSettings
@@ -49,7 +53,26 @@ class ServiceContext:
     tg: asyncio.TaskGroup
     settings: SessionSettings
     stopping: asyncio.Event = field(default_factory=asyncio.Event)
+    bad_messages: int = 0  # payloads that failed to decode, since the start
     _token: Token | None = None
+
+    def decoded(self, sample: Sample, kinds: tuple[type, ...]) -> Any | None:
+        """The sample's message if it is one of ``kinds``; else None, logged and counted: a bad
+        payload never crashes a service nor changes its state."""
+        try:
+            return decode(sample.payload, expect=kinds)
+        except ProtocolError as exc:
+            self.bad_messages += 1
+            self.log.warning(
+                "bad message",
+                extra={
+                    "key": sample.key,
+                    "code": exc.code,
+                    "reason": exc.reason,
+                    "bad": self.bad_messages,
+                },
+            )
+            return None
 
     def ready(self) -> None:
         """Declare this instance's liveliness token (idempotent). ``run_service(ready="auto")``

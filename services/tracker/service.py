@@ -48,7 +48,6 @@ class TrackerService:
         self.collector = Collector(RunStore(db_path))
         self.grace_s = grace_s
         self.commit_s = commit_s
-        self.bad = 0
         self._dirty = asyncio.Event()
         self._grace: dict[str, asyncio.Task[None]] = {}  # run -> its grace-period finaliser
 
@@ -106,19 +105,8 @@ class TrackerService:
     async def _consume(self, sub: Any, kinds: tuple[type, ...], handle: Any) -> None:
         async for batch in sub.batches(limit=512):
             for sample in batch:
-                try:
-                    msg: Any = decode(sample.payload, expect=kinds)
-                except ProtocolError as exc:
-                    self.bad += 1
-                    self.ctx.log.warning(
-                        "bad message",
-                        extra={
-                            "key": sample.key,
-                            "code": exc.code,
-                            "reason": exc.reason,
-                            "bad": self.bad,
-                        },
-                    )
+                msg = self.ctx.decoded(sample, kinds)
+                if msg is None:
                     continue
                 handle(msg)
             self._dirty.set()

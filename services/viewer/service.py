@@ -59,7 +59,6 @@ class Viewer:
         self._metrics: dict[str, dict[str, Any]] = {}
         self._replays: collections.OrderedDict[str, dict[str, Any]] = collections.OrderedDict()
         self._asking: set[str] = set()  # runs whose announcement is being fetched
-        self.bad = 0
 
     # -- bus ----------------------------------------------------------------------------------
     async def run(self, ready: Callable[[], None] = lambda: None) -> None:
@@ -88,19 +87,8 @@ class Viewer:
     ) -> None:
         async for batch in sub.batches(limit=256):
             for sample in batch:
-                try:
-                    msg: Any = decode(sample.payload, expect=kinds)
-                except ProtocolError as exc:
-                    self.bad += 1
-                    self.ctx.log.warning(
-                        "bad message",
-                        extra={
-                            "key": sample.key,
-                            "code": exc.code,
-                            "reason": exc.reason,
-                            "bad": self.bad,
-                        },
-                    )
+                msg = self.ctx.decoded(sample, kinds)
+                if msg is None:
                     continue
                 await handle(msg)
 
