@@ -82,7 +82,10 @@ class RunTask:
                     advance = await self._await_advance(run, st)
                     if advance is None or w.ended is not None:  # every robot dropped meanwhile
                         break
-                    obs, truth = w.step(advance.commands)
+                    # A robot dropped after the barrier's Advance (its token vanished while the
+                    # cycle loop was waking) is gone from the world: its last command goes too.
+                    live = set(w.ids)
+                    obs, truth = w.step({r: c for r, c in advance.commands.items() if r in live})
                 raise _RunOver  # stops the helper tasks
         except* _RunOver:
             pass
