@@ -3,6 +3,7 @@
 from protocol import messages as _messages
 from protocol import vt as vt  # the VT store's messages: importing registers them
 from protocol.base import PROTOCOL_VERSION, Message, Point
+from protocol.batch import CommandBatch, ObservationBatch, RobotReading
 from protocol.codec import decode, encode, register, registered_kinds, to_wire, unpack
 from protocol.errors import ProtocolError
 from protocol.keys import DEFAULT_KEYS, Keys, check_id
@@ -46,6 +47,9 @@ register(
     TrackOutRecord,
     RobotFinished,
     PlumeFrame,
+    RobotReading,
+    ObservationBatch,
+    CommandBatch,
 )
 del _messages
 
@@ -56,16 +60,19 @@ __all__ = [
     "BehaviourEvent",
     "Collision",
     "Command",
+    "CommandBatch",
     "ErrorReply",
     "Keys",
     "Message",
     "Observation",
+    "ObservationBatch",
     "PlumeFrame",
     "Point",
     "ProtocolError",
     "RobotDropped",
     "RobotFinished",
     "RobotPose",
+    "RobotReading",
     "RobotSetup",
     "RobotTruth",
     "RunAccepted",

@@ -72,6 +72,14 @@ class RobotKey:
 
 
 @dataclass(frozen=True)
+class HostKey:
+    """``run/<run>/host/<host>/cmd``: one robot-agent process's command batches."""
+
+    run: str
+    host: str
+
+
+@dataclass(frozen=True)
 class VtReplicaKey:
     """``vt/<db>/<op>/<replica>`` for write, near, stats, dump, sync and digest."""
 
@@ -205,6 +213,18 @@ class Keys:
     def parse_cmd(self, key: str) -> RobotKey:
         run, robot = self._match(key, "run", None, "robot", None, "cmd")
         return RobotKey(run, robot)
+
+    def fleet_obs(self, run: str = _ANY) -> str:
+        """The batched cycle: every robot's observation of a cycle in one message."""
+        return f"{self.base}/run/{self._run(run)}/fleet/obs"
+
+    def host_cmd(self, run: str, host: str) -> str:
+        """The batched cycle: one robot-agent process's commands of a cycle (``*``: all)."""
+        return f"{self.base}/run/{self._run(run)}/host/{_id_or_any(host, 'host')}/cmd"
+
+    def parse_host_cmd(self, key: str) -> HostKey:
+        run, host = self._match(key, "run", None, "host", None, "cmd")
+        return HostKey(run, host)
 
     def event(self, run: str = _ANY, robot: int | str = _ANY) -> str:
         return f"{self.base}/run/{self._run(run)}/robot/{self._robot(robot)}/event"

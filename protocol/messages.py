@@ -11,6 +11,7 @@ Channels and who speaks on them (keys in ``protocol.keys``):
   | ``RobotFinished`` (the robot's last message of a run)
 - ``run/<run>/truth`` (pub, simulator, every cycle): ``TruthFrame`` | ``RobotDropped``
 - ``run/<run>/end`` (pub, simulator): ``RunEnded``
+- ``run/<run>/fleet/obs`` and ``run/<run>/host/<host>/cmd``: the batched cycle (protocol/batch.py)
 
 Units: metres, seconds, radians (counter-clockwise from +x, design §2), m/s, rad/s.
 """
@@ -46,6 +47,8 @@ Behaviour = Literal["wait", "track_in", "track_out", "reacquire", "home", "done"
 # A parameter value set per run (design §3.6 and world parameters): plain scalars only.
 ParamValue = bool | int | float | str
 Params = Annotated[dict[Name, ParamValue], Field(max_length=256)]
+# The largest fleet of one run (robots 0..MAX_FLEET-1); every per-robot list is bounded by it.
+MAX_FLEET = 1024
 
 
 class RobotPose(Message):
@@ -68,7 +71,7 @@ class RunRequest(Message):
     run: Name
     field: Field_
     method: MethodName
-    n_robots: Annotated[int, Field(ge=1, le=256)] = 4
+    n_robots: Annotated[int, Field(ge=1, le=MAX_FLEET)] = 4
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
     clock: Clock = "lockstep"
     time_limit_s: Annotated[float, Field(gt=0.0, le=86_400.0)] = 600.0
@@ -106,7 +109,7 @@ class RunStarted(Message):
     sim: Name
     request: RunRequest
     source: Point
-    robots: Annotated[list[RobotSetup], Field(max_length=256)]
+    robots: Annotated[list[RobotSetup], Field(max_length=MAX_FLEET)]
     cycle_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     vt_db: Name | None = None  # shared database of a cVTF run
 
@@ -124,7 +127,7 @@ class RunEnded(Message):
     t_s: NonNeg
     reason: Literal["all_home", "timeout", "aborted", "no_robots", "error"]
     detail: Text = ""
-    dropped: Annotated[list[RobotId], Field(max_length=256)] = Field(default_factory=list)
+    dropped: Annotated[list[RobotId], Field(max_length=MAX_FLEET)] = Field(default_factory=list)
 
 
 class ErrorReply(Message):
@@ -155,7 +158,7 @@ class Observation(Message):
     wind_rel_u: WindComponent
     wind_rel_v: WindComponent
     own: RobotPose | None
-    others: Annotated[list[RobotPose], Field(max_length=256)] = Field(default_factory=list)
+    others: Annotated[list[RobotPose], Field(max_length=MAX_FLEET)] = Field(default_factory=list)
 
 
 class Command(Message):
@@ -199,7 +202,7 @@ class TruthFrame(Message):
     run: Name
     k: Cycle
     t_s: NonNeg
-    robots: Annotated[list[RobotTruth], Field(max_length=256)]
+    robots: Annotated[list[RobotTruth], Field(max_length=MAX_FLEET)]
     collisions: Annotated[list[Collision], Field(max_length=1024)] = Field(default_factory=list)
     n_puffs: Annotated[int, Field(ge=0, le=10_000_000)] = 0
 

@@ -30,6 +30,13 @@ def cli(argv: list[str] | None = None) -> int:
         default=0.0,
         help="leave a simulator's runs only if its token is not back within this (fail-over)",
     )
+    p.add_argument(
+        "--messages",
+        choices=("auto", "batch", "robot"),
+        default="auto",
+        help="one observation batch in and one command batch out per cycle (batch), or one "
+        "message each way per robot (robot); auto: batch when hosting two robots or more",
+    )
     add_session_args(p)
     args = p.parse_args(argv)
     try:
@@ -39,7 +46,9 @@ def cli(argv: list[str] | None = None) -> int:
     return run_service(
         "robot_agent",
         args.id,
-        functools.partial(main, robots=robots, sim_grace_s=args.sim_grace_s),
+        functools.partial(
+            main, robots=robots, sim_grace_s=args.sim_grace_s, messages=args.messages
+        ),
         settings_from_args(args),
         shutdown_s=5.0,
         log_level=args.log_level,

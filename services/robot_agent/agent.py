@@ -29,6 +29,7 @@ from services.robot_agent.methods import MethodSetup, Situation, create
 from services.robot_agent.params import AgentParams
 from services.robot_agent.perception import Percept, Perception
 from services.robot_agent.pilot import Pilot
+from services.robot_agent.tracks import Tracks
 from services.vt_store.types import VT, NearQuery, WriteBatch
 
 _DETECTIONS_KEPT = 64  # detection history a method sees (Situation.detections)
@@ -49,7 +50,11 @@ class Agent:
         params: AgentParams,
         rng: np.random.Generator,
         db: str | None,
+        tracks: Tracks | None = None,
     ) -> None:
+        """``tracks``: the agent process's shared camera tracks (services/robot_agent/tracks.py),
+        which its host updates from each cycle's frame; None: this agent's own, from each
+        observation's others."""
         mine = [r for r in setup.robots if r.robot == robot]
         if not mine:
             raise ValueError(f"robot {robot} is not in run {setup.run}'s setup")
@@ -66,7 +71,7 @@ class Agent:
             self.params.method,
             MethodSetup(setup.run, robot, self.actor, self.params, rng, self.source),
         )
-        self.perception = Perception(robot, self.start, self.params)
+        self.perception = Perception(robot, self.start, self.params, tracks)
         self.pilot = Pilot(self.params)
         self.behaviour: Behaviour = "wait"
         self.t_l = 0
@@ -235,6 +240,6 @@ class Agent:
             goal = self.pilot.casting_goal(p)
         else:  # home
             goal = self.end
-        return self.pilot.drive_to(
-            p, goal, self.perception.last_cmd[0], self.perception.obstacles()
-        )
+        v_last = self.perception.last_cmd[0]
+        obstacles = self.perception.obstacles(v_last, self.pilot.field)
+        return self.pilot.drive_to(p, goal, v_last, obstacles)

@@ -139,3 +139,15 @@ def total_force(
         fx += rx
         fy += ry
     return (fx, fy)
+
+
+def reach_m(v_robot_m_s: float, v_obs_m_s: float, obs_radius_m: float, cfg: FieldConfig) -> float:
+    """The largest centre distance at which another robot can still repel this one.
+
+    ``repulsion`` is zero unless rho_s - rho_m < rho_0 (v_ro > 0) or rho_s < rho_0 (v_ro <= 0),
+    with rho_s = dist - radius - obs_radius and rho_m = v_ro^2 / (2 a_max) >= 0. The approach speed
+    v_ro = (v_robot - v_obs) . n is at most |v_robot| + |v_obs|, so every obstacle farther than
+    rho_0 + radius + obs_radius + (|v_robot| + |v_obs|)^2 / (2 a_max) exerts no force at all.
+    """
+    v = abs(v_robot_m_s) + abs(v_obs_m_s)
+    return cfg.rho0_robot_m + cfg.radius_m + obs_radius_m + v * v / (2.0 * cfg.a_max_m_s2)

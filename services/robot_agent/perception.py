@@ -2,9 +2,9 @@
 
 Own pose: the camera fix, or dead reckoning from the previous command when the camera missed a
 frame. Wind: the absolute wind from the relative one and the robot's motion, averaged over the
-last ``wind_samples`` cycles. Gas: the Eq. 8 detector. Other robots: their camera fixes, with a
-velocity from successive fixes (for the potential field's relative velocity), predicted forward
-over missed frames.
+last ``wind_samples`` cycles. Gas: the Eq. 8 detector. Other robots: camera tracks
+(services/robot_agent/tracks.py): their own, fed from the observation's others, or the agent
+process's, shared by the robots it hosts and fed once per cycle from the frame.
 
 ``peek`` is pure (the agent asks before the store is read what this cycle will do); ``commit``
 applies the same percept once the cycle is stepped.
@@ -17,12 +17,11 @@ from dataclasses import dataclass
 
 from protocol.messages import Observation
 from services.robot_agent.angles import wrap
-from services.robot_agent.apf import Obstacle
+from services.robot_agent.apf import FieldConfig, Obstacle
 from services.robot_agent.detection import Detector
 from services.robot_agent.params import AgentParams
+from services.robot_agent.tracks import Tracks
 from services.robot_agent.wind_estimate import WindEstimate, absolute_wind, direction
-
-_TRACK_HORIZON_CYCLES = 4  # predict another robot's position over at most this many missed frames
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,17 +37,16 @@ class Percept:
     mean_v_m_s: float = 0.0
 
 
-@dataclass(slots=True)
-class _Track:
-    x: float
-    y: float
-    vx: float
-    vy: float
-    k: int
-
-
 class Perception:
-    def __init__(self, robot: int, start: tuple[float, float], params: AgentParams) -> None:
+    def __init__(
+        self,
+        robot: int,
+        start: tuple[float, float],
+        params: AgentParams,
+        tracks: Tracks | None = None,
+    ) -> None:
+        """``tracks``: the agent process's shared tracks (updated by it, not here), or None
+        for this robot's own, fed from each observation's others."""
         self.robot = robot
         self.start = start
         self.params = params
@@ -56,8 +54,10 @@ class Perception:
         self.wind = WindEstimate(params.wind_samples)
         self.pose: tuple[float, float, float] | None = None
         self.last_cmd = (0.0, 0.0)  # (v m/s, omega rad/s) held during the last cycle
-        self.tracks: dict[int, _Track] = {}
-        self.k_now = 0
+        self.shared = tracks is not None
+        self.tracks = (
+            tracks if tracks is not None else Tracks(params.cycle_s, params.robot_radius_m)
+        )
 
     def peek(self, obs: Observation) -> Percept:
         """This cycle's percept, without changing any state."""
@@ -83,30 +83,14 @@ class Perception:
         self._update_tracks(obs)
 
     def _update_tracks(self, obs: Observation) -> None:
-        dt = self.params.cycle_s
-        for pose in obs.others:
-            if pose.robot == self.robot:
-                continue
-            old = self.tracks.get(pose.robot)
-            if old is None or obs.k <= old.k:
-                self.tracks[pose.robot] = _Track(pose.x, pose.y, 0.0, 0.0, obs.k)
-                continue
-            span = (obs.k - old.k) * dt
-            # Half of each new difference: camera noise on one difference is ~4 cm/s per axis.
-            vx = 0.5 * old.vx + 0.5 * (pose.x - old.x) / span
-            vy = 0.5 * old.vy + 0.5 * (pose.y - old.y) / span
-            self.tracks[pose.robot] = _Track(pose.x, pose.y, vx, vy, obs.k)
-        self.k_now = obs.k
+        if not self.shared:
+            self.tracks.update(obs.k, obs.others, skip=self.robot)
 
-    def obstacles(self) -> list[Obstacle]:
-        """The other robots, predicted to now over missed frames (potential field input)."""
-        dt = self.params.cycle_s
-        out = []
-        for t in self.tracks.values():
-            ahead = min(self.k_now - t.k, _TRACK_HORIZON_CYCLES) * dt
-            out.append(
-                Obstacle(
-                    t.x + t.vx * ahead, t.y + t.vy * ahead, t.vx, t.vy, self.params.robot_radius_m
-                )
-            )
-        return out
+    def obstacles(
+        self, v_m_s: float | None = None, cfg: FieldConfig | None = None
+    ) -> list[Obstacle]:
+        """The other robots, predicted to now over missed frames (potential field input); given
+        this robot's speed and the field, only those that can repel it (tracks.py)."""
+        if v_m_s is None or cfg is None or self.pose is None:
+            return self.tracks.obstacles(self.robot)
+        return self.tracks.near(self.robot, self.pose[0], self.pose[1], v_m_s, cfg)

@@ -20,6 +20,14 @@ The method's family (``protocol.methods``) picks the database. A private one (VT
 liveliness token goes away (simulator restarted or crashed), or when the same run name is
 announced anew; then each agent's Track-Out under way is published as a "cut" record. A repeated
 observation (the simulator re-sent cycle k) gets the same command again, not a second step.
+
+Messages per cycle (``--messages``, docs/contracts.md "Batched cycle"): ``robot`` subscribes to
+each hosted robot's ``Observation`` and answers each with its ``Command``, as above; ``batch``
+subscribes to the run's ``ObservationBatch`` (the fleet's cycle in one message, the camera frame
+once), steps every hosted robot that has a reading in it, and answers with one ``CommandBatch``
+on ``host/<id>/cmd``. The batch's frame updates one set of camera tracks that the process's
+robots share (services/robot_agent/tracks.py): the same tracks each robot would keep from its
+own observations, computed once. ``auto`` (the default) is ``batch`` for two robots or more.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 from protocol import ProtocolError, decode
+from protocol.batch import CommandBatch, ObservationBatch
 from protocol.keys import Keys
 from protocol.messages import (
     Command,
@@ -43,6 +52,7 @@ from protocol.messages import (
 from services.robot_agent.agent import Agent
 from services.robot_agent.events import Event
 from services.robot_agent.params import AgentParams, ParamError
+from services.robot_agent.tracks import Tracks
 from services.runtime import Bus, ServiceContext, Subscription
 from services.seeding import robot_rng
 from services.vt_store import InprocStore
@@ -52,7 +62,7 @@ from services.vt_store.types import VT, AsyncStoreClient, NearQuery, WriteBatch
 ACTIVE_QUERY_TIMEOUT_S = 2.0
 SHARED_STORE_ATTEMPTS = 4
 SHARED_STORE_WAIT_S = 3.0  # per attempt; also the bus client's deadline for a write's acks
-_M = TypeVar("_M", RunStarted, RunEnded, Observation)
+_M = TypeVar("_M", RunStarted, RunEnded, Observation, ObservationBatch)
 
 
 def parse_robots(text: str) -> list[int]:
@@ -115,6 +125,8 @@ class _Run:
     robots: dict[int, RobotRun]
     task: asyncio.Task[None] | None = None
     ended: bool = False
+    tracks: Tracks | None = None  # batched cycle: the camera tracks the hosted robots share
+    frame_k: int = -1  # the newest frame ``tracks`` has taken
 
 
 @dataclass
@@ -131,6 +143,10 @@ class AgentHost:
     # Leave a simulator's runs only if its token is not back within this (0: at once). A
     # client failing over to a second router loses every token for a moment.
     sim_grace_s: float = 0.0
+    # One ObservationBatch in, one CommandBatch out per cycle (on host/<host>/cmd), instead of
+    # one message each way per robot.
+    batch: bool = False
+    host: str = "agent"
     _shared: AsyncStoreClient | None = None
     _stack: contextlib.AsyncExitStack = field(default_factory=contextlib.AsyncExitStack)
 
@@ -203,11 +219,15 @@ class AgentHost:
                 )
             return
         robots: dict[int, RobotRun] = {}
+        tracks = None
+        if self.batch:
+            run_params = params.with_run(started.cycle_s, started.request.time_limit_s)
+            tracks = Tracks(run_params.cycle_s, run_params.robot_radius_m)
         try:
             for i in mine:
                 store, db = await self._store_for(started, i, params)
-                agent = Agent(started, i, params, robot_rng(started.request.seed, i), db)
-                robots[i] = RobotRun(agent, store, db)
+                rng = robot_rng(started.request.seed, i)
+                robots[i] = RobotRun(Agent(started, i, params, rng, db, tracks), store, db)
         except (ConnectionError, ValueError) as exc:
             self.log.error("cannot join run", extra={"run": started.run, "reason": str(exc)})
             for i in mine:
@@ -216,7 +236,7 @@ class AgentHost:
                     ErrorReply(code="store_unavailable", message=str(exc)[:4096]),
                 )
             return
-        run = _Run(started, robots)
+        run = _Run(started, robots, tracks=tracks)
         self.runs[started.run] = run
         run.task = self.tg.create_task(self._run_robots(run))
         self.log.info(
@@ -328,9 +348,66 @@ class AgentHost:
 
     # -- the control cycle ------------------------------------------------------------------
     async def _run_robots(self, run: _Run) -> None:
+        if run.tracks is not None:
+            await self._batch_loop(run)
+            return
         async with asyncio.TaskGroup() as tg:
             for i, rr in run.robots.items():
                 tg.create_task(self._robot_loop(run.started, i, rr))
+
+    async def _batch_loop(self, run: _Run) -> None:
+        started = run.started
+        key = self.keys.fleet_obs(started.run)
+        async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
+            async for sample in sub:
+                batch = self._decode(sample.payload, ObservationBatch, sample.key)
+                if batch is not None and batch.run == started.run:
+                    await self.answer_batch(run, batch)
+
+    async def answer_batch(self, run: _Run, batch: ObservationBatch) -> None:
+        """One ObservationBatch -> each hosted robot's cycle -> one CommandBatch -> events."""
+        tracks, started = run.tracks, run.started
+        assert tracks is not None
+        if batch.k < run.frame_k:
+            return  # stale
+        if batch.k > run.frame_k:  # a re-sent batch (same k) leaves the tracks as they are
+            tracks.update(batch.k, batch.poses)
+            run.frame_k = batch.k
+        own = {p.robot: p for p in batch.poses}
+
+        async def one(robot: int, obs: Observation) -> tuple[Command | None, list[Event]]:
+            rr = run.robots[robot]
+            async with rr.busy:
+                return await self._cycle(started, robot, rr, obs)
+
+        mine = [
+            (
+                r.robot,
+                Observation.model_construct(
+                    run=started.run,
+                    robot=r.robot,
+                    k=batch.k,
+                    t_s=batch.t_s,
+                    gas=r.gas,
+                    wind_rel_u=r.wind_rel_u,
+                    wind_rel_v=r.wind_rel_v,
+                    own=own.get(r.robot),
+                    others=[],  # the others come from the shared tracks
+                ),
+            )
+            for r in batch.readings
+            if r.robot in run.robots
+        ]
+        if not mine:
+            return
+        results = await asyncio.gather(*(one(robot, obs) for robot, obs in mine))
+        cmds = [c for c, _ in results if c is not None]
+        if cmds:
+            out = CommandBatch(run=started.run, k=batch.k, commands=cmds)
+            await self.bus.publish(self.keys.host_cmd(started.run, self.host), out, express=True)
+        for (robot, _), (_, events) in zip(mine, results, strict=True):
+            for e in events:
+                await self.bus.publish(self.keys.event(started.run, robot), e)
 
     async def _robot_loop(self, started: RunStarted, robot: int, rr: RobotRun) -> None:
         key = self.keys.obs(started.run, robot)
@@ -344,12 +421,23 @@ class AgentHost:
 
     async def answer(self, started: RunStarted, robot: int, rr: RobotRun, obs: Observation) -> None:
         """One observation -> reads -> step -> write (acknowledged) -> command -> events."""
-        cmd_key = self.keys.cmd(started.run, robot)
-        if obs.k < rr.last_k:
-            return  # stale
-        if obs.k == rr.last_k and rr.last_cmd is not None:
-            await self.bus.publish(cmd_key, rr.last_cmd, express=True)  # the sim asked again
+        cmd, events = await self._cycle(started, robot, rr, obs)
+        if cmd is None:
             return
+        await self.bus.publish(self.keys.cmd(started.run, robot), cmd, express=True)
+        for e in events:
+            await self.bus.publish(self.keys.event(started.run, robot), e)
+
+    async def _cycle(
+        self, started: RunStarted, robot: int, rr: RobotRun, obs: Observation
+    ) -> tuple[Command | None, list[Event]]:
+        """reads -> step -> write (acknowledged): the command to send (None: a stale
+        observation) and the events to publish after it. A repeated cycle gets its command
+        again and no events."""
+        if obs.k < rr.last_k:
+            return None, []
+        if obs.k == rr.last_k and rr.last_cmd is not None:
+            return rr.last_cmd, []  # the sim asked again
         events: list[Event] = []
         try:
             queries = rr.agent.reads_for(obs)
@@ -377,11 +465,27 @@ class AgentHost:
                 ErrorReply(code="agent_error", message=f"cycle {obs.k}: {exc}"[:4096]),
             )
         rr.last_k, rr.last_cmd = obs.k, cmd
-        await self.bus.publish(cmd_key, cmd, express=True)
-        for e in events:
-            await self.bus.publish(self.keys.event(started.run, robot), e)
+        return cmd, events
 
 
-async def main(ctx: ServiceContext, robots: list[int], sim_grace_s: float = 0.0) -> None:
-    host = AgentHost(ctx.bus, ctx.keys, robots, ctx.log, ctx.tg, sim_grace_s=sim_grace_s)
+def batched(messages: str, robots: list[int]) -> bool:
+    """``--messages``: ``batch``, ``robot``, or ``auto`` (batch for two robots or more)."""
+    if messages not in ("auto", "batch", "robot"):
+        raise ValueError(f"--messages {messages!r}: use auto, batch or robot")
+    return messages == "batch" or (messages == "auto" and len(robots) > 1)
+
+
+async def main(
+    ctx: ServiceContext, robots: list[int], sim_grace_s: float = 0.0, messages: str = "auto"
+) -> None:
+    host = AgentHost(
+        ctx.bus,
+        ctx.keys,
+        robots,
+        ctx.log,
+        ctx.tg,
+        sim_grace_s=sim_grace_s,
+        batch=batched(messages, robots),
+        host=ctx.instance,
+    )
     await host.serve()

@@ -193,6 +193,12 @@ class Publisher:
     async def publish(self, payload: Payload) -> None:
         self._pub.put(as_bytes(payload))
 
+    @property
+    def matching(self) -> bool:
+        """Whether some subscriber matches this key now (what is sent otherwise goes nowhere)."""
+        status: Any = self._pub.matching_status  # the stubs call it a bool; it is a status
+        return bool(status.matching)
+
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self._pub.undeclare()

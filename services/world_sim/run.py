@@ -5,6 +5,13 @@ observation subscribers, announces the run, then loops: emit the cycle's observa
 wait for the barrier (services/world_sim/lockstep.py) to say ``Advance``, step the world. Every
 decision (accept a command, re-send, drop, advance) is the barrier's; this module feeds it the
 commands, token losses and timer expiries with the loop's time, and executes what it returns.
+
+Observations go out the ways the agents listen (protocol/batch.py): the fleet's
+``ObservationBatch`` while some subscriber takes it, and a robot's own ``Observation`` while some
+subscriber takes that robot's key (checked per cycle on declared publishers: about a
+microsecond each). Commands come in one by one or in a host's ``CommandBatch``; the barrier
+takes each command of a batch as if it had come alone, so drops, re-sends and late commands are
+still counted per robot.
 """
 
 from __future__ import annotations
@@ -16,11 +23,13 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
 from protocol import ProtocolError, decode
+from protocol.batch import CommandBatch
 from protocol.keys import Keys
-from protocol.messages import Command, Observation, RunEnded, TruthFrame
-from services.runtime import Bus, Membership, Subscription
+from protocol.messages import Command, RunEnded, TruthFrame
+from services.runtime import Bus, Membership, Publisher, Subscription
 from services.world_sim.lockstep import Action, Advance, Barrier, Drop, Reject, Resend
 from services.world_sim.plume_frame import DEFAULT_EVERY, FrameGrid, frame_of
+from services.world_sim.sensed import Sensed
 from services.world_sim.world import World
 
 _FRAME_GRID = FrameGrid()
@@ -34,7 +43,9 @@ class RunState:
     arrived: asyncio.Event = field(default_factory=asyncio.Event)
     advance: Advance[Command] | None = None  # the barrier's verdict, taken by the cycle loop
     task: asyncio.Task[None] | None = None
-    last_obs: dict[int, Observation] = field(default_factory=dict)
+    last: Sensed | None = None  # the cycle's sensing, for re-sends
+    pubs: dict[int, Publisher] = field(default_factory=dict)  # per-robot observations
+    batch_pub: Publisher | None = None  # the fleet's ObservationBatch
     graces: set[asyncio.Task[None]] = field(default_factory=set)  # robots whose token vanished
 
 
@@ -59,12 +70,24 @@ class RunTask:
         w = st.world
         loop = asyncio.get_running_loop()
         try:
-            obs = await asyncio.to_thread(w.reset)
+            obs = await asyncio.to_thread(w.reset_sensed)
             async with (
                 self.bus.subscribe(self.keys.cmd(run, "*"), policy="block", maxsize=4096) as cmds,
+                self.bus.subscribe(
+                    self.keys.host_cmd(run, "*"), policy="block", maxsize=1024
+                ) as batches,
+                contextlib.AsyncExitStack() as pubs,
                 asyncio.TaskGroup() as tg,
             ):
+                st.pubs = {
+                    r: pubs.enter_context(self.bus.publisher(self.keys.obs(run, r), express=True))
+                    for r in w.ids
+                }
+                st.batch_pub = pubs.enter_context(
+                    self.bus.publisher(self.keys.fleet_obs(run), express=True)
+                )
                 tg.create_task(self._take_commands(run, st, cmds))
+                tg.create_task(self._take_batches(run, st, batches))
                 tg.create_task(self._watch_robots(run, st))
                 await self._await_robots(run, st)
                 await self.bus.publish(self.keys.run_announce(run), w.started)
@@ -85,7 +108,9 @@ class RunTask:
                     # A robot dropped after the barrier's Advance (its token vanished while the
                     # cycle loop was waking) is gone from the world: its last command goes too.
                     live = set(w.ids)
-                    obs, truth = w.step({r: c for r, c in advance.commands.items() if r in live})
+                    obs, truth = w.step_sensed(
+                        {r: c for r, c in advance.commands.items() if r in live}
+                    )
                 raise _RunOver  # stops the helper tasks
         except* _RunOver:
             pass
@@ -116,10 +141,7 @@ class RunTask:
             if isinstance(a, Reject):
                 self.reject(a.reason, a.detail, self.keys.cmd(run, "*"))
             elif isinstance(a, Resend):
-                for r in a.robots:
-                    o = st.last_obs.get(r)
-                    if o is not None:
-                        await self.bus.publish(self.keys.obs(run, r), o, express=True)
+                await self._send(st, set(a.robots))
             elif isinstance(a, Drop):
                 if a.robot not in st.world.ids:
                     continue
@@ -133,17 +155,12 @@ class RunTask:
                 st.advance = a
                 st.arrived.set()
 
-    async def _emit(
-        self, run: str, st: RunState, obs: list[Observation], truth: TruthFrame | None
-    ) -> None:
+    async def _emit(self, run: str, st: RunState, obs: Sensed, truth: TruthFrame | None) -> None:
         """Publish a cycle's observations for the robots still live (none once the run has
         ended: nobody must answer them, as in the in-process wiring) and its truth frame."""
-        live = set(st.world.awaiting) if st.world.ended is None else set()
-        for o in obs:
-            if o.robot not in live:
-                continue  # dropped since (the observations of cycle 0 predate the join wait)
-            st.last_obs[o.robot] = o
-            await self.bus.publish(self.keys.obs(run, o.robot), o, express=True)
+        st.last = obs
+        if st.world.ended is None:
+            await self._send(st, set(st.world.awaiting))
         if truth is not None:
             await self.bus.publish(self.keys.truth(run), truth)
             if self.plume_every and truth.k % self.plume_every == 0:
@@ -151,6 +168,23 @@ class RunTask:
                 w = st.world
                 frame = frame_of(run, truth.k, truth.t_s, w.plume, w.wind, _FRAME_GRID)
                 await self.bus.publish(self.keys.plume(run), frame)
+
+    async def _send(self, st: RunState, robots: set[int]) -> None:
+        """The last cycle's observations of ``robots`` (those still live: the observations of
+        cycle 0 predate the join wait), each way that some subscriber listens."""
+        sensed = st.last
+        if sensed is None:
+            return
+        robots &= set(st.world.awaiting)
+        mine = [r for r in sensed.robots if r in robots]
+        if not mine:
+            return
+        if st.batch_pub is not None and st.batch_pub.matching:
+            await st.batch_pub.publish(sensed.batch(set(mine)))
+        for r in mine:
+            pub = st.pubs.get(r)
+            if pub is not None and pub.matching:
+                await pub.publish(sensed.observation(r))
 
     async def _await_robots(self, run: str, st: RunState) -> None:
         """Wait (bounded) until every robot's token is alive; drop the missing ones.
@@ -183,8 +217,9 @@ class RunTask:
                 await self._execute(run, st, st.barrier.robot_lost(r, reason, loop.time()))
 
     async def _await_subscribers(self, run: str, robots: list[int]) -> None:
-        """Wait, all at once and bounded, for each robot's observation subscriber (Zenoh keeps
-        nothing for a subscriber declared later; a missed observation is re-sent anyway)."""
+        """Wait, all at once and bounded, for each robot's observation subscriber or the
+        fleet's batch subscriber, whichever comes first (Zenoh keeps nothing for a subscriber
+        declared later; a missed observation is re-sent anyway)."""
 
         async def one(robot: int) -> None:
             with contextlib.suppress(TimeoutError):
@@ -192,9 +227,24 @@ class RunTask:
                     self.keys.obs(run, robot), timeout_s=self.subscriber_timeout_s
                 )
 
+        async def each() -> None:
+            async with asyncio.TaskGroup() as tg:
+                for robot in robots:
+                    tg.create_task(one(robot))
+
+        async def batch() -> None:
+            with contextlib.suppress(TimeoutError):
+                await self.bus.wait_subscribers(
+                    self.keys.fleet_obs(run), timeout_s=self.subscriber_timeout_s
+                )
+                return
+            await asyncio.Event().wait()  # no batch subscriber: the robots' own decide
+
         async with asyncio.TaskGroup() as tg:
-            for robot in robots:
-                tg.create_task(one(robot))
+            waits = [tg.create_task(each()), tg.create_task(batch())]
+            await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+            for t in waits:
+                t.cancel()
 
     async def _watch_robots(self, run: str, st: RunState) -> None:
         loop = asyncio.get_running_loop()
@@ -239,4 +289,23 @@ class RunTask:
             await self._execute(run, st, [a for a in actions if not isinstance(a, Reject)])
             # Wake the cycle loop even without an Advance: the barrier's next deadline may have
             # moved (the last command is in, a paced cycle now waits for its pace, not a resend).
+            st.arrived.set()
+
+    async def _take_batches(self, run: str, st: RunState, sub: Subscription) -> None:
+        """A host's CommandBatch: each command goes to the barrier as if it had come alone."""
+        loop = asyncio.get_running_loop()
+        async for sample in sub:
+            try:
+                batch = decode(sample.payload, [CommandBatch])
+                if self.keys.parse_host_cmd(sample.key).run != batch.run:
+                    raise ProtocolError("wrong_channel", f"batch of {batch.run} on {sample.key}")
+            except ProtocolError as exc:
+                self.reject(exc.code, exc.reason, sample.key)
+                continue
+            for cmd in batch.commands:
+                actions = st.barrier.command(cmd, str(cmd.robot), loop.time())
+                for a in actions:
+                    if isinstance(a, Reject):
+                        self.reject(a.reason, a.detail, sample.key)
+                await self._execute(run, st, [a for a in actions if not isinstance(a, Reject)])
             st.arrived.set()

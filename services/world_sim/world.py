@@ -44,6 +44,7 @@ from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.plume import Plume
 from services.world_sim.robots import Bodies, Contacts
+from services.world_sim.sensed import Sensed
 from services.world_sim.sensors import Anemometers, GasSensors, robot_streams
 from services.world_sim.wind import WindField, build_wind
 
@@ -132,6 +133,10 @@ class World:
 
     def reset(self) -> list[Observation]:
         """Spin the plume up (robots parked at their start points) and return cycle 0's obs."""
+        return self.reset_sensed().observations()
+
+    def reset_sensed(self) -> Sensed:
+        """``reset``, returning cycle 0's sensing (services/world_sim/sensed.py)."""
         if self._reset_done:
             raise RuntimeError("reset() called twice")
         steps = round(self.params.spin_up_s / self.params.dt_s)
@@ -140,11 +145,16 @@ class World:
             self._physics(min(chunk, steps - start), move=False)
         self._reset_done = True
         self.k = 0
-        obs, self.truth = self._sense(Contacts())
-        return obs
+        sensed, self.truth = self._sense(Contacts())
+        return sensed
 
     def step(self, commands: dict[int, Command]) -> tuple[list[Observation], TruthFrame]:
         """Apply cycle k's commands (a missing one keeps the previous); return cycle k + 1."""
+        sensed, truth = self.step_sensed(commands)
+        return sensed.observations(), truth
+
+    def step_sensed(self, commands: dict[int, Command]) -> tuple[Sensed, TruthFrame]:
+        """``step``, returning cycle k + 1's sensing (services/world_sim/sensed.py)."""
         if not self._reset_done:
             raise RuntimeError("step() before reset()")
         if self._ended is not None:
@@ -163,13 +173,13 @@ class World:
                 self.bodies.command(i, cmd.v_m_s, cmd.omega_rad_s)
         self._physics(self.params.substeps, move=True)
         self.k += 1
-        obs, truth = self._sense(self.bodies.take_contacts())
+        sensed, truth = self._sense(self.bodies.take_contacts())
         self.truth = truth
         if self._home.all():
             self._end("all_home")
         elif self.t_s >= self.request.time_limit_s - 1e-9:
             self._end("timeout")
-        return obs, truth
+        return sensed, truth
 
     def drop(self, robot: int, reason: str) -> RobotDropped:
         """Remove a robot from the run (its agent is gone); the run goes on without it."""
@@ -240,8 +250,8 @@ class World:
         self.gas.update_many(conc)
         self._conc = conc[-1]
 
-    def _sense(self, contacts: Contacts) -> tuple[list[Observation], TruthFrame]:
-        """This cycle's observations and truth. Built with ``model_construct`` (no validation:
+    def _sense(self, contacts: Contacts) -> tuple[Sensed, TruthFrame]:
+        """This cycle's sensing and truth. Built with ``model_construct`` (no validation:
         a quarter of a 4-robot run's time otherwise): every value is bounded by construction
         (clipped winds and camera fixes, ADC range, wrapped angles, bodies inside the walls),
         and tests/unit/world_sim/test_world.py validates every message of whole runs."""
@@ -259,30 +269,17 @@ class World:
                 self.ids, cx.tolist(), cy.tolist(), cth.tolist(), seen.tolist(), strict=True
             )
         ]
-        seen_poses = [q for q in poses if q is not None]
-        # Where robot i's own fix sits in seen_poses (-1: missed), so "the others" is two slices.
-        at = np.cumsum([q is not None for q in poses]) - 1
-        slot = [int(at[i]) if q is not None else -1 for i, q in enumerate(poses)]
-
-        def others(i: int) -> list[RobotPose]:
-            j = slot[i]
-            return seen_poses[:] if j < 0 else seen_poses[:j] + seen_poses[j + 1 :]
-
-        obs = [
-            Observation.model_construct(
-                run=run,
-                robot=r,
-                k=k,
-                t_s=t,
-                gas=gas[i],
-                wind_rel_u=rel_u[i],
-                wind_rel_v=rel_v[i],
-                own=poses[i],
-                others=others(i),
-            )
-            for i, (r, h) in enumerate(zip(self.ids, self._home.tolist(), strict=True))
-            if not h
-        ]
+        sensed = Sensed(
+            run=run,
+            k=k,
+            t_s=t,
+            ids=list(self.ids),
+            awaited=[not h for h in self._home.tolist()],
+            poses=poses,
+            gas=gas,
+            wind_rel_u=rel_u,
+            wind_rel_v=rel_v,
+        )
         wu = np.clip(wind.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
         wv = np.clip(wind.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
         truth = TruthFrame.model_construct(
@@ -316,7 +313,7 @@ class World:
             )[:1024],
             n_puffs=min(self.plume.n, 10_000_000),
         )
-        return obs, truth
+        return sensed, truth
 
 
 def heading_error(a: float, b: float) -> float:

@@ -140,7 +140,15 @@ async def _collect(events: asyncio.Queue[object], out: Outcome, expect: tuple[in
 @pytest.fixture
 def agents(spawn: Callable[..., ServiceProcess], router: Router) -> ServiceProcess:
     return spawn(
-        "services.robot_agent", "--robots", "0-3", "--connect", router.endpoint, "--id", "ra"
+        "services.robot_agent",
+        "--robots",
+        "0-3",
+        "--messages",
+        "robot",
+        "--connect",
+        router.endpoint,
+        "--id",
+        "ra",
     )
 
 
@@ -215,7 +223,15 @@ async def test_late_join_abort_and_next_run(
         try:
 
             def start_agents(_: RunStarted) -> None:
-                spawn("services.robot_agent", "--robots", "0-3", "--connect", router.endpoint)
+                spawn(
+                    "services.robot_agent",
+                    "--robots",
+                    "0-3",
+                    "--messages",
+                    "robot",
+                    "--connect",
+                    router.endpoint,
+                )
 
             aborted = await drive(
                 bus,

@@ -134,3 +134,31 @@ async def test_four_agents_complete_a_run_with_the_simulator(
     assert Counter(r.outcome for r in records)["success"] >= 1
     assert sorted(records, key=record_key) == sorted(ref_records, key=record_key)
     assert sorted(behaviours, key=behaviour_key) == sorted(ref_behaviours, key=behaviour_key)
+
+
+async def test_batched_and_per_robot_hosts_in_one_run(
+    spawn: Callable[..., ServiceProcess], router: Router
+) -> None:
+    """A crowd of 28: robots 0-23 in one process on the batched cycle (one ObservationBatch in,
+    one CommandBatch out per cycle, camera tracks shared by its robots and the potential field
+    fed only the neighbours in reach), robots 24-27 in another on per-robot messages. Every
+    robot's Track-Outs, behaviour changes and the truth equal the in-process run's."""
+    spawn("services.world_sim", "--connect", router.endpoint, "--id", "simw", name="world_sim")
+    spawn("services.robot_agent", "--robots", "0-23", "--connect", router.endpoint, "--id", "rb")
+    spawn(
+        "services.robot_agent",
+        *("--robots", "24-27", "--messages", "robot", "--connect", router.endpoint, "--id", "rr"),
+    )
+    request = RunRequest(
+        run="ws-mixed", field="S", method="bus", n_robots=28, seed=5, time_limit_s=60.0
+    )
+    ref_records, ref_behaviours = inproc(request)
+    assert len({e.robot for e in ref_behaviours}) == 28
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        await robots_alive(bus, 28)
+        ended, records, behaviours, _ = await run_over_bus(
+            bus, request, (len(ref_records), len(ref_behaviours))
+        )
+    assert ended.dropped == []
+    assert sorted(records, key=record_key) == sorted(ref_records, key=record_key)
+    assert sorted(behaviours, key=behaviour_key) == sorted(ref_behaviours, key=behaviour_key)

@@ -11,13 +11,16 @@ from protocol import (
     BehaviourEvent,
     Collision,
     Command,
+    CommandBatch,
     ErrorReply,
     Message,
     Observation,
+    ObservationBatch,
     Point,
     RobotDropped,
     RobotFinished,
     RobotPose,
+    RobotReading,
     RobotSetup,
     RobotTruth,
     RunAccepted,
@@ -55,6 +58,7 @@ _REQUEST = RunRequest(
     params={"lambda_": 8, "alpha": 0.25, "greedy": True, "note": "golden"},
     world={"wind_speed_m_s": 0.4},
 )
+_READING = RobotReading(robot=1, gas=812.0, wind_rel_u=-0.35, wind_rel_v=0.05)
 _POSE = RobotPose(robot=2, x=1.25, y=3.5, theta=-1.5707963267948966)
 
 
@@ -94,6 +98,22 @@ def examples() -> dict[str, Message]:
             others=[_POSE],
         ),
         Command(run="run-7", robot=1, k=17, v_m_s=0.1, omega_rad_s=-0.5, done=False),
+        _READING,
+        ObservationBatch(
+            run="run-7",
+            k=17,
+            t_s=8.5,
+            poses=[RobotPose(robot=1, x=4.0, y=2.0, theta=3.0), _POSE],
+            readings=[_READING, RobotReading(robot=2, gas=3.0, wind_rel_u=0.0, wind_rel_v=-1.5)],
+        ),
+        CommandBatch(
+            run="run-7",
+            k=17,
+            commands=[
+                Command(run="run-7", robot=1, k=17, v_m_s=0.1, omega_rad_s=-0.5),
+                Command(run="run-7", robot=2, k=17, v_m_s=0.0, omega_rad_s=0.0, done=True),
+            ],
+        ),
         RobotTruth(
             robot=1,
             x=4.0,
