@@ -1,11 +1,15 @@
 """A fleet in real time: the paper's 2 Hz cycle with robots spread over 4 agent processes.
 
-    .venv/bin/python bench/fleet_realtime.py [--robots 16,64,256] [--sim-s 20] [--agents 4]
+    .venv/bin/python bench/fleet_realtime.py [--robots 16,64,256,1024] [--sim-s 10] [--agents 4]
+                                             [--messages auto|robot]
 
 For each fleet size it starts a deployment (router, tracker, one world simulator, ``--agents``
 agent processes each hosting a quarter of the robots; VT replicas are not needed: method BUS),
 runs one ``clock="realtime"`` run of ``--sim-s`` simulated seconds, and a spy subscription in this
-process stamps every observation and command on arrival. It prints:
+process stamps every observation and command on arrival (the fleet's observation batches and the
+hosts' command batches; with ``--messages robot`` the agents take one message each way per robot,
+as before batching, and the spy stamps those). Fleets larger than the arena holds of the paper's
+robots (278 in field M) use robots of radius ``--small-radius-m`` (world and agents). It prints:
 
 - **tick lateness**: for cycle k, the first observation's arrival minus its schedule
   (first observation of cycle 0 + k * 0.5 s): p50, p99 and max (aim: p99 < 50 ms);
@@ -15,7 +19,7 @@ process stamps every observation and command on arrival. It prints:
 - **cost per robot per cycle**: CPU time (from /proc) of the world, the agent processes and the
   router over the run, divided by robots x cycles.
 
-A fleet the protocol refuses (``RunRequest.n_robots`` is at most 256 in v1) or the world refuses
+A fleet the protocol refuses (``RunRequest.n_robots`` is at most 1024 in v1) or the world refuses
 (``bad_params``: more robots than the arena's start grid holds) is reported as such.
 """
 
@@ -40,14 +44,16 @@ from pydantic import ValidationError  # noqa: E402
 
 from deploy.deployment import DEFAULT_FILE  # noqa: E402
 from protocol import decode  # noqa: E402
+from protocol.batch import CommandBatch, ObservationBatch  # noqa: E402
 from protocol.messages import Command, ErrorReply, Observation, RunEnded, RunRequest  # noqa: E402
 from services.experiments.bus_runner import embedded_deployment  # noqa: E402
 from services.runtime import Bus, SessionSettings  # noqa: E402
 
 CYCLE_S = 0.5
+PAPER_ROBOTS_MAX = 278  # the paper's robots (radius 0.15 m) the controlled layout holds
 
 
-def deployment(base: Path, n: int, agents: int) -> Path:
+def deployment(base: Path, n: int, agents: int, messages: str) -> Path:
     """Router, tracker, one simulator and ``agents`` agent processes (robots split in ranges)."""
     text = DEFAULT_FILE.read_text()
     head, _, _ = text.partition("[services.vt_store]")
@@ -56,7 +62,10 @@ def deployment(base: Path, n: int, agents: int) -> Path:
     step = -(-n // agents)
     ranges = [(a * step, min(n, (a + 1) * step) - 1) for a in range(agents) if a * step < n]
     ids = ", ".join(f'"fleet{i}"' for i in range(len(ranges)))
-    per = ", ".join(f'fleet{i} = ["--robots", "{lo}-{hi}"]' for i, (lo, hi) in enumerate(ranges))
+    per = ", ".join(
+        f'fleet{i} = ["--robots", "{lo}-{hi}", "--messages", "{messages}"]'
+        for i, (lo, hi) in enumerate(ranges)
+    )
     text += (
         f'\n[services.robot_agent]\nmodule = "services.robot_agent"\nids = [{ids}]\n'
         f"instance_args = {{ {per} }}\n"
@@ -95,12 +104,25 @@ def cpu_by_role(endpoint: str) -> dict[str, float]:
     return out
 
 
-async def one_fleet(endpoint: str, n: int, sim_s: float) -> dict[str, object]:
+async def one_fleet(
+    endpoint: str, n: int, sim_s: float, messages: str, small_m: float
+) -> dict[str, object]:
     settings = SessionSettings(mode="client", connect=(endpoint,), listen=(), root="cpt")
     keys = settings.keys
     run = f"fleet-{n}-{int(time.time())}"
+    size: dict[str, bool | int | float | str] = (
+        {} if n <= PAPER_ROBOTS_MAX else {"robot_radius_m": small_m}
+    )
     req = RunRequest(
-        run=run, field="M", method="bus", n_robots=n, seed=1, clock="realtime", time_limit_s=sim_s
+        run=run,
+        field="M",
+        method="bus",
+        n_robots=n,
+        seed=1,
+        clock="realtime",
+        time_limit_s=sim_s,
+        params=size,
+        world=size,
     )
     obs_t: dict[int, float] = {}
     cmd_t: list[tuple[int, float]] = []
@@ -115,7 +137,12 @@ async def one_fleet(endpoint: str, n: int, sim_s: float) -> dict[str, object]:
                     log.extend((now, kind, s.payload) for s in batch)
 
         tasks = []
-        for kind, key in (("obs", keys.obs(run, "*")), ("cmd", keys.cmd(run, "*"))):
+        # Spying on robot/*/obs would make the simulator send every robot's own observation.
+        spied = [("obs", keys.fleet_obs(run)), ("cmd", keys.cmd(run, "*"))]
+        spied += [("cmd", keys.host_cmd(run, "*"))]
+        if messages == "robot":
+            spied += [("obs", keys.obs(run, "*"))]
+        for kind, key in spied:
             ready = asyncio.Event()
             tasks.append(asyncio.create_task(spy(kind, key, ready)))
             await ready.wait()
@@ -137,13 +164,14 @@ async def one_fleet(endpoint: str, n: int, sim_s: float) -> dict[str, object]:
         for t in tasks:
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
-    for t, kind, payload in log:
-        if kind == "obs":
-            o = decode(payload, [Observation])
-            obs_t[o.k] = min(obs_t.get(o.k, t), t)
+    for t, _kind, payload in log:
+        m = decode(payload, [Observation, ObservationBatch, Command, CommandBatch])
+        if isinstance(m, Observation | ObservationBatch):
+            obs_t[m.k] = min(obs_t.get(m.k, t), t)
+        elif isinstance(m, CommandBatch):
+            cmd_t.extend((c.k, t) for c in m.commands)
         else:
-            c = decode(payload, [Command])
-            cmd_t.append((c.k, t))
+            cmd_t.append((m.k, t))
     ks = sorted(obs_t)
     t0 = obs_t[ks[0]] - ks[0] * CYCLE_S
     late = [obs_t[k] - (t0 + k * CYCLE_S) for k in ks]
@@ -166,13 +194,16 @@ async def one_fleet(endpoint: str, n: int, sim_s: float) -> dict[str, object]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--robots", default="16,64,256")
-    ap.add_argument("--sim-s", type=float, default=20.0)
+    ap.add_argument("--robots", default="16,64,256,1024")
+    ap.add_argument("--sim-s", type=float, default=10.0)
     ap.add_argument("--agents", type=int, default=4)
+    ap.add_argument("--messages", choices=("auto", "robot"), default="auto")
+    ap.add_argument("--small-radius-m", type=float, default=0.05)
     args = ap.parse_args()
     print(
         f"fleet in real time: field M, method BUS, 2 Hz, {args.sim_s:.0f} s per run, "
-        f"robots over {args.agents} agent processes"
+        f"robots over {args.agents} agent processes, messages {args.messages}; above "
+        f"{PAPER_ROBOTS_MAX} robots of radius {args.small_radius_m} m"
     )
     for n in [int(x) for x in args.robots.split(",")]:
         try:
@@ -183,9 +214,11 @@ def main() -> None:
         base = Path(tempfile.mkdtemp(prefix="cpt-bench-fleet-"))
         with contextlib.ExitStack() as stack:
             ep = stack.enter_context(
-                embedded_deployment("cpt", base / "logs", deployment(base, n, args.agents))
+                embedded_deployment(
+                    "cpt", base / "logs", deployment(base, n, args.agents, args.messages)
+                )
             )
-            r = asyncio.run(one_fleet(ep, n, args.sim_s))
+            r = asyncio.run(one_fleet(ep, n, args.sim_s, args.messages, args.small_radius_m))
         if "refused" in r:
             print(f"  {n:5d} robots: refused by the world: {r['refused']}")
             continue

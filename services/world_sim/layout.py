@@ -36,6 +36,9 @@ Point = tuple[float, float]
 Box = tuple[float, float, float, float]  # x_min, x_max, y_min, y_max
 
 FIELD_LAYOUT = {"M": "controlled", "S": "controlled", "N": "natural"}
+# Free gap between neighbouring start discs on the densest lattices (the dense lattice's 0.32 m
+# is two 0.15 m radii and this).
+CROWD_GAP_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -66,9 +69,12 @@ class Layout:
     wall_margin_m: float
     source_keepout_m: float
 
-    def robot_points(self, n: int) -> tuple[list[Point], list[Point]]:
-        """Start and end points of robots 0..n-1 (see the module docstring)."""
-        return _derive(self, n)
+    def robot_points(
+        self, n: int, robot_radius_m: float | None = None
+    ) -> tuple[list[Point], list[Point]]:
+        """Start and end points of robots 0..n-1 (see the module docstring); ``robot_radius_m``
+        (default: the paper's robot) lets a crowd of smaller robots stand closer."""
+        return _derive(self, n, robot_radius_m)
 
 
 @cache
@@ -150,7 +156,7 @@ def _by_distance(nodes: list[Point], centre: Point) -> list[Point]:
     return sorted(nodes, key=lambda p: (round(math.dist(p, centre), 9), p[0], p[1]))
 
 
-def _derive(lay: Layout, n: int) -> tuple[list[Point], list[Point]]:
+def _derive(lay: Layout, n: int, radius_m: float | None) -> tuple[list[Point], list[Point]]:
     sz = lay.start_zone
     centre = ((sz[0] + sz[1]) / 2, (sz[2] + sz[3]) / 2)
 
@@ -165,8 +171,12 @@ def _derive(lay: Layout, n: int) -> tuple[list[Point], list[Point]]:
         return inner + outer + last
 
     fixed_ends = list(lay.ends[:n]) + list(lay.extra_ends[: max(n - len(lay.ends), 0)])
-    for pitch, anchor in ((lay.start_pitch_m, lay.starts[0]), (lay.grid_pitch_m, (sz[0], sz[2]))):
-        if pitch == lay.grid_pitch_m:  # a dense crowd: the wall row would cost lattice nodes
+    lattices = [(lay.start_pitch_m, lay.starts[0]), (lay.grid_pitch_m, (sz[0], sz[2]))]
+    crowd_pitch = None if radius_m is None else round(2.0 * radius_m + CROWD_GAP_M, 6)
+    if crowd_pitch is not None and crowd_pitch < lay.grid_pitch_m:
+        lattices.append((crowd_pitch, (sz[0], sz[2])))
+    for pitch, anchor in lattices:
+        if pitch <= lay.grid_pitch_m:  # a dense crowd: the wall row would cost lattice nodes
             fixed_ends = list(lay.ends[:n])
         starts = list(lay.starts[:n])
         for p in ordered(_lattice(lay, pitch, anchor)):
@@ -177,7 +187,11 @@ def _derive(lay: Layout, n: int) -> tuple[list[Point], list[Point]]:
         if len(starts) >= n:
             break
     if len(starts) < n:
-        raise ValueError(f"layout {lay.name} has room for {len(starts)} robots, not {n}")
+        size = "the paper's robots" if radius_m is None else f"robots of radius {radius_m} m"
+        raise ValueError(
+            f"layout {lay.name} has room for {len(starts)} {size}, not {n}; smaller robots "
+            f"(world parameter robot_radius_m) stand closer"
+        )
     ends = fixed_ends[:n]
     pitch = lay.end_pitch_m
     queues = [

@@ -153,10 +153,15 @@ class Bodies:
         z = new.copy()
         z[near] = old[near]
         rest = {int(i): complex(disp[i]) for i in near}
+        # Who disc i can touch this step: no disc travels farther than its reach within it
+        # (a slide is never longer than the motion it replaces), so one farther than both
+        # reaches and two radii at the start stays out of touch (1e-6 m: rounding slack).
+        within = gap <= 2.0 * self.radius_m + 1e-6
+        cands = {i: np.flatnonzero(within[i]).tolist() for i in rest}
         for _ in range(_PASSES):
             blocked: dict[int, complex] = {}
             for i, d in rest.items():
-                left = self._move_one(z, i, d)
+                left = self._move_one(z, i, d, cands[i])
                 if left != 0.0:
                     blocked[i] = left
             if not blocked or blocked == rest:
@@ -164,10 +169,11 @@ class Bodies:
             rest = blocked
         return z
 
-    def _move_one(self, z: np.ndarray, i: int, d: complex) -> complex:
-        """Move disc i of ``z`` (in place) by up to ``d``, sliding on contact; returns what is left."""
+    def _move_one(self, z: np.ndarray, i: int, d: complex, cands: list[int]) -> complex:
+        """Move disc i of ``z`` (in place) by up to ``d``, sliding on contact; returns what is
+        left. ``cands``: the discs it can touch (in index order)."""
         for _slide in range(2):
-            t, j = self._impact(z, i, d)
+            t, j = self._impact(z, i, d, cands)
             z[i] += t * d
             if j < 0:
                 return 0.0
@@ -189,30 +195,36 @@ class Bodies:
                 return left
         return d
 
-    def _impact(self, z: np.ndarray, i: int, d: complex) -> tuple[float, int]:
-        """(fraction of ``d`` disc i can travel, the disc it touches or -1)."""
+    def _impact(self, z: np.ndarray, i: int, d: complex, cands: list[int]) -> tuple[float, int]:
+        """(fraction of ``d`` disc i can travel, the disc it touches or -1).
+
+        Only the discs in ``cands`` can be touched this step (``_resolve``), so the exact test
+        runs on those alone, in index order, in plain floats: the same IEEE operations as over
+        the whole array and the same first minimum, so a crowd's step costs the neighbours.
+        """
         a = d.real * d.real + d.imag * d.imag
         if a == 0.0:
             return 0.0, -1
-        rel = z[i] - z
         lim = 2.0 * self.radius_m + _SKIN_M
-        c = rel.real * rel.real + rel.imag * rel.imag - lim * lim
-        b = 2.0 * (rel.real * d.real + rel.imag * d.imag)
-        disc = b * b - 4.0 * a * c
-        c[i] = np.inf
-        # Approaching at all (a tangent slide from contact has b = 0 up to rounding: not blocked).
-        closing = b < -1e-9 * math.sqrt(a)
-        hit = closing & (disc >= 0.0)
-        if not hit.any():
+        zi = complex(z[i])
+        best_t, best_j = math.inf, -1
+        sqrt_a = math.sqrt(a)
+        for j in cands:
+            if j == i:
+                continue
+            rel = zi - complex(z[j])
+            c = rel.real * rel.real + rel.imag * rel.imag - lim * lim
+            b = 2.0 * (rel.real * d.real + rel.imag * d.imag)
+            disc = b * b - 4.0 * a * c
+            # Approaching at all (a tangent slide from contact has b = 0 up to rounding).
+            if not (b < -1e-9 * sqrt_a and disc >= 0.0):
+                continue
+            t = 0.0 if c <= 0.0 else (-b - math.sqrt(disc)) / (2.0 * a)  # touching: 0
+            if t < best_t:
+                best_t, best_j = t, j
+        if best_j < 0 or best_t >= 1.0:
             return 1.0, -1
-        t = np.full(len(z), np.inf)
-        t[hit] = (-b[hit] - np.sqrt(disc[hit])) / (2.0 * a)
-        t[hit & (c <= 0.0)] = 0.0  # touching and approaching
-        t[i] = np.inf
-        j = int(np.argmin(t))
-        if t[j] >= 1.0:
-            return 1.0, -1
-        return max(float(t[j]), 0.0), j
+        return max(best_t, 0.0), best_j
 
     def take_contacts(self) -> Contacts:
         out, self.contacts = self.contacts, Contacts()

@@ -64,7 +64,7 @@ class World:
                 f"{self.layout.grid_pitch_m} m apart"
             )
         n = request.n_robots
-        starts, ends = self.layout.robot_points(n)
+        starts, ends = self.layout.robot_points(n, p.robot_radius_m)
         arena = (self.layout.x_m, self.layout.y_m)
         s_wind, s_plume, s_gas, s_anemo, s_cam = world_seed(request.seed).spawn(5)
         self.wind: WindField = build_wind(
