@@ -191,7 +191,10 @@ class Barrier(Generic[C]):
             )
             got = {r: c for r, c in self.latest.items() if r in self.live}
         else:
-            if self._missing() or now_s < self._paced_until():
+            # (a set test, not ``_missing``'s sorted list: this runs on every command)
+            if not self.awaiting <= self.commands.get(self.k, {}).keys():
+                return []
+            if now_s < self._paced_until():
                 return []
             got = {r: c for r, c in self.commands.pop(self.k, {}).items() if r in self.live}
             for old in [kk for kk in self.commands if kk < self.k]:

@@ -145,9 +145,13 @@ class Bodies:
         """
         disp = new - old
         reach = np.abs(disp)
-        gap = np.abs(old[:, None] - old[None, :]) - (reach[:, None] + reach[None, :])
-        np.fill_diagonal(gap, np.inf)
-        near = np.flatnonzero((gap <= 2.0 * self.radius_m).any(axis=1) & (reach > 0.0))
+        # Only moving discs can meet anyone: the gaps of their rows alone (a crowd at rest
+        # costs nothing), the same values as the whole matrix's rows.
+        moving = np.flatnonzero(reach > 0.0)
+        gap = np.abs(old[moving, None] - old[None, :]) - (reach[moving, None] + reach[None, :])
+        gap[np.arange(len(moving)), moving] = np.inf
+        rows = np.flatnonzero((gap <= 2.0 * self.radius_m).any(axis=1))
+        near = moving[rows]
         if len(near) == 0:
             return new
         z = new.copy()
@@ -156,8 +160,8 @@ class Bodies:
         # Who disc i can touch this step: no disc travels farther than its reach within it
         # (a slide is never longer than the motion it replaces), so one farther than both
         # reaches and two radii at the start stays out of touch (1e-6 m: rounding slack).
-        within = gap <= 2.0 * self.radius_m + 1e-6
-        cands = {i: np.flatnonzero(within[i]).tolist() for i in rest}
+        within = gap[rows] <= 2.0 * self.radius_m + 1e-6
+        cands = {int(i): np.flatnonzero(w).tolist() for i, w in zip(near, within, strict=True)}
         for _ in range(_PASSES):
             blocked: dict[int, complex] = {}
             for i, d in rest.items():
