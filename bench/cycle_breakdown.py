@@ -16,7 +16,8 @@ script:
    process stamps every message of the run on arrival (observations, commands, truth frames,
    events, VT store writes, operations and acknowledgements; payloads decoded afterwards).
    Per cycle k it splits the wall time between the first observation of k and of k + 1 into
-   - *fan-out*: first -> last observation of k (the world publishing one message per robot),
+   - *fan-out*: first -> last observation of k (one batch per cycle for a batched agent
+     process: zero; one message per robot for per-robot ones),
    - *agents*: last observation of k -> last command of k (agents' steps, store reads/writes,
      commands' hop),
    - *world*: last command of k -> first observation of k + 1 (command delivery, the world's
@@ -51,6 +52,7 @@ import zenoh  # noqa: E402  (bench: the bare baseline, as in bus_latency.py)
 
 from deploy.deployment import DEFAULT_FILE  # noqa: E402
 from protocol import decode  # noqa: E402
+from protocol.batch import CommandBatch, ObservationBatch  # noqa: E402
 from protocol.keys import Keys  # noqa: E402
 from protocol.messages import Command, Observation, RunRequest  # noqa: E402
 from services.experiments.bus_runner import embedded_deployment  # noqa: E402
@@ -183,9 +185,12 @@ class Spy:
 
 async def bus_run(bus: Bus, keys: Keys, req: RunRequest, spy: Spy) -> float:
     run = req.run
+    # The fleet's observation batches, not robot/*/obs: a subscriber there would make the
+    # simulator send every robot's own observation too (services/world_sim/run.py).
     kinds = {
-        "obs": keys.obs(run, "*"),
+        "obs": keys.fleet_obs(run),
         "cmd": keys.cmd(run, "*"),
+        "cmd_batch": keys.host_cmd(run, "*"),
         "truth": keys.truth(run),
         "event": keys.event(run),
         "vt_write": keys.vt_write(),
@@ -224,11 +229,14 @@ def breakdown(log: list[tuple[float, str, str, bytes]]) -> dict[str, Any]:
     for t, kind, _key, payload in log:
         kinds[kind] += 1
         if kind == "obs":
-            o = decode(payload, [Observation])
+            o = decode(payload, [Observation, ObservationBatch])
             obs_t[o.k].append(t)
         elif kind == "cmd":
             c = decode(payload, [Command])
             cmd_t[c.k].append(t)
+        elif kind == "cmd_batch":
+            b = decode(payload, [CommandBatch])
+            cmd_t[b.k].extend(t for _ in b.commands)
     cycles = sorted(k for k in obs_t if k + 1 in obs_t and k in cmd_t)
     rows: dict[str, list[float]] = defaultdict(list)
     for k in cycles:
