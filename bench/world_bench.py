@@ -1,8 +1,8 @@
 """Benchmark of the world simulator, with pompy 0.1.1 stepping the same number of puffs beside it.
 
 Prints:
-1. the physics step cost of our world in field M at the spin-up's puff count (and topped up by
-   1000 puffs): wind + plume + the concentration at 4 robots' sensors, per physics step
+1. the physics step cost of our world in field M at the spin-up's puff count (and topped up to
+   500 and 1180 puffs): wind + plume + the concentration at 4 robots' sensors, per physics step
    (dt = 0.05 s), and the same work done by pompy 0.1.1 (WindModel.update + PlumeModel.update +
    ConcentrationValueCalculator at 4 points) with as many puffs, and the ratio; the two sides'
    blocks alternate and are timed in CPU time (the machine is shared);
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -44,48 +45,60 @@ def _patch_pompy() -> Any:
     return pm
 
 
-def _interleaved(blocks: dict[str, Any], repeats: int) -> dict[str, float]:
-    """Smallest CPU time (this process) of ``repeats`` calls of each block, the blocks taking
+Block = tuple[Callable[[], None], Callable[[], None]]  # (prepare, untimed; run, timed)
+
+
+def _interleaved(blocks: dict[str, Block], repeats: int) -> dict[str, float]:
+    """Smallest CPU time (this process) of ``repeats`` runs of each block, the blocks taking
     turns: on a shared machine both sides then see the same load, and CPU time leaves out the
-    other processes' turns (the minimum is the figure least disturbed by them)."""
+    other processes' turns (the minimum is the figure least disturbed by them). Each run is
+    preceded by its block's untimed ``prepare``."""
     best = dict.fromkeys(blocks, math.inf)
     for _ in range(repeats):
-        for name, block in blocks.items():
+        for name, (prepare, run) in blocks.items():
+            prepare()
             t0 = time.process_time()
-            block()
+            run()
             best[name] = min(best[name], time.process_time() - t0)
     return best
 
 
-def ours_block(cycles: int, extra_puffs: int = 0) -> tuple[Any, list[int]]:
+def ours_block(cycles: int, target_puffs: int = 0) -> tuple[Block, list[int]]:
     """A block of ``cycles`` control cycles of wind + plume + 4 gas sensors' lag, and the puff
     counts it saw.
 
     Runs the world's own physics path (``World._physics``: the sensors' concentrations of a
     cycle's steps are computed in one batch at its end), robots standing at their start points.
-    ``extra_puffs`` tops the plume up, before each block, with puffs spread over the plume's
-    area (as the pompy side does), for the comparison at larger counts.
+    Every run starts from the same state (a new world just after its spin-up, made in the
+    untimed ``prepare``), so every run steps the same puffs: the plume's own count wanders between
+    about 200 and 290 from one 50 s stretch to the next. ``target_puffs`` tops the plume up to
+    that count every cycle with puffs spread over the plume's area (as the pompy side does), for
+    the comparison at larger counts.
     """
-    w = World(RunRequest(run="bench", field="M", method="stay", n_robots=4, seed=1))
-    w.reset()
-    steps = w.params.substeps
     n_puffs: list[int] = []
-    rng = np.random.default_rng(1)
-    target = w.plume.n + extra_puffs
+    state: dict[str, Any] = {}
 
-    def block() -> None:
+    def prepare() -> None:
+        w = World(RunRequest(run="bench", field="M", method="stay", n_robots=4, seed=1))
+        w.reset()
+        state["w"], state["rng"] = w, np.random.default_rng(1)
+        n_puffs.clear()
+
+    def run() -> None:
+        w, rng = state["w"], state["rng"]
+        steps = w.params.substeps
         for _ in range(cycles):
-            missing = target - w.plume.n if extra_puffs else 0
+            missing = target_puffs - w.plume.n
             if missing > 0:  # topped up every cycle (timed: it counts against ours)
                 z = rng.uniform(1.0, 6.5, missing) + 1j * rng.uniform(1.5, 3.5, missing)
                 w.plume.add_puffs(z, np.full(missing, 0.01**2))
             w._physics(steps, move=False)
             n_puffs.append(w.plume.n)
 
-    return block, n_puffs
+    return (prepare, run), n_puffs
 
 
-def pompy_block(n_puffs: int, steps: int) -> tuple[Any, list[int]]:
+def pompy_block(n_puffs: int, steps: int) -> tuple[Block, list[int]]:
     pm = _patch_pompy()
     from pompy.processors import ConcentrationValueCalculator
 
@@ -113,29 +126,33 @@ def pompy_block(n_puffs: int, steps: int) -> tuple[Any, list[int]]:
     xs, ys = np.array([6.0, 6.0, 6.0, 6.0]), np.array([1.6, 2.2, 2.8, 3.4])
     counts: list[int] = []
 
-    def block() -> None:
+    def run() -> None:
         # Puffs spread over the plume's area (pompy starts them all at the source), topped up to
-        # the count before each block, so every block steps as many puffs as ours.
-        for step in range(steps):
-            if step % 10 == 0:  # topped up every 10 steps, as ours every cycle
-                missing = n_puffs - len(plume.puffs)
-                for _ in range(max(missing, 0)):
-                    plume.puffs.append(
-                        pm.Puff(rng.uniform(1.0, 6.5), rng.uniform(1.5, 3.5), 0.0, 0.01)
-                    )
+        # the count before every step, so that every step moves as many puffs as ours (its wind
+        # carries a few a step out of its region).
+        for _ in range(steps):
+            missing = n_puffs - len(plume.puffs)
+            for _ in range(max(missing, 0)):
+                plume.puffs.append(pm.Puff(rng.uniform(1.0, 6.5), rng.uniform(1.5, 3.5), 0.0, 0.01))
             wind.update(0.05)
             plume.update(0.05)
             conc.calc_conc_list(plume.puff_array, xs, ys, 0.0)
             counts.append(len(plume.puffs))
 
-    return block, counts
+    def prepare() -> None:
+        counts.clear()
+
+    return (prepare, run), counts
 
 
-def compare(repeats: int, extra_puffs: int = 0) -> tuple[float, float, float, float]:
-    """(ours s/step, ours mean puffs, pompy s/step, pompy mean puffs), blocks interleaved."""
+def compare(repeats: int, target_puffs: int = 0) -> tuple[float, float, float, float]:
+    """(ours s/step, ours mean puffs, pompy s/step, pompy mean puffs), blocks interleaved.
+
+    ``target_puffs`` 0: the plume's own count after the spin-up; else topped up to that count."""
     cycles, pompy_steps = 100, 20
-    ours, ours_n = ours_block(cycles, extra_puffs)
-    ours()  # sets the puff count pompy is given
+    ours, ours_n = ours_block(cycles, target_puffs)
+    ours[0]()
+    ours[1]()  # an untimed run: the puff count pompy is given (every run has the same)
     pompy, pompy_n = pompy_block(round(float(np.mean(ours_n))), pompy_steps)
     best = _interleaved({"ours": ours, "pompy": pompy}, repeats)
     return (
@@ -190,13 +207,13 @@ def main() -> None:
         f"  (best of {repeats} interleaved blocks each, CPU time of this process: 1000 steps ours,"
         " 20 steps pompy 0.1.1, patched)"
     )
-    for extra in (0, 1000):
-        ours_dt, ours_puffs, pompy_dt, pompy_puffs = compare(repeats, extra)
-        what = "spin-up count" if extra == 0 else "topped up"
+    for target in (0, 500, 1180):
+        ours_dt, ours_puffs, pompy_dt, pompy_puffs = compare(repeats, target)
+        what = "spin-up count" if target == 0 else "topped up"
         print(
-            f"  {ours_puffs:6.0f} puffs ({what}): ours {ours_dt * 1e6:8.1f} us/step, pompy "
-            f"{pompy_dt * 1e6:9.1f} us/step at {pompy_puffs:6.0f} puffs: ours / pompy step rate"
-            f" = {pompy_dt / ours_dt:.0f}x"
+            f"  {ours_puffs:6.0f} puffs ({what + '):':15s} ours {ours_dt * 1e6:7.1f} us/step, pompy"
+            f" {pompy_dt * 1e6:8.1f} us/step at {pompy_puffs:5.0f} puffs: ours / pompy step rate"
+            f" = {pompy_dt / ours_dt:.1f}x"
         )
     print("whole World runs (10 sub-steps per 0.5 s cycle, messages included)")
     for n in (4, 16, 64, 256):
