@@ -19,6 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
+from services.world_sim import physics_kernels as kernels
+
 _DRAW_BLOCK = 256  # steps of release counts drawn at a time
 _KERNEL_CUT = -25.0  # exponent below which a Gaussian puff's contribution is taken as 0
 _NORMAL_BLOCK = 1 << 16  # random-walk normals drawn at a time (one call instead of one a step)
@@ -197,7 +199,43 @@ class Plume:
         self._rec_t.append(self.t_s)
 
     def recorded_concentration(self, zq: np.ndarray) -> np.ndarray:
-        """Concentration (ppm), shape (steps, m), at ``zq[s]`` among the puffs of recorded step s."""
+        """Concentration (ppm), shape (steps, m), at ``zq[s]`` among the puffs of recorded step s.
+
+        Puffs are only appended during a recording, so one c array serves every row; the puffs
+        born after row s get an infinite radius there (zero amplitude). The exponents
+        -|zq - z|^2 / (2 r^2) come from one compiled loop (physics_kernels.py), bit for bit
+        those of ``recorded_concentration_reference``; the exp and the sums stay numpy's.
+        """
+        rows = len(self._rec_n)
+        width = max(self._rec_n, default=0)
+        if width == 0:
+            return np.zeros(zq.shape)
+        if self.removed != self._rec_start:
+            raise RuntimeError("puffs were pruned while recording: the rows would not line up")
+        m = zq.shape[1]
+        r2 = np.empty((rows, width))
+        expo = np.empty((rows, m, width))
+        kernels.sensor_exponents(
+            zq,
+            self._rec_z[:rows, :width],
+            self._c[:width],
+            self._growth,
+            np.array(self._rec_t),
+            np.array(self._rec_n),
+            r2,
+            expo,
+        )
+        # Most sensor-puff pairs are many radii apart: exp() only where the kernel is above
+        # e^-25 (below 1e-7 ppm for any puff of this model), zero elsewhere.
+        w = np.zeros(expo.shape)
+        np.exp(expo, out=w, where=expo > _KERNEL_CUT)
+        amp = self._amp / (r2 * np.sqrt(r2))
+        out: np.ndarray = np.matmul(w, amp[:, :, None])[:, :, 0]
+        return out
+
+    def recorded_concentration_reference(self, zq: np.ndarray) -> np.ndarray:
+        """``recorded_concentration`` in plain numpy: the formulas as array operations, which
+        the compiled exponents reproduce bit for bit (the tests compare)."""
         rows = len(self._rec_n)
         width = max(self._rec_n, default=0)
         if width == 0:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from services.world_sim import physics_kernels as kernels
 from services.world_sim.layout import Jet, Layout
 from services.world_sim.params import WorldParams
 
@@ -109,18 +110,13 @@ class WindField:
         # Oldest air still in the room: the slowest parcel across the room's diagonal.
         self.max_age_s = max(float(j.travel_time_s(np.array([reach_m]))[0]) for j in jets)
         self._keep = math.ceil(self.max_age_s / dt_s) + 2
-        # _hist: unit emitted direction exp(i phi); _air: speed factor times the carried direction
-        # noise, f exp(i eta).
-        self._hist = np.zeros((len(jets), self._keep + 4 * _BLOCK), dtype=np.complex128)
-        self._air = np.zeros_like(self._hist)
-        self._room_hist = np.zeros(self._hist.shape[1], dtype=np.complex128)
-        # Row views made once (the arrays are only ever shifted in place): one lookup less a puff
-        # step per jet.
-        self._hist_rows = list(self._hist)
-        self._air_rows = list(self._air)
+        # _table[j, i] = (exp(i phi), f exp(i eta)) of jet j's emission i: the unit emitted
+        # direction, and the speed factor times the carried direction noise.
+        self._table = np.zeros((len(jets), self._keep + 4 * _BLOCK, 2), dtype=np.complex128)
+        self._room_hist = np.zeros(self._table.shape[1], dtype=np.complex128)
         self._room_state = 0j
-        self._filled = 0  # emissions generated so far in _hist (indices < _filled)
-        self._offset = 0  # global step number of _hist[:, 0]
+        self._filled = 0  # emissions generated so far in _table (indices < _filled)
+        self._offset = 0  # global step number of _table[:, 0]
         self._ou_state = np.zeros((len(jets), 3))  # direction, speed, air direction OU states
         self._shared_state = 0.0
         # Per jet: position, 1/(U0 dt), 1/(2L U0 dt), 1/L (0: no decay), U0, 2 ln2, tan w, b0,
@@ -139,6 +135,17 @@ class WindField:
             )
             for j in jets
         ]
+        # The same constants as columns for the compiled lookup (physics_kernels.jet_lookup);
+        # its SCALED_U0 column is U0 times the scale of the current call.
+        self._kernel_consts = np.array(
+            [
+                (inv, quad, inv_l, u0, tan_w, b0, ent)
+                for _, inv, quad, inv_l, u0, _, tan_w, b0, ent in self._consts
+            ]
+        )
+        self._u0 = [j.speed_m_s for j in jets]
+        self._kernel_scale = 1.0
+        self._at_col = np.array([j.at for j in jets], dtype=np.complex128)[:, None]
         self.n = 0  # global step number of "now"
         # Pre-fill: the room was already ventilated for max_age before anything starts.
         self.n = -self._keep
@@ -151,11 +158,10 @@ class WindField:
 
     def _generate(self, count: int) -> None:
         """Append ``count`` emissions (global steps _offset + _filled ...)."""
-        if self._filled + count > self._hist.shape[1]:
+        if self._filled + count > self._table.shape[1]:
             # Keep only what a lookup can still reach; shift it to the front.
             drop = max(0, (self.n - self._offset) - self._keep)
-            for arr in (self._hist, self._air):
-                arr[:, : self._filled - drop] = arr[:, drop : self._filled]
+            self._table[:, : self._filled - drop] = self._table[:, drop : self._filled]
             self._room_hist[: self._filled - drop] = self._room_hist[drop : self._filled]
             self._filled -= drop
             self._offset += drop
@@ -196,8 +202,8 @@ class WindField:
             # Gusts cannot reverse the flow: the speed factor stays above 0.1.
             factor = np.maximum(1.0 + g, 0.1)
             new = slice(self._filled, self._filled + count)
-            self._hist[j, new] = np.exp(1j * (angle + d + shared))
-            self._air[j, new] = factor * np.exp(1j * eta)
+            self._table[j, new, 0] = np.exp(1j * (angle + d + shared))
+            self._table[j, new, 1] = factor * np.exp(1j * eta)
         self._filled += count
 
     def advance(self) -> None:
@@ -206,7 +212,7 @@ class WindField:
         if self.n - self._offset + 1 >= self._filled:
             self._generate(_BLOCK)
 
-    def _jet_velocity(self, j: int, z: np.ndarray, scale: float) -> np.ndarray:
+    def _jet_velocity_reference(self, j: int, z: np.ndarray, scale: float) -> np.ndarray:
         """scale x wind of jet j at z: the parcel there, radial, in the retarded jet's profile."""
         at, inv, quad, inv_l, u0, two_ln2, tan_w, b0, ent = self._consts[j]
         rel = z - at
@@ -221,8 +227,8 @@ class WindField:
         pos += 0.5  # nearest emission: 1 step of 0.05 s turns the head by well under 1 deg
         np.maximum(pos, 0.0, out=pos)  # ages beyond the kept past read its oldest
         i0 = pos.astype(np.intp)
-        head: np.ndarray = self._hist_rows[j][i0]
-        air: np.ndarray = self._air_rows[j][i0]
+        head: np.ndarray = self._table[j, :, 0][i0]
+        air: np.ndarray = self._table[j, :, 1][i0]
         inv_s = np.reciprocal(s)
         rel *= inv_s  # unit bearing from the opening
         # Angular half-width at s: tan w(s) = tan w + b0 / s (a jet of half-width b0 at the
@@ -263,10 +269,51 @@ class WindField:
         """Wind (u + iv, m/s) at positions ``z`` (complex, m) now, times ``scale``.
 
         ``scale = dt`` gives the displacement of one step at the cost of no extra operation.
+        The arithmetic is ``velocity_reference``'s, bit for bit, in a few compiled loops
+        (physics_kernels.py) instead of about 45 numpy calls per jet.
         """
-        out = self._jet_velocity(0, z, scale)
+        z = np.asarray(z)
+        if z.ndim != 1:
+            return self.velocity(z.ravel(), scale).reshape(z.shape)
+        n, jets = len(z), len(self.jets)
+        now = self.n - self._offset
+        room = scale * self._room_hist[now]
+        if scale != self._kernel_scale:  # the speed's numerator scale U0, as the formulas
+            self._kernel_consts[:, kernels.SCALED_U0] = [scale * u0 for u0 in self._u0]
+            self._kernel_scale = scale
+        prof, speed, cross = np.empty((3, jets, n))
+        bear, air = np.empty((2, jets, n), dtype=np.complex128)
+        rel = z - self._at_col  # (jets, n)
+        # numpy's modulus, exp and complex product are called exactly as the formulas call
+        # them, one jet's 1-D row at a time: numpy takes another code path for some shapes
+        # (an in-place complex product of one element is not its vectorised one to the bit).
+        if jets == 1:
+            s = np.abs(rel[0]).reshape(1, n)
+        else:
+            s = np.empty((jets, n))
+            for j in range(jets):
+                np.abs(rel[j], out=s[j])
+        kernels.jet_lookup(
+            rel, s, self._table, float(now), self._kernel_consts, 2.0 * _LN2,
+            prof, speed, cross, bear, air,
+        )  # fmt: skip
+        for j in range(jets):
+            row = prof[j]
+            np.exp(row, out=row)  # exp(-ln2 (delta / w(s))^2) in the jet
+            row = air[j]
+            row *= bear[j]
+        out = np.empty(n, dtype=np.complex128)
+        kernels.jet_sum(
+            prof, speed, air, bear, cross, self._kernel_consts, room.real, room.imag, out
+        )
+        return out
+
+    def velocity_reference(self, z: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """``velocity`` in plain numpy, one jet at a time: the formulas (module docstring) as
+        array operations, which the compiled loops reproduce bit for bit (the tests compare)."""
+        out = self._jet_velocity_reference(0, z, scale)
         for j in range(1, len(self.jets)):
-            out += self._jet_velocity(j, z, scale)
+            out += self._jet_velocity_reference(j, z, scale)
         out += scale * self._room_hist[self.n - self._offset]
         return out
 
@@ -278,7 +325,7 @@ class WindField:
             s = np.maximum(np.abs(rel), 1e-9)
             age = s * (inv + quad * s)
             idx = np.maximum(np.round(self.n - self._offset - age), 0).astype(np.intp)
-            head = self._hist[j][idx]
+            head = self._table[j, :, 0][idx]
             cos_d = (head * np.conj(rel / s)).real / np.abs(head)
             width2 = (tan_w + b0 / s) ** 2
             best = np.maximum(best, np.exp(-two_ln2 * (1.0 - cos_d) / width2))
