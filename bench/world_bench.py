@@ -13,7 +13,7 @@ Prints:
 pompy 0.1.1 calls ``float()`` on the 2-D array a scipy spline returns, which current numpy refuses;
 the benchmark patches that one method at run time (``_patch_pompy``), it does not vendor pompy.
 
-    .venv/bin/python bench/world_bench.py            # about half a minute on one core
+    .venv/bin/python bench/world_bench.py            # about a minute on one core
     .venv/bin/python bench/world_bench.py --quick
 """
 
