@@ -12,22 +12,32 @@ because numpy's versions are not the textbook ones to the last bit: ``np.abs`` o
 Everything else is +, -, *, /, sqrt, min/max and truncation, which IEEE 754 rounds the same in
 any correct implementation; the loops are compiled without fast-math, so nothing is fused or
 reordered. A complex times a real is two real products, which numpy's complex-by-real product
-also gives.
+also gives. Without numba (``COMPILED`` false) the world runs the numpy formulas themselves.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
-from numba import njit
+
+try:
+    from numba import njit
+
+    COMPILED = True
+    _compiled: Callable[[Any], Any] = njit(cache=True, nogil=True)
+except ImportError:  # pragma: no cover - numba is a dependency; without it the numpy formulas
+    COMPILED = False  # run instead (the same bits, slower): see WindField.velocity
+    _compiled = lambda f: f  # noqa: E731
 
 # Per jet, the columns of ``consts`` (jets, 7): 1/(U0 dt), 1/(2L U0 dt), 1/L (0: no decay),
 # scale x U0, tan w, b0, entrainment.
 INV, QUAD, INV_L, SCALED_U0, TAN_W, B0, ENT = range(7)
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def jet_lookup(
     rel: np.ndarray,
     s: np.ndarray,
@@ -97,7 +107,7 @@ def jet_lookup(
             cross[j, i] = c
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def jet_sum(
     prof: np.ndarray,
     speed: np.ndarray,
@@ -139,7 +149,7 @@ def jet_sum(
         out[i] = complex(ox, oy)
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def sensor_exponents(
     zq: np.ndarray,
     z: np.ndarray,

@@ -206,6 +206,8 @@ class Plume:
         -|zq - z|^2 / (2 r^2) come from one compiled loop (physics_kernels.py), bit for bit
         those of ``recorded_concentration_reference``; the exp and the sums stay numpy's.
         """
+        if not kernels.COMPILED:  # pragma: no cover - numba is a dependency
+            return self.recorded_concentration_reference(zq)
         rows = len(self._rec_n)
         width = max(self._rec_n, default=0)
         if width == 0:

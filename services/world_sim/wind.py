@@ -273,6 +273,8 @@ class WindField:
         (physics_kernels.py) instead of about 45 numpy calls per jet.
         """
         z = np.asarray(z)
+        if not kernels.COMPILED:  # pragma: no cover - numba is a dependency
+            return self.velocity_reference(z, scale)
         if z.ndim != 1:
             return self.velocity(z.ravel(), scale).reshape(z.shape)
         n, jets = len(z), len(self.jets)
