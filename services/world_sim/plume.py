@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from services.world_sim import physics_kernels as kernels
+from services.world_sim.physics_kernels import COMPILED, sensor_exponents
 
 _DRAW_BLOCK = 256  # steps of release counts drawn at a time
 _KERNEL_CUT = -25.0  # exponent below which a Gaussian puff's contribution is taken as 0
@@ -206,7 +206,7 @@ class Plume:
         -|zq - z|^2 / (2 r^2) come from one compiled loop (physics_kernels.py), bit for bit
         those of ``recorded_concentration_reference``; the exp and the sums stay numpy's.
         """
-        if not kernels.COMPILED:  # pragma: no cover - numba is a dependency
+        if not COMPILED:  # pragma: no cover - numba is a dependency
             return self.recorded_concentration_reference(zq)
         rows = len(self._rec_n)
         width = max(self._rec_n, default=0)
@@ -217,7 +217,7 @@ class Plume:
         m = zq.shape[1]
         r2 = np.empty((rows, width))
         expo = np.empty((rows, m, width))
-        kernels.sensor_exponents(
+        sensor_exponents(
             zq,
             self._rec_z[:rows, :width],
             self._c[:width],

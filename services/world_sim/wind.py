@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from services.world_sim import physics_kernels as kernels
 from services.world_sim.layout import Jet, Layout
 from services.world_sim.params import WorldParams
+from services.world_sim.physics_kernels import COMPILED, SCALED_U0, jet_lookup, jet_sum
 
 _BLOCK = 512  # emission steps generated ahead at a time
 _LN2 = math.log(2.0)
@@ -273,7 +273,7 @@ class WindField:
         (physics_kernels.py) instead of about 45 numpy calls per jet.
         """
         z = np.asarray(z)
-        if not kernels.COMPILED:  # pragma: no cover - numba is a dependency
+        if not COMPILED:  # pragma: no cover - numba is a dependency
             return self.velocity_reference(z, scale)
         if z.ndim != 1:
             return self.velocity(z.ravel(), scale).reshape(z.shape)
@@ -281,7 +281,7 @@ class WindField:
         now = self.n - self._offset
         room = scale * self._room_hist[now]
         if scale != self._kernel_scale:  # the speed's numerator scale U0, as the formulas
-            self._kernel_consts[:, kernels.SCALED_U0] = [scale * u0 for u0 in self._u0]
+            self._kernel_consts[:, SCALED_U0] = [scale * u0 for u0 in self._u0]
             self._kernel_scale = scale
         prof, speed, cross = np.empty((3, jets, n))
         bear, air = np.empty((2, jets, n), dtype=np.complex128)
@@ -294,8 +294,8 @@ class WindField:
         else:
             s = np.empty((jets, n))
             for j in range(jets):
-                np.abs(rel[j], out=s[j])
-        kernels.jet_lookup(
+                s[j] = np.abs(rel[j])
+        jet_lookup(
             rel, s, self._table, float(now), self._kernel_consts, 2.0 * _LN2,
             prof, speed, cross, bear, air,
         )  # fmt: skip
@@ -305,9 +305,7 @@ class WindField:
             row = air[j]
             row *= bear[j]
         out = np.empty(n, dtype=np.complex128)
-        kernels.jet_sum(
-            prof, speed, air, bear, cross, self._kernel_consts, room.real, room.imag, out
-        )
+        jet_sum(prof, speed, air, bear, cross, self._kernel_consts, room.real, room.imag, out)
         return out
 
     def velocity_reference(self, z: np.ndarray, scale: float = 1.0) -> np.ndarray:
