@@ -26,7 +26,6 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 
@@ -35,7 +34,7 @@ sys.path.insert(0, str(REPO))
 
 from services.runtime import Bus, SessionSettings  # noqa: E402
 from services.vt_store import Delta, InprocStore, Insert, WriteBatch, vt_id  # noqa: E402
-from services.vt_store.bus_client import BusStore  # noqa: E402
+from services.vt_store.bus_client import BusStore, WriteMode  # noqa: E402
 
 D_TH_M = 0.45
 FLOOD_PROCS = 3  # writer processes
@@ -80,10 +79,17 @@ def inproc(n_queries: int) -> None:
         )
 
 
-def replica_core(actors: int = 48, per_actor: int = 100) -> None:
-    """A replica's own work per write, without the bus: decode the write, apply it, commit the
-    group to the WAL (one transaction per ``actors`` writes, as a flood's groups come), encode
-    its acknowledgement. The rest of a write's cost over the bus is Zenoh and the bridge."""
+def replica_core(actors: int = 48, per_actor: int = 100, writers: int = 3) -> None:
+    """A replica's own work per write, without the bus, both ways a write arrives:
+
+    - one ``VtWrite`` per write (the query and ops paths): decode each, apply, commit the group to
+      the WAL (one transaction per ``actors`` writes, as a flood's groups come), encode one
+      ``VtAck`` per write;
+    - ``VtWriteBatch``es (the batch path): ``writers`` batches of ``actors / writers`` writes
+      each (one per writer process) committed together by ``Replica.commit_batches``, which
+      decodes each batch once and encodes one ``VtAcks`` per batch.
+
+    The rest of a write's cost over the bus is Zenoh and the bridge."""
     import types
 
     from protocol import decode, encode
@@ -91,37 +97,64 @@ def replica_core(actors: int = 48, per_actor: int = 100) -> None:
     from protocol.vt import VtAck, VtWrite
     from services.vt_store.ledger import Ledger
     from services.vt_store.persist import Persistence
-    from services.vt_store.replica import Replica
-    from services.vt_store.wire import write_message
+    from services.vt_store.replica import Replica, Write
+    from services.vt_store.wire import batch_payload, op_wire, write_message
+
+    keys = Keys("cpt")
+    ledger = Ledger()
+    singles: list[bytes] = []
+    groups: list[list[tuple[str, bytes]]] = []
+    per_writer = actors // writers
+    for k in range(per_actor):
+        ops: list[list[dict[str, object]]] = [[] for _ in range(writers)]
+        for a in range(actors):
+            actor = f"a{a}"
+            vid = vt_id(k, a, actor)
+            prev = vt_id(k - 1, a, actor) if k else vid
+            batch = WriteBatch(
+                k=k,
+                actor=actor,
+                inserts=[Insert(vid, 1.0, 2.0, 1.2, 2.0, 1.0)],
+                deltas=[Delta(prev, 0.5), Delta(vid, 0.1)],
+            )
+            rec = ledger.records("core", batch)
+            singles.append(encode(write_message(rec, 40_000)))
+            ops[a // per_writer].append(op_wire(rec))
+        groups.append(
+            [
+                (keys.vt_batch("core", f"w{w}"), batch_payload("core", f"w{w}", 40_000, ops[w]))
+                for w in range(writers)
+            ]
+        )
+    shell = types.SimpleNamespace(keys=keys)  # the replica needs only its keys here
+
+    def fresh(tmp: str, name: str) -> Replica:
+        return Replica("r0", shell, Persistence(Path(tmp) / name))  # type: ignore[arg-type]
 
     with tempfile.TemporaryDirectory(prefix="vt_core") as tmp:
-        shell = types.SimpleNamespace(keys=Keys("cpt"))  # the replica needs only its keys here
-        rep = Replica("r0", shell, Persistence(Path(tmp) / "r0.sqlite"))  # type: ignore[arg-type]
-        ledger = Ledger()
-        payloads = []
-        for k in range(per_actor):
-            for a in range(actors):
-                actor = f"a{a}"
-                vid = vt_id(k, a, actor)
-                prev = vt_id(k - 1, a, actor) if k else vid
-                batch = WriteBatch(
-                    k=k,
-                    actor=actor,
-                    inserts=[Insert(vid, 1.0, 2.0, 1.2, 2.0, 1.0)],
-                    deltas=[Delta(prev, 0.5), Delta(vid, 0.1)],
-                )
-                payloads.append(encode(write_message(ledger.records("core", batch), 40_000)))
+        rep = fresh(tmp, "single.sqlite")
         c0 = time.process_time()
-        for g in range(0, len(payloads), actors):
-            msgs = [decode(p, [VtWrite]) for p in payloads[g : g + actors]]
-            rep._commit(msgs)
+        for g in range(0, len(singles), actors):
+            msgs = [decode(p, [VtWrite]) for p in singles[g : g + actors]]
+            rep._commit([Write.of(m) for m in msgs])
             for m in msgs:
                 encode(VtAck(db=m.db, replica="r0", actor=m.actor, seq=m.seq))
-        per = (time.process_time() - c0) / len(payloads)
+        single = (time.process_time() - c0) / len(singles)
         rep.persistence.close()
+        rep = fresh(tmp, "batch.sqlite")
+        c0 = time.process_time()
+        for group in groups:
+            rep.commit_batches(group)
+        batched = (time.process_time() - c0) / len(singles)
+        rep.persistence.close()
+    print("replica core per write, no bus (CPU of this process):")
     print(
-        f"  replica core per write (decode + apply + WAL commit in groups of {actors} + ack "
-        f"encode), no bus: {per * 1e6:.0f} us CPU -> at most {1 / per:,.0f} writes/s on one core"
+        f"  one VtWrite each (decode, apply, WAL commit per {actors}, one ack each): "
+        f"{single * 1e6:5.0f} us -> at most {1 / single:7,.0f} writes/s on one core"
+    )
+    print(
+        f"  batches ({writers} x {per_writer} writes, one commit, one VtAcks per batch):"
+        f"    {batched * 1e6:5.0f} us -> at most {1 / batched:7,.0f} writes/s on one core"
     )
 
 
@@ -237,24 +270,30 @@ async def bus_figures(ep: str, data: Path, procs: dict[str, Proc], n: int, n_flo
         )
         print(f"  write 1 insert + 50 deltas   : {fmt_us(write)}   acked by 3 replicas")
 
+        print(
+            f"acknowledged writes/s: {FLOOD_PROCS} writer processes x {FLOOD_TASKS} robots, one "
+            "shared client per process (as an agent process), each robot one write outstanding,"
+            " writes of 1 insert + 2 deltas"
+        )
         # Three replicas, a write acknowledged once 2 of them have it in their WAL (k = 2).
-        await flood(procs, ep, "flood3", n_flood, "pubsub", 2, "three replicas, k=2")
+        for writes, count in (("pubsub", n_flood), ("batch", 2 * n_flood)):
+            await flood(
+                procs, ep, f"flood3-{writes}", count, writes, 2, f"three replicas, k=2, {writes}"
+            )
 
         # One replica alone: stop the other two, flood it from several writer processes.
         procs["r1"].stop(signal.SIGKILL)
         procs["r2"].stop(signal.SIGKILL)
         await store.wait_until(lambda live: live == ["r0"], timeout_s=10, what="r1, r2 leaving")
-        flood_db = "flood"
         total = 0
-        for writes, count in (("query", n_flood // 3), ("pubsub", n_flood)):
+        modes: tuple[tuple[WriteMode, int], ...] = (
+            ("query", n_flood // 3),
+            ("pubsub", n_flood),
+            ("batch", 2 * n_flood),
+        )
+        for writes, count in modes:
             total += await flood(
-                procs,
-                ep,
-                f"{flood_db}-{writes}",
-                count,
-                writes,
-                None,
-                f"one replica, writes={writes}",
+                procs, ep, f"flood-{writes}", count, writes, None, f"one replica, {writes}"
             )
 
         # Restart r1: it missed all of the flood.
@@ -284,13 +323,14 @@ async def flood(
     ep: str,
     db: str,
     count: int,
-    writes: Literal["query", "pubsub"],
+    writes: WriteMode,
     acks: int | None,
     label: str,
 ) -> int:
     """``count`` write batches from FLOOD_PROCS writer processes; prints the acked rate."""
     per_proc = count // FLOOD_PROCS
     cpu0 = cpu_s(procs["r0"].p.pid)
+    router0 = cpu_s(procs["router"].p.pid)
     t0 = time.perf_counter()
     extra = ["--acks", str(acks)] if acks is not None else []
     writers = [
@@ -317,12 +357,22 @@ async def flood(
     reports = [json.loads(out) for out, _ in outs]
     n_done = sum(r["n"] for r in reports)
     cpu_per_write = (cpu_s(procs["r0"].p.pid) - cpu0) / n_done
+    router_per_write = (cpu_s(procs["router"].p.pid) - router0) / n_done
+    writer_per_write = sum(r["cpu_s"] for r in reports) / n_done
     # The total over the whole span (first writer's start to last writer's end).
     span = max(r["t1"] for r in reports) - min(r["t0"] for r in reports)
+    batching = ""
+    if writes == "batch":
+        pubs = sum(r["batches"] for r in reports)
+        fallbacks = sum(r["fallbacks"] for r in reports)
+        batching = (
+            f"; {n_done / max(pubs, 1):.1f} writes/publication, {fallbacks} fell back to query"
+        )
     print(
-        f"  {label}, {FLOOD_PROCS} writer processes x {FLOOD_TASKS} concurrent: {n_done:,} "
-        f"batches (1 insert + 2 deltas) in {span:.2f} s = {n_done / span:,.0f} writes/s acked "
-        f"(wall {time.perf_counter() - t0:.1f} s); replica r0 CPU {cpu_per_write * 1e6:.0f} us/write"
+        f"  {label:<34}: {n_done / span:>7,.0f} writes/s acked ({n_done:,} in {span:.2f} s, "
+        f"wall {time.perf_counter() - t0:.1f} s)\n"
+        f"  {'':<34}  CPU per write: replica r0 {cpu_per_write * 1e6:.0f} us, writers "
+        f"{writer_per_write * 1e6:.0f} us, router {router_per_write * 1e6:.0f} us{batching}"
     )
     return n_done
 
@@ -332,7 +382,7 @@ async def flood_writer(
     ep: str,
     count: int,
     db: str,
-    writes: Literal["query", "pubsub"],
+    writes: WriteMode,
     acks: int | None = None,
 ) -> dict[str, float]:
     """One writer process: FLOOD_TASKS concurrent robots writing count batches in all."""
@@ -355,9 +405,15 @@ async def flood_writer(
                 )
                 await store.write(db, batch)
 
-        t0 = time.time()
+        t0, c0 = time.time(), time.process_time()
         await asyncio.gather(*(robot(j) for j in range(FLOOD_TASKS)))
-        return {"n": per * FLOOD_TASKS, "t0": t0, "t1": time.time()}
+        return {
+            "n": per * FLOOD_TASKS,
+            "t0": t0,
+            "t1": time.time(),
+            "cpu_s": time.process_time() - c0,
+            **{k: float(v) for k, v in store.batch_counters.items()},
+        }
 
 
 def main() -> None:
@@ -368,7 +424,7 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--db", default="flood", help=argparse.SUPPRESS)
     ap.add_argument(
-        "--writes", default="query", choices=("query", "pubsub"), help=argparse.SUPPRESS
+        "--writes", default="query", choices=("query", "pubsub", "batch"), help=argparse.SUPPRESS
     )
     ap.add_argument("--acks", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()

@@ -126,6 +126,78 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
     return message  # type: ignore[return-value]
 
 
+def decode_strict(data: bytes | bytearray | memoryview, expect: Iterable[type[M]]) -> M:
+    """``decode`` for hot paths (the VT store's write batches): the same acceptance, reached by
+    pydantic's strict validation (no string for a number, no bool or float for an int, no bytes
+    for a string; an int for a float is fine) instead of re-encoding the validated message and
+    comparing; map keys must be strings (unknown ones are ignored, as in ``decode``). One walk of
+    the payload's containers checks the depth limit and the key types together.
+    tests/unit/protocol/test_protocol_codec.py checks that both decoders agree on hostile input."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise ProtocolError("bad_bytes", f"payload is {type(data).__name__}, not bytes")
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(
+            "oversize", f"payload of {len(data)} bytes exceeds the limit of {MAX_PAYLOAD_BYTES}"
+        )
+    if len(data) == 0:
+        raise ProtocolError("bad_bytes", "payload is empty")
+    try:
+        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
+    except (msgpack.ExtraData, ValueError, TypeError, msgpack.UnpackException) as exc:
+        raise ProtocolError("bad_bytes", f"payload is not one msgpack value: {exc}") from None
+    except RecursionError:
+        raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+    depth, bad_key = _depth_keys(obj, 0)
+    if depth > MAX_DEPTH:
+        raise ProtocolError("bad_bytes", f"payload nests deeper than {MAX_DEPTH} levels")
+    if not isinstance(obj, dict):
+        raise ProtocolError("bad_shape", f"payload is a {type(obj).__name__}, not a map")
+    kind = obj.get("kind")
+    version = obj.get("v")
+    if type(version) is not int or version != PROTOCOL_VERSION:
+        raise ProtocolError(
+            "bad_version",
+            f"message of protocol version {version!r}; this build speaks version {PROTOCOL_VERSION}",
+        )
+    allowed = {m.model_fields["kind"].default: m for m in expect}
+    model = allowed.get(kind) if isinstance(kind, str) else None
+    if model is None:
+        names = ", ".join(sorted(str(k) for k in allowed))
+        raise ProtocolError("unknown_kind", f"kind {kind!r} is not one of: {names}")
+    if bad_key is not None:
+        raise ProtocolError("invalid", f"{kind}: unexpected key {bad_key!r}")
+    try:
+        message = model.model_validate(obj, strict=True)
+    except ValidationError as exc:
+        raise ProtocolError("invalid", f"{kind}: {_explain(exc)}") from None
+    return message  # type: ignore[return-value]
+
+
+def _depth_keys(obj: Any, level: int) -> tuple[int, object]:
+    """``_depth`` and the first map key that is not a string (None if every key is one)."""
+    if level > MAX_DEPTH:
+        return level, None
+    if isinstance(obj, dict):
+        bad = next((k for k in obj if type(k) is not str), None)
+        items: Any = obj.values()
+    elif isinstance(obj, list):
+        bad = None
+        items = obj
+    else:
+        return level, None
+    deepest = level + 1
+    for v in items:
+        if isinstance(v, dict | list):
+            d, b = _depth_keys(v, level + 1)
+            if bad is None:
+                bad = b
+            if d > deepest:
+                deepest = d
+                if deepest > MAX_DEPTH:
+                    break
+    return deepest, bad
+
+
 def _non_canonical(wire: Any, value: Any, path: tuple[str, ...]) -> str | None:
     """Why ``wire`` is not the canonical encoding of the validated ``value``, or None if it is."""
     where = ".".join(path) or "(message)"

@@ -29,6 +29,7 @@ _ANY = "*"
 # The chunk after ``vt/<db>/`` names the operation; each has one builder and one parser below.
 _VT_WRITE, _VT_OPS, _VT_ACK, _VT_NEAR = "write", "ops", "ack", "near"
 _VT_STATS, _VT_DUMP, _VT_SYNC, _VT_DIGEST = "stats", "dump", "sync", "digest"
+_VT_BATCH, _VT_ACKS = "batch", "acks"
 _TRACKER_TOPICS = ("runs", "run", "metrics", "summary")
 
 
@@ -89,7 +90,8 @@ class VtReplicaKey:
 
 @dataclass(frozen=True)
 class VtActorKey:
-    """``vt/<db>/<op>/<actor>`` for ops (published writes) and ack."""
+    """``vt/<db>/<op>/<actor>`` for ops (published writes) and ack; for batch and acks the
+    chunk names a writer (one client process) rather than an actor."""
 
     db: str
     actor: str
@@ -250,6 +252,20 @@ class Keys:
 
     def parse_vt_ack(self, key: str) -> VtActorKey:
         return VtActorKey(*self._match(key, "vt", None, _VT_ACK, None))
+
+    def vt_batch(self, db: str = _ANY, writer: str = _ANY) -> str:
+        """Write batches published by one client process ``writer`` (many writes each)."""
+        return self._vt(db, _VT_BATCH, writer, "writer")
+
+    def parse_vt_batch(self, key: str) -> VtActorKey:
+        return VtActorKey(*self._match(key, "vt", None, _VT_BATCH, None))
+
+    def vt_acks(self, db: str = _ANY, writer: str = _ANY) -> str:
+        """Batched acknowledgements (one per replica and committed group), to ``writer``."""
+        return self._vt(db, _VT_ACKS, writer, "writer")
+
+    def parse_vt_acks(self, key: str) -> VtActorKey:
+        return VtActorKey(*self._match(key, "vt", None, _VT_ACKS, None))
 
     def vt_near(self, db: str = _ANY, replica: str = _ANY) -> str:
         """Neighbourhood reads."""

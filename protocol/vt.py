@@ -9,6 +9,9 @@ Every key is ``<root>/v1/vt/<db>/<verb>/<replica>``; each replica answers querie
 - ``dump`` (query): -> ``VtDump`` (in parts)
 - ``sync`` (query, anti-entropy between replicas): -> ``VtState`` (in parts)
 - ``digest`` (pub, every replica, periodically): ``VtDigest``
+- ``batch/<writer>`` (pub, one client process): ``VtWriteBatch``, several writes of one database
+  in one publication; every replica answers each batch group it committed with one ``VtAcks`` on
+  ``acks/<writer>`` listing every write id (actor, seq) it covers (docs/vt_store.md, Batches)
 
 A write carries the writer's *cumulative* partial per VT with the writer's sequence number (the
 delta-state CRDT of ``services.vt_store.core``), so a duplicate or a retry is harmless.
@@ -212,6 +215,52 @@ class VtState(Message):
     )
 
 
+# -- batches (additive within v1): many writes per publication, one acknowledgement per batch ---
+MAX_BATCH_WRITES = 1024  # writes in one VtWriteBatch / ids in one VtAcks
+
+
+class VtOp(Record):
+    """One write inside a ``VtWriteBatch``: a ``VtWrite`` without the batch's db and capacity.
+    It keeps its own id (actor, seq): replicas merge and acknowledge it on its own."""
+
+    k: Cycle
+    actor: Name
+    seq: Seq
+    inserts: Annotated[list[VtInsert], Field(max_length=MAX_BATCH_INSERTS)] = Field(
+        default_factory=list
+    )
+    partials: Annotated[list[VtPartial], Field(max_length=MAX_BATCH_PARTIALS)] = Field(
+        default_factory=list
+    )
+
+
+class VtWriteBatch(Message):
+    """Writes of one database from one client process (``writer``), published together; a
+    replica commits them in one transaction and answers with one ``VtAcks`` on ``acks/<writer>``."""
+
+    kind: Literal["vt_write_batch"] = "vt_write_batch"
+    db: Name
+    writer: Name
+    capacity: Capacity = 200  # the database's N, as in VtWrite
+    writes: Annotated[list[VtOp], Field(min_length=1, max_length=MAX_BATCH_WRITES)]
+
+
+class VtWriteId(Record):
+    """A write's id within its database: the writer's actor slot and its write number."""
+
+    actor: Name
+    seq: Seq
+
+
+class VtAcks(Message):
+    """A replica has applied and persisted (committed to its WAL) every write listed."""
+
+    kind: Literal["vt_acks"] = "vt_acks"
+    db: Name
+    replica: Name
+    writes: Annotated[list[VtWriteId], Field(min_length=1, max_length=MAX_BATCH_WRITES)]
+
+
 VT_MESSAGES: tuple[type[Message], ...] = (
     VtWrite,
     VtAck,
@@ -221,5 +270,7 @@ VT_MESSAGES: tuple[type[Message], ...] = (
     VtDump,
     VtDigest,
     VtState,
+    VtWriteBatch,
+    VtAcks,
 )
 register(*VT_MESSAGES)

@@ -43,6 +43,10 @@ def cli(argv: list[str] | None = None) -> int:
     settings = settings_from_args(args)
 
     async def main(ctx: ServiceContext) -> None:
+        import gc, os
+        if os.environ.get("CPT_GC"):
+            a, b, c = (int(x) for x in os.environ["CPT_GC"].split(","))
+            gc.set_threshold(a, b, c)
         persistence = Persistence(data)
         try:
             replica = Replica(

@@ -7,7 +7,11 @@
 Writes go to every replica as one query on ``vt/<db>/write/*`` (``writes="query"``, the default),
 or are published on ``vt/<db>/ops/<actor>`` with blocking congestion control and acknowledged on
 ``vt/<db>/ack/<actor>`` (``writes="pubsub"``: far cheaper per write; a write not acknowledged
-within ``resend_s`` continues on the query path, which also reports refusals). The write returns
+within ``resend_s`` continues on the query path, which also reports refusals), or coalesced with
+the other writes this client has waiting into one publication on ``vt/<db>/batch/<writer>``
+(``writes="batch"``: an agent process's robots share one client; each replica commits a batch in
+one transaction and acknowledges all of it in one ``VtAcks`` on ``vt/<db>/acks/<writer>``; each
+write keeps its own quorum, resend and fall-back, services/vt_store/batching.py). The write returns
 once the replicas the deployment asks for have acknowledged it (``acks=None``: every live
 replica, as seen through their liveliness tokens; ``acks=n``: any n). A write is idempotent (the actor's cumulative partial
 with its sequence number), so it is resent until acknowledged or ``wait_s`` runs out; then it
@@ -27,22 +31,27 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import Literal
 
-from protocol import ErrorReply, ProtocolError, decode, encode
-from protocol.vt import VtAck, VtDump, VtNear, VtNearReply, VtStats
+from protocol import ErrorReply, ProtocolError, check_id, decode, encode
+from protocol.codec import decode_strict
+from protocol.vt import VtAck, VtAcks, VtDump, VtNear, VtNearReply, VtStats
 from services.runtime import Bus, Membership, Subscription
+from services.vt_store.batching import Batcher, Key
 from services.vt_store.core import DEFAULT_CAPACITY
-from services.vt_store.ledger import Ledger
+from services.vt_store.ledger import Ledger, Records
 from services.vt_store.quorum import (
     Action,
     Done,
     Publish,
     Query,
     Refused,
+    Unavailable,
     WaitReplicas,
     WriteQuorum,
 )
 from services.vt_store.types import VT, WriteBatch
-from services.vt_store.wire import from_item, write_message
+from services.vt_store.wire import batch_payload, from_item, op_wire, write_message
+
+WriteMode = Literal["query", "pubsub", "batch"]
 
 START_HINT = (
     "start one with: python -m services.vt_store --replica-id r0 --connect <router endpoint>"
@@ -70,7 +79,7 @@ class BusStore:
         timeout_s: float = 2.0,
         wait_s: float = 10.0,
         epoch: str | None = None,
-        writes: Literal["query", "pubsub"] = "query",
+        writes: WriteMode = "query",
         resend_s: float = 0.5,
     ) -> None:
         if acks is not None and acks < 1:
@@ -86,7 +95,8 @@ class BusStore:
         # The actor's slots are named <actor>-<epoch>: a restarted client (a fresh ledger, seq
         # from 1 again) must not write under its old name, or replicas would keep the old, larger
         # seq and ignore it. The session's zid is unique per process start.
-        self._ledger = Ledger(bus.zid[:12] if epoch is None else epoch)
+        epoch = bus.zid[:12] if epoch is None else epoch
+        self._ledger = Ledger(epoch)
         self._stack = contextlib.AsyncExitStack()
         self._view: Membership | None = None
         self._reader: str | None = None
@@ -94,6 +104,16 @@ class BusStore:
         self.writes = writes
         self.resend_s = resend_s
         self._pending: dict[tuple[str, str, int], _Pending] = {}
+        # The batch path: this client's writer id names its batches and the key of its acks.
+        self.writer = check_id(f"w{epoch or bus.zid[:12]}", "writer")
+        self._batcher = Batcher(acks, resend_s, wait_s)
+        self._waiting: dict[Key, asyncio.Future[Action]] = {}
+        self._ops: dict[Key, dict[str, object]] = {}
+        # Publications, writes they carried, writes that went on by query (not acknowledged in
+        # time, or refused): how well the batch path works, for benchmarks and logs.
+        self.batch_counters = {"batches": 0, "batched": 0, "fallbacks": 0}
+        self._flush_due = asyncio.Event()
+        self._timer_due = asyncio.Event()
 
     async def __aenter__(self) -> BusStore:
         self._view = await self._stack.enter_async_context(
@@ -105,6 +125,19 @@ class BusStore:
             )
             pump = asyncio.create_task(self._take_acks(acks), name="vt-acks")
             self._stack.push_async_callback(_cancel, pump)
+        elif self.writes == "batch":
+            acks = await self._stack.enter_async_context(
+                self.bus.subscribe(
+                    self.keys.vt_acks("*", self.writer), policy="block", maxsize=8192
+                )
+            )
+            for coro, name in (
+                (self._take_batch_acks(acks), "vt-batch-acks"),
+                (self._flusher(), "vt-batch-flush"),
+                (self._resend_timer(), "vt-batch-timer"),
+            ):
+                task = asyncio.create_task(coro, name=name)
+                self._stack.push_async_callback(_cancel, task)
         await self.wait_replicas(1)
         return self
 
@@ -152,6 +185,8 @@ class BusStore:
     async def write(self, db: str, batch: WriteBatch) -> None:
         """Send until the quorum (services/vt_store/quorum.py) says done, refused or unavailable."""
         rec = self._ledger.records(db, batch)  # ValueError before anything is sent
+        if self.writes == "batch":
+            return await self._write_batched(db, batch, rec)
         payload = encode(write_message(rec, self._capacities.get(db, self.capacity)))
         quorum = WriteQuorum(self.acks, self.writes, self.resend_s, self.wait_s)
         loop = asyncio.get_running_loop()
@@ -169,20 +204,111 @@ class BusStore:
                 elif isinstance(action, WaitReplicas):
                     await self.wait_replicas(1, timeout_s=action.timeout_s)
                     actions = [Query()]
-                elif isinstance(action, Done):
-                    return
-                elif isinstance(action, Refused):
-                    raise StoreRefused(f"{self.keys.vt_write(db)}: {action.code}: {action.message}")
                 else:
-                    want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
-                    raise StoreUnavailable(
-                        f"write of {batch.actor} (cycle {batch.k}) on "
-                        f"{self.keys.vt_write(db)} was acknowledged by "
-                        f"{sorted(action.acked) or 'no replica'}, not {want} "
-                        f"(live: {sorted(action.live)}) within {self.wait_s} s; {START_HINT}"
-                    )
+                    return self._final(db, batch, action)
         finally:
             del self._pending[key]
+
+    def _final(self, db: str, batch: WriteBatch, action: Action) -> None:
+        """Return (done) or raise (refused, unavailable) on a quorum's last word."""
+        if isinstance(action, Done):
+            return
+        if isinstance(action, Refused):
+            raise StoreRefused(f"{self.keys.vt_write(db)}: {action.code}: {action.message}")
+        assert isinstance(action, Unavailable), action
+        want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
+        raise StoreUnavailable(
+            f"write of {batch.actor} (cycle {batch.k}) on "
+            f"{self.keys.vt_write(db)} was acknowledged by "
+            f"{sorted(action.acked) or 'no replica'}, not {want} "
+            f"(live: {sorted(action.live)}) within {self.wait_s} s; {START_HINT}"
+        )
+
+    # -- the batch path -----------------------------------------------------------------------
+    async def _write_batched(self, db: str, batch: WriteBatch, rec: Records) -> None:
+        """Queue the write for the next batch publication and wait for its quorum; a write not
+        acknowledged within ``resend_s`` goes on alone by query (services/vt_store/batching.py)."""
+        loop = asyncio.get_running_loop()
+        key: Key = (db, rec.actor, rec.seq)
+        fut: asyncio.Future[Action] = loop.create_future()
+        self._waiting[key] = fut
+        self._ops[key] = op_wire(rec)
+        self._batcher.submit(
+            db, (rec.actor, rec.seq), len(rec.inserts) + len(rec.slots), loop.time()
+        )
+        self._flush_due.set()
+        self._timer_due.set()
+        try:
+            action = await fut
+            if isinstance(action, Done):
+                return
+            self.batch_counters["fallbacks"] += 1
+            # Query: alone on the query path from here, with the same quorum (acks of batches
+            # still arriving keep counting).
+            quorum = self._batcher.quorum(key)
+            payload = encode(write_message(rec, self._capacities.get(db, self.capacity)))
+            while True:
+                if isinstance(action, Query):
+                    action = (await self._query_write(db, payload, quorum))[0]
+                elif isinstance(action, WaitReplicas):
+                    await self.wait_replicas(1, timeout_s=action.timeout_s)
+                    action = Query()
+                else:
+                    return self._final(db, batch, action)
+        finally:
+            self._waiting.pop(key, None)
+            self._ops.pop(key, None)
+            self._batcher.forget(key)
+
+    async def _flusher(self) -> None:
+        """Publish what the robots have queued: every write submitted while the loop ran the
+        other robots' steps goes out in one ``VtWriteBatch`` per database."""
+        while True:
+            await self._flush_due.wait()
+            self._flush_due.clear()
+            for pb in self._batcher.flush():
+                ops = [self._ops[(pb.db, *wid)] for wid in pb.ids]
+                payload = batch_payload(
+                    pb.db, self.writer, self._capacities.get(pb.db, self.capacity), ops
+                )
+                await self.bus.publish(self.keys.vt_batch(pb.db, self.writer), payload)
+                self.batch_counters["batches"] += 1
+                self.batch_counters["batched"] += len(ops)
+
+    async def _take_batch_acks(self, sub: Subscription) -> None:
+        loop = asyncio.get_running_loop()
+        async for samples in sub.batches():
+            live = set(self.replicas())
+            now = loop.time()
+            for sample in samples:
+                try:
+                    acks = decode_strict(sample.payload, [VtAcks])
+                except ProtocolError:
+                    continue
+                ids = [(w.actor, w.seq) for w in acks.writes]
+                self._resolve(self._batcher.acks(acks.db, acks.replica, ids, live, now))
+
+    async def _resend_timer(self) -> None:
+        """Hand each write whose wait for acknowledgements ran out back to its writer."""
+        loop = asyncio.get_running_loop()
+        while True:
+            deadline = self._batcher.next_deadline_s()
+            self._timer_due.clear()
+            if deadline is None:
+                await self._timer_due.wait()
+                continue
+            delay = deadline - loop.time()
+            if delay > 0:
+                # Deadlines only grow (each is submit time + resend_s), so a write submitted
+                # meanwhile never needs an earlier wake-up.
+                await asyncio.sleep(delay)
+            self._resolve(self._batcher.timer(set(self.replicas()), loop.time()))
+
+    def _resolve(self, results: list[tuple[Key, Action]]) -> None:
+        for key, action in results:
+            fut = self._waiting.get(key)
+            if fut is not None and not fut.done():
+                fut.set_result(action)
 
     async def _await_acks(self, pending: _Pending) -> list[Action]:
         """Wait for published acknowledgements (fed by ``_take_acks``) or the resend timer."""

@@ -5,7 +5,10 @@ it answers, on ``<root>/v1/vt/*/<verb>/<rid>`` (protocol.vt):
 
 - ``write`` (query) and ``ops/<actor>`` (pub/sub, acknowledged on ``ack/<actor>``): decode, apply
   to the core, persist (SQLite WAL, one transaction per group of writes waiting), then acknowledge.
-  Writes are idempotent (the CRDT), so a client may resend freely, on either path.
+  Writes are idempotent (the CRDT), so a client may resend freely, on any path.
+- ``batch/<writer>`` (pub/sub, many writes of one client process per publication): every batch
+  received together is committed in one transaction, then each (database, writer) gets one
+  ``VtAcks`` on ``acks/<writer>`` listing every write id the commit covers (``commit_batches``).
 - ``near`` (only once caught up), ``stats``, ``dump``, ``sync``.
 
 Agreement (the schedule is the pure services/vt_store/anti_entropy.py): every ``digest_interval_s`` a replica publishes the digest of each quiet database (a
@@ -24,16 +27,30 @@ import contextlib
 import fnmatch
 import logging
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 from protocol import ProtocolError, decode
-from protocol.vt import VtAck, VtNear, VtNearReply, VtState, VtStats, VtWrite
+from protocol.codec import decode_strict
+from protocol.vt import (
+    MAX_BATCH_WRITES,
+    VtAck,
+    VtNear,
+    VtNearReply,
+    VtState,
+    VtStats,
+    VtWrite,
+    VtWriteBatch,
+)
 from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
 from services.vt_store.agreement import Agreement
 from services.vt_store.anti_entropy import ScheduleSettings
-from services.vt_store.core import Database
+from services.vt_store.batching import WriteId, acks_for
+from services.vt_store.core import Changes, Database, InsertRec, SlotRec
 from services.vt_store.persist import Persistence
+from services.vt_store.types import VTId
 from services.vt_store.wire import (
+    acks_payload,
+    batch_writes,
     dump_parts,
     item,
     state_parts,
@@ -49,6 +66,40 @@ BUSY_DIGEST_S = 2.0  # a database being written to publishes its digest this oft
 # At most one pull per (database, peer) in this many seconds: under a steady stream of writes the
 # digests differ all the time only because they are taken at different instants.
 SYNC_GAP_S = 1.0
+MAX_BATCHES = 64  # write batches (publications) committed in one transaction at most
+
+
+class Write(NamedTuple):
+    """One write as records, whichever path it came by."""
+
+    db: str
+    capacity: int
+    k: int
+    inserts: list[InsertRec]
+    slots: list[SlotRec]
+
+    @classmethod
+    def of(cls, msg: VtWrite) -> Write:
+        inserts, slots = write_records(msg)
+        return cls(msg.db, msg.capacity, msg.k, inserts, slots)
+
+
+class _Touched:
+    """What one group did to one database, persisted in bulk before the commit."""
+
+    __slots__ = ("evicted", "inserts", "slots", "superseded")
+
+    def __init__(self) -> None:
+        self.inserts: list[InsertRec] = []
+        self.slots: list[SlotRec] = []
+        self.superseded: list[tuple[VTId, str, int]] = []
+        self.evicted = False
+
+    def absorb(self, changes: Changes) -> None:
+        if changes.evicted:
+            self.evicted = True
+        if changes.superseded:
+            self.superseded.extend(changes.superseded)
 
 
 class Replica:
@@ -112,6 +163,10 @@ class Replica:
                 self.bus.subscribe(k.vt_ops(), policy="block", maxsize=65_536)
             )
             ctx.tg.create_task(self._ops(ops), name="vt-ops")
+            batches = await stack.enter_async_context(
+                self.bus.subscribe(k.vt_batch(), policy="block", maxsize=8192)
+            )
+            ctx.tg.create_task(self._batches(batches), name="vt-batches")
             await stack.enter_async_context(
                 self.bus.queryable(k.vt_stats("*", self.id), self._on_stats)
             )
@@ -169,17 +224,6 @@ class Replica:
             )
         return db
 
-    def _apply_write(self, msg: VtWrite) -> None:
-        db = self._database(msg.db, msg.capacity)
-        inserts, slots = write_records(msg)
-        # A write of cycle k means every read of the cycles before k is done (lock-step): fold
-        # them, so that a replica nobody reads from does not hold a whole run's records.
-        self.persistence.record_changes(msg.db, db.fold(msg.k))
-        changes = db.apply(inserts, slots)
-        self.persistence.add(msg.db, inserts, slots)
-        self.persistence.record_changes(msg.db, changes)
-        self._bump(msg.db)
-
     def merge_state(self, msg: VtState) -> None:
         inserts, slots, floor = state_records(msg)
         self.persistence.begin()
@@ -210,23 +254,84 @@ class Replica:
             VtAck(db=name, replica=self.id, actor=msg.actor, seq=msg.seq),
         )
 
-    def _commit(self, msgs: list[VtWrite]) -> list[ProtocolError | None]:
-        """Apply writes and commit them in one transaction; per write None or why it was refused."""
+    def _commit(self, writes: list[Write]) -> list[ProtocolError | None]:
+        """Apply writes and commit them in one transaction; per write None or why it was refused.
+
+        The records go to SQLite in bulk per database after every write of the group was merged
+        (rows first, then the deletions the merges made obsolete: the same rows as writing each
+        write on its own), and the transaction commits before this returns: only then may any
+        write of the group be acknowledged."""
         outcomes: list[ProtocolError | None] = []
+        touched: dict[str, _Touched] = {}
         self.persistence.begin()
         try:
-            for msg in msgs:
+            for w in writes:
                 try:
-                    self._apply_write(msg)
-                    outcomes.append(None)
+                    db = self._database(w.db, w.capacity)
                 except ProtocolError as exc:
                     outcomes.append(exc)
+                    continue
+                t = touched.get(w.db)
+                if t is None:
+                    t = touched[w.db] = _Touched()
+                # A write of cycle k means every read of the cycles before k is done
+                # (lock-step): fold them, so that a replica nobody reads from does not hold a
+                # whole run's records.
+                t.absorb(db.fold(w.k))
+                t.absorb(db.apply(w.inserts, w.slots))
+                t.inserts.extend(w.inserts)
+                t.slots.extend(w.slots)
+                outcomes.append(None)
+            for name, t in touched.items():
+                db = self.dbs[name]
+                self.persistence.add(name, t.inserts, t.slots)
+                self.persistence.record_changes(
+                    name,
+                    Changes(
+                        evicted=(db.floor,) if t.evicted and db.floor is not None else (),
+                        floor=db.floor,
+                        superseded=tuple(t.superseded),
+                    ),
+                )
+                self._bump(name)
             self.persistence.commit()
         except BaseException:
             self.persistence.rollback()
             raise
-        self.counters["writes"] += len(msgs)
+        self.counters["writes"] += len(writes)
         return outcomes
+
+    def commit_batches(self, samples: list[tuple[str, bytes]]) -> list[tuple[str, bytes]]:
+        """Published write batches ``(key, payload)`` -> the acknowledgements to publish
+        ``(key, payload)``, one ``VtAcks`` per (database, writer), listing every write of the
+        group this replica has committed. The group is one transaction, committed before this
+        returns (tests/unit/vt_store/test_replica_batches.py reads the file from another
+        connection to check it). A bad batch is dropped and counted, a refused write gets no
+        ack: its writer falls back to the query path, whose reply says why."""
+        writes: list[Write] = []
+        ids: list[tuple[str, str, WriteId]] = []
+        for key, payload in samples:
+            try:
+                batch = decode_strict(payload, [VtWriteBatch])
+                where = self.keys.parse_vt_batch(key)
+                if where.db != batch.db or where.actor != batch.writer:
+                    raise ProtocolError(
+                        "bad_db", f"batch of {batch.writer} for {batch.db!r} on {key}"
+                    )
+            except ProtocolError as exc:
+                self.counters["bad_ops"] += 1
+                self.log.warning("bad write batch published", extra={"reason": str(exc)})
+                continue
+            for actor, seq, k, inserts, slots in batch_writes(batch):
+                writes.append(Write(batch.db, batch.capacity, k, inserts, slots))
+                ids.append((batch.db, batch.writer, (actor, seq)))
+        if not writes:
+            return []
+        outcomes = self._commit(writes)
+        return [
+            (self.keys.vt_acks(db, writer), acks_payload(db, self.id, group))
+            for db, writer, group in acks_for(ids, [o is None for o in outcomes], MAX_BATCH_WRITES)
+        ]
 
     async def _writer(self) -> None:
         """Apply and commit the queried writes in groups: one transaction for all waiting."""
@@ -235,7 +340,7 @@ class Replica:
             while len(group) < MAX_GROUP and not self._queue.empty():
                 group.append(self._queue.get_nowait())
             try:
-                outcomes = self._commit([msg for msg, _ in group])
+                outcomes = self._commit([Write.of(msg) for msg, _ in group])
             except Exception as exc:
                 self.log.exception("write group failed")
                 for _, fut in group:
@@ -267,7 +372,7 @@ class Replica:
                     continue
                 msgs.append(msg)
             try:
-                outcomes = self._commit(msgs)
+                outcomes = self._commit([Write.of(m) for m in msgs])
             except Exception:
                 self.log.exception("write group failed")
                 continue
@@ -277,6 +382,18 @@ class Replica:
                         self.keys.vt_ack(msg.db, msg.actor),
                         VtAck(db=msg.db, replica=self.id, actor=msg.actor, seq=msg.seq),
                     )
+
+    async def _batches(self, sub: Subscription) -> None:
+        """Published write batches (``vt/<db>/batch/<writer>``): every batch received together is
+        one group commit, then one acknowledgement per (database, writer)."""
+        async for samples in sub.batches(limit=MAX_BATCHES):
+            try:
+                acks = self.commit_batches([(s.key, s.payload) for s in samples])
+            except Exception:
+                self.log.exception("write batch group failed")
+                continue
+            for key, payload in acks:
+                await self.bus.publish(key, payload)
 
     # -- reads --------------------------------------------------------------------------------
     async def _on_near(self, q: IncomingQuery) -> None:

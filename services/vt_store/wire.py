@@ -1,7 +1,18 @@
-"""Conversions between the core's records and the VT store's wire messages (protocol.vt)."""
+"""Conversions between the core's records and the VT store's wire messages (protocol.vt).
+
+The batch path's payloads (``VtWriteBatch``, ``VtAcks``) are built as plain maps and packed
+directly: the same bytes ``protocol.encode`` gives for the model (tests/unit/vt_store/
+test_batching.py checks it), without constructing a pydantic model per write and record.
+"""
 
 from __future__ import annotations
 
+from typing import Any
+
+import msgpack
+
+from protocol import PROTOCOL_VERSION, ProtocolError
+from protocol.codec import MAX_PAYLOAD_BYTES
 from protocol.vt import (
     MAX_PART_RECORDS,
     VtDump,
@@ -13,6 +24,7 @@ from protocol.vt import (
     VtState,
     VtStats,
     VtWrite,
+    VtWriteBatch,
 )
 from services.vt_store.core import Database, InsertRec, SlotRec
 from services.vt_store.ledger import Records
@@ -54,6 +66,88 @@ def write_records(msg: VtWrite) -> tuple[list[InsertRec], list[SlotRec]]:
         SlotRec(VTId(p.order, p.origin), msg.actor, msg.seq, msg.k, p.partial) for p in msg.partials
     ]
     return inserts, slots
+
+
+def op_wire(rec: Records) -> dict[str, Any]:
+    """One write as the map of a ``VtOp`` inside a ``VtWriteBatch`` (fields in declaration order;
+    ``ctx`` only when not empty, as the model's serializer does)."""
+    inserts = []
+    for i in rec.inserts:
+        m: dict[str, Any] = {
+            "order": i.id.order,
+            "origin": i.id.origin,
+            "sx": i.sx,
+            "sy": i.sy,
+            "ex": i.ex,
+            "ey": i.ey,
+            "q0": i.q0,
+        }
+        if i.ctx:
+            m["ctx"] = list(i.ctx)
+        inserts.append(m)
+    return {
+        "k": rec.k,
+        "actor": rec.actor,
+        "seq": rec.seq,
+        "inserts": inserts,
+        "partials": [
+            {"order": s.id.order, "origin": s.id.origin, "partial": s.partial} for s in rec.slots
+        ],
+    }
+
+
+def batch_payload(db: str, writer: str, capacity: int, ops: list[dict[str, Any]]) -> bytes:
+    """The bytes of ``VtWriteBatch(db, writer, capacity, writes=ops)``."""
+    return _pack(
+        {
+            "kind": "vt_write_batch",
+            "v": PROTOCOL_VERSION,
+            "db": db,
+            "writer": writer,
+            "capacity": capacity,
+            "writes": ops,
+        }
+    )
+
+
+def acks_payload(db: str, replica: str, ids: tuple[tuple[str, int], ...]) -> bytes:
+    """The bytes of ``VtAcks(db, replica, writes=[VtWriteId(actor, seq) ...])``."""
+    return _pack(
+        {
+            "kind": "vt_acks",
+            "v": PROTOCOL_VERSION,
+            "db": db,
+            "replica": replica,
+            "writes": [{"actor": a, "seq": s} for a, s in ids],
+        }
+    )
+
+
+def _pack(wire: dict[str, Any]) -> bytes:
+    payload: bytes = msgpack.packb(wire, use_bin_type=True)
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(
+            "oversize", f"{wire['kind']} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
+        )
+    return payload
+
+
+def batch_writes(
+    msg: VtWriteBatch,
+) -> list[tuple[str, int, int, list[InsertRec], list[SlotRec]]]:
+    """Each write of a batch as (actor, seq, k, inserts, slots) records."""
+    out = []
+    for op in msg.writes:
+        k = op.k
+        inserts = [
+            InsertRec(VTId(i.order, i.origin), k, i.sx, i.sy, i.ex, i.ey, i.q0, tuple(i.ctx))
+            for i in op.inserts
+        ]
+        slots = [
+            SlotRec(VTId(p.order, p.origin), op.actor, op.seq, k, p.partial) for p in op.partials
+        ]
+        out.append((op.actor, op.seq, k, inserts, slots))
+    return out
 
 
 def item(vt: VT) -> VtItem:

@@ -103,21 +103,25 @@ async def _converged(store: BusStore, db: str, n: int, timeout_s: float = 30.0) 
 
 
 async def _robots(endpoint: str, stack: list[Bus], writes: str = "query") -> list[Robot]:
-    robots = []
+    """One client per robot; on the batch path two robots share a client (as the robots of one
+    agent process do), so their writes travel in shared batches."""
+    robots: list[Robot] = []
+    per_client = 2 if writes == "batch" else 1
     for i in range(N_ROBOTS):
-        bus = Bus(bus_settings(endpoint))
-        await bus.open()
-        stack.append(bus)
-        store = BusStore(bus, capacity=CAPACITY, writes=writes)  # type: ignore[arg-type]
-        await store.__aenter__()
-        await store.wait_replicas(len(REPLICAS))
+        if i % per_client == 0:
+            bus = Bus(bus_settings(endpoint))
+            await bus.open()
+            stack.append(bus)
+            store = BusStore(bus, capacity=CAPACITY, writes=writes)  # type: ignore[arg-type]
+            await store.__aenter__()
+            await store.wait_replicas(len(REPLICAS))
         robots.append(Robot(i, store))
     return robots
 
 
 async def _close(robots: list[Robot], buses: list[Bus]) -> None:
-    for r in robots:
-        await r.store.__aexit__(None, None, None)
+    for store in {id(r.store): r.store for r in robots}.values():
+        await store.__aexit__(None, None, None)
     for b in buses:
         b.close()
 
@@ -128,7 +132,7 @@ async def _check_all_replicas(store: BusStore, db: str, expected: dict[VTId, flo
         assert got == expected, f"replica {rid} differs from the acknowledged writes"
 
 
-@pytest.mark.parametrize("writes", ["query", "pubsub"])
+@pytest.mark.parametrize("writes", ["query", "pubsub", "batch"])
 def test_burst_of_concurrent_writes_converges_with_nothing_lost(
     router: Router, replicas: dict[str, ServiceProcess], writes: str
 ) -> None:
@@ -145,7 +149,7 @@ def test_burst_of_concurrent_writes_converges_with_nothing_lost(
     asyncio.run(run())
 
 
-@pytest.mark.parametrize("writes", ["query", "pubsub"])
+@pytest.mark.parametrize("writes", ["query", "pubsub", "batch"])
 def test_replica_killed_mid_burst_restarts_and_converges(
     router: Router,
     replicas: dict[str, ServiceProcess],

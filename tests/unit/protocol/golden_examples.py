@@ -33,6 +33,7 @@ from protocol import (
 from protocol.scene import PlumeFrame
 from protocol.vt import (
     VtAck,
+    VtAcks,
     VtDigest,
     VtDump,
     VtInsert,
@@ -40,11 +41,14 @@ from protocol.vt import (
     VtItem,
     VtNear,
     VtNearReply,
+    VtOp,
     VtPartial,
     VtSlotRec,
     VtState,
     VtStats,
     VtWrite,
+    VtWriteBatch,
+    VtWriteId,
 )
 
 _REQUEST = RunRequest(
@@ -251,5 +255,34 @@ def _vt_examples() -> list[Message]:
             slots=[
                 VtSlotRec(order=17_000_001, origin="r1", actor="r3", seq=2, k=40, partial=-0.25)
             ],
+        ),
+        VtWriteBatch(
+            db="run-7-shared",
+            writer="agents0-3f2a9c",
+            capacity=200,
+            writes=[
+                VtOp(
+                    k=41,
+                    actor="r1",
+                    seq=3,
+                    inserts=[
+                        VtInsert(
+                            order=41_000_001, origin="r1", sx=4.0, sy=2.0, ex=3.1, ey=2.6, q0=0.0
+                        )
+                    ],
+                    partials=[VtPartial(order=17_000_001, origin="r1", partial=0.125)],
+                ),
+                VtOp(
+                    k=41,
+                    actor="r3",
+                    seq=7,
+                    partials=[VtPartial(order=17_000_001, origin="r1", partial=-0.5)],
+                ),
+            ],
+        ),
+        VtAcks(
+            db="run-7-shared",
+            replica="vt0",
+            writes=[VtWriteId(actor="r1", seq=3), VtWriteId(actor="r3", seq=7)],
         ),
     ]

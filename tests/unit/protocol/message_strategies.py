@@ -57,7 +57,11 @@ def for_type(tp: Any, metadata: list[Any] | None = None) -> st.SearchStrategy[An
         return st.none()
     if origin is list:
         (item,) = typing.get_args(tp)
-        return st.lists(for_type(item), max_size=min(c.get("max_length", MAX_ITEMS), MAX_ITEMS))
+        return st.lists(
+            for_type(item),
+            min_size=c.get("min_length", 0),
+            max_size=min(c.get("max_length", MAX_ITEMS), MAX_ITEMS),
+        )
     if origin is dict:
         key, value = typing.get_args(tp)
         return st.dictionaries(

@@ -22,7 +22,7 @@ from protocol import (
     registered_kinds,
     to_wire,
 )
-from protocol.codec import MAX_DEPTH, MAX_PAYLOAD_BYTES
+from protocol.codec import MAX_DEPTH, MAX_PAYLOAD_BYTES, decode_strict
 
 KINDS = registered_kinds()
 EXAMPLES = examples()
@@ -251,3 +251,31 @@ def test_models_are_frozen_and_refuse_nan() -> None:
         pose.x = 2.0  # type: ignore[misc]
     with pytest.raises(ValueError, match="finite"):
         RobotPose(robot=1, x=math.nan, y=2.0, theta=0.0)
+
+
+def _outcome(decoder: Any, data: bytes) -> Message | ProtocolError:
+    try:
+        result: Message = decoder(data)
+    except ProtocolError as exc:
+        return exc
+    return result
+
+
+@given(st.one_of(mutated(), any_message.map(encode)))
+@settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_strict_decoder_agrees_with_decode(data: bytes) -> None:
+    """``decode_strict`` (the store's hot path) accepts what ``decode`` accepts, to the same
+    message, and refuses what it refuses, with the same code; it is stricter only about a
+    non-string map key inside an unknown field (which ``decode`` skips)."""
+    kinds = list(KINDS.values())
+    lax = _outcome(decode, data)
+    strict = _outcome(lambda d: decode_strict(d, kinds), data)
+    if isinstance(strict, ProtocolError):
+        if isinstance(lax, ProtocolError):
+            assert strict.code == lax.code, (strict, lax)
+        else:
+            assert "unexpected key" in strict.reason, strict
+    else:
+        assert not isinstance(lax, ProtocolError), lax
+        assert strict == lax
+        assert type(strict) is type(lax)

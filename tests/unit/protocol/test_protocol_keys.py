@@ -38,6 +38,8 @@ VT_REPLICA_KEYS: list[tuple[Callable[[str, str], str], Callable[[str], VtReplica
 VT_ACTOR_KEYS: list[tuple[Callable[[str, str], str], Callable[[str], VtActorKey]]] = [
     (k.vt_ops, k.parse_vt_ops),
     (k.vt_ack, k.parse_vt_ack),
+    (k.vt_batch, k.parse_vt_batch),
+    (k.vt_acks, k.parse_vt_acks),
 ]
 
 
