@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from pathlib import Path
 
@@ -12,6 +13,7 @@ from services.vt_store.persist import Persistence
 from services.vt_store.replica import Replica
 
 DEFAULT_DATA_DIR = Path("runs/vt_store")
+GC_YOUNG_THRESHOLD = 50_000  # container allocations (net) between young collections
 
 
 def parser() -> argparse.ArgumentParser:
@@ -43,10 +45,12 @@ def cli(argv: list[str] | None = None) -> int:
     settings = settings_from_args(args)
 
     async def main(ctx: ServiceContext) -> None:
-        import gc, os
-        if os.environ.get("CPT_GC"):
-            a, b, c = (int(x) for x in os.environ["CPT_GC"].split(","))
-            gc.set_threshold(a, b, c)
+        # A replica's heap is mostly long-lived CRDT records, and every write adds a few: with
+        # the default threshold (700) a young collection ran every few dozen writes and the
+        # older generations were rescanned as the heap grew, ~10 us a write measured
+        # (docs/performance.md, item 3). Rarer young collections; the cyclic garbage a replica
+        # makes is small (its records are freed by reference counting).
+        gc.set_threshold(GC_YOUNG_THRESHOLD, 20, 20)
         persistence = Persistence(data)
         try:
             replica = Replica(
