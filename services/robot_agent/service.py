@@ -278,8 +278,10 @@ class AgentHost:
 
         for attempt in range(1, SHARED_STORE_ATTEMPTS + 1):
             try:
+                # One client for every robot hosted here: their writes waiting together go out
+                # as one batch publication (docs/vt_store.md, Batches).
                 return await self._stack.enter_async_context(
-                    BusStore(self.bus, wait_s=SHARED_STORE_WAIT_S)
+                    BusStore(self.bus, wait_s=SHARED_STORE_WAIT_S, writes="batch")
                 )
             except StoreUnavailable as exc:
                 if attempt == SHARED_STORE_ATTEMPTS:

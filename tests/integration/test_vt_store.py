@@ -143,6 +143,8 @@ def test_burst_of_concurrent_writes_converges_with_nothing_lost(
             await _burst(robots, "burst", range(30))
             await _converged(robots[0].store, "burst", len(REPLICAS))
             await _check_all_replicas(robots[0].store, "burst", _expected(robots))
+            if writes == "batch":  # the writes did travel in batch publications
+                assert all(r.store.batch_counters["batched"] > 0 for r in robots)
         finally:
             await _close(robots, buses)
 
