@@ -34,7 +34,7 @@ from typing import Literal
 from protocol import ErrorReply, ProtocolError, check_id, decode, encode
 from protocol.codec import decode_strict
 from protocol.vt import VtAck, VtAcks, VtDump, VtNear, VtNearReply, VtStats
-from services.runtime import Bus, Membership, Subscription
+from services.runtime import Bus, Membership, Publisher, Subscription
 from services.vt_store.batching import Batcher, Key
 from services.vt_store.core import DEFAULT_CAPACITY
 from services.vt_store.ledger import Ledger, Records
@@ -52,6 +52,7 @@ from services.vt_store.types import VT, WriteBatch
 from services.vt_store.wire import batch_payload, from_item, op_wire, write_message
 
 WriteMode = Literal["query", "pubsub", "batch"]
+MAX_PUBLISHERS = 64  # declared batch publishers kept per client (one per database written)
 
 START_HINT = (
     "start one with: python -m services.vt_store --replica-id r0 --connect <router endpoint>"
@@ -112,6 +113,9 @@ class BusStore:
         # Publications, writes they carried, writes that went on by query (not acknowledged in
         # time, or refused): how well the batch path works, for benchmarks and logs.
         self.batch_counters = {"batches": 0, "batched": 0, "fallbacks": 0}
+        self._publishers: dict[str, Publisher] = {}
+        self._live_of: frozenset[str] = frozenset()
+        self._live_ids: set[str] = set()
         self._flush_due = asyncio.Event()
         self._timer_due = asyncio.Event()
 
@@ -131,6 +135,7 @@ class BusStore:
                     self.keys.vt_acks("*", self.writer), policy="block", maxsize=8192
                 )
             )
+            self._stack.callback(self._close_publishers)
             for coro, name in (
                 (self._take_batch_acks(acks), "vt-batch-acks"),
                 (self._flusher(), "vt-batch-flush"),
@@ -271,14 +276,38 @@ class BusStore:
                 payload = batch_payload(
                     pb.db, self.writer, self._capacities.get(pb.db, self.capacity), ops
                 )
-                await self.bus.publish(self.keys.vt_batch(pb.db, self.writer), payload)
+                await self._publisher(pb.db).publish(payload)
                 self.batch_counters["batches"] += 1
                 self.batch_counters["batched"] += len(ops)
+
+    def _close_publishers(self) -> None:
+        for pub in self._publishers.values():
+            pub.close()
+        self._publishers.clear()
+
+    def _publisher(self, db: str) -> Publisher:
+        """A declared publisher per database (a put on a declared one skips the key's parsing
+        and routing per message); few databases per client (one per run), closed on exit."""
+        pub = self._publishers.get(db)
+        if pub is None:
+            if len(self._publishers) >= MAX_PUBLISHERS:
+                self._publishers.pop(next(iter(self._publishers))).close()
+            pub = self._publishers[db] = self.bus.publisher(self.keys.vt_batch(db, self.writer))
+        return pub
+
+    def _live(self) -> set[str]:
+        """The live replica ids, parsed from the tokens once per change of membership (the
+        ack pump asks once per batch of acks)."""
+        assert self._view is not None
+        alive = frozenset(self._view.alive)
+        if alive != self._live_of:
+            self._live_of, self._live_ids = alive, set(self.keys.alive_ids(alive))
+        return self._live_ids
 
     async def _take_batch_acks(self, sub: Subscription) -> None:
         loop = asyncio.get_running_loop()
         async for samples in sub.batches():
-            live = set(self.replicas())
+            live = self._live()
             now = loop.time()
             for sample in samples:
                 try:
@@ -302,7 +331,7 @@ class BusStore:
                 # Deadlines only grow (each is submit time + resend_s), so a write submitted
                 # meanwhile never needs an earlier wake-up.
                 await asyncio.sleep(delay)
-            self._resolve(self._batcher.timer(set(self.replicas()), loop.time()))
+            self._resolve(self._batcher.timer(self._live(), loop.time()))
 
     def _resolve(self, results: list[tuple[Key, Action]]) -> None:
         for key, action in results:
