@@ -1,13 +1,17 @@
 """VT store benchmark: prints figures (no assertions). ``.venv/bin/python bench/vt_bench.py``.
 
 In process: the cost of a near-query (r = d_th = 0.45 m) at N = 200, 10,000 and 100,000 VTs spread
-over the 7 x 5 m arena. Over the bus (a router and three replica processes on loopback, plus the
+over the 7 x 5 m arena, and a replica's own CPU per write without the bus, one ``VtWrite`` each
+and in batches. Over the bus (a router and three replica processes on loopback, plus the
 runtime's echo service for the bare Zenoh query round trip, all measured in the same run):
 
 - p50/p99 of a near-query and of an acknowledged write batch (1 insert + 50 deltas, acked by all 3);
-- write batches per second sustained by one replica (the other two stopped), 10,000 batches of
-  1 insert + 2 deltas from concurrent writers;
-- the time a restarted replica takes to converge (same digest) after missing those 10,000 writes.
+- acknowledged writes per second: FLOOD_PROCS writer processes, each one shared ``BusStore`` for
+  FLOOD_TASKS robots (as an agent process), every robot one write (1 insert + 2 deltas)
+  outstanding; three replicas at k = 2 and one replica alone, on the batch path beside the
+  older pub/sub and query paths, with the CPU per write of the replica, the writers and the
+  router;
+- the time a restarted replica takes to converge (same digest) after missing those writes.
 
 ``--quick`` shrinks the counts (a smoke run).
 """
