@@ -279,3 +279,22 @@ def test_strict_decoder_agrees_with_decode(data: bytes) -> None:
         assert not isinstance(lax, ProtocolError), lax
         assert strict == lax
         assert type(strict) is type(lax)
+
+
+def test_strict_decoder_limits() -> None:
+    kinds = list(KINDS.values())
+    with pytest.raises(ProtocolError) as info:
+        decode_strict(msgpack.packb(POSE | {b"extra_field": 1}), kinds)
+    assert info.value.code == "invalid"
+    deep: Any = 1
+    for _ in range(MAX_DEPTH + 1):
+        deep = [deep]
+    with pytest.raises(ProtocolError) as info:
+        decode_strict(msgpack.packb(POSE | {"future": deep}), kinds)
+    assert info.value.code == "bad_bytes"
+    with pytest.raises(ProtocolError) as info:
+        decode_strict(b"\x00" * (MAX_PAYLOAD_BYTES + 1), kinds)
+    assert info.value.code == "oversize"
+    assert decode_strict(msgpack.packb(POSE | {"future": {"a": [1]}}), kinds) == decode(
+        msgpack.packb(POSE)
+    )
