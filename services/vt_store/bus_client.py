@@ -112,7 +112,7 @@ class BusStore:
         self._ops: dict[Key, dict[str, object]] = {}
         # Publications, writes they carried, writes that went on by query (not acknowledged in
         # time, or refused): how well the batch path works, for benchmarks and logs.
-        self.batch_counters = {"batches": 0, "batched": 0, "fallbacks": 0}
+        self.batch_counters = {"batches": 0, "batched": 0, "fallbacks": 0, "publish_errors": 0}
         self._publishers: dict[str, Publisher] = {}
         self._live_of: frozenset[str] = frozenset()
         self._live_ids: set[str] = set()
@@ -276,7 +276,11 @@ class BusStore:
                 payload = batch_payload(
                     pb.db, self.writer, self._capacities.get(pb.db, self.capacity), ops
                 )
-                await self._publisher(pb.db).publish(payload)
+                try:
+                    await self._publisher(pb.db).publish(payload)
+                except Exception:  # e.g. the session closing: each write goes on by query
+                    self.batch_counters["publish_errors"] += 1
+                    continue
                 self.batch_counters["batches"] += 1
                 self.batch_counters["batched"] += len(ops)
 
