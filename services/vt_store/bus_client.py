@@ -32,12 +32,11 @@ from types import TracebackType
 from typing import Literal
 
 from protocol import ErrorReply, ProtocolError, check_id, decode, encode
-from protocol.codec import decode_strict
-from protocol.vt import VtAck, VtAcks, VtDump, VtNear, VtNearReply, VtStats
-from services.runtime import Bus, Membership, Publisher, Subscription
-from services.vt_store.batching import Batcher, Key
+from protocol.vt import VtAck, VtDump, VtNear, VtNearReply, VtStats
+from services.runtime import Bus, Membership, Subscription
+from services.vt_store.batch_path import BatchPath
 from services.vt_store.core import DEFAULT_CAPACITY
-from services.vt_store.ledger import Ledger, Records
+from services.vt_store.ledger import Ledger
 from services.vt_store.quorum import (
     Action,
     Done,
@@ -49,10 +48,9 @@ from services.vt_store.quorum import (
     WriteQuorum,
 )
 from services.vt_store.types import VT, WriteBatch
-from services.vt_store.wire import batch_payload, from_item, op_wire, write_message
+from services.vt_store.wire import from_item, write_message
 
 WriteMode = Literal["query", "pubsub", "batch"]
-MAX_PUBLISHERS = 64  # declared batch publishers kept per client (one per database written)
 
 START_HINT = (
     "start one with: python -m services.vt_store --replica-id r0 --connect <router endpoint>"
@@ -105,19 +103,11 @@ class BusStore:
         self.writes = writes
         self.resend_s = resend_s
         self._pending: dict[tuple[str, str, int], _Pending] = {}
-        # The batch path: this client's writer id names its batches and the key of its acks.
-        self.writer = check_id(f"w{epoch or bus.zid[:12]}", "writer")
-        self._batcher = Batcher(acks, resend_s, wait_s)
-        self._waiting: dict[Key, asyncio.Future[Action]] = {}
-        self._ops: dict[Key, dict[str, object]] = {}
-        # Publications, writes they carried, writes that went on by query (not acknowledged in
-        # time, or refused): how well the batch path works, for benchmarks and logs.
-        self.batch_counters = {"batches": 0, "batched": 0, "fallbacks": 0, "publish_errors": 0}
-        self._publishers: dict[str, Publisher] = {}
         self._live_of: frozenset[str] = frozenset()
         self._live_ids: set[str] = set()
-        self._flush_due = asyncio.Event()
-        self._timer_due = asyncio.Event()
+        # The batch path (services/vt_store/batch_path.py): its writer id names this client's
+        # batches and the key of their acknowledgements.
+        self._batch = BatchPath(self, check_id(f"w{epoch or bus.zid[:12]}", "writer"))
 
     async def __aenter__(self) -> BusStore:
         self._view = await self._stack.enter_async_context(
@@ -130,19 +120,7 @@ class BusStore:
             pump = asyncio.create_task(self._take_acks(acks), name="vt-acks")
             self._stack.push_async_callback(_cancel, pump)
         elif self.writes == "batch":
-            acks = await self._stack.enter_async_context(
-                self.bus.subscribe(
-                    self.keys.vt_acks("*", self.writer), policy="block", maxsize=8192
-                )
-            )
-            self._stack.callback(self._close_publishers)
-            for coro, name in (
-                (self._take_batch_acks(acks), "vt-batch-acks"),
-                (self._flusher(), "vt-batch-flush"),
-                (self._resend_timer(), "vt-batch-timer"),
-            ):
-                task = asyncio.create_task(coro, name=name)
-                self._stack.push_async_callback(_cancel, task)
+            await self._batch.open(self._stack)
         await self.wait_replicas(1)
         return self
 
@@ -152,6 +130,16 @@ class BusStore:
         await self._stack.aclose()
 
     # -- membership ---------------------------------------------------------------------------
+    def live(self) -> set[str]:
+        """The live replica ids as a set, parsed from the tokens once per change of membership
+        (the batch path asks once per batch of acknowledgements)."""
+        if self._view is None:
+            raise RuntimeError("use BusStore as 'async with BusStore(bus) as store'")
+        alive = frozenset(self._view.alive)
+        if alive != self._live_of:
+            self._live_of, self._live_ids = alive, set(self.keys.alive_ids(alive))
+        return self._live_ids
+
     def replicas(self) -> list[str]:
         """Ids of the live (caught-up) replicas."""
         if self._view is None:
@@ -191,7 +179,7 @@ class BusStore:
         """Send until the quorum (services/vt_store/quorum.py) says done, refused or unavailable."""
         rec = self._ledger.records(db, batch)  # ValueError before anything is sent
         if self.writes == "batch":
-            return await self._write_batched(db, batch, rec)
+            return await self._batch.write(db, batch, rec)
         payload = encode(write_message(rec, self._capacities.get(db, self.capacity)))
         quorum = WriteQuorum(self.acks, self.writes, self.resend_s, self.wait_s)
         loop = asyncio.get_running_loop()
@@ -205,16 +193,29 @@ class BusStore:
                     await self.bus.publish(self.keys.vt_ops(db, rec.actor), payload)
                     actions = await self._await_acks(pending)
                 elif isinstance(action, Query):
-                    actions = await self._query_write(db, payload, quorum)
+                    actions = await self.query_write(db, payload, quorum)
                 elif isinstance(action, WaitReplicas):
                     await self.wait_replicas(1, timeout_s=action.timeout_s)
                     actions = [Query()]
                 else:
-                    return self._final(db, batch, action)
+                    return self.final(db, batch, action)
         finally:
             del self._pending[key]
 
-    def _final(self, db: str, batch: WriteBatch, action: Action) -> None:
+    @property
+    def writer(self) -> str:
+        """This client's writer id on the batch path (``vt/<db>/batch/<writer>``)."""
+        return self._batch.writer
+
+    @property
+    def batch_counters(self) -> dict[str, int]:
+        """Publications, writes they carried, writes gone on by query, failed publications."""
+        return self._batch.counters
+
+    def capacity_of(self, db: str) -> int:
+        return self._capacities.get(db, self.capacity)
+
+    def final(self, db: str, batch: WriteBatch, action: Action) -> None:
         """Return (done) or raise (refused, unavailable) on a quorum's last word."""
         if isinstance(action, Done):
             return
@@ -228,120 +229,6 @@ class BusStore:
             f"{sorted(action.acked) or 'no replica'}, not {want} "
             f"(live: {sorted(action.live)}) within {self.wait_s} s; {START_HINT}"
         )
-
-    # -- the batch path -----------------------------------------------------------------------
-    async def _write_batched(self, db: str, batch: WriteBatch, rec: Records) -> None:
-        """Queue the write for the next batch publication and wait for its quorum; a write not
-        acknowledged within ``resend_s`` goes on alone by query (services/vt_store/batching.py)."""
-        loop = asyncio.get_running_loop()
-        key: Key = (db, rec.actor, rec.seq)
-        fut: asyncio.Future[Action] = loop.create_future()
-        self._waiting[key] = fut
-        self._ops[key] = op_wire(rec)
-        self._batcher.submit(
-            db, (rec.actor, rec.seq), len(rec.inserts) + len(rec.slots), loop.time()
-        )
-        self._flush_due.set()
-        self._timer_due.set()
-        try:
-            action = await fut
-            if isinstance(action, Done):
-                return
-            self.batch_counters["fallbacks"] += 1
-            # Query: alone on the query path from here, with the same quorum (acks of batches
-            # still arriving keep counting).
-            quorum = self._batcher.quorum(key)
-            payload = encode(write_message(rec, self._capacities.get(db, self.capacity)))
-            while True:
-                if isinstance(action, Query):
-                    action = (await self._query_write(db, payload, quorum))[0]
-                elif isinstance(action, WaitReplicas):
-                    await self.wait_replicas(1, timeout_s=action.timeout_s)
-                    action = Query()
-                else:
-                    return self._final(db, batch, action)
-        finally:
-            self._waiting.pop(key, None)
-            self._ops.pop(key, None)
-            self._batcher.forget(key)
-
-    async def _flusher(self) -> None:
-        """Publish what the robots have queued: every write submitted while the loop ran the
-        other robots' steps goes out in one ``VtWriteBatch`` per database."""
-        while True:
-            await self._flush_due.wait()
-            self._flush_due.clear()
-            for pb in self._batcher.flush():
-                ops = [self._ops[(pb.db, *wid)] for wid in pb.ids]
-                payload = batch_payload(
-                    pb.db, self.writer, self._capacities.get(pb.db, self.capacity), ops
-                )
-                try:
-                    await self._publisher(pb.db).publish(payload)
-                except Exception:  # e.g. the session closing: each write goes on by query
-                    self.batch_counters["publish_errors"] += 1
-                    continue
-                self.batch_counters["batches"] += 1
-                self.batch_counters["batched"] += len(ops)
-
-    def _close_publishers(self) -> None:
-        for pub in self._publishers.values():
-            pub.close()
-        self._publishers.clear()
-
-    def _publisher(self, db: str) -> Publisher:
-        """A declared publisher per database (a put on a declared one skips the key's parsing
-        and routing per message); few databases per client (one per run), closed on exit."""
-        pub = self._publishers.get(db)
-        if pub is None:
-            if len(self._publishers) >= MAX_PUBLISHERS:
-                self._publishers.pop(next(iter(self._publishers))).close()
-            pub = self._publishers[db] = self.bus.publisher(self.keys.vt_batch(db, self.writer))
-        return pub
-
-    def _live(self) -> set[str]:
-        """The live replica ids, parsed from the tokens once per change of membership (the
-        ack pump asks once per batch of acks)."""
-        assert self._view is not None
-        alive = frozenset(self._view.alive)
-        if alive != self._live_of:
-            self._live_of, self._live_ids = alive, set(self.keys.alive_ids(alive))
-        return self._live_ids
-
-    async def _take_batch_acks(self, sub: Subscription) -> None:
-        loop = asyncio.get_running_loop()
-        async for samples in sub.batches():
-            live = self._live()
-            now = loop.time()
-            for sample in samples:
-                try:
-                    acks = decode_strict(sample.payload, [VtAcks])
-                except ProtocolError:
-                    continue
-                ids = [(w.actor, w.seq) for w in acks.writes]
-                self._resolve(self._batcher.acks(acks.db, acks.replica, ids, live, now))
-
-    async def _resend_timer(self) -> None:
-        """Hand each write whose wait for acknowledgements ran out back to its writer."""
-        loop = asyncio.get_running_loop()
-        while True:
-            deadline = self._batcher.next_deadline_s()
-            self._timer_due.clear()
-            if deadline is None:
-                await self._timer_due.wait()
-                continue
-            delay = deadline - loop.time()
-            if delay > 0:
-                # Deadlines only grow (each is submit time + resend_s), so a write submitted
-                # meanwhile never needs an earlier wake-up.
-                await asyncio.sleep(delay)
-            self._resolve(self._batcher.timer(self._live(), loop.time()))
-
-    def _resolve(self, results: list[tuple[Key, Action]]) -> None:
-        for key, action in results:
-            fut = self._waiting.get(key)
-            if fut is not None and not fut.done():
-                fut.set_result(action)
 
     async def _await_acks(self, pending: _Pending) -> list[Action]:
         """Wait for published acknowledgements (fed by ``_take_acks``) or the resend timer."""
@@ -373,7 +260,8 @@ class BusStore:
                     pending.actions += got
                     pending.event.set()
 
-    async def _query_write(self, db: str, payload: bytes, quorum: WriteQuorum) -> list[Action]:
+    async def query_write(self, db: str, payload: bytes, quorum: WriteQuorum) -> list[Action]:
+        """One query of the write to every replica; what the quorum says then."""
         key = self.keys.vt_write(db)
         loop = asyncio.get_running_loop()
         for r in await self.bus.query(key, payload=payload, timeout_s=self.timeout_s):

@@ -27,36 +27,29 @@ import contextlib
 import fnmatch
 import logging
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 from protocol import ProtocolError, decode
-from protocol.codec import decode_strict
 from protocol.vt import (
-    MAX_BATCH_WRITES,
     VtAck,
     VtNear,
     VtNearReply,
     VtState,
     VtStats,
     VtWrite,
-    VtWriteBatch,
 )
 from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
 from services.vt_store.agreement import Agreement
 from services.vt_store.anti_entropy import ScheduleSettings
-from services.vt_store.batching import WriteId, acks_for
-from services.vt_store.core import Changes, Database, InsertRec, SlotRec
+from services.vt_store.core import Database
+from services.vt_store.group_commit import MAX_BATCHES, GroupCommit, Write
 from services.vt_store.persist import Persistence
-from services.vt_store.types import VTId
 from services.vt_store.wire import (
-    acks_payload,
-    batch_writes,
     dump_parts,
     item,
     state_parts,
     state_records,
     stats_message,
-    write_records,
 )
 
 MAX_GROUP = 1024  # writes committed in one transaction at most
@@ -66,43 +59,9 @@ BUSY_DIGEST_S = 2.0  # a database being written to publishes its digest this oft
 # At most one pull per (database, peer) in this many seconds: under a steady stream of writes the
 # digests differ all the time only because they are taken at different instants.
 SYNC_GAP_S = 1.0
-MAX_BATCHES = 64  # write batches (publications) committed in one transaction at most
 
 
-class Write(NamedTuple):
-    """One write as records, whichever path it came by."""
-
-    db: str
-    capacity: int
-    k: int
-    inserts: list[InsertRec]
-    slots: list[SlotRec]
-
-    @classmethod
-    def of(cls, msg: VtWrite) -> Write:
-        inserts, slots = write_records(msg)
-        return cls(msg.db, msg.capacity, msg.k, inserts, slots)
-
-
-class _Touched:
-    """What one group did to one database, persisted in bulk before the commit."""
-
-    __slots__ = ("evicted", "inserts", "slots", "superseded")
-
-    def __init__(self) -> None:
-        self.inserts: list[InsertRec] = []
-        self.slots: list[SlotRec] = []
-        self.superseded: list[tuple[VTId, str, int]] = []
-        self.evicted = False
-
-    def absorb(self, changes: Changes) -> None:
-        if changes.evicted:
-            self.evicted = True
-        if changes.superseded:
-            self.superseded.extend(changes.superseded)
-
-
-class Replica:
+class Replica(GroupCommit):
     def __init__(
         self,
         replica_id: str,
@@ -208,22 +167,6 @@ class Replica:
             cached = self._stats_cache[name] = (version, msg)
         return cached[1]
 
-    def _bump(self, name: str) -> None:
-        self.versions[name] = self.versions.get(name, 0) + 1
-
-    def _database(self, name: str, capacity: int) -> Database:
-        db = self.dbs.get(name)
-        if db is None:
-            db = Database(name, capacity)
-            self.dbs[name] = db
-            self.persistence.ensure_db(name, capacity)
-        elif db.capacity != capacity:
-            raise ProtocolError(
-                "capacity_mismatch",
-                f"database {name!r} has capacity {db.capacity}; this write asks for {capacity}",
-            )
-        return db
-
     def merge_state(self, msg: VtState) -> None:
         inserts, slots, floor = state_records(msg)
         self.persistence.begin()
@@ -253,85 +196,6 @@ class Replica:
             self.keys.vt_write(name, self.id),
             VtAck(db=name, replica=self.id, actor=msg.actor, seq=msg.seq),
         )
-
-    def _commit(self, writes: list[Write]) -> list[ProtocolError | None]:
-        """Apply writes and commit them in one transaction; per write None or why it was refused.
-
-        The records go to SQLite in bulk per database after every write of the group was merged
-        (rows first, then the deletions the merges made obsolete: the same rows as writing each
-        write on its own), and the transaction commits before this returns: only then may any
-        write of the group be acknowledged."""
-        outcomes: list[ProtocolError | None] = []
-        touched: dict[str, _Touched] = {}
-        self.persistence.begin()
-        try:
-            for w in writes:
-                try:
-                    db = self._database(w.db, w.capacity)
-                except ProtocolError as exc:
-                    outcomes.append(exc)
-                    continue
-                t = touched.get(w.db)
-                if t is None:
-                    t = touched[w.db] = _Touched()
-                # A write of cycle k means every read of the cycles before k is done
-                # (lock-step): fold them, so that a replica nobody reads from does not hold a
-                # whole run's records.
-                t.absorb(db.fold(w.k))
-                t.absorb(db.apply(w.inserts, w.slots))
-                t.inserts.extend(w.inserts)
-                t.slots.extend(w.slots)
-                outcomes.append(None)
-            for name, t in touched.items():
-                db = self.dbs[name]
-                self.persistence.add(name, t.inserts, t.slots)
-                self.persistence.record_changes(
-                    name,
-                    Changes(
-                        evicted=(db.floor,) if t.evicted and db.floor is not None else (),
-                        floor=db.floor,
-                        superseded=tuple(t.superseded),
-                    ),
-                )
-                self._bump(name)
-            self.persistence.commit()
-        except BaseException:
-            self.persistence.rollback()
-            raise
-        self.counters["writes"] += len(writes)
-        return outcomes
-
-    def commit_batches(self, samples: list[tuple[str, bytes]]) -> list[tuple[str, bytes]]:
-        """Published write batches ``(key, payload)`` -> the acknowledgements to publish
-        ``(key, payload)``, one ``VtAcks`` per (database, writer), listing every write of the
-        group this replica has committed. The group is one transaction, committed before this
-        returns (tests/unit/vt_store/test_replica_batches.py reads the file from another
-        connection to check it). A bad batch is dropped and counted, a refused write gets no
-        ack: its writer falls back to the query path, whose reply says why."""
-        writes: list[Write] = []
-        ids: list[tuple[str, str, WriteId]] = []
-        for key, payload in samples:
-            try:
-                batch = decode_strict(payload, [VtWriteBatch])
-                where = self.keys.parse_vt_batch(key)
-                if where.db != batch.db or where.actor != batch.writer:
-                    raise ProtocolError(
-                        "bad_db", f"batch of {batch.writer} for {batch.db!r} on {key}"
-                    )
-            except ProtocolError as exc:
-                self.counters["bad_ops"] += 1
-                self.log.warning("bad write batch published", extra={"reason": str(exc)})
-                continue
-            for actor, seq, k, inserts, slots in batch_writes(batch):
-                writes.append(Write(batch.db, batch.capacity, k, inserts, slots))
-                ids.append((batch.db, batch.writer, (actor, seq)))
-        if not writes:
-            return []
-        outcomes = self._commit(writes)
-        return [
-            (self.keys.vt_acks(db, writer), acks_payload(db, self.id, group))
-            for db, writer, group in acks_for(ids, [o is None for o in outcomes], MAX_BATCH_WRITES)
-        ]
 
     async def _writer(self) -> None:
         """Apply and commit the queried writes in groups: one transaction for all waiting."""
