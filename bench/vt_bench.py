@@ -397,10 +397,10 @@ async def flood_writer(
     ):
         per = count // FLOOD_TASKS
 
-        async def robot(j: int) -> None:
+        async def robot(j: int, cycles: range) -> None:
             actor = f"p{index}w{j}"
             robot_no = index * FLOOD_TASKS + j
-            for k in range(per):
+            for k in cycles:
                 vid = vt_id(k, robot_no, actor)
                 prev = vt_id(k - 1, robot_no, actor) if k else vid
                 ins = Insert(vid, 1.0 + (robot_no % 5), 2.0, 1.2 + (robot_no % 5), 2.0, 1.0)
@@ -409,14 +409,19 @@ async def flood_writer(
                 )
                 await store.write(db, batch)
 
+        # Warm-up, not counted: one write per robot. A session that has just opened may learn
+        # the replicas' tokens before all their subscriptions; its first publication then
+        # reaches too few replicas and its writes finish by the query fall-back, 0.5 s later.
+        await asyncio.gather(*(robot(j, range(1)) for j in range(FLOOD_TASKS)))
+        warm = dict(store.batch_counters)
         t0, c0 = time.time(), time.process_time()
-        await asyncio.gather(*(robot(j) for j in range(FLOOD_TASKS)))
+        await asyncio.gather(*(robot(j, range(1, per + 1)) for j in range(FLOOD_TASKS)))
         return {
             "n": per * FLOOD_TASKS,
             "t0": t0,
             "t1": time.time(),
             "cpu_s": time.process_time() - c0,
-            **{k: float(v) for k, v in store.batch_counters.items()},
+            **{k: float(v - warm[k]) for k, v in store.batch_counters.items()},
         }
 
 

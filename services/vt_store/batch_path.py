@@ -105,7 +105,7 @@ class BatchPath:
                 ops = [self._ops[(pb.db, *wid)] for wid in pb.ids]
                 payload = batch_payload(pb.db, self.writer, self.store.capacity_of(pb.db), ops)
                 try:
-                    await self._publisher(pb.db).publish(payload)
+                    await (await self._publisher(pb.db)).publish(payload)
                 except Exception:  # e.g. the session closing: each write goes on by query
                     self.counters["publish_errors"] += 1
                     continue
@@ -117,16 +117,23 @@ class BatchPath:
             pub.close()
         self._publishers.clear()
 
-    def _publisher(self, db: str) -> Publisher:
+    async def _publisher(self, db: str) -> Publisher:
         """A declared publisher per database (a put on a declared one skips the key's parsing
-        and routing per message); few databases per client (one per run), closed on exit."""
+        and routing per message); few databases per client (one per run), closed on exit.
+
+        Before the first publication on a database, wait (at most ``resend_s``) until a
+        replica's subscription is known to this session: a session that has just opened may
+        learn the replicas' tokens before their subscriptions, and Zenoh sends a put to no one
+        it does not know of; each write of such a batch would wait ``resend_s`` and go on by
+        query (measured: the first batch of each writer process under load)."""
         pub = self._publishers.get(db)
         if pub is None:
             if len(self._publishers) >= MAX_PUBLISHERS:
                 self._publishers.pop(next(iter(self._publishers))).close()
-            pub = self._publishers[db] = self.store.bus.publisher(
-                self.store.keys.vt_batch(db, self.writer)
-            )
+            key = self.store.keys.vt_batch(db, self.writer)
+            with contextlib.suppress(TimeoutError):
+                await self.store.bus.wait_subscribers(key, timeout_s=self.store.resend_s)
+            pub = self._publishers[db] = self.store.bus.publisher(key)
         return pub
 
     async def _take_batch_acks(self, sub: Subscription) -> None:
