@@ -61,7 +61,13 @@ from services.vt_store.types import VT, AsyncStoreClient, NearQuery, WriteBatch
 
 ACTIVE_QUERY_TIMEOUT_S = 2.0
 SHARED_STORE_ATTEMPTS = 4
-SHARED_STORE_WAIT_S = 3.0  # per attempt; also the bus client's deadline for a write's acks
+SHARED_STORE_WAIT_S = 3.0  # per attempt at opening the store: a live replica
+# A read's or a write's deadline. A replica cut from the network stays in the live set until the
+# router's link lease expires (Zenoh's default 10 s; 6 s in the lab), and meanwhile a read sent to
+# it, or a write awaiting its acknowledgement, only times out; a deadline shorter than that made
+# a store operation during the window fail, and the robot stand still that cycle, so the run no
+# longer matched the same run in process. Well under the world's 30 s lock-step cycle timeout.
+SHARED_STORE_OP_S = 20.0
 _M = TypeVar("_M", RunStarted, RunEnded, Observation, ObservationBatch)
 
 
@@ -281,7 +287,12 @@ class AgentHost:
                 # One client for every robot hosted here: their writes waiting together go out
                 # as one batch publication (docs/vt_store.md, Batches).
                 return await self._stack.enter_async_context(
-                    BusStore(self.bus, wait_s=SHARED_STORE_WAIT_S, writes="batch")
+                    BusStore(
+                        self.bus,
+                        wait_s=SHARED_STORE_OP_S,
+                        open_wait_s=SHARED_STORE_WAIT_S,
+                        writes="batch",
+                    )
                 )
             except StoreUnavailable as exc:
                 if attempt == SHARED_STORE_ATTEMPTS:

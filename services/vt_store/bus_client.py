@@ -80,6 +80,7 @@ class BusStore:
         epoch: str | None = None,
         writes: WriteMode = "query",
         resend_s: float = 0.5,
+        open_wait_s: float | None = None,
     ) -> None:
         if acks is not None and acks < 1:
             raise ValueError(f"acks must be >= 1 or None (every live replica), got {acks}")
@@ -90,6 +91,7 @@ class BusStore:
         self.capacity = capacity
         self.timeout_s = timeout_s
         self.wait_s = wait_s
+        self.open_wait_s = wait_s if open_wait_s is None else open_wait_s  # entry: a replica
         self._capacities: dict[str, int] = {}
         # The actor's slots are named <actor>-<epoch>: a restarted client (a fresh ledger, seq
         # from 1 again) must not write under its old name, or replicas would keep the old, larger
@@ -121,7 +123,7 @@ class BusStore:
             self._stack.push_async_callback(_cancel, pump)
         elif self.writes == "batch":
             await self._batch.open(self._stack)
-        await self.wait_replicas(1)
+        await self.wait_replicas(1, timeout_s=self.open_wait_s)
         return self
 
     async def __aexit__(

@@ -44,7 +44,13 @@ def placement() -> Iterator[Placement]:
     # A directory of its own, not under pytest's basetemp: the placement's tracker and
     # replicas keep their databases there for the whole module, and concurrent pytest
     # sessions of the same user prune each other's older basetemps.
-    with tempfile.TemporaryDirectory(prefix="cpt-lab4-") as work, Lab(4) as lab:
+    keep = os.environ.get("CPT_LAB_KEEP")  # a directory: keep the placement's logs there
+    with contextlib.ExitStack() as stack:
+        if keep:
+            work = tempfile.mkdtemp(prefix="cpt-lab4-", dir=keep)
+        else:
+            work = stack.enter_context(tempfile.TemporaryDirectory(prefix="cpt-lab4-"))
+        lab = stack.enter_context(Lab(4))
         yield start(lab, Path(work))
 
 
@@ -99,6 +105,16 @@ def test_replica_host_partitioned_during_a_cvtf_run(placement: Placement, tmp_pa
         lab.heal(d)
         for h in (b, c):
             lab.unshape(h)
+    # A store operation that gave up during the cut made its robot stand still that cycle
+    # (the run then differed from the in-process one): none may have failed.
+    failed = [
+        ln
+        for host in ("B", "C")
+        for log in (placement.workdir / f"logs-{host}").glob("robot_agent-*.log")
+        for ln in log.read_text(errors="replace").splitlines()
+        if '"cycle failed"' in ln and '"partd-S-cvtf"' in ln
+    ]
+    assert not failed, failed[0][:2000]
     assert run_metrics(got) == run_metrics(want), (got["ended"], got["dropped"])
     check = check_replicas(placement, expect=3)
     assert check["converged"], json.dumps(check)[:2000]
