@@ -6,7 +6,9 @@ For one ``RunRequest``:
    ``ErrorReply`` that is raised as ``RunControlError`` with its reason);
 3. wait for the notice (bounded: the run's time limit plus a margin, wall time);
 4. query ``tracker/run/<run>`` for the whole ``RunResult`` the tracker assembled.
-If the wait is interrupted or times out, the run is aborted (``run/<run>/abort``).
+If the wait is interrupted or times out, the run is aborted (``run/<run>/abort``). A run that ends
+``aborted`` without our asking (the tracker closes the runs of a simulator that died mid-run)
+raises ``RunControlError`` with its reason.
 
 The session and its event loop live in a background thread, so ``run_one`` is a plain blocking
 callable that several worker threads may call at once (``--workers N`` runs N runs at once, each
@@ -162,6 +164,13 @@ class BusRunner:
         if data.get("status") != "ended" or "result" not in data:
             raise RunControlError(f"tracker has no result for run {req.run}: {data}")
         result = RunResult.from_json(data["result"])
+        if result.ended.reason == "aborted":
+            # Nobody here asked for it (our own aborts raise above): e.g. its world simulator
+            # died mid-run and the tracker closed it. Not a result a campaign may count.
+            raise RunControlError(
+                f"run {req.run} aborted at {result.ended.t_s:.1f} s (cycle {result.ended.k}): "
+                f"{result.ended.detail or 'no reason given'}"
+            )
         return dataclasses.replace(result, wall_s=time.perf_counter() - t0, transport="zenoh")
 
     async def _until_ended(self, req: RunRequest, ended: Subscription) -> None:

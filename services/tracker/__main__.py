@@ -7,7 +7,12 @@ import sys
 from pathlib import Path
 
 from services.runtime import ServiceContext, add_session_args, run_service, settings_from_args
-from services.tracker.service import DEFAULT_COMMIT_S, DEFAULT_GRACE_S, main
+from services.tracker.service import (
+    DEFAULT_COMMIT_S,
+    DEFAULT_GRACE_S,
+    DEFAULT_WORLD_GRACE_S,
+    main,
+)
 
 
 def cli(argv: list[str] | None = None) -> int:
@@ -26,10 +31,16 @@ def cli(argv: list[str] | None = None) -> int:
         help="wait this long after a run's end for the robots' last records",
     )
     p.add_argument("--commit-s", type=float, default=DEFAULT_COMMIT_S)
+    p.add_argument(
+        "--world-grace-s",
+        type=float,
+        default=DEFAULT_WORLD_GRACE_S,
+        help="a simulator whose token is gone this long is dead: its runs end aborted",
+    )
     args = p.parse_args(argv)
 
     async def entry(ctx: ServiceContext) -> None:
-        await main(ctx, args.db, args.grace_s, args.commit_s)
+        await main(ctx, args.db, args.grace_s, args.commit_s, args.world_grace_s)
 
     return run_service(
         "tracker",

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 from protocol.keys import TrackerQuery, TrackerRun, TrackerRuns, TrackerSummary
 from protocol.messages import (
@@ -98,13 +98,25 @@ class Collector:
             self.counts["finalised"] += 1
         return result
 
-    def close_lost(self, run: str, detail: str) -> RunResult | None:
+    def close_lost(
+        self, run: str, detail: str, reason: Literal["error", "aborted"] = "error"
+    ) -> RunResult | None:
         """A run recorded as under way whose simulator no longer runs it (its end passed while
-        the tracker was down): close it with what was received, reason "error"."""
+        the tracker was down: "error"; its simulator died mid-run: "aborted"): close it with
+        what was received."""
         last = self.store.last_truth(run)
         k, t_s = (last.k, last.t_s) if last is not None else (0, 0.0)
-        self.pending_end[run] = RunEnded(run=run, k=k, t_s=t_s, reason="error", detail=detail)
+        self.pending_end[run] = RunEnded(run=run, k=k, t_s=t_s, reason=reason, detail=detail)
         return self.finalise(run)
+
+    def orphaned(self, sim: str, active: set[str]) -> list[str]:
+        """Runs of simulator ``sim`` recorded as under way (announced, no end heard) that ``sim``
+        does not list among the runs it runs (``active``; empty when it is gone): lost with it."""
+        return sorted(
+            s.run
+            for s in self.store.running()
+            if s.sim == sim and s.run not in active and s.run not in self.pending_end
+        )
 
     def recover(self) -> list[str]:
         """After a restart: runs that were under way (their end may still come)."""

@@ -7,6 +7,11 @@ or as soon as every robot not dropped has sent ``RobotFinished`` (its agent's la
 run, after its cut record), and then publishes ``<root>/v1/tracker/ended/<run>`` (a map ``{"run", "status"}``) for whoever
 waits on it. Answers ``<root>/v1/tracker/**`` queries as documented in ``collector.py``; replies
 are msgpack maps readable by any Zenoh client.
+
+A simulator that dies mid-run sends no end: the tracker watches the simulators' liveliness
+tokens, and a run whose simulator's token vanished (not back within ``world_grace_s``, or back
+from a restarted process that no longer lists it in ``sim/<id>/runs``) is closed ``aborted``
+with that reason and its notice published, so run control returns within seconds.
 """
 
 from __future__ import annotations
@@ -29,12 +34,18 @@ from protocol.messages import (
     TrackOutRecord,
     TruthFrame,
 )
-from services.runtime import IncomingQuery, ServiceContext
+from services.runtime import IncomingQuery, Membership, ServiceContext
 from services.tracker.collector import Collector
 from services.tracker.storage import RunStore
 
 DEFAULT_GRACE_S = 1.0  # wall time after a run's end before its records are closed
 DEFAULT_COMMIT_S = 0.5
+# A simulator whose token vanished and is not back within this long is dead, and its runs under
+# way are closed "aborted". Long enough for a client failing over between two routers (its
+# tokens vanish for a moment; the lab's world waits 5 s for its robots' tokens likewise).
+DEFAULT_WORLD_GRACE_S = 5.0
+ASK_ATTEMPTS = 3  # asks of a simulator back after a leave, while its answer is unclear
+END_IN_FLIGHT_S = 0.5  # after a simulator's answer, for a run's end published just before it
 
 
 def pack(data: dict[str, Any]) -> bytes:
@@ -43,8 +54,17 @@ def pack(data: dict[str, Any]) -> bytes:
 
 
 class TrackerService:
-    def __init__(self, ctx: ServiceContext, db_path: Path, grace_s: float, commit_s: float) -> None:
+    def __init__(
+        self,
+        ctx: ServiceContext,
+        db_path: Path,
+        grace_s: float,
+        commit_s: float,
+        world_grace_s: float = DEFAULT_WORLD_GRACE_S,
+    ) -> None:
         self.ctx = ctx
+        self.world_grace_s = world_grace_s
+        self._checking: dict[str, asyncio.Task[None]] = {}  # sim -> its check after a leave
         self.collector = Collector(RunStore(db_path))
         self.grace_s = grace_s
         self.commit_s = commit_s
@@ -101,6 +121,7 @@ class TrackerService:
             )
             tg.create_task(self._consume(ends, (RunEnded,), self._end))
             tg.create_task(self._committer())
+            tg.create_task(self._watch_worlds())
 
     async def _consume(self, sub: Any, kinds: tuple[type, ...], handle: Any) -> None:
         async for batch in sub.batches(limit=512):
@@ -157,6 +178,73 @@ class TrackerService:
                 self.ctx.keys.tracker_ended(run), pack({"run": run, "status": status})
             )
 
+    async def _watch_worlds(self) -> None:
+        """A simulator that dies mid-run sends no end: notice its token vanish and close its runs
+        "aborted" (the run control waiting on ``tracker/ended/<run>`` then returns at once)."""
+        keys = self.ctx.keys
+        async with self.ctx.bus.membership(keys.alive_all("world_sim")) as view:
+            events = view.events()
+            try:
+                async for ev in events:
+                    if ev.kind != "leave":
+                        continue
+                    sim = keys.alive_id(ev.key, "world_sim")
+                    self.ctx.log.info("simulator left", extra={"sim": sim})
+                    task = self._checking.get(sim)
+                    if task is None or task.done():
+                        self._checking[sim] = self.ctx.tg.create_task(
+                            self._check_world(view, sim, ev.key)
+                        )
+            finally:
+                await events.aclose()
+
+    async def _check_world(self, view: Membership, sim: str, token: str) -> None:
+        """After ``sim``'s token left: gone for good (not back within the grace), or back (a
+        client that failed over keeps its runs; a restarted process has none of them)."""
+        try:
+            await view.wait_alive(token, timeout_s=self.world_grace_s)
+        except TimeoutError:
+            detail = (
+                f"world simulator {sim} died mid-run: its liveliness token vanished and was "
+                f"not back within {self.world_grace_s:g} s"
+            )
+            active: set[str] = set()
+        else:
+            detail = f"world simulator {sim} no longer runs it (it restarted mid-run)"
+            for _ in range(ASK_ATTEMPTS):
+                answer = await self._active(sim)
+                if answer is not None:
+                    active = answer
+                    break
+            else:
+                return  # back but not answering: cannot tell; its end (or a later leave) decides
+            await asyncio.sleep(END_IN_FLIGHT_S)  # an end published before the answer
+        for run in self.collector.orphaned(sim, active):
+            self.ctx.log.warning("run lost with its simulator", extra={"run": run, "sim": sim})
+            self.collector.close_lost(run, detail, reason="aborted")
+            with contextlib.suppress(Exception):
+                await self.ctx.bus.publish(
+                    self.ctx.keys.tracker_ended(run), pack({"run": run, "status": "ended"})
+                )
+
+    async def _active(self, sim: str) -> set[str] | None:
+        """The runs ``sim`` says it runs (no reply: none), or None if it could not be asked."""
+        key = self.ctx.keys.runs_active(sim)
+        try:
+            # Its token can arrive before the route to its queryable: an ask then finds nobody.
+            await self.ctx.bus.wait_queryables(key, timeout_s=2.0)
+        except TimeoutError:
+            return None
+        replies = await self.ctx.bus.query(key, timeout_s=2.0)
+        active: set[str] = set()
+        for r in replies:
+            if r.ok:
+                with contextlib.suppress(ProtocolError):
+                    active.add(decode(r.payload, expect=(RunStarted,)).run)
+        if not active and any(r.is_timeout for r in replies):
+            return None  # someone did not finish answering (a stale route?): cannot tell
+        return active
+
     async def _committer(self) -> None:
         while True:
             await self._dirty.wait()
@@ -168,5 +256,11 @@ class TrackerService:
         q.reply(q.key, pack(self.collector.answer(self.ctx.keys.parse_tracker_query(q.key))))
 
 
-async def main(ctx: ServiceContext, db_path: Path, grace_s: float, commit_s: float) -> None:
-    await TrackerService(ctx, db_path, grace_s, commit_s).run()
+async def main(
+    ctx: ServiceContext,
+    db_path: Path,
+    grace_s: float,
+    commit_s: float,
+    world_grace_s: float = DEFAULT_WORLD_GRACE_S,
+) -> None:
+    await TrackerService(ctx, db_path, grace_s, commit_s, world_grace_s).run()

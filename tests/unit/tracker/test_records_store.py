@@ -122,6 +122,25 @@ def test_collector_closes_a_run_whose_end_was_missed(tmp_path: Path) -> None:
     assert col.on_end(res.ended) is False  # a late end of a closed run changes nothing
 
 
+def test_collector_finds_the_runs_lost_with_their_simulator(tmp_path: Path) -> None:
+    """A run under way is orphaned when its own simulator does not list it (or is gone); a run
+    of another simulator, one listed, or one whose end is in are not."""
+    col = Collector(RunStore(tmp_path / "c.sqlite"))
+    runs = {}
+    for name, sim in (("a", "sim0"), ("b", "sim0"), ("c", "sim1"), ("d", "sim0")):
+        res = fake_run(_request().model_copy(update={"run": name}))
+        runs[name] = res
+        col.on_announce(res.started.model_copy(update={"run": name, "sim": sim}))
+    col.on_end(runs["d"].ended.model_copy(update={"run": "d"}))  # ending: its grace runs
+    assert col.orphaned("sim0", set()) == ["a", "b"]
+    assert col.orphaned("sim0", {"b"}) == ["a"]
+    assert col.orphaned("sim1", {"c"}) == []
+    got = col.close_lost("a", "world simulator sim0 died mid-run", reason="aborted")
+    assert got is not None
+    assert (got.ended.reason, got.ended.detail) == ("aborted", "world simulator sim0 died mid-run")
+    assert col.orphaned("sim0", set()) == ["b"]
+
+
 def test_collector_is_complete_once_every_robot_not_dropped_has_finished(tmp_path: Path) -> None:
     res = fake_run(_request())
     col = Collector(RunStore(tmp_path / "c.sqlite"))
