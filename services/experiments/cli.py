@@ -96,6 +96,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--connect", default=None, help="zenoh: router endpoint (default: embedded)")
     p.add_argument("--root", default="cpt", help="zenoh: key root of the deployment")
+    _secured_options(p)
+
+
+def _secured_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--security",
         type=Path,
@@ -296,6 +300,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         transport=args.transport,
         root=args.root,
         connect=args.connect,
+        security=_secured(args),
         progress=not args.no_progress,
         report=args.report,
         render_only=args.render_only,
@@ -398,6 +403,7 @@ def _register_study(sub: Any) -> None:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--connect", default=None)
     p.add_argument("--root", default="cpt")
+    _secured_options(p)
     p.set_defaults(func=_guarded(cmd_study))
 
 

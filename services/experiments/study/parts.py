@@ -19,6 +19,7 @@ from typing import Literal, cast
 from protocol.messages import Field_, Method, ParamValue
 from services.experiments.execution import Execution, Transport
 from services.experiments.overrides import PRESETS, from_sets
+from services.runtime import SessionSettings
 
 SEED = 1000
 ALL_METHODS: tuple[Method, ...] = ("bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+")
@@ -304,8 +305,10 @@ def part_execution(
     progress: bool = True,
     root: str = "cpt",
     connect: str | None = None,
+    security: SessionSettings | None = None,
 ) -> Execution:
-    """How one part runs: its seed base and settings, always resuming from its store."""
+    """How one part runs: its seed base and settings, always resuming from its store
+    (``security``: the session of a secured deployment, as ``--security DIR`` gives it)."""
     return Execution(
         runs=runs,
         seed=part.seed,
@@ -317,4 +320,5 @@ def part_execution(
         root=root,
         connect=connect,
         sequence=part.sequence,
+        security=security,
     )

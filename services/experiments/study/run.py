@@ -17,6 +17,7 @@ import services.experiments.study.tables as study_tables
 from services.experiments.execution import Transport, run_campaign, run_sweep
 from services.experiments.study.mechanism import main_results, part_study, write_study_json
 from services.experiments.study.parts import PLAN, Part, part_execution, part_runs
+from services.runtime import SessionSettings
 from services.tracker.records import RunResult
 
 
@@ -30,6 +31,7 @@ def run_part(
     progress: bool = True,
     root: str = "cpt",
     connect: str | None = None,
+    security: SessionSettings | None = None,
 ) -> tuple[dict[str, Any], list[RunResult]]:
     """One part into ``out/<part>``: summary.json and the campaign outputs, study.json, figures."""
     ex = part_execution(
@@ -40,6 +42,7 @@ def run_part(
         progress=progress,
         root=root,
         connect=connect,
+        security=security,
     )
     dest = out / part.name
     if part.param is None:
@@ -86,6 +89,7 @@ def run_study(
     transport: Transport = "inproc",
     root: str = "cpt",
     connect: str | None = None,
+    security: SessionSettings | None = None,
     progress: bool = True,
     report: Path | None = None,
     render_only: bool = False,
@@ -94,7 +98,8 @@ def run_study(
 
     ``runs`` per cell of the main campaigns, ``sweep_runs`` of the Figs. 9-11 sweeps,
     ``deciding_runs`` of the what-decides parts (default ``sweep_runs``); ``report`` is a
-    Markdown file whose ``<!-- study:NAME -->`` blocks are regenerated.
+    Markdown file whose ``<!-- study:NAME -->`` blocks are regenerated; ``security`` the session
+    of a secured deployment (``cpt study --security DIR --role operator``).
     """
     t0 = time.perf_counter()
     for part in parts if not render_only else ():
@@ -109,6 +114,7 @@ def run_study(
             progress=progress,
             root=root,
             connect=connect,
+            security=security,
         )
         print(
             f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "

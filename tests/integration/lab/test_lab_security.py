@@ -58,6 +58,13 @@ def test_secured_deployment_refuses_strangers_and_keeps_roles_to_their_keys(
                 "--out", str(tmp_path / "obs"), timeout_s=180)  # fmt: skip
     assert obs.returncode != 0
     assert "no world simulator answers" in obs.stderr + obs.stdout
+    # cpt study takes the same options: one small part (4 runs) over the secured bus.
+    study = b.run(sys.executable, "-m", "deploy", "study", "--only", "apex", "--runs", "1",
+                  "--sweep-runs", "1", "--deciding-runs", "1", "--transport", "zenoh",
+                  *common[6:], "--role", "operator", "--out", str(tmp_path / "study"),
+                  timeout_s=300)  # fmt: skip
+    assert study.returncode == 0, study.stderr[-2000:]
+    assert (tmp_path / "study" / "apex" / "summary.json").exists()
 
     # On A, without credentials: refused, with the way out; never a missing router.
     status = a.run(sys.executable, "-m", "deploy", "status", "--connect", "tls/127.0.0.1:7447")

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 from tracker.synthetic import fake_run
 
-from services.experiments import campaign
+from deploy.security.init import init, parse_hosts
+from services.experiments import campaign, cli
 from services.experiments.campaign import Cell
 from services.experiments.cli import register
 from services.experiments.findings import NOISE, NOT, Comparison, Finding, findings
@@ -73,6 +74,27 @@ def test_study_command_is_registered() -> None:
     assert args.runs == 30
     assert args.sweep_runs == 20
     assert args.render_only
+
+
+def test_study_takes_security_and_role_into_every_parts_session(tmp_path: Path) -> None:
+    """``cpt study --security DIR --role R``, like the other commands: the role's credentials
+    and the host's certificate reach the session each part's campaign or sweep runs over."""
+    sec = tmp_path / "secure"
+    init(sec, parse_hosts(["A=10.0.0.1", "B=10.0.0.2"]))
+    argv = ["study", "--out", "x", "--only", "apex", "--transport", "zenoh", "--security",
+            str(sec), "--role", "operator", "--host", "B", "--connect", "tls/10.0.0.1:7447"]  # fmt: skip
+    args = _parser().parse_args(argv)
+    settings = cli._secured(args)
+    assert settings is not None
+    assert settings.auth is not None
+    assert settings.auth.user == "operator"
+    assert settings.connect == ("tls/10.0.0.1:7447",)
+    assert settings.tls is not None
+    assert str(settings.tls.connect_certificate).endswith("B.pem")
+    part = study.select(args.only)[0]
+    ex = study.part_execution(part, 1, transport="zenoh", security=settings)
+    assert ex.security == settings
+    assert cli._secured(_parser().parse_args(["study", "--out", "x"])) is None
 
 
 @pytest.mark.parametrize(
