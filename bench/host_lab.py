@@ -40,11 +40,12 @@ from deploy.lab.placement import Placement, start
 from deploy.lab.scenarios import (
     SMALL,
     campaign,
-    check_replicas,
+    checker_result,
     finish_run,
     inproc_campaign,
     inproc_run,
     run_metrics,
+    start_checker,
     start_run,
     wait_log,
 )
@@ -94,6 +95,10 @@ def delay_fig(pl: Placement, tmp: Path) -> Figures:
     return out
 
 
+def _after(at: float | None, t0: float) -> float | None:
+    return None if at is None else round(at - t0, 3)
+
+
 def partition_d_fig(pl: Placement, tmp: Path) -> Figures:
     lab = pl.lab
     b, c, d = lab.host("B"), lab.host("C"), lab.host("D")
@@ -107,13 +112,25 @@ def partition_d_fig(pl: Placement, tmp: Path) -> Figures:
         wait_log(log, "run announced", run="bpartd-S-cvtf")
         lab.cut(d)
         t_cut = time.perf_counter()
+        # More than the run's few VTs for D to catch up: a writer on A during the cut only.
+        writer = lab.hosts[0].python(
+            "deploy.lab.writer", "write", *pl.connect_args(), "--db", "bpartd-writes",
+            "--rate-hz", "20", "--history", str(tmp / "pd-acked.jsonl"), log=tmp / "pd-writer.log",
+        )  # fmt: skip
+        # The checker watches from inside the cut, once D's tokens are gone (the lease is 6 s),
+        # so its figures count from the heal itself, without its own start-up.
         with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(timeout=20)
+            proc.wait(timeout=10)
+        checker = start_checker(pl, expect=3, timeout_s=90)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=max(0.0, 20 - (time.perf_counter() - t_cut)))
+        writer.send_signal(signal.SIGTERM)
+        writer.wait(timeout=30)
         lab.heal(d)
         healed = time.time()
         cut_s = time.perf_counter() - t_cut
         run_ended_before_heal = proc.poll() is not None
-        check = check_replicas(pl, expect=3, timeout_s=30, since=healed)
+        check = checker_result(checker)
         got = finish_run(proc, tmp / "pd")
     finally:
         lab.heal(d)
@@ -122,8 +139,11 @@ def partition_d_fig(pl: Placement, tmp: Path) -> Figures:
     sizes = {db: sorted({v[0] for v in per.values()}) for db, per in check["databases"].items()}
     return {"result_unchanged": run_metrics(got) == run_metrics(ref), "cut_s": round(cut_s, 1),
             "run_wall_s": round(got["wall_s"], 1), "run_ended_during_cut": run_ended_before_heal,
-            "converged": check["converged"], "converge_s_after_heal": check["converge_s"],
-            "databases": len(sizes), "vts_in_run_db": [s for db, s in sizes.items() if "bpartd" in db]}  # fmt: skip
+            "converged": check["converged"],
+            "converge_s_after_heal": _after(check["converged_at"], healed),
+            "replicas_back_s_after_heal": _after(check["alive_at"], healed),
+            "databases": len(sizes), "vts_in_run_db": [s for db, s in sizes.items() if "bpartd-S" in db],
+            "writes_during_cut": sizes.get("bpartd-writes")}  # fmt: skip
 
 
 def partition_c_fig(pl: Placement, tmp: Path) -> Figures:

@@ -6,8 +6,11 @@ Asks every replica for the stats of every database (``vt/*/stats/*``) until all 
 ``--expect`` replicas answer with the same size and digest (the digest covers every write a
 replica holds, so equal digests mean no acknowledged write is missing from any of them), or the
 timeout passes. Prints one JSON object: ``converged``, ``converge_s`` (from ``--since``, an
-epoch time such as a partition's heal, else from the start of the check), ``replicas`` and ``databases`` (db -> replica -> [size, digest]), ``differing`` (the
-databases on which the replicas still disagree). Exit code 0 if converged.
+epoch time such as a partition's heal, else from the start of the check), ``converged_at`` and
+``alive_at`` (epoch s: when they agreed; since when all ``--expect`` were alive, e.g. back from a
+partition), ``replicas`` and ``databases`` (db -> replica -> [size, digest]), ``differing`` (the
+databases on which the replicas still disagree). Exit code 0 if converged. Started before a
+partition heals, it measures the convergence after the heal without its own start-up in it.
 """
 
 from __future__ import annotations
@@ -54,10 +57,15 @@ async def check(
     """``since``: a wall-clock time (e.g. the heal of a partition) ``converge_s`` counts from."""
     t0 = time.perf_counter()
     origin = since if since is not None else time.time()
+    alive_at: float | None = None  # epoch s the last time every expected replica was back
     async with Bus(settings) as bus, bus.membership(bus.keys.alive_all("vt_store")) as view:
         deadline = t0 + timeout_s
         while True:
             replicas = set(bus.keys.alive_ids(view.alive, "vt_store"))
+            if len(replicas) < expect:
+                alive_at = None
+            elif alive_at is None:
+                alive_at = time.time()
             snap = await snapshot(bus)
             bad = differing(snap, replicas)
             done = len(replicas) >= expect and not bad
@@ -65,6 +73,8 @@ async def check(
                 return {
                     "converged": done,
                     "converge_s": round(time.time() - origin, 3),
+                    "converged_at": time.time() if done else None,
+                    "alive_at": alive_at,
                     "replicas": sorted(replicas),
                     "databases": {
                         db: {r: list(v) for r, v in per.items()} for db, per in snap.items()

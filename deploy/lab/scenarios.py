@@ -122,6 +122,25 @@ def check_replicas(
     return data
 
 
+def start_checker(pl: Placement, expect: int = 3, timeout_s: float = 90.0) -> subprocess.Popen[str]:
+    """``deploy.lab.checker`` on host A in the background (e.g. started during a partition, so
+    that its own start-up is not in the convergence it measures); ``checker_result`` reads it."""
+    a = pl.lab.hosts[0]
+    return subprocess.Popen(
+        a.argv(sys.executable, "-m", "deploy.lab.checker", *pl.connect_args(),
+               "--expect", str(expect), "--timeout-s", str(timeout_s)),
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=REPO,
+    )  # fmt: skip
+
+
+def checker_result(proc: subprocess.Popen[str], timeout_s: float = 120.0) -> dict[str, Any]:
+    out, _ = proc.communicate(timeout=timeout_s)
+    if not out.strip():
+        raise ScenarioError(f"checker printed nothing (exit {proc.returncode})")
+    data: dict[str, Any] = json.loads(out.strip().splitlines()[-1])
+    return data
+
+
 def run_metrics(run: dict[str, Any]) -> dict[str, Any]:
     """The parts of a run.json two runs must share to count as the same run."""
     return {
