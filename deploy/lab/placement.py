@@ -54,7 +54,10 @@ def host_files(lab: Lab, workdir: Path, routers: int = 1) -> dict[str, Path]:
     a = lab.hosts[0]
     routes = [a.endpoint(PORT + i) for i in range(routers)]
     agent: dict[str, object] = {"module": "services.robot_agent"}
-    grace = ["--sim-grace-s", "5"] if routers > 1 else []  # see the world's --drop-grace-s
+    # A client whose router restarts (one router, restarted by cpt up in about 3 s) or fails
+    # over (two routers) loses its tokens for a moment: the world keeps a robot whose token
+    # vanished, and an agent its simulator, for 5 s, so the run goes on once they are back.
+    grace = ["--sim-grace-s", "5"]
     store = {"module": "services.vt_store", "args": ["--data", str(workdir / "vt-{id}.sqlite")]}
     a_services: dict[str, dict[str, object]] = {
         "router": {"module": "services.runtime.router", "ids": ["0"]}
@@ -72,9 +75,8 @@ def host_files(lab: Lab, workdir: Path, routers: int = 1) -> dict[str, Path]:
         "vt_store": {**store, "ids": ["vt0"], "args": [*store["args"], *both]},  # type: ignore[list-item]
         "tracker": {"module": "services.tracker", "ids": ["0"],
                     "args": ["--db", str(workdir / "tracker.sqlite"), "--grace-s", "0.3", *both]},
-        # With two routers a client failing over loses its tokens for a moment: keep its robots.
         "world_sim": {"module": "services.world_sim", "ids": ["sim0"],
-                      "args": [*both, *(["--drop-grace-s", "5"] if routers > 1 else [])]},
+                      "args": [*both, "--drop-grace-s", "5"]},
     }  # fmt: skip
     files = {
         # Two routers: A's services are clients too (each on one router, failing over to the

@@ -161,13 +161,14 @@ def _router_pid(pl: Placement, router: str = "router/0") -> int:
     return pids[-1]
 
 
-def test_router_killed_mid_run_is_restarted_and_no_run_hangs(
+def test_router_killed_mid_run_is_restarted_and_the_run_completes(
     placement: Placement, tmp_path: Path
 ) -> None:
     lab = placement.lab
     b = lab.host("B")
     args = ["--field", "S", "--method", "bus", "--seed", "14", "--set", "time_limit_s=100",
             "--no-progress", "--name", "rkill"]  # fmt: skip
+    want = inproc_run(tmp_path / "ref", args)
     world_log = placement.workdir / "logs-A" / "world_sim-sim0.log"
     try:
         lab.shape(b, delay_ms=20)
@@ -176,17 +177,15 @@ def test_router_killed_mid_run_is_restarted_and_no_run_hangs(
         alive = '"msg": "child alive", "child": "router/0"'
         before = sum(alive in ln for ln in placement.up["A"].lines)
         os.kill(_router_pid(placement), signal.SIGKILL)
-        code = proc.wait(timeout=300)  # bounded: the run completes or ends aborted, never hangs
+        got = finish_run(proc, tmp_path / "run")  # bounded: never hangs
     finally:
         lab.unshape(b)
     placement.up["A"].wait(alive, count=before + 1)  # the supervisor restarted the router
-    log = (tmp_path / "run.log").read_text(errors="replace")
-    if code == 0:
-        got = json.loads((tmp_path / "run" / "run.json").read_text())
-        # the robots lost their only router: dropped (no_robots), or the run finished first
-        assert got["ended"]["reason"] in ("timeout", "all_home", "aborted", "no_robots")
-    else:
-        assert "abort" in log or "did not end" in log, log[-2000:]
+    # Every client lost its only router for the ~3 s of the restart; the world keeps robots
+    # whose tokens vanished for 5 s (--drop-grace-s), the agents their simulator likewise, so
+    # the robots are back in time and the lock-step run is the same run as in process.
+    assert got["ended"]["dropped"] == [], got["dropped"]
+    assert run_metrics(got) == run_metrics(want)
     # Services reconnect by themselves: the next run completes with every robot.
     again = finish_run(
         start_run(placement, tmp_path / "next", [*args[:-1], "rkill2"]), tmp_path / "next"
