@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import datetime
 import json
+import os
 import resource
 import statistics
 import tempfile
@@ -82,26 +84,80 @@ def campaign(
     return time.perf_counter() - t0
 
 
+def processes_cpu(endpoint: str) -> dict[str, float]:
+    """CPU seconds so far of every process of the deployment at ``endpoint`` (its port is on
+    each command line), by ``module/id``: where the bus's extra CPU goes."""
+    port = endpoint.rsplit(":", 1)[1]
+    tick = os.sysconf("SC_CLK_TCK")
+    out: dict[str, float] = {}
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if not any(port in a for a in argv) or "-m" not in argv:
+            continue
+        module = argv[argv.index("-m") + 1].removeprefix("services.").removeprefix("runtime.")
+        ident = argv[argv.index("--id") + 1] if "--id" in argv else pid
+        label = "cpt up" if module == "deploy" else f"{module}/{ident}"
+        out[label] = (int(stat[11]) + int(stat[12])) / tick  # utime + stime, in ticks
+    return out
+
+
+def ready_times(logs: Path, t0_unix: float) -> str:
+    """Per child, from its log: seconds from the bench's start of the deployment to the child's
+    first log line (spawned, imports done, settings parsed) and to its liveliness token."""
+    parts = []
+    for log in sorted(logs.glob("*.log")):
+        first = alive = None
+        for line in log.read_text(errors="replace").splitlines():
+            if not line.startswith("{"):
+                continue
+            rec = json.loads(line)
+            ts = datetime.datetime.fromisoformat(rec["ts"]).timestamp() - t0_unix
+            first = ts if first is None else first
+            if rec.get("msg") == "alive":
+                alive = ts
+                break
+        if first is not None and alive is not None:
+            parts.append(f"{log.stem} {first:.1f}/{alive:.1f}")
+    return ", ".join(parts)
+
+
 def bus_campaign(base: Path, args: argparse.Namespace, workers: int) -> tuple[float, str]:
-    """Deployment start, campaign, deployment stop: the wall time of all three, and the split."""
-    t0 = time.perf_counter()
+    """Deployment start, campaign, deployment stop: the wall time of all three, the split, the
+    time each child took to start, and the CPU of each process of the deployment."""
+    t0, t0_unix = time.perf_counter(), time.time()
     with contextlib.ExitStack() as stack:
         endpoint = stack.enter_context(
             embedded_deployment("cpt", base / "logs", deployment(base, args.sims, args.agents))
         )
         t1 = time.perf_counter()
+        started = processes_cpu(endpoint)
         campaign(base / "zenoh", "zenoh", args, workers, endpoint)
         t2 = time.perf_counter()
+        ended = processes_cpu(endpoint)
     t3 = time.perf_counter()
-    return t3 - t0, f"start {t1 - t0:.1f} s + campaign {t2 - t1:.1f} s + stop {t3 - t2:.1f} s"
+    cpu = ", ".join(
+        f"{k} {started.get(k, 0.0):.1f}+{v - started.get(k, 0.0):.1f}"
+        for k, v in sorted(ended.items(), key=lambda kv: -kv[1])
+    )
+    return t3 - t0, (
+        f"start {t1 - t0:.1f} s + campaign {t2 - t1:.1f} s + stop {t3 - t2:.1f} s\n"
+        f"    children: first log line / alive, s after the start: {ready_times(base / 'logs', t0_unix)}\n"
+        f"    CPU s per process (start + campaign): {cpu}"
+    )
 
 
-def cpu_s() -> float:
+def cpu_s(who: int | None = None) -> float:
     """CPU seconds of this process and of every descendant that has exited and been waited for
-    (a deployment's services count once it has stopped)."""
+    (a deployment's services count once it has stopped); ``who``: only that rusage."""
     total = 0.0
-    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
-        r = resource.getrusage(who)
+    for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN) if who is None else (who,):
+        r = resource.getrusage(w)
         total += r.ru_utime + r.ru_stime
     return total
 
@@ -134,17 +190,19 @@ def main() -> None:
             base = Path(tempfile.mkdtemp(prefix="cpt-bench-ratio-"))
             c0 = cpu_s()
             inproc = campaign(base / "inproc", "inproc", args, workers, None)
-            c1 = cpu_s()
+            c1, s1 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
             bus, split = bus_campaign(base, args, workers)
-            c2 = cpu_s()
+            c2, s2 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
             same = cells(base / "inproc") == cells(base / "zenoh")
             ratios.append(bus / inproc)
             print(
                 f"  workers {workers} round {r + 1}: in process {inproc:6.1f} s "
                 f"({n / inproc:.2f} runs/s), bus {bus:6.1f} s ({n / bus:.2f} runs/s), "
                 f"bus / in process {bus / inproc:.2f}x, cells identical: {same}\n"
-                f"    bus: {split}; CPU: in process {c1 - c0:.1f} s, bus {c2 - c1:.1f} s "
-                "(every process of the deployment)"
+                f"    CPU: in process {c1 - c0:.1f} s, bus {c2 - c1:.1f} s (this client "
+                f"{s2 - s1:.1f} s + every process of the deployment), CPU ratio "
+                f"{(c2 - c1) / (c1 - c0):.2f}x\n"
+                f"    bus: {split}"
             )
         if args.rounds > 1:
             print(f"  workers {workers}: median ratio {statistics.median(ratios):.2f}x")

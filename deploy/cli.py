@@ -1,7 +1,12 @@
 """``cpt``: the command line. A thin dispatcher; each command lives in its own module.
 
-To add commands, append your module to ``COMMANDS``; it must define
-``register(subparsers)``, which adds its sub-parsers and sets ``func=<callable(args) -> int>``.
+To add commands, append your module to ``COMMANDS`` and its command names to ``NAMES``; the
+module must define ``register(subparsers)``, which adds its sub-parsers and sets
+``func=<callable(args) -> int>``.
+
+A command imports only its own module (``cpt up`` does not load the experiments' matplotlib nor
+the viewer's world model: that was 1.7 s of every deployment's start); help and unknown commands
+load them all.
 """
 
 from __future__ import annotations
@@ -20,19 +25,34 @@ COMMANDS: tuple[str, ...] = (
     "services.viewer.cli",  # cpt view / export
 )
 
+# The command names each module registers (a test checks this against the full parser).
+NAMES: dict[str, tuple[str, ...]] = {
+    "deploy.up": ("up",),
+    "deploy.status": ("status",),
+    "deploy.router_cmd": ("router",),
+    "deploy.security.init": ("security",),
+    "services.vt_store.cli": ("store",),
+    "services.experiments.cli": ("run", "campaign", "sweep", "reproduce", "study"),
+    "services.viewer.cli": ("view", "export"),
+}
 
-def parser() -> argparse.ArgumentParser:
+
+def parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``cpt`` parser; with ``command`` (a known command name), only its module's commands."""
     p = argparse.ArgumentParser(
         prog="cpt", description="Multi-robot chemical plume tracing over Eclipse Zenoh."
     )
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
+    owners = [m for m in COMMANDS if command in NAMES.get(m, ())]
+    for name in owners or COMMANDS:
         importlib.import_module(name).register(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = parser()
+    argv = sys.argv[1:] if argv is None else argv
+    first = argv[0] if argv and not argv[0].startswith("-") else None
+    p = parser(first)
     args = p.parse_args(argv)
     if getattr(args, "func", None) is None:
         p.print_help()

@@ -34,6 +34,8 @@ from services.runtime import (
 from services.runtime.reachability import listening
 from services.viewer.address import http_of_args, parse_http, url_of
 
+FAST_RETRY = '{"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}'
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
@@ -155,6 +157,12 @@ def supervisor_settings(d: Deployment) -> SessionSettings:
         *d.security.role_flags("supervisor"),
     ]
     argv += ["--listen", "tcp/127.0.0.1:0" if d.mode == "peer" else "none"]
+    if ROUTER in d.services:
+        # It opens before the router it starts exists: without these, zenoh.open waits 0.5 s
+        # (scouting delay) and the first retry of the connect comes 1 s later, doubling; the
+        # children waited for the supervisor to see the router's token for 1-2 s. Retrying
+        # every 50 ms (at most 0.5 s apart) it is linked about as soon as the router listens.
+        argv += ["--zenoh", "scouting/delay=0", "--zenoh", f"connect/retry={FAST_RETRY}"]
     p = argparse.ArgumentParser()
     add_session_args(p)
     return settings_from_args(p.parse_args(argv))

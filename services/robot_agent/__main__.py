@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import argparse
 import functools
-import sys
 
 from services.robot_agent.service import main, parse_robots
-from services.runtime import add_session_args, run_service, settings_from_args
+from services.runtime import add_session_args, exit_process, run_service, settings_from_args
 
 
 def cli(argv: list[str] | None = None) -> int:
@@ -56,4 +55,4 @@ def cli(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(cli())
+    exit_process(cli())

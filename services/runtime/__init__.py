@@ -37,6 +37,7 @@ from services.runtime.service import (
     EXIT_SHUTDOWN_OVERRUN,
     Main,
     ServiceContext,
+    exit_process,
     run_service,
 )
 from services.runtime.settings import (
@@ -76,6 +77,7 @@ __all__ = [
     "Token",
     "add_session_args",
     "configure_logging",
+    "exit_process",
     "membership",
     "run_service",
     "settings_from_args",

@@ -14,14 +14,13 @@ benchmarks and integration tests:
 from __future__ import annotations
 
 import argparse
-import sys
 
 from protocol.codec import decode, encode
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
 from protocol.messages import ErrorReply
 from services.runtime.bus import IncomingQuery
-from services.runtime.service import Main, ServiceContext, run_service
+from services.runtime.service import Main, ServiceContext, exit_process, run_service
 from services.runtime.settings import add_session_args, settings_from_args
 
 
@@ -83,4 +82,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import sys
 
-from services.runtime.service import ServiceContext, run_service
+from services.runtime.service import ServiceContext, exit_process, run_service
 from services.runtime.settings import (
     DEFAULT_ROUTER_ENDPOINT,
     SessionSettings,
@@ -20,7 +19,14 @@ from services.runtime.settings import (
     settings_from_args,
 )
 
-ROUTER_DEFAULTS = SessionSettings(mode="router", listen=(DEFAULT_ROUTER_ENDPOINT,), connect=())
+# scouting/delay 0: zenoh.open otherwise waits 0.5 s for discoveries a router does not need (it
+# is the hub: whoever connects later declares itself then); that was 0.5 s of every `cpt up`.
+ROUTER_DEFAULTS = SessionSettings(
+    mode="router",
+    listen=(DEFAULT_ROUTER_ENDPOINT,),
+    connect=(),
+    extra={"scouting/delay": 0},
+)
 
 
 def router_settings(args: argparse.Namespace) -> SessionSettings:
@@ -49,4 +55,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())

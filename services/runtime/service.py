@@ -18,7 +18,7 @@ import sys
 import threading
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 from protocol.codec import decode
 from protocol.errors import ProtocolError
@@ -241,6 +241,22 @@ async def _group(
     if overrun:
         return EXIT_SHUTDOWN_OVERRUN
     return EXIT_FAILED if failed else EXIT_OK
+
+
+def exit_process(code: int) -> NoReturn:
+    """End a service's process with ``code`` once ``run_service`` has returned (its ``__main__``).
+
+    By then everything is stopped: ``main``'s clean-ups ran (the tracker's store and the
+    replicas' SQLite files are committed and closed), the token is undeclared and the session is
+    closed. What Python's own teardown would add (finalising numpy, pydantic and zenoh's
+    objects) is 0.15-0.3 s per process, paid by every process of a deployment at every stop, so
+    the logs and standard streams are flushed and the process ends at once.
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
 
 
 def _overrun(log: logging.Logger, shutdown_s: float) -> None:

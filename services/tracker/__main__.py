@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-from services.runtime import ServiceContext, add_session_args, run_service, settings_from_args
+from services.runtime import (
+    ServiceContext,
+    add_session_args,
+    exit_process,
+    run_service,
+    settings_from_args,
+)
 from services.tracker.service import (
     DEFAULT_COMMIT_S,
     DEFAULT_GRACE_S,
@@ -54,4 +59,4 @@ def cli(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(cli())
+    exit_process(cli())

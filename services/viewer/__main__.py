@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
-from services.runtime import add_session_args, run_service, settings_from_args
+from services.runtime import add_session_args, exit_process, run_service, settings_from_args
 from services.viewer.address import DEFAULT_HTTP
 from services.viewer.app import add_viewer_args, entry_for
 
@@ -27,4 +26,4 @@ def cli(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(cli())
+    exit_process(cli())

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import argparse
 import gc
-import sys
 from pathlib import Path
 
 from protocol import check_id
-from services.runtime import ServiceContext, add_session_args, run_service, settings_from_args
+from services.runtime import (
+    ServiceContext,
+    add_session_args,
+    exit_process,
+    run_service,
+    settings_from_args,
+)
 from services.vt_store.persist import Persistence
 from services.vt_store.replica import Replica
 
@@ -76,4 +81,4 @@ def cli(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(cli())
+    exit_process(cli())

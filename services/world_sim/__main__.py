@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import argparse
 import functools
-import sys
 
-from services.runtime import add_session_args, run_service, settings_from_args
+from services.runtime import add_session_args, exit_process, run_service, settings_from_args
 from services.world_sim.service import SimSettings, main
 
 
@@ -81,4 +80,4 @@ def cli(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(cli())
+    exit_process(cli())

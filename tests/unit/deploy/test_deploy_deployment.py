@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import importlib.util
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from deploy.cli import COMMANDS, main, parser
+from deploy.cli import COMMANDS, NAMES, main, parser
 from deploy.deployment import DEFAULT_FILE, DeploymentError, load, override
 
 
@@ -118,3 +120,30 @@ def test_cli_dispatches_every_command_module(capsys: pytest.CaptureFixture[str])
     assert "router/0: python -m services.runtime.router" in capsys.readouterr().out
     assert main([]) == 2
     assert DEFAULT_FILE.exists()
+
+
+def test_cli_names_match_what_each_module_registers() -> None:
+    """A command imports only its own module: the table saying which module owns which
+    command must be exactly what the modules register."""
+    assert set(NAMES) == set(COMMANDS)
+    every: set[str] = set()
+    for module, names in NAMES.items():
+        sub = parser(names[0])._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+        assert set(sub) == set(names), module  # type: ignore[arg-type]
+        every |= set(names)
+    full = parser()._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    assert set(full) == every  # type: ignore[arg-type]
+
+
+def test_cpt_up_imports_neither_the_experiments_nor_the_viewer() -> None:
+    """``cpt up`` (every deployment's start) loads only what it runs."""
+    code = (
+        "import sys; from deploy.cli import main; main(['up', '--dry-run']); "
+        "heavy = [m for m in ('matplotlib', 'scipy', 'services.experiments', "
+        "'services.viewer.service', 'services.world_sim.world') if m in sys.modules]; "
+        "print('HEAVY', heavy)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    assert "HEAVY []" in out
