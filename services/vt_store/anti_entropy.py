@@ -7,7 +7,10 @@ counter bumped by every change) and the digests heard from peers, and executes t
 
 The schedule (docs/vt_store.md): every tick a replica publishes the digest of each quiet
 database; one written to since the previous tick is busy (its digest would be stale before it
-arrived) and is published only every ``busy_digest_s``. A pull of (database, peer) is due when the
+arrived) and is published only every ``busy_digest_s``. A quiet database whose digest every
+peer heard from has already sent back equal is published only every ``quiet_digest_s``: idle
+replicas re-sent every agreed digest four times a second (a replica's CPU grew with the databases
+it holds), while any difference is still published, compared and repaired every tick. A pull of (database, peer) is due when the
 peer's latest digest differs from ours and neither changed since the previous tick (settled), or
 after ``unsettled_before_sync`` differing ticks (both keep changing), or when only the peer holds
 the database. Due pulls run at most once per ``sync_gap_s`` per (database, peer): under a steady
@@ -49,6 +52,7 @@ class ServeReads:
 @dataclass(frozen=True)
 class ScheduleSettings:
     busy_digest_s: float = 2.0
+    quiet_digest_s: float = 2.0  # a quiet database every heard peer agrees on
     unsettled_before_sync: int = 12
     sync_gap_s: float = 1.0
 
@@ -83,10 +87,13 @@ class AntiEntropy:
         for name, version in versions.items():
             quiet = self.last_version.get(name) == version
             self.last_version[name] = version
-            if not quiet and now_s - self.last_sent_s.get(name, NEVER) < s.busy_digest_s:
+            since_s = now_s - self.last_sent_s.get(name, NEVER)
+            if not quiet and since_s < s.busy_digest_s:
                 continue
-            self.last_sent_s[name] = now_s
             mine = digest(name)
+            if quiet and since_s < s.quiet_digest_s and self._agreed(name, mine):
+                continue  # nothing to compare, nothing a peer lacks: the slow heartbeat only
+            self.last_sent_s[name] = now_s
             out.append(PublishDigest(name, mine))
             for (pname, peer), theirs in list(self.peer_digests.items()):
                 if pname != name:
@@ -112,6 +119,12 @@ class AntiEntropy:
             self.last_pull_s[key] = now_s
             out.append(Pull(*key))
         return out
+
+    def _agreed(self, name: str, mine: str) -> bool:
+        """Every peer digest heard for ``name`` equals ours (none heard: vacuously)."""
+        return all(
+            theirs == mine for (pname, _), theirs in self.peer_digests.items() if pname == name
+        )
 
 
 @dataclass

@@ -23,7 +23,9 @@ from services.vt_store.anti_entropy import (
 IDS = ("a", "b", "c")
 DBS = ("d1", "d2")
 TICK_S = 0.25
-S = ScheduleSettings(busy_digest_s=2.0, unsettled_before_sync=12, sync_gap_s=1.0)
+S = ScheduleSettings(
+    busy_digest_s=2.0, quiet_digest_s=2.0, unsettled_before_sync=12, sync_gap_s=1.0
+)
 
 
 class AntiEntropyVsModel(RuleBasedStateMachine):
@@ -65,6 +67,7 @@ class AntiEntropyVsModel(RuleBasedStateMachine):
     def tick_one(self, r: str, fail: bool, check: bool) -> None:
         versions = dict(self.versions[r])
         asked: list[str] = []
+        before = dict(self.cores[r].peer_digests)  # what the tick decides on
 
         def digest(name: str) -> str:
             asked.append(name)
@@ -77,6 +80,14 @@ class AntiEntropyVsModel(RuleBasedStateMachine):
                 busy = self.ticked_version.get(key) != versions[a.name]
                 if check and busy and key in self.last_pub:
                     assert self.now - self.last_pub[key] >= S.busy_digest_s, "busy digest spam"
+                heard = [d for (db, _), d in before.items() if db == a.name]
+                if (
+                    check
+                    and not busy
+                    and key in self.last_pub
+                    and all(d == a.digest for d in heard)
+                ):
+                    assert self.now - self.last_pub[key] >= S.quiet_digest_s, "agreed digest spam"
                 self.last_pub[key] = self.now
                 self.net += [(p, a.name, r, a.digest) for p in IDS if p != r]
             else:
@@ -123,7 +134,8 @@ class AntiEntropyVsModel(RuleBasedStateMachine):
             return
         saved = self.snapshot()
         self.net = []
-        rounds = int((S.busy_digest_s + S.sync_gap_s) / TICK_S) * 3 + S.unsettled_before_sync
+        slowest_s = max(S.busy_digest_s, S.quiet_digest_s)
+        rounds = int((slowest_s + S.sync_gap_s) / TICK_S) * 3 + S.unsettled_before_sync
         for _ in range(rounds):
             self.now += TICK_S
             for r in IDS:
