@@ -9,6 +9,9 @@ command a user types: start a deployment (``cpt up`` on a free port: router, thr
 tracker, ``--sims`` world simulators, ``--agents`` agent processes sharing robots 0-3), run the
 campaign through it, stop it. The machine is shared, so the two transports alternate and the
 ratio is taken per round (same load for both); the cells of every pair must be identical.
+Each round prints the wall ratio and the CPU ratio (every process of the deployment counted,
+this client included), the split of the bus time (start, campaign, stop), when each child of the
+deployment logged its first line and declared its token, and each process's CPU.
 
 With ``--workers 1,2,3,4`` (and several sims/agents) it measures campaign throughput: runs per
 second per worker count, over the bus, beside in process at the same worker count.
@@ -185,7 +188,7 @@ def main() -> None:
         "start and stop included"
     )
     for workers in [int(w) for w in args.workers.split(",")]:
-        ratios = []
+        ratios, cpu_ratios = [], []
         for r in range(args.rounds):
             base = Path(tempfile.mkdtemp(prefix="cpt-bench-ratio-"))
             c0 = cpu_s()
@@ -195,6 +198,7 @@ def main() -> None:
             c2, s2 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
             same = cells(base / "inproc") == cells(base / "zenoh")
             ratios.append(bus / inproc)
+            cpu_ratios.append((c2 - c1) / (c1 - c0))
             print(
                 f"  workers {workers} round {r + 1}: in process {inproc:6.1f} s "
                 f"({n / inproc:.2f} runs/s), bus {bus:6.1f} s ({n / bus:.2f} runs/s), "
@@ -205,7 +209,10 @@ def main() -> None:
                 f"    bus: {split}"
             )
         if args.rounds > 1:
-            print(f"  workers {workers}: median ratio {statistics.median(ratios):.2f}x")
+            print(
+                f"  workers {workers}: median ratio {statistics.median(ratios):.2f}x in wall time, "
+                f"{statistics.median(cpu_ratios):.2f}x in CPU"
+            )
 
 
 if __name__ == "__main__":

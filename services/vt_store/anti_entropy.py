@@ -52,9 +52,9 @@ class ServeReads:
 @dataclass(frozen=True)
 class ScheduleSettings:
     busy_digest_s: float = 2.0
-    quiet_digest_s: float = 2.0  # a quiet database every heard peer agrees on
     unsettled_before_sync: int = 12
     sync_gap_s: float = 1.0
+    quiet_digest_s: float = 2.0  # a quiet database every heard peer agrees on
 
 
 NEVER = -1e18
