@@ -52,6 +52,11 @@ class BarrierSettings:
     cycle_timeout_s: float = 30.0  # lock-step: drop an awaited robot silent this long
     cycle_s: float = 0.1  # the simulated time of one cycle (realtime ticks, pacing)
     pace: float | None = None  # lock-step: at most this many simulated s per wall s
+    # Lock-step, until the run's first command: Zenoh keeps nothing for a subscriber declared
+    # later, and the world's wait for a subscriber can be met by an observer's (a recorder, a
+    # benchmark's spy) before the agents' own, so the first observations are re-sent soon
+    # rather than after resend_s (measured: a 2 s stall at cycle 0 under a spy).
+    join_resend_s: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,7 @@ class Barrier(Generic[C]):
     last_send_s: float = 0.0
     t0_s: float | None = None  # realtime: when cycle 0's wait began
     late: int = 0  # realtime: (robot, cycle) pairs whose command missed the cycle's tick
+    answered: bool = False  # some command of this run was accepted: the join is over
 
     # -- events ------------------------------------------------------------------------------
     def cycle_started(self, k: int, awaiting: Iterable[int], now_s: float) -> list[Action[C]]:
@@ -121,6 +127,7 @@ class Barrier(Generic[C]):
         if cmd.k > self.k + 1:
             return [Reject("wrong_cycle", f"k {cmd.k} while at {self.k}")]
         self.commands.setdefault(cmd.k, {})[cmd.robot] = cmd  # a duplicate replaces its twin
+        self.answered = True
         prev = self.latest.get(cmd.robot)
         if prev is None or cmd.k >= prev.k:
             self.latest[cmd.robot] = cmd
@@ -145,7 +152,7 @@ class Barrier(Generic[C]):
                 out += self._drop(r, f"no command for cycle {self.k} in {s.cycle_timeout_s} s")
             return out + self._maybe_advance(now_s)
         out = []
-        if missing and now_s - self.last_send_s >= s.resend_s:
+        if missing and now_s - self.last_send_s >= self._resend_s():
             self.last_send_s = now_s
             out.append(Resend(tuple(missing)))
         return out + self._maybe_advance(now_s)
@@ -159,10 +166,15 @@ class Barrier(Generic[C]):
             return self.t0_s + (self.k + 1) * self.settings.cycle_s
         s = self.settings
         if self._missing():
-            return min(self.last_send_s + s.resend_s, self.started_s + s.cycle_timeout_s)
+            return min(self.last_send_s + self._resend_s(), self.started_s + s.cycle_timeout_s)
         return self._paced_until()
 
     # -- internals ---------------------------------------------------------------------------
+    def _resend_s(self) -> float:
+        """The re-send interval: short until any robot has answered (the join), then resend_s."""
+        s = self.settings
+        return s.resend_s if self.answered else min(s.join_resend_s, s.resend_s)
+
     def _missing(self) -> list[int]:
         have = self.commands.get(self.k, {})
         return sorted(r for r in self.awaiting if r not in have)

@@ -18,6 +18,7 @@ from services.world_sim.lockstep import Advance, Barrier, BarrierSettings, Drop,
 
 RUN = "r1"
 RESEND_S = 1.0
+JOIN_RESEND_S = 0.1
 TIMEOUT_S = 5.0
 CYCLE_S = 0.5
 
@@ -46,6 +47,7 @@ class LockstepVsModel(RuleBasedStateMachine):
         self.last_resend: dict[int, float] = {}
         self.delivered: dict[int, Cmd] = {}  # cycle k's commands delivered, newest per robot
         self.latest: dict[int, Cmd] = {}  # newest-k command delivered per robot (realtime)
+        self.answered = False  # some command was accepted (the barrier's join is over)
         self.t0 = 0.0
         self.advances = 0
         self.ended = False
@@ -61,7 +63,7 @@ class LockstepVsModel(RuleBasedStateMachine):
             RUN,
             set(self.live),
             clock="lockstep" if clock == "lockstep" else "realtime",
-            settings=BarrierSettings(RESEND_S, TIMEOUT_S, CYCLE_S, pace),
+            settings=BarrierSettings(RESEND_S, TIMEOUT_S, CYCLE_S, pace, JOIN_RESEND_S),
         )
         self.handle(self.barrier.cycle_started(0, range(self.n), self.now))
         self.t0 = self.started = self.now
@@ -106,6 +108,8 @@ class LockstepVsModel(RuleBasedStateMachine):
             assert actions[0].reason == "wrong_cycle"
             return
         assert not any(isinstance(a, Reject) for a in actions)
+        if cmd.k >= self.k:
+            self.answered = True
         if cmd.k == self.k:
             self.delivered[cmd.robot] = cmd
         elif cmd.k == self.k + 1:
@@ -157,7 +161,9 @@ class LockstepVsModel(RuleBasedStateMachine):
                 for r in a.robots:
                     assert r in self.live
                     assert r not in self.delivered
-                    assert self.now - self.last_resend.get(r, self.started) >= RESEND_S
+                    # Until the first command (the join) the barrier re-sends sooner.
+                    interval = RESEND_S if self.answered else JOIN_RESEND_S
+                    assert self.now - self.last_resend.get(r, self.started) >= interval
                     self.last_resend[r] = self.now
                 missing = self.live - set(self.delivered)
                 assert set(a.robots) == missing
@@ -226,3 +232,17 @@ def test_same_commands_same_steps_whatever_the_pace() -> None:
         steps.append([a for a in got if isinstance(a, Advance)])
     assert steps[0] == steps[1]
     assert len(steps[0]) == 1
+
+
+def test_first_observations_are_resent_soon_until_a_robot_answers() -> None:
+    """Before the join (no command yet) a missing command is asked for again after
+    join_resend_s; once a robot has answered, only after resend_s."""
+    s = BarrierSettings(resend_s=2.0, join_resend_s=0.1)
+    b: Barrier[Cmd] = Barrier(RUN, {0, 1}, settings=s)
+    b.cycle_started(0, [0, 1], 0.0)
+    assert b.deadline_s() == 0.1
+    assert b.timer(0.11) == [Resend((0, 1))]
+    b.command(Cmd(RUN, 0, 0, 1), "0", 0.12)
+    assert b.deadline_s() == 0.11 + 2.0
+    assert b.timer(0.25) == []
+    assert b.timer(2.2) == [Resend((1,))]
