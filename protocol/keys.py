@@ -177,7 +177,16 @@ class Keys:
         """``*``: the simulator's queryable for every run's start."""
         return f"{self.base}/run/{self._run(run)}/start"
 
+    def sim_run_start(self, sim: str = _ANY, run: str = _ANY) -> str:
+        """The same start, asked of one simulator (run control spreads runs over the live
+        simulators with it; ``run_start`` goes to whichever answers)."""
+        return f"{self.base}/sim/{_id_or_any(sim, 'sim')}/run/{self._run(run)}/start"
+
     def parse_run_start(self, key: str) -> RunKey:
+        """The run of a ``run_start`` or a ``sim_run_start`` key."""
+        if self._after_base(key)[:1] == ["sim"]:
+            _sim, run = self._match(key, "sim", None, "run", None, "start")
+            return RunKey(run)
         (run,) = self._match(key, "run", None, "start")
         return RunKey(run)
 

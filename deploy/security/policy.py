@@ -89,7 +89,10 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
     out: dict[str, list[Grant]] = {
         "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**",))],
         "world": [
-            Grant(ANSWER, (k.run_start("*"), k.run_abort("*"), k.runs_active("*"))),
+            Grant(
+                ANSWER,
+                (k.run_start("*"), k.sim_run_start("*", "*"), k.run_abort("*"), k.runs_active("*")),
+            ),
             Grant(
                 PUT,
                 (
@@ -126,7 +129,16 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
             Grant(TOKEN, (k.alive_all("tracker"),)),
         ],
         "operator": [
-            Grant(QUERY, (k.run_start("*"), k.run_abort("*"), k.tracker_queries(), *store_reads)),
+            Grant(
+                QUERY,
+                (
+                    k.run_start("*"),
+                    k.sim_run_start("*", "*"),
+                    k.run_abort("*"),
+                    k.tracker_queries(),
+                    *store_reads,
+                ),
+            ),
             Grant(SUB, (k.tracker_ended(), *run_channels)),
         ],
         "observer": [

@@ -37,6 +37,7 @@ from protocol.codec import decode, unpack
 from protocol.errors import ProtocolError
 from protocol.messages import AbortRun, ErrorReply, RunAccepted, RunRequest
 from services.experiments.campaign import RunControlError
+from services.experiments.placement import Placement
 from services.runtime import DEFAULT_ROUTER_ENDPOINT, Bus, SessionSettings, Subscription
 from services.runtime.reachability import SessionRefused
 from services.tracker.records import RunResult
@@ -64,6 +65,7 @@ class BusRunner:
         self._bus: Bus | None = None
         self._lock = threading.Lock()
         self._runs: set[Future[RunResult]] = set()
+        self._placement = Placement()  # used on the runner's own loop only
 
     def __enter__(self) -> BusRunner:
         self._thread.start()
@@ -148,18 +150,24 @@ class BusRunner:
     async def _run(self, req: RunRequest) -> RunResult:
         bus, keys = self.bus, self.keys
         t0 = time.perf_counter()
-        async with bus.subscribe(keys.tracker_ended(req.run), maxsize=4) as ended:
-            await self._start(req)
-            try:
-                await self._until_ended(req, ended)
-            except BaseException as exc:
-                await self._abort(req.run, f"run control gave up: {type(exc).__name__}")
-                if isinstance(exc, TimeoutError):
-                    raise RunControlError(
-                        f"run {req.run} did not end within {req.time_limit_s + END_MARGIN_S:.0f} s "
-                        "wall time (aborted); are the robot agents and the tracker running?"
-                    ) from None
-                raise
+        sims = keys.alive_ids(await bus.alive(keys.alive_all("world_sim")), "world_sim")
+        sim = self._placement.take(sims)
+        try:
+            async with bus.subscribe(keys.tracker_ended(req.run), maxsize=4) as ended:
+                await self._start(req, sim)
+                try:
+                    await self._until_ended(req, ended)
+                except BaseException as exc:
+                    await self._abort(req.run, f"run control gave up: {type(exc).__name__}")
+                    if isinstance(exc, TimeoutError):
+                        raise RunControlError(
+                            f"run {req.run} did not end within "
+                            f"{req.time_limit_s + END_MARGIN_S:.0f} s wall time (aborted); are "
+                            "the robot agents and the tracker running?"
+                        ) from None
+                    raise
+        finally:
+            self._placement.release(sim)
         data = await self._ask(self.keys.tracker_run(req.run))
         if data.get("status") != "ended" or "result" not in data:
             raise RunControlError(f"tracker has no result for run {req.run}: {data}")
@@ -193,20 +201,22 @@ class BusRunner:
                     if data.get("status") == "ended":
                         return
 
-    async def _start(self, req: RunRequest) -> None:
-        """Ask a simulator to start the run. No answer at all (a router restarting: the query
-        or its reply lost) is asked again a few times; a ``run_exists`` refusal of a repeated
-        ask means the first one got through, so the run is under way and is followed."""
+    async def _start(self, req: RunRequest, sim: str | None) -> None:
+        """Ask simulator ``sim`` (None: whichever answers) to start the run. No answer at all
+        (a router restarting: the query or its reply lost) is asked again a few times, of the
+        same simulator; a ``run_exists`` refusal of a repeated ask means the first one got
+        through, so the run is under way and is followed."""
+        key = self.keys.run_start(req.run) if sim is None else self.keys.sim_run_start(sim, req.run)
         for attempt in range(START_ATTEMPTS):
             replies = await self.bus.query(
-                self.keys.run_start(req.run), payload=req, timeout_s=START_TIMEOUT_S, target="best"
+                key, payload=req, timeout_s=START_TIMEOUT_S, target="best"
             )
             if replies:
                 break
             await asyncio.sleep(START_RETRY_S * (attempt + 1))  # backoff while routes come back
         else:
             raise RunControlError(
-                f"no world simulator answers {self.keys.run_start(req.run)}; start the services "
+                f"no world simulator answers {key}; start the services "
                 "(`cpt up`) or use --transport inproc"
             )
         reply = replies[0]

@@ -101,6 +101,7 @@ class Simulator:
         async with (
             self.bus.membership(k.alive_all("robot")) as robots,
             self.bus.queryable(k.run_start("*"), self._on_start, complete=True),
+            self.bus.queryable(k.sim_run_start(self.sim_id, "*"), self._on_start, complete=True),
             self.bus.queryable(k.run_abort("*"), self._on_abort),
             self.bus.queryable(k.runs_active(self.sim_id), self._on_active),
         ):

@@ -20,15 +20,22 @@ from services.experiments import cli
 
 
 def start_services(
-    spawn: Callable[..., ServiceProcess], router: Router, tmp: Path, *, replica: bool = True
-) -> None:
+    spawn: Callable[..., ServiceProcess],
+    router: Router,
+    tmp: Path,
+    *,
+    replica: bool = True,
+    sims: int = 1,
+) -> list[ServiceProcess]:
+    """The system's processes; returns the world simulators (``sim0`` ...)."""
     bus = ["--mode", "client", "--connect", router.endpoint]
     if replica:
         spawn("services.vt_store", *bus, "--id", "r0", "--data", str(tmp / "vt.sqlite"))
-    spawn("services.world_sim", *bus, "--id", "sim0")
+    worlds = [spawn("services.world_sim", *bus, "--id", f"sim{i}") for i in range(sims)]
     spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
     db = str(tmp / "tracker.sqlite")
     spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "0.3")
+    return worlds
 
 
 def campaign_both(router: Router, tmp: Path, args: list[str]) -> tuple[Path, Path]:

@@ -119,6 +119,7 @@ def test_alive_round_trip(keys: Keys, service: str, instance: str) -> None:
 @given(roots, ids, st.integers(0, 4095) | ids)
 def test_run_and_robot_round_trips(keys: Keys, run: str, robot: int | str) -> None:
     assert keys.parse_run_start(keys.run_start(run)) == RunKey(run)
+    assert keys.parse_run_start(keys.sim_run_start("sim1", run)) == RunKey(run)
     assert keys.parse_run_abort(keys.run_abort(run)) == RunKey(run)
     assert keys.parse_cmd(keys.cmd(run, robot)) == RobotKey(run, str(robot))
 
