@@ -70,8 +70,8 @@ def encode(message: Message) -> bytes:
     return payload
 
 
-def unpack(data: bytes | bytearray | memoryview) -> Any:
-    """Raw msgpack decode with the wire's limits (for documented maps that are not models)."""
+def _unpack_bytes(data: bytes | bytearray | memoryview) -> Any:
+    """msgpack decode with the wire's size limits (the depth is checked by the callers)."""
     if not isinstance(data, bytes | bytearray | memoryview):
         raise ProtocolError("bad_bytes", f"payload is {type(data).__name__}, not bytes")
     if len(data) > MAX_PAYLOAD_BYTES:
@@ -86,14 +86,19 @@ def unpack(data: bytes | bytearray | memoryview) -> Any:
         raise ProtocolError("bad_bytes", f"payload is not one msgpack value: {exc}") from None
     except RecursionError:
         raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+    return obj
+
+
+def unpack(data: bytes | bytearray | memoryview) -> Any:
+    """Raw msgpack decode with the wire's limits (for documented maps that are not models)."""
+    obj = _unpack_bytes(data)
     if _depth(obj) > MAX_DEPTH:
         raise ProtocolError("bad_bytes", f"payload nests deeper than {MAX_DEPTH} levels")
     return obj
 
 
-def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | None = None) -> M:
-    """Decode one message; ``expect`` limits the kinds this channel accepts."""
-    obj = unpack(data)
+def _model_of(obj: Any, expect: Iterable[type[M]] | None) -> tuple[str, type[Message]]:
+    """The kind and model an unpacked payload names, checked against ``expect``."""
     if not isinstance(obj, dict):
         raise ProtocolError("bad_shape", f"payload is a {type(obj).__name__}, not a map")
     kind = obj.get("kind")
@@ -109,6 +114,13 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
     if model is None:
         names = ", ".join(sorted(str(k) for k in allowed))
         raise ProtocolError("unknown_kind", f"kind {kind!r} is not one of: {names}")
+    return str(kind), model  # a str: no model is found for any other kind
+
+
+def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | None = None) -> M:
+    """Decode one message; ``expect`` limits the kinds this channel accepts."""
+    obj = unpack(data)
+    kind, model = _model_of(obj, expect)
     try:
         message = model.model_validate(obj)
         wire = to_wire(message)
@@ -133,37 +145,11 @@ def decode_strict(data: bytes | bytearray | memoryview, expect: Iterable[type[M]
     comparing; map keys must be strings (unknown ones are ignored, as in ``decode``). One walk of
     the payload's containers checks the depth limit and the key types together.
     tests/unit/protocol/test_protocol_codec.py checks that both decoders agree on hostile input."""
-    if not isinstance(data, bytes | bytearray | memoryview):
-        raise ProtocolError("bad_bytes", f"payload is {type(data).__name__}, not bytes")
-    if len(data) > MAX_PAYLOAD_BYTES:
-        raise ProtocolError(
-            "oversize", f"payload of {len(data)} bytes exceeds the limit of {MAX_PAYLOAD_BYTES}"
-        )
-    if len(data) == 0:
-        raise ProtocolError("bad_bytes", "payload is empty")
-    try:
-        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
-    except (msgpack.ExtraData, ValueError, TypeError, msgpack.UnpackException) as exc:
-        raise ProtocolError("bad_bytes", f"payload is not one msgpack value: {exc}") from None
-    except RecursionError:
-        raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+    obj = _unpack_bytes(data)
     depth, bad_key = _depth_keys(obj, 0)
     if depth > MAX_DEPTH:
         raise ProtocolError("bad_bytes", f"payload nests deeper than {MAX_DEPTH} levels")
-    if not isinstance(obj, dict):
-        raise ProtocolError("bad_shape", f"payload is a {type(obj).__name__}, not a map")
-    kind = obj.get("kind")
-    version = obj.get("v")
-    if type(version) is not int or version != PROTOCOL_VERSION:
-        raise ProtocolError(
-            "bad_version",
-            f"message of protocol version {version!r}; this build speaks version {PROTOCOL_VERSION}",
-        )
-    allowed = {m.model_fields["kind"].default: m for m in expect}
-    model = allowed.get(kind) if isinstance(kind, str) else None
-    if model is None:
-        names = ", ".join(sorted(str(k) for k in allowed))
-        raise ProtocolError("unknown_kind", f"kind {kind!r} is not one of: {names}")
+    kind, model = _model_of(obj, expect)
     if bad_key is not None:
         raise ProtocolError("invalid", f"{kind}: unexpected key {bad_key!r}")
     try:
