@@ -67,7 +67,8 @@ class GasSensors:
         y = self.state_ppm
         draws = np.array([g.standard_normal() for g in self._rngs])
         analog = self._base + self._gain * y + self._noise * draws
-        return np.clip(np.round(analog), 0.0, ADC_MAX_COUNTS)
+        counts: np.ndarray = np.clip(np.round(analog), 0.0, ADC_MAX_COUNTS)
+        return counts
 
     def remove(self, index: int) -> None:
         self.state_ppm = np.delete(self.state_ppm, index)

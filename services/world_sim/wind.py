@@ -64,7 +64,8 @@ class JetSpec:
     def travel_time_s(self, s_m: np.ndarray) -> np.ndarray:
         """Travel time of a parcel from the opening to distance ``s_m`` (integral of ds / U)."""
         if self.decay_length_m <= 0.0:
-            return s_m / self.speed_m_s
+            straight: np.ndarray = s_m / self.speed_m_s
+            return straight
         out: np.ndarray = (s_m + s_m * s_m / (2.0 * self.decay_length_m)) / self.speed_m_s
         return out
 
