@@ -283,28 +283,29 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    """The whole study (issue 7): every part of ``study.PLAN`` (or ``--only``), then the tables."""
+    """The whole study (issue 7): every part of ``study.PLAN`` (or ``--only``), then the tables;
+    an unknown part, or (``--render-only``) a report quoting a number the files do not give, is
+    a command error."""
     from services.experiments.study import StudyError, run_study, select
 
     try:
-        parts = select(args.only)
+        run_study(
+            args.out,
+            select(args.only),
+            runs=args.runs,
+            sweep_runs=args.sweep_runs,
+            deciding_runs=args.deciding_runs,
+            workers=args.workers,
+            transport=args.transport,
+            root=args.root,
+            connect=args.connect,
+            security=_secured(args),
+            progress=not args.no_progress,
+            report=args.report,
+            render_only=args.render_only,
+        )
     except StudyError as exc:
         raise CommandError(str(exc)) from None
-    run_study(
-        args.out,
-        parts,
-        runs=args.runs,
-        sweep_runs=args.sweep_runs,
-        deciding_runs=args.deciding_runs,
-        workers=args.workers,
-        transport=args.transport,
-        root=args.root,
-        connect=args.connect,
-        security=_secured(args),
-        progress=not args.no_progress,
-        report=args.report,
-        render_only=args.render_only,
-    )
     return 0
 
 

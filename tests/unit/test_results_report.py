@@ -1,13 +1,17 @@
-"""docs/results.md's generated tables against the committed summary files (issue 7).
+"""docs/results.md against the committed study files (issues 7 and 19).
 
-The report's main table and its paired differences are parsed back, number by number, and
-compared with docs/results/main/summary.json: a number edited by hand (or a stale table after a
-rerun) fails here. Regenerate with ``cpt study --out docs/results --report docs/results.md
---render-only``.
+The whole report is rendered again from docs/results/ (every ``<!-- study:NAME -->`` block and
+every inline quote ``<!-- n:NAME -->...<!-- /n -->``, as ``cpt study --render-only`` does) and must
+come out unchanged: a number edited by hand anywhere, in a table or in a sentence, or a stale
+report after a rerun, fails here (and in .ci/run, which runs the command and ``git diff``). The
+main table, its paired differences and the held-out tables are also parsed back, number by
+number, against the summary files. Regenerate with ``cpt study --out docs/results --report
+docs/results.md --render-only``.
 """
 
 from __future__ import annotations
 
+import difflib
 import json
 import re
 from pathlib import Path
@@ -15,11 +19,14 @@ from typing import Any
 
 import pytest
 
-from services.experiments.study.tables import block, main_row
+from services.experiments.study.parts import PLAN
+from services.experiments.study.quotes import quotes
+from services.experiments.study.tables import block, main_row, quote_names, render, rendered
 
 ROOT = Path(__file__).resolve().parents[2]
 REPORT = ROOT / "docs" / "results.md"
-SUMMARY = ROOT / "docs" / "results" / "main" / "summary.json"
+RESULTS = ROOT / "docs" / "results"
+SUMMARY = RESULTS / "main" / "summary.json"
 
 
 def _rows(body: str) -> list[list[str]]:
@@ -167,3 +174,75 @@ def test_held_out_curves_match_summary_json(heldout: tuple[str, dict[str, Any]])
         assert [_num(x) for x in r[2:]] == [
             None if curve[i] is None else round(100.0 * curve[i]) for i in sorted(curve)
         ]
+
+
+@pytest.fixture(scope="module")
+def made() -> tuple[str, dict[str, list[str]], dict[str, str]]:
+    """The committed report, and the blocks and quotes the committed study files make."""
+    return REPORT.read_text(), render(RESULTS, PLAN), quotes(RESULTS, PLAN)
+
+
+def _first_difference(a: str, b: str) -> str:
+    diff = difflib.unified_diff(a.splitlines(), b.splitlines(), "docs/results.md", "rendered", n=1)
+    return "\n".join(list(diff)[:12])
+
+
+def test_the_whole_report_is_what_render_only_makes(
+    made: tuple[str, dict[str, list[str]], dict[str, str]],
+) -> None:
+    text, blocks, quoted = made
+    again = rendered(text, blocks, quoted)
+    assert again == text, "docs/results.md differs from `cpt study --render-only`:\n" + (
+        _first_difference(text, again)
+    )
+
+
+def test_every_block_and_quote_of_the_report_is_generated(
+    made: tuple[str, dict[str, list[str]], dict[str, str]],
+) -> None:
+    """No block the renderer does not make, no quote name it does not know (a typo, a part
+    whose files are missing): those would be left as typed, unchecked."""
+    text, blocks, quoted = made
+    names = re.findall(r"<!-- study:([a-z_0-9]+) -->", text)
+    assert names
+    assert len(names) == len(set(names))
+    assert sorted(set(names) - set(blocks)) == []
+    used = quote_names(text)
+    assert len(used) >= 100, "the prose quotes its numbers through inline blocks"
+    assert sorted(set(used) - set(quoted)) == []
+    # every marker is well formed: each opening (bar the one quoted in `...` by the report's
+    # introduction) is closed on its own line
+    openings = len(re.findall(r"(?<!`)<!-- n:", text))
+    assert openings == len(used) == len(re.findall(r"(?<!…)<!-- /n -->", text))
+
+
+def _edit_number(text: str, start: int) -> str:
+    """``text`` with the first number at or after ``start`` changed by one in its last digit."""
+    m = re.compile(r"\d+(\.\d+)?").search(text, start)
+    assert m is not None
+    digits = m.group(0)
+    last = str((int(digits[-1]) + 1) % 10)
+    return text[: m.start()] + digits[:-1] + last + text[m.end() :]
+
+
+@pytest.mark.parametrize(
+    "where",
+    [
+        "<!-- study:part_paper_literal -->",  # the §9.3 table
+        "<!-- n:heldout/M/vs/stay/diff -->",  # a number in §9.5's prose
+        "<!-- n:heldout_paper/S/vtf/counts -->",  # §9.6's prose
+        "<!-- study:paper_gate -->",  # §5.1's second table
+    ],
+)
+def test_a_number_edited_by_hand_is_caught(
+    made: tuple[str, dict[str, list[str]], dict[str, str]], where: str
+) -> None:
+    text, blocks, quoted = made
+    at = text.find(where)
+    assert at >= 0, where
+    # an inline quote's own text, or a table's first row under its header
+    inline = where.startswith("<!-- n:")
+    body = at + len(where) if inline else text.find("\n| ", text.find("\n|---", at))
+    edited = _edit_number(text, body)
+    assert edited != text
+    assert rendered(edited, blocks, quoted) == text

@@ -3,7 +3,8 @@ docs/results.md rendered from their summary files.
 
 - ``parts``: ``Part``, ``PLAN``, ``select``, and what the study adds per part (study.json);
 - ``run``: ``run_study(out, parts, runs=..., ...)`` and ``run_part``, the library entry points;
-- ``figures``: the study's figures; ``tables``: tables.md and the report's generated blocks.
+- ``figures``: the study's figures; ``tables``: tables.md and the report's generated blocks;
+- ``quotes``: the numbers the report's prose quotes (inline blocks); ``arithmetic``: section 5.1.
 """
 
 from services.experiments.study.parts import PLAN, Part, StudyError, select

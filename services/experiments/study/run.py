@@ -16,7 +16,8 @@ import services.experiments.study.figures as study_figures
 import services.experiments.study.tables as study_tables
 from services.experiments.execution import Transport, run_campaign, run_sweep
 from services.experiments.study.mechanism import main_results, part_study, write_study_json
-from services.experiments.study.parts import PLAN, Part, part_execution, part_runs
+from services.experiments.study.parts import PLAN, Part, StudyError, part_execution, part_runs
+from services.experiments.study.quotes import quotes
 from services.runtime import SessionSettings
 from services.tracker.records import RunResult
 
@@ -122,7 +123,15 @@ def run_study(
             flush=True,
         )
     blocks = study_tables.render(out, PLAN, workers)
-    study_tables.write(out, blocks, report)
+    study_tables.learning_figures(out)
+    missing = study_tables.write(out, blocks, report, quotes(out, PLAN))
+    if missing:
+        what = (
+            f"{report} quotes numbers the study files under {out} do not give: {', '.join(missing)}"
+        )
+        if render_only:  # nothing ran, so nothing can fill them: the report is wrong
+            raise StudyError(what)
+        print(f"study: {what}")
     wall = time.perf_counter() - t0
     print(f"study in {wall:.1f} s -> {out}/tables.md" + (f", {report}" if report else ""))
     return wall

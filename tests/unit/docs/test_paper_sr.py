@@ -1,18 +1,14 @@
-"""docs/tools/paper_sr.py: the smallest Track-Out counts behind the paper's printed sr values."""
+"""The paper's own arithmetic (services/experiments/study/arithmetic.py, docs/results.md §5.1):
+the smallest Track-Out counts behind the paper's printed sr values, and the gate model."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
+from services.experiments.study import arithmetic as paper_sr
+
 ROOT = Path(__file__).resolve().parents[3]
-_spec = importlib.util.spec_from_file_location("paper_sr", ROOT / "docs/tools/paper_sr.py")
-assert _spec is not None
-assert _spec.loader is not None
-paper_sr = importlib.util.module_from_spec(_spec)
-sys.modules["paper_sr"] = paper_sr
-_spec.loader.exec_module(paper_sr)
+STUDY = ROOT / "docs" / "results" / "main" / "study.json"
 
 
 def test_smallest_counts_of_the_paper_values() -> None:
@@ -34,9 +30,9 @@ def test_rounding_is_half_up_at_two_decimals() -> None:
 def test_gate_model_reproduces_the_measured_shares() -> None:
     import json
 
-    cells = json.loads(paper_sr.STUDY.read_text())["mechanism"]
+    cells = json.loads(STUDY.read_text())["mechanism"]
     cell = next(c for c in cells if c["field"] == "N" and c["method"] == "cvtf")
-    model = paper_sr.GateModel(cell)
+    model = paper_sr.GateModel(cell, runs=30)
     model_ge4, measured_ge4 = model.check
     assert abs(model_ge4 - measured_ge4) < 0.005
     expected, chance = model.cell_chance(37, 186 / 371)
