@@ -15,7 +15,8 @@ edited by hand, or left stale by a rerun, shows as a difference (the test of the
   ``vsref/diff|lo|hi`` (against the reference value);
 - ``PART/FIELD/A-B[@VALUE]/diff|lo|hi``: a paired difference (summary.json's ``paired`` and
   study.json's ``vs_controls``), signed percentage points;
-- ``PART/runs``, ``PART/seed``, ``PART/seed_last``: the part's configuration;
+- ``PART/runs``, ``PART/seed``, ``PART/seed_last`` (and ``PART/sequence``, ``PART/sequences``
+  with fleet memory): the part's configuration;
 - ``heldout/FIELD/vs/B/diff|lo|hi|p|holm``: the held-out family (``learning.family``; B a
   baseline, the frozen or private form, or ``rise``); ``heldout/FIELD/METHOD/rise|rise_lo|
   rise_hi|rise_p|early|late`` (``learning.curve_rows``), ``.../runI`` and ``.../run1+min|max``
@@ -73,6 +74,9 @@ def summary_quotes(part: str, summary: Mapping[str, Any]) -> dict[str, str]:
         f"{part}/seed": str(cfg["seed"]),
         f"{part}/seed_last": str(int(cfg["seed"]) + int(cfg["runs"]) - 1),
     }
+    if cfg.get("sequence"):  # fleet memory: runs in sequences of K (design §6.2)
+        out[f"{part}/sequence"] = str(cfg["sequence"])
+        out[f"{part}/sequences"] = str(int(cfg["runs"]) // int(cfg["sequence"]))
     for c in summary["cells"]:
         key = _cell_key(part, c)
         tpr = c["trackouts"] / c["runs"] if c["runs"] else None
