@@ -206,6 +206,42 @@ def test_render_from_files_and_fill_only_the_marked_blocks(tmp_path: Path) -> No
     assert (tmp_path / "tables.md").exists()
 
 
+def test_inline_quotes_are_filled_from_the_files_and_unknown_names_refused(
+    tmp_path: Path,
+) -> None:
+    """A sentence's number between ``<!-- n:NAME -->`` and ``<!-- /n -->`` is rewritten from the
+    summary; a name the files do not give is left alone and refused by ``--render-only``."""
+    from services.experiments.study import StudyError, run_study
+    from services.experiments.study.quotes import quotes
+
+    summary, results = _main_summary()
+    (tmp_path / "main").mkdir()
+    (tmp_path / "main" / "summary.json").write_text(json.dumps(summary))
+    mechanism.write_study_json(
+        tmp_path / "main" / "study.json",
+        mechanism.part_study(study.PLAN[0], results, seed=study.SEED),
+    )
+    cell = next(c for c in summary["cells"] if c["field"] == "S" and c["method"] == "bus")
+    q = quotes(tmp_path, study.PLAN)
+    assert q["main/S/bus/sr"] == f"{100 * cell['sr']:.1f} %"
+    assert q["main/S/bus/counts"] == f"{cell['successes']}/{cell['trackouts']}"
+    assert q["main/runs"] == str(summary["config"]["runs"])
+    report = tmp_path / "results.md"
+    good = "BUS in S: <!-- n:main/S/bus/sr -->99.9 %<!-- /n --> (<!-- n:main/S/bus/counts -->1/1<!-- /n -->).\n"
+    report.write_text(good)
+    run_study(tmp_path, study.PLAN, report=report, render_only=True, progress=False)
+    text = report.read_text()
+    assert text == (
+        f"BUS in S: <!-- n:main/S/bus/sr -->{q['main/S/bus/sr']}<!-- /n --> "
+        f"(<!-- n:main/S/bus/counts -->{q['main/S/bus/counts']}<!-- /n -->).\n"
+    )
+    assert study_tables.rendered(text, {}, q) == text  # idempotent
+    report.write_text(text + "typo: <!-- n:main/S/bsu/sr -->12 %<!-- /n -->\n")
+    with pytest.raises(StudyError, match="main/S/bsu/sr"):
+        run_study(tmp_path, study.PLAN, report=report, render_only=True, progress=False)
+    assert "<!-- n:main/S/bsu/sr -->12 %<!-- /n -->" in report.read_text()
+
+
 def test_mechanism_travel_against_upwind_at_ldp_and_source_gain() -> None:
     from dataclasses import replace
 
