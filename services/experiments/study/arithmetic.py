@@ -191,6 +191,7 @@ def quotes(study: Mapping[str, Any], runs: int) -> dict[str, str]:
         out[f"{pre}/n_per_robot"] = f"{p.n / RUNS_PER_CELL / ROBOTS:.1f}"
         out[f"{pre}/k_per_run"] = f"{p.k / RUNS_PER_CELL:.1f}"
         out[f"{pre}/k_per_run0"] = f"{p.k / RUNS_PER_CELL:.0f}"
+        out[f"{pre}/k_per_robot"] = f"{p.k / RUNS_PER_CELL / ROBOTS:.1f}"
         out[f"{pre}/sr"] = f"{100 * p.k / p.n:.0f}"
     for g in gate_rows(study, runs):
         pre = f"paper/{g.field}"
