@@ -14,7 +14,8 @@ edited by hand, or left stale by a rerun, shows as a difference (the test of the
   (source distance at the start, m), ``biasB`` (sr of the Track-Outs given |bias| B deg),
   ``vsref/diff|lo|hi`` (against the reference value);
 - ``PART/FIELD/A-B[@VALUE]/diff|lo|hi``: a paired difference (summary.json's ``paired`` and
-  study.json's ``vs_controls``), signed percentage points;
+  study.json's ``vs_controls``), signed percentage points; ``PART/WHERE/A-B/cys|rdo/diff|lo|hi``
+  a finding's difference of means (WHERE a field or ``all``);
 - ``PART/runs``, ``PART/seed``, ``PART/seed_last`` (and ``PART/sequence``, ``PART/sequences``
   with fleet memory): the part's configuration;
 - ``heldout/FIELD/vs/B/diff|lo|hi|p|holm``: the held-out family (``learning.family``; B a
@@ -26,12 +27,14 @@ edited by hand, or left stale by a rerun, shows as a difference (the test of the
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import services.experiments.study.arithmetic as arithmetic
 import services.experiments.study.learning as learning
+from services.experiments.findings import findings
 from services.experiments.study.parts import Part
 from services.experiments.study.tables import load
 from services.experiments.text import MISSING, points
@@ -92,6 +95,30 @@ def summary_quotes(part: str, summary: Mapping[str, Any]) -> dict[str, str]:
         }
     for p in summary.get("paired", []):
         _interval(out, _pair_key(part, p), p["sr"])
+    if summary.get("paired"):
+        out |= finding_quotes(part, summary)
+    return out
+
+
+_LABEL = re.compile(r"(?P<where>[^:]+): (?P<a>\S+) − (?P<b>\S+) (?P<metric>cys|rdo)")
+
+
+def finding_quotes(part: str, summary: Mapping[str, Any]) -> dict[str, str]:
+    """The findings' differences of means (cys, rdo; their sr differences are the paired ones):
+    ``PART/WHERE/A-B/METRIC/diff|lo|hi``, WHERE a field or ``all`` (all fields pooled)."""
+    out: dict[str, str] = {}
+    for f in findings(summary):
+        for c in f.comparisons:
+            m = _LABEL.fullmatch(c.label)
+            if m is None or c.pct:
+                continue
+            where = "all" if m["where"] == "all fields" else m["where"]
+            key = f"{part}/{where}/{m['a']}-{m['b']}/{m['metric']}"
+            out |= {
+                f"{key}/diff": "–" if c.diff is None else f"{c.diff:+.2f}",
+                f"{key}/lo": "–" if c.lo is None else f"{c.lo:+.2f}",
+                f"{key}/hi": "–" if c.hi is None else f"{c.hi:+.2f}",
+            }
     return out
 
 
