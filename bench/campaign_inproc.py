@@ -3,7 +3,7 @@
     .venv/bin/python bench/campaign_inproc.py [--workers 2] [--runs 10] [--out DIR]
 
 Prints the campaign's wall time, the mean wall time of one run (in its worker) and the rate.
-Aim (issue 6): under 2 minutes with --workers 2 on 2 cores.
+Aim: under 2 minutes with --workers 2 on 2 cores.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ the same campaign in process, and whether their summary cells agree.
 
 Without --connect the benchmark starts its own deployment (``cpt up`` on a free port: the default
 deployment file, plus a world simulator if that file has none yet) and stops it afterwards.
-Aim (issue 6): within 3x of in process.
+Aim: within 3x of in process.
 """
 
 from __future__ import annotations

@@ -155,7 +155,7 @@ class Deployment(_Strict):
         """A secured bus routes everything through the router. Zenoh peers open direct links
         to each other, which neither the router's user/password dictionary nor its access
         control sees: with authentication, two peers refuse each other's links and the router
-        does not relay between peers, so services ran but never saw each other (issue 12:
+        does not relay between peers, so services ran but never saw each other (and
         ``cpt up`` never printed ``ready``). Unset, the mode follows the security; asked for
         explicitly, peers beside authentication are refused with the reason."""
         bus = self.deployment
@@ -320,7 +320,7 @@ def override(
     if router_listen:
         bus["router_listen"] = list(router_listen)
         if router is None and not reaches(bus["router"], list(router_listen)):
-            # Local children connect where the router really listens (issue 12: with
+            # Local children connect where the router really listens (with
             # --router-listen tcp/<address>:7447 they used to wait on 127.0.0.1 forever).
             bus["router"] = local_endpoint(router_listen[0])
     if connect is not None:

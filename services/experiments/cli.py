@@ -53,7 +53,7 @@ from services.runtime.credentials import SecurityDirError, session_fields
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
-# The default is the services over the bus (issue 6); `--transport inproc` wires the same cores in
+# The default is the services over the bus; `--transport inproc` wires the same cores in
 # one process for speed.
 DEFAULT_TRANSPORT = "zenoh"
 
@@ -283,7 +283,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    """The whole study (issue 7): every part of ``study.PLAN`` (or ``--only``), then the tables."""
+    """The whole study: every part of ``study.PLAN`` (or ``--only``), then the tables."""
     from services.experiments.study import StudyError, run_study, select
 
     try:
@@ -376,7 +376,7 @@ def register(sub: Any) -> None:
 
 
 def _register_study(sub: Any) -> None:
-    p = sub.add_parser("study", help="the study of issue 7: every part, then docs/results tables")
+    p = sub.add_parser("study", help="the whole study: every part, then its tables (docs/results)")
     p.add_argument("--out", type=Path, required=True, help="e.g. docs/results")
     p.add_argument("--runs", type=int, default=30, help="runs per cell of the main campaign")
     p.add_argument("--sweep-runs", type=int, default=20, help="runs per cell of Figs. 9-11 sweeps")

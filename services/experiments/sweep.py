@@ -56,7 +56,7 @@ REPRODUCE_FIELDS: tuple[Field_, ...] = ("M", "S", "N")
 REPRODUCE_METHODS: tuple[Method, ...] = ("bus", "rbus", "vtf", "cvtf", "stay", "vtf+", "cvtf+")
 
 # design §5: "sweeps what decides the outcome" -- beside the paper's, each against the controls.
-# (`cpt reproduce --extra-sweeps`; the study, issue 7, goes further.)
+# (`cpt reproduce --extra-sweeps`; `cpt study` goes further.)
 DECIDING_SWEEPS: tuple[SweepSpec, ...] = (
     SweepSpec(
         "fan_period_s", (6.0, 12.0, 24.0, 48.0), ("bus", "cvtf", "stay"), "design §4 fan period"

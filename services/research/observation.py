@@ -1,10 +1,11 @@
 """What a robot knows at a Track-Out decision, as one vector, and what an action means.
 
-One builder, ``observation``, serves the environments (services/research/envs) and the policy
-methods a trained policy runs as (``policy_method``), so a policy sees in ``cpt campaign``, in
-process or over the bus, exactly what it saw in training (docs/research_api.md). Everything in
-it comes from the agent's ``Situation`` (docs/robot_agent.md) and, for a method that reads a
-database, the VTs within d_th of the robot summarised by Eq. 6:
+One builder, ``observation``, serves the environments (services/research/trackout_env.py and
+fleet_env.py) and the policy methods a trained policy runs as (``policy_method``), so a policy
+sees in ``cpt campaign``, in process or over the bus, exactly what it saw in training
+(docs/research_api.md). Everything in it comes from the agent's ``Situation``
+(docs/robot_agent.md) and, for a method that reads a database, the VTs within d_th of the
+robot summarised by Eq. 6:
 
     index            entry                                                     unit
     0, 1             x, y: own position                                         m

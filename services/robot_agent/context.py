@@ -1,6 +1,6 @@
 """The context-aware Track-Out learner (design §6.3): which bias pays, given where and when contact
 was lost. Pure functions over the VTs the store returned; the plug-in methods ``vtf-ctx`` and
-``cvtf-ctx`` (services/robot_agent/methods/context_methods.py) wire them to the agent.
+``cvtf-ctx`` (services/robot_agent/methods/vtf_ctx.py) wire them to the agent.
 
 Why a context: in a fan-swept plume, where the plume went after it was lost depends on the phase
 of the sweep at the loss, which the position alone (the paper's state) does not tell. The robot

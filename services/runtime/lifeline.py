@@ -3,7 +3,7 @@
 A supervisor that is killed outright (SIGKILL, the OOM killer) runs no clean-up, and children in
 their own sessions (so that a terminal's Ctrl-C reaches only the supervisor) kept running as
 orphans: a router still on 7447, replicas, world, agents, so the next ``cpt up`` met a half-alive
-system (issue 12). The supervisor names itself in ``CPT_PARENT_PID``; a child that finds it asks
+system. The supervisor names itself in ``CPT_PARENT_PID``; a child that finds it asks
 the Linux kernel for SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``), which stops it
 through its ordinary graceful path, and stops at once if that parent is already gone. Elsewhere
 (no prctl) it does nothing.

@@ -3,8 +3,8 @@
 Zenoh reports both as "Unable to connect". They need different answers: with nothing there the
 operator starts a router (or a command may start its own, embedded); with a router that accepts
 the TCP connection but not the session, the deployment is secured (TLS, user/password) and the
-session's credentials are missing or wrong, and starting anything else would hide that (issue 12:
-``cpt run`` used to start an embedded deployment beside a secured one, and ``cpt status``
+session's credentials are missing or wrong, and starting anything else would hide that (``cpt run``
+once started an embedded deployment beside a secured one, and ``cpt status``
 blamed a missing router).
 """
 

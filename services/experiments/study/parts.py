@@ -1,4 +1,4 @@
-"""The study (issue 7) as data: a plan of named parts, each a campaign or a sweep, run through the
+"""The study (docs/results.md) as data: a plan of named parts, each a campaign or a sweep, run through the
 campaign machinery with ``--resume``, and what the study adds to each part's summary.json.
 
 ``cpt study --out docs/results`` runs every part of ``PLAN`` in order (the most important first,
