@@ -13,6 +13,10 @@ raises ``RunControlError`` with its reason.
 The session and its event loop live in a background thread, so ``run_one`` is a plain blocking
 callable that several worker threads may call at once (``--workers N`` runs N runs at once, each
 under its own id).
+
+``bus_transport`` decides a command's deployment once (``--security``, ``--connect``, the local
+default, else an embedded one) and the command keeps it to its end: a deployment that appears on
+the local default's port later never changes which one a running command uses (docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -50,6 +54,14 @@ QUERY_TIMEOUT_S = 10.0
 END_MARGIN_S = 120.0  # wall time allowed beyond the run's own time limit (lock-step runs faster)
 REQUIRED = ("world_sim", "tracker", "robot_agent")
 EMBEDDED_READY_S = 120.0  # the whole deployment alive (world spin-up is per run, not here)
+# Where a command without --connect looks for a running local deployment. The variable exists so
+# that tests can stand a free port in for 7447, which other users' deployments may hold.
+LOCAL_ROUTER_ENV = "CPT_LOCAL_ROUTER"
+
+
+def local_endpoint() -> str:
+    """The local default deployment's router: ``$CPT_LOCAL_ROUTER``, else tcp/127.0.0.1:7447."""
+    return os.environ.get(LOCAL_ROUTER_ENV) or DEFAULT_ROUTER_ENDPOINT
 
 
 class BusRunner:
@@ -320,10 +332,15 @@ def _settings(root: str, endpoint: str) -> SessionSettings:
 def bus_transport(
     root: str = "cpt", connect: str | None = None, settings: SessionSettings | None = None
 ) -> Iterator[BusRunner]:
-    """A ``BusRunner`` (``run_one``, ``cancel_all``) over the bus at ``connect``; without it, over the local deployment on 7447 if
-    one is running there with every service, else over an embedded deployment started for this
-    command (and stopped after it). ``settings`` (a secured deployment's, ``--security``): that
-    session exactly, never an embedded deployment."""
+    """A ``BusRunner`` (``run_one``, ``cancel_all``) over the bus at ``connect``; without it, over
+    the local deployment (``local_endpoint()``, 7447) if one is running there with every service,
+    else over an embedded deployment started for this command (and stopped after it). A router
+    there that refuses the session (a secured deployment) is an error: nothing is embedded beside
+    it. ``settings`` (a secured deployment's, ``--security``): that session exactly, never an
+    embedded deployment.
+
+    The choice is made here, once: a command opens this once and runs everything through it, so
+    the local default is probed once per command, before its first run."""
     if settings is not None:
         with BusRunner(settings) as secured:
             _require(secured, ",".join(settings.connect), settings.root)
@@ -337,7 +354,7 @@ def bus_transport(
     with contextlib.ExitStack() as stack:
         runner: BusRunner | None = None
         try:
-            runner = stack.enter_context(BusRunner(_settings(root, DEFAULT_ROUTER_ENDPOINT)))
+            runner = stack.enter_context(BusRunner(_settings(root, local_endpoint())))
             if runner.missing_services():
                 runner = None
         except SessionRefused as exc:  # a secured deployment is there: say so, embed nothing

@@ -257,26 +257,31 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     t0 = time.perf_counter()
-    main, _ = run_campaign(
-        _execution(args),
-        REPRODUCE_FIELDS,
-        REPRODUCE_METHODS,
-        out / "campaign",
-        title="Campaign (the paper's Figs. 12 to 15, Table 1)",
-    )
-    sweeps: dict[str, dict[str, Any]] = {}
+    ex = _execution(args)
     sweep_ex = _execution(args, runs=args.sweep_runs or args.runs)
-    if not args.no_sweeps:
-        for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
-            sweeps[spec.param], _ = run_sweep(
-                sweep_ex,
-                spec.param,
-                spec.values,
-                spec.fields,
-                spec.methods,
-                out / f"sweep_{spec.param}",
-                title=f"Sweep of {spec.param} ({spec.figure})",
-            )
+    sweeps: dict[str, dict[str, Any]] = {}
+    # One deployment for the campaign and every sweep, decided before the first run.
+    with transport(ex) as wiring:
+        main, _ = run_campaign(
+            ex,
+            REPRODUCE_FIELDS,
+            REPRODUCE_METHODS,
+            out / "campaign",
+            title="Campaign (the paper's Figs. 12 to 15, Table 1)",
+            wiring=wiring,
+        )
+        if not args.no_sweeps:
+            for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
+                sweeps[spec.param], _ = run_sweep(
+                    sweep_ex,
+                    spec.param,
+                    spec.values,
+                    spec.fields,
+                    spec.methods,
+                    out / f"sweep_{spec.param}",
+                    title=f"Sweep of {spec.param} ({spec.figure})",
+                    wiring=wiring,
+                )
     write_reproduction(out, main, sweeps, time.perf_counter() - t0)
     print(f"reproduction in {time.perf_counter() - t0:.1f} s -> {out}/report.md")
     return 0

@@ -4,6 +4,12 @@
 the ``cpt`` commands build one from their options, and ``cpt study`` one per part. A campaign or
 sweep is then ``run_campaign(execution, fields, methods, out)`` / ``run_sweep(...)``: the summary
 (summary.json's content) and the runs, with report.md, trackouts.csv and the figures under ``out``.
+
+One deployment per command: a command that runs several campaigns or sweeps (``cpt reproduce``,
+``cpt study``) opens ``transport(execution)`` once, before its first run, and hands the same
+``Wiring`` to each (``wiring=``); resolving the deployment again between them could meet another
+deployment started meanwhile on the default port. Without ``wiring`` a campaign or sweep opens
+its own, after its requests validated and before its store is made.
 """
 
 from __future__ import annotations
@@ -66,7 +72,9 @@ class Wiring:
 
 @contextmanager
 def transport(ex: Execution) -> Iterator[Wiring]:
-    """The chosen wiring's run callables, pool kind and interrupt handler."""
+    """The chosen wiring's run callables, pool kind and interrupt handler: over the bus, the
+    deployment is decided here, once (``bus_runner.bus_transport``), and kept until the block
+    ends. Only ``transport``, ``root``, ``connect`` and ``security`` of ``ex`` matter here."""
     if ex.transport == "inproc":
         from services.experiments import inproc
 
@@ -94,15 +102,30 @@ def validate(requests: Sequence[RunRequest]) -> None:
                 raise CommandError(str(exc)) from None
 
 
+@contextmanager
+def _wired(ex: Execution, wiring: Wiring | None) -> Iterator[Wiring]:
+    if wiring is not None:  # the command's own, decided before its first run
+        yield wiring
+        return
+    with transport(ex) as w:
+        yield w
+
+
 def _execute(
-    ex: Execution, planned: Sequence[Planned], out: Path, name: str, description: str
+    ex: Execution,
+    planned: Sequence[Planned],
+    out: Path,
+    name: str,
+    description: str,
+    wiring: Wiring | None,
 ) -> tuple[list[RunResult], float]:
     requests = [p.request for p in planned]
     validate(requests)
-    store = RunStore(out / "runs.sqlite")
     t0 = time.perf_counter()
-    try:
-        with transport(ex) as w:
+    # The deployment before the store: a refused deployment leaves nothing behind in ``out``.
+    with _wired(ex, wiring) as w:
+        store = RunStore(out / "runs.sqlite")
+        try:
             results = camp.execute(
                 requests,
                 w.run_one,
@@ -116,8 +139,8 @@ def _execute(
                 on_interrupt=w.on_interrupt,
                 run_sequence=w.run_sequence,
             )
-    finally:
-        store.close()
+        finally:
+            store.close()
     return results, time.perf_counter() - t0
 
 
@@ -150,15 +173,17 @@ def run_campaign(
     methods: Sequence[Method],
     out: Path,
     title: str = "Campaign",
+    wiring: Wiring | None = None,
 ) -> tuple[dict[str, Any], list[RunResult]]:
-    """A campaign's summary and its runs (``cpt study`` analyses the runs further)."""
+    """A campaign's summary and its runs (``cpt study`` analyses the runs further); over
+    ``wiring`` if given (the command's), else over a transport opened for it."""
     fields, methods = list(fields), list(methods)
     config = _config(ex, "campaign", fields=fields, methods=methods)
     name = _name(ex, config)
     config["name"] = name
     cells = [Cell(field=f, method=m) for f in fields for m in methods]
     planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides, ex.sequence)
-    results, wall = _execute(ex, planned, out, name, f"campaign {name}")
+    results, wall = _execute(ex, planned, out, name, f"campaign {name}", wiring)
     summary = camp.summarize(
         config, planned, results, seed=ex.seed, wall_s=wall, pairs=camp.default_pairs(methods)
     )
@@ -174,8 +199,9 @@ def run_sweep(
     methods: Sequence[Method],
     out: Path,
     title: str = "",
+    wiring: Wiring | None = None,
 ) -> tuple[dict[str, Any], list[RunResult]]:
-    """A sweep's summary and its runs."""
+    """A sweep's summary and its runs (over ``wiring`` as ``run_campaign``)."""
     values, fields, methods = list(values), list(fields), list(methods)
     config = _config(ex, "sweep", param=param, values=values, fields=fields, methods=methods)
     name = _name(ex, config)
@@ -185,7 +211,7 @@ def run_sweep(
     except OverrideError as exc:
         raise CommandError(str(exc)) from None
     planned = camp.plan(name, cells, ex.runs, ex.seed, ex.overrides, ex.sequence)
-    results, wall = _execute(ex, planned, out, name, f"sweep {param}")
+    results, wall = _execute(ex, planned, out, name, f"sweep {param}", wiring)
     summary = camp.summarize(
         config, planned, results, seed=ex.seed, wall_s=wall, pairs=camp.default_pairs(methods)
     )

@@ -14,7 +14,8 @@ from typing import Any
 
 import services.experiments.study.figures as study_figures
 import services.experiments.study.tables as study_tables
-from services.experiments.execution import Transport, run_campaign, run_sweep
+from services.experiments.execution import Execution, Transport, Wiring, run_campaign, run_sweep
+from services.experiments.execution import transport as open_transport  # `transport` is an arg
 from services.experiments.study.mechanism import main_results, part_study, write_study_json
 from services.experiments.study.parts import PLAN, Part, part_execution, part_runs
 from services.runtime import SessionSettings
@@ -32,8 +33,10 @@ def run_part(
     root: str = "cpt",
     connect: str | None = None,
     security: SessionSettings | None = None,
+    wiring: Wiring | None = None,
 ) -> tuple[dict[str, Any], list[RunResult]]:
-    """One part into ``out/<part>``: summary.json and the campaign outputs, study.json, figures."""
+    """One part into ``out/<part>``: summary.json and the campaign outputs, study.json, figures
+    (over ``wiring``, the study's deployment, if given; else over one opened for the part)."""
     ex = part_execution(
         part,
         runs,
@@ -47,7 +50,7 @@ def run_part(
     dest = out / part.name
     if part.param is None:
         summary, results = run_campaign(
-            ex, part.fields, part.methods, dest, title=f"Study part {part.name}"
+            ex, part.fields, part.methods, dest, title=f"Study part {part.name}", wiring=wiring
         )
     else:
         summary, results = run_sweep(
@@ -58,6 +61,7 @@ def run_part(
             part.methods,
             dest,
             title=f"Study part {part.name}: {part.question}",
+            wiring=wiring,
         )
     main = (
         main_results(out, part.fields, part.controls_from_main) if part.controls_from_main else []
@@ -102,25 +106,30 @@ def run_study(
     of a secured deployment (``cpt study --security DIR --role operator``).
     """
     t0 = time.perf_counter()
-    for part in parts if not render_only else ():
-        t_part = time.perf_counter()
-        n = part_runs(part, runs, sweep_runs, deciding_runs)
-        _, results = run_part(
-            out,
-            part,
-            n,
-            transport=transport,
-            workers=workers,
-            progress=progress,
-            root=root,
-            connect=connect,
-            security=security,
-        )
-        print(
-            f"study part {part.name}: {len(results)} runs in {time.perf_counter() - t_part:.1f} s "
-            f"-> {out / part.name}",
-            flush=True,
-        )
+    todo = list(parts) if not render_only else []
+    if todo:  # one deployment for every part, decided before the first run
+        where = Execution(transport=transport, root=root, connect=connect, security=security)
+        with open_transport(where) as wiring:
+            for part in todo:
+                t_part = time.perf_counter()
+                n = part_runs(part, runs, sweep_runs, deciding_runs)
+                _, results = run_part(
+                    out,
+                    part,
+                    n,
+                    transport=transport,
+                    workers=workers,
+                    progress=progress,
+                    root=root,
+                    connect=connect,
+                    security=security,
+                    wiring=wiring,
+                )
+                print(
+                    f"study part {part.name}: {len(results)} runs in "
+                    f"{time.perf_counter() - t_part:.1f} s -> {out / part.name}",
+                    flush=True,
+                )
     blocks = study_tables.render(out, PLAN, workers)
     study_tables.write(out, blocks, report)
     wall = time.perf_counter() - t0
