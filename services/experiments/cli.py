@@ -53,7 +53,7 @@ from services.runtime.credentials import SecurityDirError, session_fields
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
-# The default is the services over the bus (issue 6); `--transport inproc` wires the same cores in
+# The default is the services over the bus; `--transport inproc` wires the same cores in
 # one process for speed.
 DEFAULT_TRANSPORT = "zenoh"
 
@@ -257,33 +257,38 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     t0 = time.perf_counter()
-    main, _ = run_campaign(
-        _execution(args),
-        REPRODUCE_FIELDS,
-        REPRODUCE_METHODS,
-        out / "campaign",
-        title="Campaign (the paper's Figs. 12 to 15, Table 1)",
-    )
-    sweeps: dict[str, dict[str, Any]] = {}
+    ex = _execution(args)
     sweep_ex = _execution(args, runs=args.sweep_runs or args.runs)
-    if not args.no_sweeps:
-        for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
-            sweeps[spec.param], _ = run_sweep(
-                sweep_ex,
-                spec.param,
-                spec.values,
-                spec.fields,
-                spec.methods,
-                out / f"sweep_{spec.param}",
-                title=f"Sweep of {spec.param} ({spec.figure})",
-            )
+    sweeps: dict[str, dict[str, Any]] = {}
+    # One deployment for the campaign and every sweep, decided before the first run.
+    with transport(ex) as wiring:
+        main, _ = run_campaign(
+            ex,
+            REPRODUCE_FIELDS,
+            REPRODUCE_METHODS,
+            out / "campaign",
+            title="Campaign (the paper's Figs. 12 to 15, Table 1)",
+            wiring=wiring,
+        )
+        if not args.no_sweeps:
+            for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
+                sweeps[spec.param], _ = run_sweep(
+                    sweep_ex,
+                    spec.param,
+                    spec.values,
+                    spec.fields,
+                    spec.methods,
+                    out / f"sweep_{spec.param}",
+                    title=f"Sweep of {spec.param} ({spec.figure})",
+                    wiring=wiring,
+                )
     write_reproduction(out, main, sweeps, time.perf_counter() - t0)
     print(f"reproduction in {time.perf_counter() - t0:.1f} s -> {out}/report.md")
     return 0
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    """The whole study (issue 7): every part of ``study.PLAN`` (or ``--only``), then the tables;
+    """The whole study: every part of ``study.PLAN`` (or ``--only``), then the tables;
     an unknown part, or (``--render-only``) a report quoting a number the files do not give, is
     a command error."""
     from services.experiments.study import StudyError, run_study, select
@@ -377,7 +382,7 @@ def register(sub: Any) -> None:
 
 
 def _register_study(sub: Any) -> None:
-    p = sub.add_parser("study", help="the study of issue 7: every part, then docs/results tables")
+    p = sub.add_parser("study", help="the whole study: every part, then its tables (docs/results)")
     p.add_argument("--out", type=Path, required=True, help="e.g. docs/results")
     p.add_argument("--runs", type=int, default=30, help="runs per cell of the main campaign")
     p.add_argument("--sweep-runs", type=int, default=20, help="runs per cell of Figs. 9-11 sweeps")
