@@ -102,7 +102,7 @@ class Security(_Strict):
             ("tls_key", "--tls-key"),
             ("user", "--user"),
             ("password_file", "--password-file"),
-            ("zenoh_config", "--config"),
+            ("zenoh_config", "--zenoh-config"),
         ):
             if (value := getattr(self, name)) is not None:
                 out += [flag, value]

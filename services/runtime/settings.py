@@ -110,8 +110,18 @@ class SessionSettings(BaseModel):
 # -- command line -----------------------------------------------------------------------------
 
 
+class _RenamedFlag(argparse.Action):
+    """The session flag that was ``--config``: refuse it saying where it went."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object, **__: object) -> None:
+        parser.error(
+            "--config is an experiment TOML file (cpt run / campaign / sweep ...); "
+            "a Zenoh JSON5 config file is --zenoh-config FILE"
+        )
+
+
 def add_session_args(parser: argparse.ArgumentParser, *, default_id: str = "0") -> None:
-    """Add the flags every service shares: --mode --connect --listen --root --id --config ..."""
+    """Add the flags every service shares: --mode --connect --listen --root --id --zenoh-config ..."""
     g = parser.add_argument_group("bus (Zenoh session)")
     g.add_argument(
         "--mode",
@@ -140,8 +150,13 @@ def add_session_args(parser: argparse.ArgumentParser, *, default_id: str = "0") 
         "--id", default=default_id, help=f"instance id of this service (default {default_id})"
     )
     g.add_argument(
-        "--config", default=None, metavar="FILE", help="Zenoh JSON5 config file used as the base"
+        "--zenoh-config",
+        default=None,
+        metavar="FILE",
+        help="Zenoh JSON5 config file used as the base",
     )
+    # ``--config`` is the experiments' TOML (cpt run / campaign ...): one flag, one meaning.
+    g.add_argument("--config", action=_RenamedFlag, help=argparse.SUPPRESS)
     g.add_argument(
         "--lease-ms", type=int, default=None, help="link lease in ms (hang detection time)"
     )
@@ -227,8 +242,8 @@ def settings_from_args(
         update["listen"] = listen
     if args.root is not None:
         update["root"] = args.root
-    if args.config is not None:
-        update["config_file"] = args.config
+    if args.zenoh_config is not None:
+        update["config_file"] = args.zenoh_config
     if args.lease_ms is not None:
         update["lease_ms"] = args.lease_ms
     if args.connect_timeout_ms is not None:

@@ -110,9 +110,16 @@ def test_security_sections_pass_through_to_zenoh_paths(tmp_path: Path) -> None:
 def test_config_file_is_the_base(tmp_path: Path) -> None:
     f = tmp_path / "z.json5"
     f.write_text('{ mode: "client", transport: { link: { tx: { lease: 3000 } } } }')
-    cfg = zenoh_config(parse("--config", str(f)))
+    cfg = zenoh_config(parse("--zenoh-config", str(f)))
     assert json.loads(cfg.get_json("transport/link/tx/lease")) == 3000
     assert json.loads(cfg.get_json("mode")) == "peer"  # the named fields come after the file
+
+
+def test_the_old_config_flag_says_where_it_went(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--config`` is the experiments' TOML everywhere; a session refuses it by name."""
+    with pytest.raises(SystemExit):
+        parse("--config", "z.json5")
+    assert "a Zenoh JSON5 config file is --zenoh-config FILE" in capsys.readouterr().err
 
 
 def test_bad_values_are_refused_with_reasons() -> None:
