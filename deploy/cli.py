@@ -1,6 +1,6 @@
 """``cpt``: the command line. A thin dispatcher; each command lives in its own module.
 
-To add commands, append your module to ``COMMANDS`` and its command names to ``NAMES``; the
+To add commands, add your module and the command names it registers to ``COMMANDS``; the
 module must define ``register(subparsers)``, which adds its sub-parsers and sets
 ``func=<callable(args) -> int>``.
 
@@ -15,22 +15,13 @@ import argparse
 import importlib
 import sys
 
-COMMANDS: tuple[str, ...] = (
-    "deploy.up",  # cpt up
-    "deploy.status",  # cpt status
-    "deploy.router_cmd",  # cpt router
-    "deploy.security.init",  # cpt security init
-    "services.vt_store.cli",  # cpt store ...
-    "services.experiments.cli",  # cpt run / campaign / sweep / reproduce / study
-    "services.viewer.cli",  # cpt view / export
-)
-
-# The command names each module registers (a test checks this against the full parser).
-NAMES: dict[str, tuple[str, ...]] = {
+# Each command module and the command names it registers, in help order (a test checks the
+# names against the full parser).
+COMMANDS: dict[str, tuple[str, ...]] = {
     "deploy.up": ("up",),
     "deploy.status": ("status",),
     "deploy.router_cmd": ("router",),
-    "deploy.security.init": ("security",),
+    "deploy.security.init": ("security",),  # cpt security init
     "services.vt_store.cli": ("store",),
     "services.experiments.cli": ("run", "campaign", "sweep", "reproduce", "study"),
     "services.viewer.cli": ("view", "export"),
@@ -43,7 +34,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
         prog="cpt", description="Multi-robot chemical plume tracing over Eclipse Zenoh."
     )
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    owners = [m for m in COMMANDS if command in NAMES.get(m, ())]
+    owners = [m for m, names in COMMANDS.items() if command in names]
     for name in owners or COMMANDS:
         importlib.import_module(name).register(sub)
     return p

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.cli import COMMANDS, NAMES, main, parser
+from deploy.cli import COMMANDS, main, parser
 from deploy.deployment import DEFAULT_FILE, DeploymentError, load, override
 
 
@@ -113,7 +113,7 @@ def test_bad_overrides() -> None:
 
 
 def test_cli_dispatches_every_command_module(capsys: pytest.CaptureFixture[str]) -> None:
-    assert COMMANDS[:3] == ("deploy.up", "deploy.status", "deploy.router_cmd")
+    assert list(COMMANDS)[:3] == ["deploy.up", "deploy.status", "deploy.router_cmd"]
     names = set(parser()._subparsers._group_actions[0].choices)  # type: ignore[union-attr,arg-type]
     assert {"up", "status", "router"} <= names
     assert main(["up", "--dry-run"]) == 0
@@ -125,9 +125,8 @@ def test_cli_dispatches_every_command_module(capsys: pytest.CaptureFixture[str])
 def test_cli_names_match_what_each_module_registers() -> None:
     """A command imports only its own module: the table saying which module owns which
     command must be exactly what the modules register."""
-    assert set(NAMES) == set(COMMANDS)
     every: set[str] = set()
-    for module, names in NAMES.items():
+    for module, names in COMMANDS.items():
         sub = parser(names[0])._subparsers._group_actions[0].choices  # type: ignore[union-attr]
         assert set(sub) == set(names), module  # type: ignore[arg-type]
         every |= set(names)
