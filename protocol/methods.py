@@ -56,7 +56,28 @@ BUILTIN_FAMILIES: dict[BuiltinMethod, Family] = {
     "vtf+": _PRIVATE,  # VTF with min_nearby = 1 counted over associated VTs
     "cvtf+": _SHARED,  # cVTF likewise
 }
-assert tuple(BUILTIN_FAMILIES) == get_args(BuiltinMethod), "one entry per built-in name"
+
+
+class RegistryError(RuntimeError):
+    """The method registry contradicts itself (a programming error, raised at import)."""
+
+
+def check_builtin_table(table: dict[BuiltinMethod, Family], names: tuple[str, ...]) -> None:
+    """``table`` has one entry per built-in name, in the order of ``names`` (``BuiltinMethod``'s).
+
+    A real raise, not an ``assert``: ``python -O`` strips asserts, and this check is what keeps
+    the Literal and the table from drifting apart at run time."""
+    if tuple(table) != names:
+        raise RegistryError(
+            f"BUILTIN_FAMILIES lists {tuple(table)} but BuiltinMethod is {names}: "
+            "one entry per built-in name, in the same order"
+        )
+    for name, family in table.items():
+        if not isinstance(family, Family):
+            raise RegistryError(f"built-in method {name!r} has {family!r}, not a Family")
+
+
+check_builtin_table(BUILTIN_FAMILIES, get_args(BuiltinMethod))
 _FAMILY_BY_NAME: dict[str, Family] = {str(m): f for m, f in BUILTIN_FAMILIES.items()}
 BUILTIN_METHODS: tuple[BuiltinMethod, ...] = get_args(BuiltinMethod)
 
@@ -103,7 +124,8 @@ def family_of(name: str) -> Family:
     if builtin is not None:
         return builtin
     family = getattr(load_plugin(name), "family")  # noqa: B009 (checked by load_plugin)
-    assert isinstance(family, Family)
+    if not isinstance(family, Family):  # load_plugin checked it; a real raise survives -O
+        raise UnknownMethod(f"plug-in method {name!r} has no family: Family")
     return family
 
 

@@ -12,7 +12,14 @@ entry point whether the run needs a shared database (``protocol.methods.family_o
 
 from __future__ import annotations
 
-from protocol.methods import BUILTIN_FAMILIES, BuiltinMethod, UnknownMethod, load_plugin
+from protocol.methods import (
+    BUILTIN_FAMILIES,
+    BuiltinMethod,
+    Family,
+    RegistryError,
+    UnknownMethod,
+    load_plugin,
+)
 from services.robot_agent.methods.base import MethodSetup, TrackOutMethod
 from services.robot_agent.methods.bus import Bus
 from services.robot_agent.methods.cvtf import Cvtf
@@ -32,8 +39,29 @@ BUILTIN: dict[BuiltinMethod, type[TrackOutMethod]] = {
     "cvtf+": CvtfPlus,
 }
 _BY_NAME: dict[str, type[TrackOutMethod]] = {str(m): c for m, c in BUILTIN.items()}
-assert set(BUILTIN) == set(BUILTIN_FAMILIES), "every built-in name has its module"
-assert all(cls.family == BUILTIN_FAMILIES[m] for m, cls in BUILTIN.items())
+
+
+def check_builtin_classes(
+    classes: dict[BuiltinMethod, type[TrackOutMethod]],
+    families: dict[BuiltinMethod, Family],
+) -> None:
+    """Every built-in name has its class, declaring the family ``protocol.methods`` gives it.
+
+    Raised, not asserted: ``python -O`` strips asserts and a drifted table would then run a
+    method with the wrong store wiring (docs/robot_agent.md)."""
+    if set(classes) != set(families):
+        raise RegistryError(
+            f"built-in methods without a class: {sorted(set(families) - set(classes))}; "
+            f"classes without a built-in name: {sorted(set(classes) - set(families))}"
+        )
+    for name, cls in classes.items():
+        if cls.family != families[name]:
+            raise RegistryError(
+                f"{cls.__name__}.family is {cls.family}, but {name!r} is {families[name]}"
+            )
+
+
+check_builtin_classes(BUILTIN, BUILTIN_FAMILIES)
 
 
 def method_class(name: str) -> type[TrackOutMethod]:

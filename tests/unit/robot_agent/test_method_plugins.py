@@ -4,6 +4,8 @@ running a small campaign in process."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,14 +14,17 @@ from pydantic import ValidationError
 from protocol.messages import RunRequest
 from protocol.methods import (
     BUILTIN_FAMILIES,
+    BUILTIN_METHODS,
     Family,
+    RegistryError,
     UnknownMethod,
+    check_builtin_table,
     family_of,
     known_methods,
 )
 from services.experiments.inproc import run
 from services.robot_agent import AgentParams, ParamError
-from services.robot_agent.methods.registry import BUILTIN, method_class
+from services.robot_agent.methods.registry import BUILTIN, check_builtin_classes, method_class
 from services.world_sim.world import World
 
 
@@ -30,6 +35,37 @@ def test_every_builtin_method_has_its_module_and_declared_family() -> None:
     assert family_of("cvtf+") == Family(learns=True, shares_db=True)
     assert family_of("vtf") == Family(learns=True)
     assert not family_of("stay").learns
+
+
+def test_registry_checks_raise_rather_than_assert() -> None:
+    """The consistency checks run at import and must survive ``python -O``: real raises."""
+    check_builtin_table(BUILTIN_FAMILIES, BUILTIN_METHODS)
+    check_builtin_classes(BUILTIN, BUILTIN_FAMILIES)
+    dropped = {m: f for m, f in BUILTIN_FAMILIES.items() if m != "stay"}
+    with pytest.raises(RegistryError, match="one entry per built-in name"):
+        check_builtin_table(dropped, BUILTIN_METHODS)
+    reordered = dict(reversed(BUILTIN_FAMILIES.items()))
+    with pytest.raises(RegistryError, match="same order"):
+        check_builtin_table(reordered, BUILTIN_METHODS)
+    with pytest.raises(RegistryError, match="without a class: \\['stay'\\]"):
+        check_builtin_classes({m: c for m, c in BUILTIN.items() if m != "stay"}, BUILTIN_FAMILIES)
+    wrong = {**BUILTIN_FAMILIES, "vtf": Family()}
+    with pytest.raises(RegistryError, match="'vtf' is Family"):
+        check_builtin_classes(BUILTIN, wrong)
+
+
+def test_registry_checks_run_under_python_O(tmp_path: Path) -> None:
+    """Under -O a drifted table still fails at import (an assert would have been stripped)."""
+    code = (
+        "import typing, protocol.methods as m\n"
+        "t = dict(m.BUILTIN_FAMILIES); t.pop('stay')\n"
+        "try:\n    m.check_builtin_table(t, typing.get_args(m.BuiltinMethod))\n"
+        "except m.RegistryError: print('refused')\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-O", "-c", code], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "refused"
 
 
 def test_plus_methods_set_their_gate_unless_the_request_does() -> None:
