@@ -1,22 +1,34 @@
-"""Every Zenoh key expression the system uses: one builder and one parser per key.
+"""Every Zenoh key expression the system uses: one table of key shapes, from which each key's
+builder and parser are derived.
 
 No other module writes a key string or takes one apart. The layout is ``<root>/v1/...`` with a
 configurable root (default ``cpt``) and the protocol version segment, so a breaking change gets a
 new segment and two deployments on one network use two roots.
 
+A key shape (``Shape``) is a name (``ShapeName``), a layout of literal chunks and typed fields,
+and the frozen record its fields fill (``_layout`` is the table). ``Keys.build(shape, record)``
+writes a key and ``Keys.parse(shape, key)`` reads one back into the same record type, both from
+the layout: mypy checks that a record fits its shape (``Shape[R]``), that a shape exists (a name
+outside ``ShapeName`` does not type-check) and that every name has a layout (``_layout`` ends in
+``assert_never``). The named builders (``vt_write(db, replica)`` ...) are one-line wrappers over
+``build`` for the call sites.
+
 Ids are single chunks (``[A-Za-z0-9_-]``, at most 64 characters), so ``*`` always matches exactly
-one id and an id can never smuggle in a ``/`` (dora-rs #2666). Builders take an id or, where a
-subscription, queryable or query may cover many, ``*``. Parsers take a concrete key (a sample's,
-a token's or a reply's) and return a small frozen record, or raise ProtocolError("foreign_key")
-when the key is not of that kind; ``vt_db_pattern`` and ``parse_tracker_query`` read the key
-expression of an incoming query, which may hold wildcards.
+one id and an id can never smuggle in a ``/`` (dora-rs #2666). A field written ``{name*}`` in a
+layout may be ``*`` when building (a subscription, queryable or query covering many); ``{name}``
+must be an id; a last field ``{name?}`` may be absent (the empty string). Parsers take a concrete
+key (a sample's, a token's or a reply's) and return the shape's record, or raise
+ProtocolError("foreign_key") when the key is not of that shape; ``vt_db_pattern`` and
+``parse_tracker_query`` read the key expression of an incoming query, which may hold wildcards.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any, Generic, Literal, TypeVar, assert_never, get_args
 
 from protocol.errors import ProtocolError
 
@@ -24,13 +36,11 @@ VERSION_SEGMENT = "v1"
 DEFAULT_ROOT = "cpt"
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _ROOT = re.compile(r"^[A-Za-z0-9_-]{1,32}(/[A-Za-z0-9_-]{1,32}){0,3}$")
+_FIELD = re.compile(r"^\{([a-z_]+)([*?]?)\}$")
 _ANY = "*"
-
-# The chunk after ``vt/<db>/`` names the operation; each has one builder and one parser below.
-_VT_WRITE, _VT_OPS, _VT_ACK, _VT_NEAR = "write", "ops", "ack", "near"
-_VT_STATS, _VT_DUMP, _VT_SYNC, _VT_DIGEST = "stats", "dump", "sync", "digest"
-_VT_BATCH, _VT_ACKS = "batch", "acks"
 _TRACKER_TOPICS = ("runs", "run", "metrics", "summary")
+# How an error names a field, where its attribute name is not the word (``db``).
+_WHAT = {"db": "database", "prefix": "run prefix"}
 
 
 def check_id(value: str | int, what: str = "id") -> str:
@@ -44,11 +54,7 @@ def check_id(value: str | int, what: str = "id") -> str:
     return text
 
 
-def _id_or_any(value: str | int, what: str) -> str:
-    return _ANY if value == _ANY else check_id(value, what)
-
-
-# -- parsed keys ------------------------------------------------------------------------------
+# -- the records keys parse into ----------------------------------------------------------------
 @dataclass(frozen=True)
 class AliveKey:
     """``alive/<service>/<instance>``: one service instance's liveliness token."""
@@ -59,8 +65,24 @@ class AliveKey:
 
 @dataclass(frozen=True)
 class RunKey:
-    """``run/<run>/start`` and ``run/<run>/abort``."""
+    """``run/<run>/...``: a run's start, abort, announcement, end, truth, plume, fleet
+    observations; ``tracker/ended/<run>``."""
 
+    run: str
+
+
+@dataclass(frozen=True)
+class SimKey:
+    """``sim/<sim>/runs``: one simulator's list of the runs it is running."""
+
+    sim: str
+
+
+@dataclass(frozen=True)
+class SimRunKey:
+    """``sim/<sim>/run/<run>/start``: a run's start asked of one simulator."""
+
+    sim: str
     run: str
 
 
@@ -98,6 +120,13 @@ class VtActorKey:
 
 
 @dataclass(frozen=True)
+class EchoKey:
+    """``diag/echo/<instance>/{in,out,ping}``: the echo service's channels."""
+
+    instance: str
+
+
+@dataclass(frozen=True)
 class TrackerRuns:
     """``tracker/runs[/<prefix>]``: the runs whose name starts with ``prefix``."""
 
@@ -128,6 +157,220 @@ class TrackerSummary:
 TrackerQuery = TrackerRuns | TrackerRun | TrackerMetrics | TrackerSummary
 
 
+# -- the table of key shapes ------------------------------------------------------------------
+ShapeName = Literal[
+    "alive",
+    "run_start",
+    "sim_run_start",
+    "run_abort",
+    "runs_active",
+    "run_announce",
+    "run_end",
+    "truth",
+    "plume",
+    "obs",
+    "cmd",
+    "fleet_obs",
+    "host_cmd",
+    "event",
+    "vt_write",
+    "vt_ops",
+    "vt_ack",
+    "vt_batch",
+    "vt_acks",
+    "vt_near",
+    "vt_stats",
+    "vt_dump",
+    "vt_sync",
+    "vt_digest",
+    "tracker_runs",
+    "tracker_run",
+    "tracker_metrics",
+    "tracker_summary",
+    "tracker_ended",
+    "echo_in",
+    "echo_out",
+    "echo_ping",
+]
+
+
+def _layout(name: ShapeName) -> str:
+    """Each shape's layout after ``<root>/v1/``: literal chunks and ``{field}`` chunks."""
+    match name:
+        case "alive":  # a liveliness token: both chunks concrete
+            return "alive/{service}/{instance}"
+        # run control: queries answered by a world simulator
+        case "run_start":
+            return "run/{run*}/start"
+        case "sim_run_start":  # the same start asked of one simulator (run control spreads runs)
+            return "sim/{sim*}/run/{run*}/start"
+        case "run_abort":
+            return "run/{run*}/abort"
+        case "runs_active":  # the runs a simulator runs now (late-joining agents ask)
+            return "sim/{sim*}/runs"
+        # one run's channels
+        case "run_announce":
+            return "run/{run*}/announce"
+        case "run_end":
+            return "run/{run*}/end"
+        case "truth":
+            return "run/{run*}/truth"
+        case "plume":  # decimated plume frames (PlumeFrame, for watchers only)
+            return "run/{run*}/plume"
+        case "obs":
+            return "run/{run*}/robot/{robot*}/obs"
+        case "cmd":
+            return "run/{run*}/robot/{robot*}/cmd"
+        case "fleet_obs":  # the batched cycle: every robot's observation in one message
+            return "run/{run*}/fleet/obs"
+        case "host_cmd":  # the batched cycle: one robot-agent process's commands
+            return "run/{run*}/host/{host*}/cmd"
+        case "event":
+            return "run/{run*}/robot/{robot*}/event"
+        # VT store: the chunk after vt/<db>/ names the operation
+        case "vt_write":  # write queries (the quorum write path), answered by each replica
+            return "vt/{db*}/write/{replica*}"
+        case "vt_ops":  # published writes of one writer (the pub/sub write path)
+            return "vt/{db*}/ops/{actor*}"
+        case "vt_ack":  # acknowledgements of published writes, to the writer
+            return "vt/{db*}/ack/{actor*}"
+        case "vt_batch":  # write batches of one client process (many writes each)
+            return "vt/{db*}/batch/{actor*}"
+        case "vt_acks":  # batched acknowledgements (one per replica and committed group)
+            return "vt/{db*}/acks/{actor*}"
+        case "vt_near":  # neighbourhood reads
+            return "vt/{db*}/near/{replica*}"
+        case "vt_stats":
+            return "vt/{db*}/stats/{replica*}"
+        case "vt_dump":
+            return "vt/{db*}/dump/{replica*}"
+        case "vt_sync":  # anti-entropy pulls of a replica's whole state
+            return "vt/{db*}/sync/{replica*}"
+        case "vt_digest":  # digests a replica publishes so its peers can tell they differ
+            return "vt/{db*}/digest/{replica*}"
+        # tracker queries name one run, or an optional prefix of run names
+        case "tracker_runs":
+            return "tracker/runs/{prefix?}"
+        case "tracker_run":
+            return "tracker/run/{run}"
+        case "tracker_metrics":
+            return "tracker/metrics/{run}"
+        case "tracker_summary":
+            return "tracker/summary/{prefix?}"
+        case "tracker_ended":  # published once a run's record is complete and stored
+            return "tracker/ended/{run*}"
+        # diagnostics (services.runtime.echo, benchmarks, tests)
+        case "echo_in":
+            return "diag/echo/{instance*}/in"
+        case "echo_out":
+            return "diag/echo/{instance*}/out"
+        case "echo_ping":  # ``*``: a query every echo instance answers
+            return "diag/echo/{instance*}/ping"
+        case _:
+            assert_never(name)
+
+
+class KeyTableError(RuntimeError):
+    """A shape's layout and its record disagree (a programming error, raised at import)."""
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    literal: str | None  # a literal chunk, or None for a field
+    field: str = ""
+    wildcard: bool = False  # ``{field*}``: a builder may pass ``*``
+    optional: bool = False  # ``{field?}``: the last chunk, absent when the field is ""
+
+
+R = TypeVar("R")
+
+
+class Shape(Generic[R]):
+    """One key shape: its name, its layout's chunks and the record type its fields fill."""
+
+    __slots__ = ("chunks", "fields", "layout", "name", "record")
+
+    def __init__(self, name: ShapeName, record: Callable[..., R]) -> None:
+        self.name = name
+        self.record = record
+        self.layout = _layout(name)
+        self.chunks = tuple(_chunk(c, self.layout) for c in self.layout.split("/"))
+        self.fields = tuple(c.field for c in self.chunks if c.literal is None)
+        declared = tuple(f.name for f in dataclasses.fields(record))  # type: ignore[arg-type]
+        if declared != self.fields:
+            raise KeyTableError(f"shape {name}: layout {self.layout} fills {self.fields}, but "
+                                f"its record {record.__name__} has {declared}")  # fmt: skip
+        if any(c.optional for c in self.chunks[:-1]):
+            raise KeyTableError(f"shape {name}: only the last chunk may be optional")
+
+    def __repr__(self) -> str:
+        return f"Shape({self.name!r}, {self.layout!r})"
+
+
+def _chunk(text: str, layout: str) -> _Chunk:
+    m = _FIELD.match(text)
+    if m is None:
+        if not _ID.match(text):
+            raise KeyTableError(f"layout {layout}: {text!r} is neither a literal nor a field")
+        return _Chunk(text)
+    return _Chunk(None, m[1], wildcard=m[2] == "*", optional=m[2] == "?")
+
+
+ALIVE = Shape("alive", AliveKey)
+RUN_START = Shape("run_start", RunKey)
+SIM_RUN_START = Shape("sim_run_start", SimRunKey)
+RUN_ABORT = Shape("run_abort", RunKey)
+RUNS_ACTIVE = Shape("runs_active", SimKey)
+RUN_ANNOUNCE = Shape("run_announce", RunKey)
+RUN_END = Shape("run_end", RunKey)
+TRUTH = Shape("truth", RunKey)
+PLUME = Shape("plume", RunKey)
+OBS = Shape("obs", RobotKey)
+CMD = Shape("cmd", RobotKey)
+FLEET_OBS = Shape("fleet_obs", RunKey)
+HOST_CMD = Shape("host_cmd", HostKey)
+EVENT = Shape("event", RobotKey)
+VT_WRITE = Shape("vt_write", VtReplicaKey)
+VT_OPS = Shape("vt_ops", VtActorKey)
+VT_ACK = Shape("vt_ack", VtActorKey)
+VT_BATCH = Shape("vt_batch", VtActorKey)
+VT_ACKS = Shape("vt_acks", VtActorKey)
+VT_NEAR = Shape("vt_near", VtReplicaKey)
+VT_STATS = Shape("vt_stats", VtReplicaKey)
+VT_DUMP = Shape("vt_dump", VtReplicaKey)
+VT_SYNC = Shape("vt_sync", VtReplicaKey)
+VT_DIGEST = Shape("vt_digest", VtReplicaKey)
+TRACKER_RUNS = Shape("tracker_runs", TrackerRuns)
+TRACKER_RUN = Shape("tracker_run", TrackerRun)
+TRACKER_METRICS = Shape("tracker_metrics", TrackerMetrics)
+TRACKER_SUMMARY = Shape("tracker_summary", TrackerSummary)
+TRACKER_ENDED = Shape("tracker_ended", RunKey)
+ECHO_IN = Shape("echo_in", EchoKey)
+ECHO_OUT = Shape("echo_out", EchoKey)
+ECHO_PING = Shape("echo_ping", EchoKey)
+
+SHAPES: dict[ShapeName, Shape[Any]] = {
+    s.name: s
+    for s in (
+        *(ALIVE, RUN_START, SIM_RUN_START, RUN_ABORT, RUNS_ACTIVE, RUN_ANNOUNCE, RUN_END),
+        *(TRUTH, PLUME, OBS, CMD, FLEET_OBS, HOST_CMD, EVENT),
+        *(VT_WRITE, VT_OPS, VT_ACK, VT_BATCH, VT_ACKS),
+        *(VT_NEAR, VT_STATS, VT_DUMP, VT_SYNC, VT_DIGEST),
+        *(TRACKER_RUNS, TRACKER_RUN, TRACKER_METRICS, TRACKER_SUMMARY, TRACKER_ENDED),
+        *(ECHO_IN, ECHO_OUT, ECHO_PING),
+    )
+}
+"""Every shape by name (the property tests round-trip each)."""
+if tuple(SHAPES) != get_args(ShapeName):
+    raise KeyTableError(f"SHAPES misses {sorted(set(get_args(ShapeName)) - set(SHAPES))}")
+_TRACKER_QUERIES: dict[str, Shape[Any]] = {
+    "runs": TRACKER_RUNS,
+    "run": TRACKER_RUN,
+    "metrics": TRACKER_METRICS,
+    "summary": TRACKER_SUMMARY,
+}
+
+
 @dataclass(frozen=True)
 class Keys:
     """Key builders and parsers for one deployment root."""
@@ -142,21 +385,56 @@ class Keys:
     def base(self) -> str:
         return f"{self.root}/{VERSION_SEGMENT}"
 
+    # -- derived from the table ----------------------------------------------------------------
+    def build(self, shape: Shape[R], record: R, *, wildcards: bool = False) -> str:
+        """The key of ``record`` in ``shape``; ``wildcards``: any field may be ``*`` (a
+        subscription to a shape whose fields are otherwise concrete, as ``alive_all``)."""
+        out = [self.base]
+        for c in shape.chunks:
+            if c.literal is not None:
+                out.append(c.literal)
+                continue
+            value = getattr(record, c.field)
+            if c.optional and value == "":
+                continue
+            if value != _ANY or not (c.wildcard or wildcards):
+                value = check_id(value, _WHAT.get(c.field, c.field))
+            out.append(value)
+        return "/".join(out)
+
+    def parse(self, shape: Shape[R], key: str) -> R:
+        """The record of a concrete key of ``shape``; ProtocolError("foreign_key") if it is not
+        one (another shape, root or version, or a chunk that is not an id)."""
+        chunks = self._after_base(key)
+        want = shape.chunks
+        if len(chunks) == len(want) - 1 and want and want[-1].optional:
+            want = want[:-1]
+        if len(chunks) != len(want) or any(
+            w.literal is not None and got != w.literal for got, w in zip(chunks, want, strict=True)
+        ):
+            raise ProtocolError("foreign_key", f"key {key!r} is not {self.base}/{shape.layout}")
+        values: dict[str, str] = {}
+        for got, w in zip(chunks, want, strict=True):
+            if w.literal is None:
+                if not _ID.match(got):
+                    raise ProtocolError("foreign_key", f"key {key!r}: {got!r} is not an id")
+                values[w.field] = got
+        return shape.record(**values)
+
     # -- membership -------------------------------------------------------------------------
     def alive(self, service: str, instance: str | int) -> str:
         """Liveliness token of one service instance."""
-        return f"{self.base}/alive/{check_id(service, 'service')}/{check_id(instance, 'instance')}"
+        return self.build(ALIVE, AliveKey(service, str(instance)))
 
     def alive_all(self, service: str | None = None) -> str:
-        return f"{self.base}/alive/{check_id(service, 'service') if service else _ANY}/*"
+        return self.build(ALIVE, AliveKey(service or _ANY, _ANY), wildcards=True)
 
     def parse_alive(self, key: str) -> AliveKey:
-        service, instance = self._match(key, "alive", None, None)
-        return AliveKey(service, instance)
+        return self.parse(ALIVE, key)
 
     def alive_id(self, key: str, service: str | None = None) -> str:
         """The instance id of a liveliness token (of ``service``, when given)."""
-        parsed = self.parse_alive(key)
+        parsed = self.parse(ALIVE, key)
         if service is not None and parsed.service != service:
             raise ProtocolError("foreign_key", f"key {key!r} is not a {service} token")
         return parsed.instance
@@ -175,139 +453,101 @@ class Keys:
     # -- run control (queries answered by a world simulator) ---------------------------------
     def run_start(self, run: str = _ANY) -> str:
         """``*``: the simulator's queryable for every run's start."""
-        return f"{self.base}/run/{self._run(run)}/start"
+        return self.build(RUN_START, RunKey(run))
 
     def sim_run_start(self, sim: str = _ANY, run: str = _ANY) -> str:
-        """The same start, asked of one simulator (run control spreads runs over the live
-        simulators with it; ``run_start`` goes to whichever answers)."""
-        return f"{self.base}/sim/{_id_or_any(sim, 'sim')}/run/{self._run(run)}/start"
+        """The same start, asked of one simulator (``run_start`` goes to whichever answers)."""
+        return self.build(SIM_RUN_START, SimRunKey(sim, run))
 
     def parse_run_start(self, key: str) -> RunKey:
         """The run of a ``run_start`` or a ``sim_run_start`` key."""
         if self._after_base(key)[:1] == ["sim"]:
-            _sim, run = self._match(key, "sim", None, "run", None, "start")
-            return RunKey(run)
-        (run,) = self._match(key, "run", None, "start")
-        return RunKey(run)
+            return RunKey(self.parse(SIM_RUN_START, key).run)
+        return self.parse(RUN_START, key)
 
     def run_abort(self, run: str = _ANY) -> str:
-        return f"{self.base}/run/{self._run(run)}/abort"
+        return self.build(RUN_ABORT, RunKey(run))
 
     def parse_run_abort(self, key: str) -> RunKey:
-        (run,) = self._match(key, "run", None, "abort")
-        return RunKey(run)
+        return self.parse(RUN_ABORT, key)
 
     def runs_active(self, sim: str = _ANY) -> str:
         """Queryable of a simulator listing the runs it is running now (late-joining agents)."""
-        return f"{self.base}/sim/{_id_or_any(sim, 'sim')}/runs"
+        return self.build(RUNS_ACTIVE, SimKey(sim))
 
     # -- one run's channels -----------------------------------------------------------------
     def run_announce(self, run: str = _ANY) -> str:
-        return f"{self.base}/run/{self._run(run)}/announce"
+        return self.build(RUN_ANNOUNCE, RunKey(run))
 
     def run_end(self, run: str = _ANY) -> str:
-        return f"{self.base}/run/{self._run(run)}/end"
+        return self.build(RUN_END, RunKey(run))
 
     def truth(self, run: str = _ANY) -> str:
-        return f"{self.base}/run/{self._run(run)}/truth"
+        return self.build(TRUTH, RunKey(run))
 
     def plume(self, run: str = _ANY) -> str:
         """The decimated plume frames of a run (``PlumeFrame``, for watchers only)."""
-        return f"{self.base}/run/{self._run(run)}/plume"
+        return self.build(PLUME, RunKey(run))
 
     def obs(self, run: str, robot: int | str) -> str:
-        return f"{self.base}/run/{self._run(run)}/robot/{self._robot(robot)}/obs"
+        return self.build(OBS, RobotKey(run, str(robot)))
 
     def cmd(self, run: str, robot: int | str) -> str:
-        return f"{self.base}/run/{self._run(run)}/robot/{self._robot(robot)}/cmd"
+        return self.build(CMD, RobotKey(run, str(robot)))
 
     def parse_cmd(self, key: str) -> RobotKey:
-        run, robot = self._match(key, "run", None, "robot", None, "cmd")
-        return RobotKey(run, robot)
+        return self.parse(CMD, key)
 
     def fleet_obs(self, run: str = _ANY) -> str:
         """The batched cycle: every robot's observation of a cycle in one message."""
-        return f"{self.base}/run/{self._run(run)}/fleet/obs"
+        return self.build(FLEET_OBS, RunKey(run))
 
     def host_cmd(self, run: str, host: str) -> str:
         """The batched cycle: one robot-agent process's commands of a cycle (``*``: all)."""
-        return f"{self.base}/run/{self._run(run)}/host/{_id_or_any(host, 'host')}/cmd"
+        return self.build(HOST_CMD, HostKey(run, host))
 
     def parse_host_cmd(self, key: str) -> HostKey:
-        run, host = self._match(key, "run", None, "host", None, "cmd")
-        return HostKey(run, host)
+        return self.parse(HOST_CMD, key)
 
     def event(self, run: str = _ANY, robot: int | str = _ANY) -> str:
-        return f"{self.base}/run/{self._run(run)}/robot/{self._robot(robot)}/event"
+        return self.build(EVENT, RobotKey(run, str(robot)))
 
     # -- VT store ----------------------------------------------------------------------------
     def vt_write(self, db: str = _ANY, replica: str = _ANY) -> str:
-        """Write queries (the quorum write path), answered by each replica."""
-        return self._vt(db, _VT_WRITE, replica, "replica")
-
-    def parse_vt_write(self, key: str) -> VtReplicaKey:
-        return VtReplicaKey(*self._match(key, "vt", None, _VT_WRITE, None))
+        return self.build(VT_WRITE, VtReplicaKey(db, replica))
 
     def vt_ops(self, db: str = _ANY, actor: str = _ANY) -> str:
-        """Published writes of one writer (the pub/sub write path)."""
-        return self._vt(db, _VT_OPS, actor, "actor")
+        return self.build(VT_OPS, VtActorKey(db, actor))
 
     def parse_vt_ops(self, key: str) -> VtActorKey:
-        return VtActorKey(*self._match(key, "vt", None, _VT_OPS, None))
+        return self.parse(VT_OPS, key)
 
     def vt_ack(self, db: str = _ANY, actor: str = _ANY) -> str:
-        """Acknowledgements of published writes, addressed to the writer ``actor``."""
-        return self._vt(db, _VT_ACK, actor, "actor")
-
-    def parse_vt_ack(self, key: str) -> VtActorKey:
-        return VtActorKey(*self._match(key, "vt", None, _VT_ACK, None))
+        return self.build(VT_ACK, VtActorKey(db, actor))
 
     def vt_batch(self, db: str = _ANY, writer: str = _ANY) -> str:
-        """Write batches published by one client process ``writer`` (many writes each)."""
-        return self._vt(db, _VT_BATCH, writer, "writer")
+        return self.build(VT_BATCH, VtActorKey(db, writer))
 
     def parse_vt_batch(self, key: str) -> VtActorKey:
-        return VtActorKey(*self._match(key, "vt", None, _VT_BATCH, None))
+        return self.parse(VT_BATCH, key)
 
     def vt_acks(self, db: str = _ANY, writer: str = _ANY) -> str:
-        """Batched acknowledgements (one per replica and committed group), to ``writer``."""
-        return self._vt(db, _VT_ACKS, writer, "writer")
-
-    def parse_vt_acks(self, key: str) -> VtActorKey:
-        return VtActorKey(*self._match(key, "vt", None, _VT_ACKS, None))
+        return self.build(VT_ACKS, VtActorKey(db, writer))
 
     def vt_near(self, db: str = _ANY, replica: str = _ANY) -> str:
-        """Neighbourhood reads."""
-        return self._vt(db, _VT_NEAR, replica, "replica")
-
-    def parse_vt_near(self, key: str) -> VtReplicaKey:
-        return VtReplicaKey(*self._match(key, "vt", None, _VT_NEAR, None))
+        return self.build(VT_NEAR, VtReplicaKey(db, replica))
 
     def vt_stats(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self._vt(db, _VT_STATS, replica, "replica")
-
-    def parse_vt_stats(self, key: str) -> VtReplicaKey:
-        return VtReplicaKey(*self._match(key, "vt", None, _VT_STATS, None))
+        return self.build(VT_STATS, VtReplicaKey(db, replica))
 
     def vt_dump(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self._vt(db, _VT_DUMP, replica, "replica")
-
-    def parse_vt_dump(self, key: str) -> VtReplicaKey:
-        return VtReplicaKey(*self._match(key, "vt", None, _VT_DUMP, None))
+        return self.build(VT_DUMP, VtReplicaKey(db, replica))
 
     def vt_sync(self, db: str = _ANY, replica: str = _ANY) -> str:
-        """Anti-entropy pulls of a replica's whole state."""
-        return self._vt(db, _VT_SYNC, replica, "replica")
-
-    def parse_vt_sync(self, key: str) -> VtReplicaKey:
-        return VtReplicaKey(*self._match(key, "vt", None, _VT_SYNC, None))
+        return self.build(VT_SYNC, VtReplicaKey(db, replica))
 
     def vt_digest(self, db: str = _ANY, replica: str = _ANY) -> str:
-        """Digests a replica publishes so its peers can tell whether they differ."""
-        return self._vt(db, _VT_DIGEST, replica, "replica")
-
-    def parse_vt_digest(self, key: str) -> VtReplicaKey:
-        return VtReplicaKey(*self._match(key, "vt", None, _VT_DIGEST, None))
+        return self.build(VT_DIGEST, VtReplicaKey(db, replica))
 
     def vt_db_pattern(self, key: str) -> str:
         """The database pattern of a query reaching a ``vt`` queryable: its key expression may be
@@ -325,19 +565,22 @@ class Keys:
         return f"{self.base}/tracker/**"
 
     def tracker_runs(self, prefix: str = "") -> str:
-        return self._tracker("runs", check_id(prefix, "run prefix") if prefix else None)
+        return self.build(TRACKER_RUNS, TrackerRuns(prefix))
 
     def tracker_run(self, run: str) -> str:
-        return self._tracker("run", check_id(run, "run"))
+        return self.build(TRACKER_RUN, TrackerRun(run))
 
     def tracker_metrics(self, run: str) -> str:
-        return self._tracker("metrics", check_id(run, "run"))
+        return self.build(TRACKER_METRICS, TrackerMetrics(run))
 
     def tracker_summary(self, prefix: str = "") -> str:
-        return self._tracker("summary", check_id(prefix, "run prefix") if prefix else None)
+        return self.build(TRACKER_SUMMARY, TrackerSummary(prefix))
 
     def parse_tracker_query(self, key: str) -> TrackerQuery:
-        """The tracker query a key asks; ProtocolError("bad_query") saying what is asked wrong."""
+        """The tracker query a key asks; ProtocolError("bad_query") saying what is asked wrong.
+
+        A query's key expression is a person's: this says which part is wrong (a topic, the
+        number of arguments, an id), then reads the key with its shape."""
         chunks = self._after_base(key)
         if chunks[:1] != ["tracker"]:
             raise ProtocolError("bad_query", f"{key} is not a tracker key")
@@ -346,74 +589,43 @@ class Keys:
         if not rest:
             raise ProtocolError("bad_query", f"tracker query needs a topic: {topics}")
         topic, args = rest[0], rest[1:]
-        if topic not in _TRACKER_TOPICS:
+        shape = _TRACKER_QUERIES.get(topic)
+        if shape is None:
             raise ProtocolError("bad_query", f"unknown tracker topic {topic!r}: {topics}")
-        if topic in ("run", "metrics"):
-            if len(args) != 1:
-                raise ProtocolError("bad_query", f"tracker/{topic}/<run> names exactly one run")
-            run = check_id(args[0], "run")
-            return TrackerRun(run) if topic == "run" else TrackerMetrics(run)
+        if not shape.chunks[-1].optional and len(args) != 1:
+            raise ProtocolError("bad_query", f"tracker/{topic}/<run> names exactly one run")
         if len(args) > 1:
             raise ProtocolError("bad_query", f"tracker/{topic}[/<prefix>] takes one prefix")
-        prefix = check_id(args[0], "run prefix") if args else ""
-        return TrackerRuns(prefix) if topic == "runs" else TrackerSummary(prefix)
+        for arg in args:
+            check_id(arg, _WHAT.get(shape.fields[0], shape.fields[0]))
+        query: TrackerQuery = self.parse(shape, key)
+        return query
 
     def tracker_ended(self, run: str = _ANY) -> str:
         """Published by the tracker once a run's record is complete and stored."""
-        return f"{self.base}/tracker/ended/{self._run(run)}"
+        return self.build(TRACKER_ENDED, RunKey(run))
 
     # -- diagnostics (services.runtime.echo, benchmarks, tests) ----------------------------
     def echo_in(self, instance: str) -> str:
-        return self._echo(instance, "in")
+        return self.build(ECHO_IN, EchoKey(instance))
 
     def echo_out(self, instance: str) -> str:
-        return self._echo(instance, "out")
+        return self.build(ECHO_OUT, EchoKey(instance))
 
     def echo_ping(self, instance: str = _ANY) -> str:
         """``*``: a query every echo instance answers."""
-        return self._echo(instance, "ping")
+        return self.build(ECHO_PING, EchoKey(instance))
 
     def diag(self, *rest: str) -> str:
         """A free namespace for benchmarks and tests (``diag/<chunks...>``); no service uses it."""
         return "/".join([f"{self.base}/diag", *_chunks(rest)])
 
     # -- helpers -----------------------------------------------------------------------------
-    @staticmethod
-    def _run(run: str) -> str:
-        return _id_or_any(run, "run")
-
-    @staticmethod
-    def _robot(robot: int | str) -> str:
-        return _id_or_any(robot, "robot")
-
-    def _vt(self, db: str, op: str, who: str, what: str) -> str:
-        return f"{self.base}/vt/{_id_or_any(db, 'database')}/{op}/{_id_or_any(who, what)}"
-
-    def _tracker(self, topic: str, arg: str | None) -> str:
-        return f"{self.base}/tracker/{topic}" + (f"/{arg}" if arg else "")
-
-    def _echo(self, instance: str, channel: str) -> str:
-        return f"{self.base}/diag/echo/{_id_or_any(instance, 'instance')}/{channel}"
-
     def _after_base(self, key: str) -> list[str]:
         prefix = self.base + "/"
         if not key.startswith(prefix):
             raise ProtocolError("foreign_key", f"key {key!r} is not under {self.base}")
         return key[len(prefix) :].split("/")
-
-    def _match(self, key: str, *shape: str | None) -> list[str]:
-        """The ids of a concrete key of ``shape`` (literal chunks, ``None`` for an id)."""
-        chunks = self._after_base(key)
-        if len(chunks) != len(shape) or any(
-            want is not None and got != want for got, want in zip(chunks, shape, strict=True)
-        ):
-            layout = "/".join(want or "<id>" for want in shape)
-            raise ProtocolError("foreign_key", f"key {key!r} is not {self.base}/{layout}")
-        ids = [got for got, want in zip(chunks, shape, strict=True) if want is None]
-        for got in ids:
-            if not _ID.match(got):
-                raise ProtocolError("foreign_key", f"key {key!r}: {got!r} is not an id")
-        return ids
 
 
 def _chunks(parts: tuple[str, ...]) -> list[str]:

@@ -15,7 +15,7 @@ import argparse
 import asyncio
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import msgpack
@@ -23,7 +23,7 @@ from rich.console import Console
 from rich.table import Table
 
 from protocol import ErrorReply, ProtocolError, decode, encode
-from protocol.keys import VtReplicaKey
+from protocol.keys import VT_DUMP, VT_NEAR, VT_STATS, Shape, VtReplicaKey
 from protocol.vt import VtNear
 from services.runtime import Bus, Reply, add_session_args, settings_from_args
 from services.vt_store.bus_client import START_HINT
@@ -78,14 +78,12 @@ async def _run(args: argparse.Namespace) -> int:
         if cmd in ("stats", "ls"):
             replica = getattr(args, "replica", "*")
             key = k.vt_stats(args.db if cmd == "stats" else "*", replica)
-            maps = await _from_every_replica(bus, key, replica, k.parse_vt_stats, args.timeout_s)
+            maps = await _from_every_replica(bus, key, replica, VT_STATS, args.timeout_s)
             maps.sort(key=lambda m: (m["db"], m["replica"]))
             return _print_stats(maps, args) if cmd == "stats" else _print_ls(maps, args)
         if cmd == "dump":
             key = k.vt_dump(args.db, args.replica)
-            maps = await _from_every_replica(
-                bus, key, args.replica, k.parse_vt_dump, args.timeout_s
-            )
+            maps = await _from_every_replica(bus, key, args.replica, VT_DUMP, args.timeout_s)
             first = maps[0]["replica"]
             vts = [
                 v
@@ -96,9 +94,7 @@ async def _run(args: argparse.Namespace) -> int:
             return _print_vts(args.db, first, vts, args)
         key = k.vt_near(args.db, args.replica)
         payload = encode(VtNear(x=args.x, y=args.y, r=args.r, k=args.k))
-        maps = await _from_every_replica(
-            bus, key, args.replica, k.parse_vt_near, args.timeout_s, payload
-        )
+        maps = await _from_every_replica(bus, key, args.replica, VT_NEAR, args.timeout_s, payload)
         return _print_vts(args.db, maps[0]["replica"], maps[0]["vts"], args)
 
 
@@ -106,13 +102,13 @@ async def _from_every_replica(
     bus: Bus,
     key: str,
     replica: str,
-    parse: Callable[[str], VtReplicaKey],
+    shape: Shape[VtReplicaKey],
     timeout_s: float,
     payload: bytes | None = None,
 ) -> list[dict[str, Any]]:
     """Query ``key`` (to ``replica``, or ``*``) until every live replica has answered: a session
     that has just opened may not know every replica's queryable yet, although it sees their
-    liveliness tokens at once. ``parse`` reads the replica's id from a reply's key."""
+    liveliness tokens at once. ``shape`` reads the replica's id from a reply's key."""
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout_s
     alive = await _settled_replicas(bus, deadline)
@@ -120,7 +116,7 @@ async def _from_every_replica(
         alive &= {replica}
     while True:
         replies = await bus.query(key, payload=payload, timeout_s=timeout_s)
-        answered = {parse(str(r.key)).replica for r in replies if r.ok}
+        answered = {bus.keys.parse(shape, str(r.key)).replica for r in replies if r.ok}
         if answered >= alive or loop.time() >= deadline or any(not r.ok for r in replies):
             return _maps(key, replies)
         await asyncio.sleep(0.05)  # routes to the remaining replicas are still propagating

@@ -1,8 +1,9 @@
-"""Key expressions: layout, validation of ids, one builder and one parser per key."""
+"""Key expressions: layout, validation of ids, builders and parsers derived from one table."""
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Callable
 
 import pytest
@@ -11,9 +12,22 @@ from hypothesis import strategies as st
 
 from protocol import DEFAULT_KEYS, Keys, ProtocolError, check_id
 from protocol.keys import (
+    ALIVE,
+    SHAPES,
+    VT_ACK,
+    VT_ACKS,
+    VT_BATCH,
+    VT_DIGEST,
+    VT_DUMP,
+    VT_NEAR,
+    VT_OPS,
+    VT_STATS,
+    VT_SYNC,
+    VT_WRITE,
     AliveKey,
     RobotKey,
     RunKey,
+    Shape,
     TrackerMetrics,
     TrackerQuery,
     TrackerRun,
@@ -27,19 +41,15 @@ ids = st.from_regex(r"[A-Za-z0-9_-]{1,64}", fullmatch=True)
 roots = st.sampled_from(["cpt", "lab2", "lab2/exp", "a/b/c/d"]).map(Keys)
 k = DEFAULT_KEYS
 
+VT_REPLICA_SHAPES = [VT_WRITE, VT_NEAR, VT_STATS, VT_DUMP, VT_SYNC, VT_DIGEST]
+VT_ACTOR_SHAPES = [VT_OPS, VT_ACK, VT_BATCH, VT_ACKS]
 VT_REPLICA_KEYS: list[tuple[Callable[[str, str], str], Callable[[str], VtReplicaKey]]] = [
-    (k.vt_write, k.parse_vt_write),
-    (k.vt_near, k.parse_vt_near),
-    (k.vt_stats, k.parse_vt_stats),
-    (k.vt_dump, k.parse_vt_dump),
-    (k.vt_sync, k.parse_vt_sync),
-    (k.vt_digest, k.parse_vt_digest),
+    (lambda db, who, s=s: k.build(s, VtReplicaKey(db, who)), lambda key, s=s: k.parse(s, key))
+    for s in VT_REPLICA_SHAPES
 ]
 VT_ACTOR_KEYS: list[tuple[Callable[[str, str], str], Callable[[str], VtActorKey]]] = [
-    (k.vt_ops, k.parse_vt_ops),
-    (k.vt_ack, k.parse_vt_ack),
-    (k.vt_batch, k.parse_vt_batch),
-    (k.vt_acks, k.parse_vt_acks),
+    (lambda db, who, s=s: k.build(s, VtActorKey(db, who)), lambda key, s=s: k.parse(s, key))
+    for s in VT_ACTOR_SHAPES
 ]
 
 
@@ -127,12 +137,72 @@ def test_run_and_robot_round_trips(keys: Keys, run: str, robot: int | str) -> No
 @given(roots, ids, ids)
 def test_vt_round_trips(keys: Keys, db: str, who: str) -> None:
     for name in ("write", "near", "stats", "dump", "sync", "digest"):
-        build, parse = getattr(keys, f"vt_{name}"), getattr(keys, f"parse_vt_{name}")
-        assert parse(build(db, who)) == VtReplicaKey(db, who)
+        build, shape = getattr(keys, f"vt_{name}"), SHAPES[f"vt_{name}"]  # type: ignore[index]
+        assert keys.parse(shape, build(db, who)) == VtReplicaKey(db, who)
         assert keys.vt_db_pattern(build(db, who)) == db
-    for name in ("ops", "ack"):
-        build, parse = getattr(keys, f"vt_{name}"), getattr(keys, f"parse_vt_{name}")
-        assert parse(build(db, who)) == VtActorKey(db, who)
+    for name in ("ops", "ack", "batch", "acks"):
+        build, shape = getattr(keys, f"vt_{name}"), SHAPES[f"vt_{name}"]  # type: ignore[index]
+        assert keys.parse(shape, build(db, who)) == VtActorKey(db, who)
+    assert keys.parse_vt_ops(keys.vt_ops(db, who)) == VtActorKey(db, who)
+    assert keys.parse_vt_batch(keys.vt_batch(db, who)) == VtActorKey(db, who)
+
+
+def _record(shape: Shape[object], values: st.DataObject) -> object:
+    """A record of ``shape`` with drawn ids (an optional field may be absent)."""
+    fields = {}
+    for c in shape.chunks:
+        if c.literal is None:
+            fields[c.field] = values.draw(ids | st.just("") if c.optional else ids, c.field)
+    return shape.record(**fields)
+
+
+@given(roots, st.sampled_from(list(SHAPES.values())), st.data())
+def test_every_shape_round_trips(keys: Keys, shape: Shape[object], data: st.DataObject) -> None:
+    """build then parse gives the record back, for every shape of the table; the key is under
+    the root, and no other shape parses it (the table has no two shapes for one key)."""
+    record = _record(shape, data)
+    key = keys.build(shape, record)
+    assert key.startswith(keys.base + "/")
+    assert keys.parse(shape, key) == record
+    for other in SHAPES.values():
+        if other is not shape:
+            with pytest.raises(ProtocolError, match="foreign_key"):
+                keys.parse(other, key)
+
+
+@given(st.sampled_from(list(SHAPES.values())), st.data())
+def test_every_wildcard_field_builds_a_pattern(shape: Shape[object], data: st.DataObject) -> None:
+    """A ``{field*}`` may be ``*`` (a subscription); a plain ``{field}`` must be an id."""
+    record = _record(shape, data)
+    for c in shape.chunks:
+        if c.literal is None and not c.optional:
+            starred = dataclasses.replace(record, **{c.field: "*"})  # type: ignore[type-var]
+            if c.wildcard:
+                assert "/*" in k.build(shape, starred)
+                with pytest.raises(ProtocolError, match="foreign_key"):
+                    k.parse(shape, k.build(shape, starred))  # a pattern is not a concrete key
+            else:
+                with pytest.raises(ProtocolError, match="bad_id"):
+                    k.build(shape, starred)
+    assert k.build(ALIVE, AliveKey("*", "*"), wildcards=True) == k.alive_all()
+
+
+def test_the_table_is_what_the_named_builders_write() -> None:
+    """The named builders are the table's: the same strings as before the table existed."""
+    assert k.sim_run_start("s1", "r1") == "cpt/v1/sim/s1/run/r1/start"
+    assert k.fleet_obs("r1") == "cpt/v1/run/r1/fleet/obs"
+    assert k.host_cmd("r1", "h0") == "cpt/v1/run/r1/host/h0/cmd"
+    assert k.host_cmd("r1", "*") == "cpt/v1/run/r1/host/*/cmd"
+    assert k.vt_batch("db1", "w0") == "cpt/v1/vt/db1/batch/w0"
+    assert k.vt_acks() == "cpt/v1/vt/*/acks/*"
+    assert k.run_announce() == "cpt/v1/run/*/announce"
+    assert k.run_end("r1") == "cpt/v1/run/r1/end"
+    assert k.tracker_summary("p") == "cpt/v1/tracker/summary/p"
+    assert k.tracker_ended() == "cpt/v1/tracker/ended/*"
+    assert [s.layout for s in SHAPES.values()][:2] == [
+        "alive/{service}/{instance}",
+        "run/{run*}/start",
+    ]
 
 
 @given(roots, ids)
