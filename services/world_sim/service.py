@@ -50,7 +50,7 @@ from protocol.messages import (
     RunRequest,
 )
 from services.runtime import Bus, IncomingQuery, Membership, ServiceContext
-from services.world_sim.lockstep import Barrier, BarrierSettings
+from services.world_sim.lockstep import Barrier, BarrierSettings, make_barrier
 from services.world_sim.plume_frame import DEFAULT_EVERY
 from services.world_sim.run import RunState, RunTask
 from services.world_sim.world import World
@@ -160,7 +160,7 @@ class Simulator:
             q.reply_err(ErrorReply(code="bad_params", message=str(exc)[:4096]))
             return
         s = self.settings
-        barrier: Barrier[Command] = Barrier(
+        barrier: Barrier[Command] = make_barrier(
             run,
             set(world.ids),
             clock=req.clock,

@@ -14,7 +14,16 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from services.world_sim.lockstep import Advance, Barrier, BarrierSettings, Drop, Reject, Resend
+from services.world_sim.lockstep import (
+    Advance,
+    Barrier,
+    BarrierSettings,
+    Drop,
+    LockstepBarrier,
+    Reject,
+    Resend,
+    make_barrier,
+)
 
 RUN = "r1"
 RESEND_S = 1.0
@@ -59,7 +68,7 @@ class LockstepVsModel(RuleBasedStateMachine):
     )
     def start(self, clock: str, pace: float | None) -> None:
         self.clock, self.pace = clock, pace
-        self.barrier = Barrier(
+        self.barrier = make_barrier(
             RUN,
             set(self.live),
             clock="lockstep" if clock == "lockstep" else "realtime",
@@ -224,7 +233,9 @@ def test_same_commands_same_steps_whatever_the_pace() -> None:
     """Pacing only delays a step: the commands applied are the ones an unpaced barrier applies."""
     steps = []
     for pace in (None, 1.0):
-        b: Barrier[Cmd] = Barrier(RUN, {0, 1}, settings=BarrierSettings(cycle_s=0.5, pace=pace))
+        b: Barrier[Cmd] = make_barrier(
+            RUN, {0, 1}, settings=BarrierSettings(cycle_s=0.5, pace=pace)
+        )
         got = b.cycle_started(0, [0, 1], 0.0)
         got += b.command(Cmd(RUN, 1, 0, 1), "1", 0.1)
         got += b.command(Cmd(RUN, 0, 0, 2), "0", 0.2)
@@ -238,7 +249,7 @@ def test_first_observations_are_resent_soon_until_a_robot_answers() -> None:
     """Before the join (no command yet) a missing command is asked for again after
     join_resend_s; once a robot has answered, only after resend_s."""
     s = BarrierSettings(resend_s=2.0, join_resend_s=0.1)
-    b: Barrier[Cmd] = Barrier(RUN, {0, 1}, settings=s)
+    b: LockstepBarrier[Cmd] = LockstepBarrier(RUN, {0, 1}, s)
     b.cycle_started(0, [0, 1], 0.0)
     assert b.deadline_s() == 0.1
     assert b.timer(0.11) == [Resend((0, 1))]
