@@ -90,7 +90,7 @@ def replica_core(actors: int = 48, per_actor: int = 100, writers: int = 3) -> No
       the WAL (one transaction per ``actors`` writes, as a flood's groups come), encode one
       ``VtAck`` per write;
     - ``VtWriteBatch``es (the batch path): ``writers`` batches of ``actors / writers`` writes
-      each (one per writer process) committed together by ``Replica.commit_batches``, which
+      each (one per writer process) committed together by ``Replica.group.commit_batches``, which
       decodes each batch once and encodes one ``VtAcks`` per batch.
 
     The rest of a write's cost over the bus is Zenoh and the bridge."""
@@ -140,7 +140,7 @@ def replica_core(actors: int = 48, per_actor: int = 100, writers: int = 3) -> No
         c0 = time.process_time()
         for g in range(0, len(singles), actors):
             msgs = [decode(p, [VtWrite]) for p in singles[g : g + actors]]
-            rep._commit([Write.of(m) for m in msgs])
+            rep.group.commit([Write.of(m) for m in msgs])
             for m in msgs:
                 encode(VtAck(db=m.db, replica="r0", actor=m.actor, seq=m.seq))
         single = (time.process_time() - c0) / len(singles)
@@ -148,7 +148,7 @@ def replica_core(actors: int = 48, per_actor: int = 100, writers: int = 3) -> No
         rep = fresh(tmp, "batch.sqlite")
         c0 = time.process_time()
         for group in groups:
-            rep.commit_batches(group)
+            rep.group.commit_batches(group)
         batched = (time.process_time() - c0) / len(singles)
         rep.persistence.close()
     print("replica core per write, no bus (CPU of this process):")

@@ -49,7 +49,7 @@ class ServeReads:
     """Caught up: declare the read queryables and the liveliness token."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ScheduleSettings:
     busy_digest_s: float = 2.0
     unsettled_before_sync: int = 12

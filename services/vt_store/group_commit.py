@@ -1,15 +1,17 @@
 """A replica's group commit: writes from any path applied to the cores and committed to SQLite in
 one transaction, and the acknowledgements of published write batches built only after it.
 
-``Replica`` (services/vt_store/replica.py) inherits it; kept apart because it is the one place
-that decides when a write counts as durable: ``_commit`` returns only once the transaction is
-committed, and ``commit_batches`` builds its ``VtAcks`` from what ``_commit`` accepted.
+``Replica`` (services/vt_store/replica.py) holds one (``replica.group``), built over the replica
+as ``Agreement`` is (``agreement.Held``): this module sees only ``Holder``, what it needs of the
+replica. Kept apart because it is the one place that decides when a write counts as durable:
+``commit`` returns only once the transaction is committed, and ``commit_batches`` builds its
+``VtAcks`` from what ``commit`` accepted.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 from protocol import ProtocolError
 from protocol.codec import decode_strict
@@ -57,26 +59,41 @@ class _Touched:
             self.superseded.extend(changes.superseded)
 
 
-class GroupCommit:
-    """The commit half of a replica (its state: ``dbs``, ``persistence``, ``versions``)."""
+class Holder(Protocol):
+    """What the group commit needs of the replica that holds the databases."""
 
     id: str
-    keys: Keys
     dbs: dict[str, Database]
     persistence: Persistence
     versions: dict[str, int]
     counters: dict[str, int]
     log: logging.Logger
 
-    def _bump(self, name: str) -> None:
-        self.versions[name] = self.versions.get(name, 0) + 1
+    @property
+    def keys(self) -> Keys: ...
 
-    def _database(self, name: str, capacity: int) -> Database:
-        db = self.dbs.get(name)
+
+class GroupCommit:
+    """The commit half of a replica, over the replica's state (``dbs``, ``persistence``,
+    ``versions``)."""
+
+    def __init__(self, replica: Holder) -> None:
+        self.replica = replica
+
+    def bump(self, name: str) -> None:
+        """A database changed: its version moves (digests and stats are cached by version)."""
+        versions = self.replica.versions
+        versions[name] = versions.get(name, 0) + 1
+
+    def database(self, name: str, capacity: int) -> Database:
+        """The database ``name``, created (and persisted) at ``capacity`` if new; refused if it
+        exists with another capacity."""
+        dbs = self.replica.dbs
+        db = dbs.get(name)
         if db is None:
             db = Database(name, capacity)
-            self.dbs[name] = db
-            self.persistence.ensure_db(name, capacity)
+            dbs[name] = db
+            self.replica.persistence.ensure_db(name, capacity)
         elif db.capacity != capacity:
             raise ProtocolError(
                 "capacity_mismatch",
@@ -84,20 +101,21 @@ class GroupCommit:
             )
         return db
 
-    def _commit(self, writes: list[Write]) -> list[ProtocolError | None]:
+    def commit(self, writes: list[Write]) -> list[ProtocolError | None]:
         """Apply writes and commit them in one transaction; per write None or why it was refused.
 
         The records go to SQLite in bulk per database after every write of the group was merged
         (rows first, then the deletions the merges made obsolete: the same rows as writing each
         write on its own), and the transaction commits before this returns: only then may any
         write of the group be acknowledged."""
+        rep = self.replica
         outcomes: list[ProtocolError | None] = []
         touched: dict[str, _Touched] = {}
-        self.persistence.begin()
+        rep.persistence.begin()
         try:
             for w in writes:
                 try:
-                    db = self._database(w.db, w.capacity)
+                    db = self.database(w.db, w.capacity)
                 except ProtocolError as exc:
                     outcomes.append(exc)
                     continue
@@ -113,9 +131,9 @@ class GroupCommit:
                 t.slots.extend(w.slots)
                 outcomes.append(None)
             for name, t in touched.items():
-                db = self.dbs[name]
-                self.persistence.add(name, t.inserts, t.slots)
-                self.persistence.record_changes(
+                db = rep.dbs[name]
+                rep.persistence.add(name, t.inserts, t.slots)
+                rep.persistence.record_changes(
                     name,
                     Changes(
                         evicted=(db.floor,) if t.evicted and db.floor is not None else (),
@@ -123,12 +141,12 @@ class GroupCommit:
                         superseded=tuple(t.superseded),
                     ),
                 )
-                self._bump(name)
-            self.persistence.commit()
+                self.bump(name)
+            rep.persistence.commit()
         except BaseException:
-            self.persistence.rollback()
+            rep.persistence.rollback()
             raise
-        self.counters["writes"] += len(writes)
+        rep.counters["writes"] += len(writes)
         return outcomes
 
     def commit_batches(self, samples: list[tuple[str, bytes]]) -> list[tuple[str, bytes]]:
@@ -143,22 +161,23 @@ class GroupCommit:
         for key, payload in samples:
             try:
                 batch = decode_strict(payload, [VtWriteBatch])
-                where = self.keys.parse_vt_batch(key)
+                where = self.replica.keys.parse_vt_batch(key)
                 if where.db != batch.db or where.actor != batch.writer:
                     raise ProtocolError(
                         "bad_db", f"batch of {batch.writer} for {batch.db!r} on {key}"
                     )
             except ProtocolError as exc:
-                self.counters["bad_ops"] += 1
-                self.log.warning("bad write batch published", extra={"reason": str(exc)})
+                self.replica.counters["bad_ops"] += 1
+                self.replica.log.warning("bad write batch published", extra={"reason": str(exc)})
                 continue
             for actor, seq, k, inserts, slots in batch_writes(batch):
                 writes.append(Write(batch.db, batch.capacity, k, inserts, slots))
                 ids.append((batch.db, batch.writer, (actor, seq)))
         if not writes:
             return []
-        outcomes = self._commit(writes)
+        outcomes = self.commit(writes)
+        keys, replica_id = self.replica.keys, self.replica.id
         return [
-            (self.keys.vt_acks(db, writer), acks_payload(db, self.id, group))
+            (keys.vt_acks(db, writer), acks_payload(db, replica_id, group))
             for db, writer, group in acks_for(ids, [o is None for o in outcomes], MAX_BATCH_WRITES)
         ]

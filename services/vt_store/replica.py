@@ -8,7 +8,7 @@ it answers, on ``<root>/v1/vt/*/<verb>/<rid>`` (protocol.vt):
   Writes are idempotent (the CRDT), so a client may resend freely, on any path.
 - ``batch/<writer>`` (pub/sub, many writes of one client process per publication): every batch
   received together is committed in one transaction, then each (database, writer) gets one
-  ``VtAcks`` on ``acks/<writer>`` listing every write id the commit covers (``commit_batches``).
+  ``VtAcks`` on ``acks/<writer>`` listing every write id the commit covers (``group.commit_batches``).
 - ``near`` (only once caught up), ``stats``, ``dump``, ``sync``.
 
 Agreement (the schedule is the pure services/vt_store/anti_entropy.py): every ``digest_interval_s`` a replica publishes the digest of each quiet database (a
@@ -61,7 +61,7 @@ BUSY_DIGEST_S = 2.0  # a database being written to publishes its digest this oft
 SYNC_GAP_S = 1.0
 
 
-class Replica(GroupCommit):
+class Replica:
     def __init__(
         self,
         replica_id: str,
@@ -87,9 +87,14 @@ class Replica(GroupCommit):
         self._queue: asyncio.Queue[tuple[VtWrite, asyncio.Future[None]]] = asyncio.Queue(
             maxsize=65_536
         )
+        self.group = GroupCommit(self)
         self.agreement = Agreement(
             self,
-            ScheduleSettings(BUSY_DIGEST_S, UNSETTLED_BEFORE_SYNC, SYNC_GAP_S),
+            ScheduleSettings(
+                busy_digest_s=BUSY_DIGEST_S,
+                unsettled_before_sync=UNSETTLED_BEFORE_SYNC,
+                sync_gap_s=SYNC_GAP_S,
+            ),
             digest_interval_s=digest_interval_s,
             sync_timeout_s=sync_timeout_s,
         )
@@ -171,7 +176,7 @@ class Replica(GroupCommit):
         inserts, slots, floor = state_records(msg)
         self.persistence.begin()
         try:
-            db = self._database(msg.db, msg.capacity)
+            db = self.group.database(msg.db, msg.capacity)
             changes = db.apply(inserts, slots)
             db.apply_floor(floor)
             self.persistence.add(msg.db, inserts, slots)
@@ -181,7 +186,7 @@ class Replica(GroupCommit):
         except BaseException:
             self.persistence.rollback()
             raise
-        self._bump(msg.db)
+        self.group.bump(msg.db)
 
     # -- writes -------------------------------------------------------------------------------
     async def _on_write(self, q: IncomingQuery) -> None:
@@ -204,7 +209,7 @@ class Replica(GroupCommit):
             while len(group) < MAX_GROUP and not self._queue.empty():
                 group.append(self._queue.get_nowait())
             try:
-                outcomes = self._commit([Write.of(msg) for msg, _ in group])
+                outcomes = self.group.commit([Write.of(msg) for msg, _ in group])
             except Exception as exc:
                 self.log.exception("write group failed")
                 for _, fut in group:
@@ -236,7 +241,7 @@ class Replica(GroupCommit):
                     continue
                 msgs.append(msg)
             try:
-                outcomes = self._commit([Write.of(m) for m in msgs])
+                outcomes = self.group.commit([Write.of(m) for m in msgs])
             except Exception:
                 self.log.exception("write group failed")
                 continue
@@ -252,7 +257,7 @@ class Replica(GroupCommit):
         one group commit, then one acknowledgement per (database, writer)."""
         async for samples in sub.batches(limit=MAX_BATCHES):
             try:
-                acks = self.commit_batches([(s.key, s.payload) for s in samples])
+                acks = self.group.commit_batches([(s.key, s.payload) for s in samples])
             except Exception:
                 self.log.exception("write batch group failed")
                 continue

@@ -1,4 +1,4 @@
-"""A replica's group commit of write batches (``Replica.commit_batches``), on a real SQLite file:
+"""A replica's group commit of write batches (``Replica.group.commit_batches``), on a real SQLite file:
 every write an acknowledgement lists is committed (another connection sees it) when the
 acknowledgement is handed out; refused writes get none; the batch path stores exactly what
 the single-write path stores."""
@@ -64,7 +64,7 @@ def test_every_acknowledged_write_is_committed_when_the_ack_is_handed_out(tmp_pa
         if k == 0:
             continue  # cycle 0 writes no deltas: no slot rows to look for
         samples = [_sample("d", "wA", cycle[:2]), _sample("d", "wB", cycle[2:])]
-        acks = rep.commit_batches(samples)
+        acks = rep.group.commit_batches(samples)
         assert {key for key, _ in acks} == {KEYS.vt_acks("d", "wA"), KEYS.vt_acks("d", "wB")}
         visible = _committed(path, "d")
         for _, payload in acks:
@@ -82,17 +82,17 @@ def test_refused_and_bad_batches_get_no_ack_and_change_nothing(tmp_path: Path) -
     rep = _replica(tmp_path / "r0.sqlite")
     ledger = Ledger("e1")
     (cycle,) = _writes(ledger, "d", cycles=1, robots=3)
-    assert rep.commit_batches([_sample("d", "wA", cycle[:1])])  # creates d with N = 200
+    assert rep.group.commit_batches([_sample("d", "wA", cycle[:1])])  # creates d with N = 200
     bad_capacity = _sample("d", "wA", cycle[1:2], capacity=7)  # d has N = 200
     wrong_key = (KEYS.vt_batch("other", "wA"), _sample("d", "wA", cycle[2:])[1])
     garbage = (KEYS.vt_batch("d", "wA"), b"\x93\x01")
     wrong_writer = (KEYS.vt_batch("d", "wZ"), _sample("d", "wA", cycle[2:])[1])
     before = rep.digest("d")
-    assert rep.commit_batches([bad_capacity, wrong_key, garbage, wrong_writer]) == []
+    assert rep.group.commit_batches([bad_capacity, wrong_key, garbage, wrong_writer]) == []
     assert rep.digest("d") == before
     assert rep.counters["bad_ops"] == 3
     # A good write beside a refused one in the same batch: only the good one is acknowledged.
-    mixed = rep.commit_batches([_sample("d", "wA", cycle[2:]), bad_capacity])
+    mixed = rep.group.commit_batches([_sample("d", "wA", cycle[2:]), bad_capacity])
     (ack,) = [decode(p, [VtAcks]) for _, p in mixed]
     assert [(w.actor, w.seq) for w in ack.writes] == [(cycle[2].actor, cycle[2].seq)]
     rep.persistence.close()
@@ -104,8 +104,8 @@ def test_batch_path_stores_what_single_writes_store(tmp_path: Path) -> None:
     single = _replica(tmp_path / "single.sqlite")
     batched = _replica(tmp_path / "batch.sqlite")
     for cycle in cycles:
-        single._commit([Write.of(write_message(r, 20)) for r in cycle])
-        batched.commit_batches(
+        single.group.commit([Write.of(write_message(r, 20)) for r in cycle])
+        batched.group.commit_batches(
             [_sample("d", "wA", cycle[:3], 20), _sample("d", "wB", cycle[3:], 20)]
         )
     assert single.digest("d") == batched.digest("d")
