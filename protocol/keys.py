@@ -10,8 +10,8 @@ and the frozen record its fields fill (``_layout`` is the table). ``Keys.build(s
 writes a key and ``Keys.parse(shape, key)`` reads one back into the same record type, both from
 the layout: mypy checks that a record fits its shape (``Shape[R]``), that a shape exists (a name
 outside ``ShapeName`` does not type-check) and that every name has a layout (``_layout`` ends in
-``assert_never``). The named builders (``vt_write(db, replica)`` ...) are one-line wrappers over
-``build`` for the call sites.
+``assert_never``). The named builders (``vt_write(db, replica)`` ...) fill the same layouts for
+the call sites, one line each, without building the record first (they are on the hot path).
 
 Ids are single chunks (``[A-Za-z0-9_-]``, at most 64 characters), so ``*`` always matches exactly
 one id and an id can never smuggle in a ``/`` (dora-rs #2666). A field written ``{name*}`` in a
@@ -280,6 +280,7 @@ class _Chunk:
     field: str = ""
     wildcard: bool = False  # ``{field*}``: a builder may pass ``*``
     optional: bool = False  # ``{field?}``: the last chunk, absent when the field is ""
+    what: str = ""  # how an error names the field
 
 
 R = TypeVar("R")
@@ -288,18 +289,38 @@ R = TypeVar("R")
 class Shape(Generic[R]):
     """One key shape: its name, its layout's chunks and the record type its fields fill."""
 
-    __slots__ = ("chunks", "fields", "layout", "name", "record")
+    __slots__ = (
+        "chunks",
+        "fields",
+        "holes",
+        "layout",
+        "literals",
+        "name",
+        "record",
+        "short",
+        "specs",
+        "template",
+    )
 
     def __init__(self, name: ShapeName, record: Callable[..., R]) -> None:
         self.name = name
         self.record = record
         self.layout = _layout(name)
         self.chunks = tuple(_chunk(c, self.layout) for c in self.layout.split("/"))
-        self.fields = tuple(c.field for c in self.chunks if c.literal is None)
+        self.specs = tuple(c for c in self.chunks if c.literal is None)
+        self.fields = tuple(c.field for c in self.specs)
+        self.literals = tuple((i, c.literal) for i, c in enumerate(self.chunks) if c.literal)
+        self.holes = tuple(i for i, c in enumerate(self.chunks) if c.literal is None)
+        # str.format templates of the layout (and of it without an absent optional last field):
+        # building a key is on every publication's path, so it is one format call.
+        parts = ["{}" if c.literal is None else c.literal for c in self.chunks]
+        self.template, self.short = "/".join(parts), "/".join(parts[:-1])
         declared = tuple(f.name for f in dataclasses.fields(record))  # type: ignore[arg-type]
         if declared != self.fields:
-            raise KeyTableError(f"shape {name}: layout {self.layout} fills {self.fields}, but "
-                                f"its record {record.__name__} has {declared}")  # fmt: skip
+            raise KeyTableError(
+                f"shape {name}: layout {self.layout} fills {self.fields}, "
+                f"but its record {record.__name__} has {declared}"
+            )
         if any(c.optional for c in self.chunks[:-1]):
             raise KeyTableError(f"shape {name}: only the last chunk may be optional")
 
@@ -313,7 +334,8 @@ def _chunk(text: str, layout: str) -> _Chunk:
         if not _ID.match(text):
             raise KeyTableError(f"layout {layout}: {text!r} is neither a literal nor a field")
         return _Chunk(text)
-    return _Chunk(None, m[1], wildcard=m[2] == "*", optional=m[2] == "?")
+    what = _WHAT.get(m[1], m[1])
+    return _Chunk(None, m[1], wildcard=m[2] == "*", optional=m[2] == "?", what=what)
 
 
 ALIVE = Shape("alive", AliveKey)
@@ -389,45 +411,31 @@ class Keys:
     def build(self, shape: Shape[R], record: R, *, wildcards: bool = False) -> str:
         """The key of ``record`` in ``shape``; ``wildcards``: any field may be ``*`` (a
         subscription to a shape whose fields are otherwise concrete, as ``alive_all``)."""
-        out = [self.base]
-        for c in shape.chunks:
-            if c.literal is not None:
-                out.append(c.literal)
-                continue
-            value = getattr(record, c.field)
-            if c.optional and value == "":
-                continue
-            if value != _ANY or not (c.wildcard or wildcards):
-                value = check_id(value, _WHAT.get(c.field, c.field))
-            out.append(value)
-        return "/".join(out)
+        values = tuple(getattr(record, f) for f in shape.fields)
+        return self._fill(shape, values, wildcards=wildcards)
 
     def parse(self, shape: Shape[R], key: str) -> R:
         """The record of a concrete key of ``shape``; ProtocolError("foreign_key") if it is not
         one (another shape, root or version, or a chunk that is not an id)."""
         chunks = self._after_base(key)
-        want = shape.chunks
-        if len(chunks) == len(want) - 1 and want and want[-1].optional:
-            want = want[:-1]
-        if len(chunks) != len(want) or any(
-            w.literal is not None and got != w.literal for got, w in zip(chunks, want, strict=True)
+        n = len(shape.chunks)
+        if not (len(chunks) == n or (len(chunks) == n - 1 and shape.chunks[-1].optional)) or any(
+            chunks[i] != literal for i, literal in shape.literals
         ):
             raise ProtocolError("foreign_key", f"key {key!r} is not {self.base}/{shape.layout}")
-        values: dict[str, str] = {}
-        for got, w in zip(chunks, want, strict=True):
-            if w.literal is None:
-                if not _ID.match(got):
-                    raise ProtocolError("foreign_key", f"key {key!r}: {got!r} is not an id")
-                values[w.field] = got
-        return shape.record(**values)
+        values = [chunks[i] for i in shape.holes if i < len(chunks)]  # an absent optional: ""
+        for got in values:
+            if not _ID.match(got):
+                raise ProtocolError("foreign_key", f"key {key!r}: {got!r} is not an id")
+        return shape.record(*values)
 
     # -- membership -------------------------------------------------------------------------
     def alive(self, service: str, instance: str | int) -> str:
         """Liveliness token of one service instance."""
-        return self.build(ALIVE, AliveKey(service, str(instance)))
+        return self._fill(ALIVE, (service, str(instance)))
 
     def alive_all(self, service: str | None = None) -> str:
-        return self.build(ALIVE, AliveKey(service or _ANY, _ANY), wildcards=True)
+        return self._fill(ALIVE, (service or _ANY, _ANY), wildcards=True)
 
     def parse_alive(self, key: str) -> AliveKey:
         return self.parse(ALIVE, key)
@@ -453,11 +461,11 @@ class Keys:
     # -- run control (queries answered by a world simulator) ---------------------------------
     def run_start(self, run: str = _ANY) -> str:
         """``*``: the simulator's queryable for every run's start."""
-        return self.build(RUN_START, RunKey(run))
+        return self._fill(RUN_START, (run,))
 
     def sim_run_start(self, sim: str = _ANY, run: str = _ANY) -> str:
         """The same start, asked of one simulator (``run_start`` goes to whichever answers)."""
-        return self.build(SIM_RUN_START, SimRunKey(sim, run))
+        return self._fill(SIM_RUN_START, (sim, run))
 
     def parse_run_start(self, key: str) -> RunKey:
         """The run of a ``run_start`` or a ``sim_run_start`` key."""
@@ -466,88 +474,88 @@ class Keys:
         return self.parse(RUN_START, key)
 
     def run_abort(self, run: str = _ANY) -> str:
-        return self.build(RUN_ABORT, RunKey(run))
+        return self._fill(RUN_ABORT, (run,))
 
     def parse_run_abort(self, key: str) -> RunKey:
         return self.parse(RUN_ABORT, key)
 
     def runs_active(self, sim: str = _ANY) -> str:
         """Queryable of a simulator listing the runs it is running now (late-joining agents)."""
-        return self.build(RUNS_ACTIVE, SimKey(sim))
+        return self._fill(RUNS_ACTIVE, (sim,))
 
     # -- one run's channels -----------------------------------------------------------------
     def run_announce(self, run: str = _ANY) -> str:
-        return self.build(RUN_ANNOUNCE, RunKey(run))
+        return self._fill(RUN_ANNOUNCE, (run,))
 
     def run_end(self, run: str = _ANY) -> str:
-        return self.build(RUN_END, RunKey(run))
+        return self._fill(RUN_END, (run,))
 
     def truth(self, run: str = _ANY) -> str:
-        return self.build(TRUTH, RunKey(run))
+        return self._fill(TRUTH, (run,))
 
     def plume(self, run: str = _ANY) -> str:
         """The decimated plume frames of a run (``PlumeFrame``, for watchers only)."""
-        return self.build(PLUME, RunKey(run))
+        return self._fill(PLUME, (run,))
 
     def obs(self, run: str, robot: int | str) -> str:
-        return self.build(OBS, RobotKey(run, str(robot)))
+        return self._fill(OBS, (run, str(robot)))
 
     def cmd(self, run: str, robot: int | str) -> str:
-        return self.build(CMD, RobotKey(run, str(robot)))
+        return self._fill(CMD, (run, str(robot)))
 
     def parse_cmd(self, key: str) -> RobotKey:
         return self.parse(CMD, key)
 
     def fleet_obs(self, run: str = _ANY) -> str:
         """The batched cycle: every robot's observation of a cycle in one message."""
-        return self.build(FLEET_OBS, RunKey(run))
+        return self._fill(FLEET_OBS, (run,))
 
     def host_cmd(self, run: str, host: str) -> str:
         """The batched cycle: one robot-agent process's commands of a cycle (``*``: all)."""
-        return self.build(HOST_CMD, HostKey(run, host))
+        return self._fill(HOST_CMD, (run, host))
 
     def parse_host_cmd(self, key: str) -> HostKey:
         return self.parse(HOST_CMD, key)
 
     def event(self, run: str = _ANY, robot: int | str = _ANY) -> str:
-        return self.build(EVENT, RobotKey(run, str(robot)))
+        return self._fill(EVENT, (run, str(robot)))
 
     # -- VT store ----------------------------------------------------------------------------
     def vt_write(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self.build(VT_WRITE, VtReplicaKey(db, replica))
+        return self._fill(VT_WRITE, (db, replica))
 
     def vt_ops(self, db: str = _ANY, actor: str = _ANY) -> str:
-        return self.build(VT_OPS, VtActorKey(db, actor))
+        return self._fill(VT_OPS, (db, actor))
 
     def parse_vt_ops(self, key: str) -> VtActorKey:
         return self.parse(VT_OPS, key)
 
     def vt_ack(self, db: str = _ANY, actor: str = _ANY) -> str:
-        return self.build(VT_ACK, VtActorKey(db, actor))
+        return self._fill(VT_ACK, (db, actor))
 
     def vt_batch(self, db: str = _ANY, writer: str = _ANY) -> str:
-        return self.build(VT_BATCH, VtActorKey(db, writer))
+        return self._fill(VT_BATCH, (db, writer))
 
     def parse_vt_batch(self, key: str) -> VtActorKey:
         return self.parse(VT_BATCH, key)
 
     def vt_acks(self, db: str = _ANY, writer: str = _ANY) -> str:
-        return self.build(VT_ACKS, VtActorKey(db, writer))
+        return self._fill(VT_ACKS, (db, writer))
 
     def vt_near(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self.build(VT_NEAR, VtReplicaKey(db, replica))
+        return self._fill(VT_NEAR, (db, replica))
 
     def vt_stats(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self.build(VT_STATS, VtReplicaKey(db, replica))
+        return self._fill(VT_STATS, (db, replica))
 
     def vt_dump(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self.build(VT_DUMP, VtReplicaKey(db, replica))
+        return self._fill(VT_DUMP, (db, replica))
 
     def vt_sync(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self.build(VT_SYNC, VtReplicaKey(db, replica))
+        return self._fill(VT_SYNC, (db, replica))
 
     def vt_digest(self, db: str = _ANY, replica: str = _ANY) -> str:
-        return self.build(VT_DIGEST, VtReplicaKey(db, replica))
+        return self._fill(VT_DIGEST, (db, replica))
 
     def vt_db_pattern(self, key: str) -> str:
         """The database pattern of a query reaching a ``vt`` queryable: its key expression may be
@@ -565,16 +573,16 @@ class Keys:
         return f"{self.base}/tracker/**"
 
     def tracker_runs(self, prefix: str = "") -> str:
-        return self.build(TRACKER_RUNS, TrackerRuns(prefix))
+        return self._fill(TRACKER_RUNS, (prefix,))
 
     def tracker_run(self, run: str) -> str:
-        return self.build(TRACKER_RUN, TrackerRun(run))
+        return self._fill(TRACKER_RUN, (run,))
 
     def tracker_metrics(self, run: str) -> str:
-        return self.build(TRACKER_METRICS, TrackerMetrics(run))
+        return self._fill(TRACKER_METRICS, (run,))
 
     def tracker_summary(self, prefix: str = "") -> str:
-        return self.build(TRACKER_SUMMARY, TrackerSummary(prefix))
+        return self._fill(TRACKER_SUMMARY, (prefix,))
 
     def parse_tracker_query(self, key: str) -> TrackerQuery:
         """The tracker query a key asks; ProtocolError("bad_query") saying what is asked wrong.
@@ -603,24 +611,34 @@ class Keys:
 
     def tracker_ended(self, run: str = _ANY) -> str:
         """Published by the tracker once a run's record is complete and stored."""
-        return self.build(TRACKER_ENDED, RunKey(run))
+        return self._fill(TRACKER_ENDED, (run,))
 
     # -- diagnostics (services.runtime.echo, benchmarks, tests) ----------------------------
     def echo_in(self, instance: str) -> str:
-        return self.build(ECHO_IN, EchoKey(instance))
+        return self._fill(ECHO_IN, (instance,))
 
     def echo_out(self, instance: str) -> str:
-        return self.build(ECHO_OUT, EchoKey(instance))
+        return self._fill(ECHO_OUT, (instance,))
 
     def echo_ping(self, instance: str = _ANY) -> str:
         """``*``: a query every echo instance answers."""
-        return self.build(ECHO_PING, EchoKey(instance))
+        return self._fill(ECHO_PING, (instance,))
 
     def diag(self, *rest: str) -> str:
         """A free namespace for benchmarks and tests (``diag/<chunks...>``); no service uses it."""
         return "/".join([f"{self.base}/diag", *_chunks(rest)])
 
     # -- helpers -----------------------------------------------------------------------------
+    def _fill(self, shape: Shape[Any], values: tuple[str, ...], *, wildcards: bool = False) -> str:
+        """``shape``'s layout with ``values`` in its fields, in order (``build`` without the
+        record, for the named builders: the same checks and the same key)."""
+        for c, value in zip(shape.specs, values, strict=True):
+            if c.optional and value == "":
+                return f"{self.base}/{shape.short.format(*values[:-1])}"
+            if value != _ANY or not (c.wildcard or wildcards):
+                check_id(value, c.what)
+        return f"{self.base}/{shape.template.format(*values)}"
+
     def _after_base(self, key: str) -> list[str]:
         prefix = self.base + "/"
         if not key.startswith(prefix):

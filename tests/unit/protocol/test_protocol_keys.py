@@ -25,6 +25,7 @@ from protocol.keys import (
     VT_SYNC,
     VT_WRITE,
     AliveKey,
+    KeyTableError,
     RobotKey,
     RunKey,
     Shape,
@@ -185,6 +186,14 @@ def test_every_wildcard_field_builds_a_pattern(shape: Shape[object], data: st.Da
                 with pytest.raises(ProtocolError, match="bad_id"):
                     k.build(shape, starred)
     assert k.build(ALIVE, AliveKey("*", "*"), wildcards=True) == k.alive_all()
+
+
+def test_a_record_that_does_not_fit_its_layout_is_refused() -> None:
+    """mypy cannot see a layout's fields; the table checks them against the record at import."""
+    with pytest.raises(KeyTableError, match=r"fills \('db', 'replica'\).*VtActorKey"):
+        Shape("vt_write", VtActorKey)
+    with pytest.raises(ProtocolError, match="bad_id"):
+        k.build(VT_WRITE, VtReplicaKey("db", "a/b"))  # an id never smuggles in a /
 
 
 def test_the_table_is_what_the_named_builders_write() -> None:
