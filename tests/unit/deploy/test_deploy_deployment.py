@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import subprocess
 import sys
@@ -10,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from deploy.cli import COMMANDS, main, parser
-from deploy.deployment import DEFAULT_FILE, DeploymentError, load, override
+from deploy.deployment import DEFAULT_FILE, DeploymentError, Security, load, override
+from services.runtime import add_session_args, settings_from_args
 
 
 def test_default_file_starts_the_router_first_and_only_existing_modules() -> None:
@@ -146,3 +148,13 @@ def test_cpt_up_imports_neither_the_experiments_nor_the_viewer() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert "HEAVY []" in out
+
+
+def test_a_deployments_zenoh_config_reaches_each_child_as_its_session_flag() -> None:
+    """The deployment file's ``zenoh_config`` is passed on as ``--zenoh-config``, the flag every
+    service's session parser reads (``--config`` is the experiments' TOML and refused there)."""
+    flags = Security(zenoh_config="base.json5").flags(router=False)
+    assert flags == ["--zenoh-config", "base.json5"]
+    p = argparse.ArgumentParser()
+    add_session_args(p)
+    assert settings_from_args(p.parse_args(flags)).config_file == "base.json5"
