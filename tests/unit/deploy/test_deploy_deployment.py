@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import subprocess
 import sys
@@ -9,8 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from deploy.cli import COMMANDS, NAMES, main, parser
-from deploy.deployment import DEFAULT_FILE, DeploymentError, load, override
+from deploy.cli import COMMANDS, main, parser
+from deploy.deployment import DEFAULT_FILE, DeploymentError, Security, load, override
+from services.runtime import add_session_args, settings_from_args
 
 
 def test_default_file_starts_the_router_first_and_only_existing_modules() -> None:
@@ -113,7 +115,7 @@ def test_bad_overrides() -> None:
 
 
 def test_cli_dispatches_every_command_module(capsys: pytest.CaptureFixture[str]) -> None:
-    assert COMMANDS[:3] == ("deploy.up", "deploy.status", "deploy.router_cmd")
+    assert list(COMMANDS)[:3] == ["deploy.up", "deploy.status", "deploy.router_cmd"]
     names = set(parser()._subparsers._group_actions[0].choices)  # type: ignore[union-attr,arg-type]
     assert {"up", "status", "router"} <= names
     assert main(["up", "--dry-run"]) == 0
@@ -125,9 +127,8 @@ def test_cli_dispatches_every_command_module(capsys: pytest.CaptureFixture[str])
 def test_cli_names_match_what_each_module_registers() -> None:
     """A command imports only its own module: the table saying which module owns which
     command must be exactly what the modules register."""
-    assert set(NAMES) == set(COMMANDS)
     every: set[str] = set()
-    for module, names in NAMES.items():
+    for module, names in COMMANDS.items():
         sub = parser(names[0])._subparsers._group_actions[0].choices  # type: ignore[union-attr]
         assert set(sub) == set(names), module  # type: ignore[arg-type]
         every |= set(names)
@@ -147,3 +148,13 @@ def test_cpt_up_imports_neither_the_experiments_nor_the_viewer() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert "HEAVY []" in out
+
+
+def test_a_deployments_zenoh_config_reaches_each_child_as_its_session_flag() -> None:
+    """The deployment file's ``zenoh_config`` is passed on as ``--zenoh-config``, the flag every
+    service's session parser reads (``--config`` is the experiments' TOML and refused there)."""
+    flags = Security(zenoh_config="base.json5").flags(router=False)
+    assert flags == ["--zenoh-config", "base.json5"]
+    p = argparse.ArgumentParser()
+    add_session_args(p)
+    assert settings_from_args(p.parse_args(flags)).config_file == "base.json5"
