@@ -5,7 +5,7 @@ from protocol import vt as vt  # the VT store's messages: importing registers th
 from protocol.base import PROTOCOL_VERSION, Message, Point
 from protocol.batch import CommandBatch, ObservationBatch, RobotReading
 from protocol.codec import decode, encode, register, registered_kinds, to_wire, unpack
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.keys import DEFAULT_KEYS, Keys, check_id
 from protocol.messages import (
     AbortRun,
@@ -61,6 +61,7 @@ __all__ = [
     "Collision",
     "Command",
     "CommandBatch",
+    "ErrorCode",
     "ErrorReply",
     "Keys",
     "Message",

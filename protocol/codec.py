@@ -28,7 +28,7 @@ import msgpack
 from pydantic import BaseModel, ValidationError
 
 from protocol.base import PROTOCOL_VERSION, Message
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # 4 MiB: a whole-database dump stays under this
 MAX_DEPTH = 16
@@ -65,7 +65,7 @@ def encode(message: Message) -> bytes:
     if len(payload) > MAX_PAYLOAD_BYTES:
         kind = getattr(message, "kind", type(message).__name__)
         raise ProtocolError(
-            "oversize", f"{kind} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
+            ErrorCode.OVERSIZE, f"{kind} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
         )
     return payload
 
@@ -73,19 +73,22 @@ def encode(message: Message) -> bytes:
 def _unpack_bytes(data: bytes | bytearray | memoryview) -> Any:
     """msgpack decode with the wire's size limits (the depth is checked by the callers)."""
     if not isinstance(data, bytes | bytearray | memoryview):
-        raise ProtocolError("bad_bytes", f"payload is {type(data).__name__}, not bytes")
+        raise ProtocolError(ErrorCode.BAD_BYTES, f"payload is {type(data).__name__}, not bytes")
     if len(data) > MAX_PAYLOAD_BYTES:
         raise ProtocolError(
-            "oversize", f"payload of {len(data)} bytes exceeds the limit of {MAX_PAYLOAD_BYTES}"
+            ErrorCode.OVERSIZE,
+            f"payload of {len(data)} bytes exceeds the limit of {MAX_PAYLOAD_BYTES}",
         )
     if len(data) == 0:
-        raise ProtocolError("bad_bytes", "payload is empty")
+        raise ProtocolError(ErrorCode.BAD_BYTES, "payload is empty")
     try:
         obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
     except (msgpack.ExtraData, ValueError, TypeError, msgpack.UnpackException) as exc:
-        raise ProtocolError("bad_bytes", f"payload is not one msgpack value: {exc}") from None
+        raise ProtocolError(
+            ErrorCode.BAD_BYTES, f"payload is not one msgpack value: {exc}"
+        ) from None
     except RecursionError:
-        raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+        raise ProtocolError(ErrorCode.BAD_BYTES, "payload nests too deeply") from None
     return obj
 
 
@@ -93,27 +96,27 @@ def unpack(data: bytes | bytearray | memoryview) -> Any:
     """Raw msgpack decode with the wire's limits (for documented maps that are not models)."""
     obj = _unpack_bytes(data)
     if _depth(obj) > MAX_DEPTH:
-        raise ProtocolError("bad_bytes", f"payload nests deeper than {MAX_DEPTH} levels")
+        raise ProtocolError(ErrorCode.BAD_BYTES, f"payload nests deeper than {MAX_DEPTH} levels")
     return obj
 
 
 def _model_of(obj: Any, expect: Iterable[type[M]] | None) -> tuple[str, type[Message]]:
     """The kind and model an unpacked payload names, checked against ``expect``."""
     if not isinstance(obj, dict):
-        raise ProtocolError("bad_shape", f"payload is a {type(obj).__name__}, not a map")
+        raise ProtocolError(ErrorCode.BAD_SHAPE, f"payload is a {type(obj).__name__}, not a map")
     kind = obj.get("kind")
     version = obj.get("v")
     # type-exact: True == 1 and 1.0 == 1 in Python, but neither is version 1 on the wire
     if type(version) is not int or version != PROTOCOL_VERSION:
         raise ProtocolError(
-            "bad_version",
+            ErrorCode.BAD_VERSION,
             f"message of protocol version {version!r}; this build speaks version {PROTOCOL_VERSION}",
         )
     allowed = {m.model_fields["kind"].default: m for m in expect} if expect else _REGISTRY
     model = allowed.get(kind) if isinstance(kind, str) else None
     if model is None:
         names = ", ".join(sorted(str(k) for k in allowed))
-        raise ProtocolError("unknown_kind", f"kind {kind!r} is not one of: {names}")
+        raise ProtocolError(ErrorCode.UNKNOWN_KIND, f"kind {kind!r} is not one of: {names}")
     return str(kind), model  # a str: no model is found for any other kind
 
 
@@ -130,11 +133,11 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
         same = msgpack.packb(wire, use_bin_type=True) == data
         mismatch = None if same else _non_canonical(obj, wire, ())
     except ValidationError as exc:
-        raise ProtocolError("invalid", f"{kind}: {_explain(exc)}") from None
+        raise ProtocolError(ErrorCode.INVALID, f"{kind}: {_explain(exc)}") from None
     except RecursionError:
-        raise ProtocolError("bad_bytes", "payload nests too deeply") from None
+        raise ProtocolError(ErrorCode.BAD_BYTES, "payload nests too deeply") from None
     if mismatch is not None:
-        raise ProtocolError("invalid", f"{kind}: {mismatch}")
+        raise ProtocolError(ErrorCode.INVALID, f"{kind}: {mismatch}")
     return message  # type: ignore[return-value]
 
 
@@ -148,14 +151,14 @@ def decode_strict(data: bytes | bytearray | memoryview, expect: Iterable[type[M]
     obj = _unpack_bytes(data)
     depth, bad_key = _depth_keys(obj, 0)
     if depth > MAX_DEPTH:
-        raise ProtocolError("bad_bytes", f"payload nests deeper than {MAX_DEPTH} levels")
+        raise ProtocolError(ErrorCode.BAD_BYTES, f"payload nests deeper than {MAX_DEPTH} levels")
     kind, model = _model_of(obj, expect)
     if bad_key is not None:
-        raise ProtocolError("invalid", f"{kind}: unexpected key {bad_key!r}")
+        raise ProtocolError(ErrorCode.INVALID, f"{kind}: unexpected key {bad_key!r}")
     try:
         message = model.model_validate(obj, strict=True)
     except ValidationError as exc:
-        raise ProtocolError("invalid", f"{kind}: {_explain(exc)}") from None
+        raise ProtocolError(ErrorCode.INVALID, f"{kind}: {_explain(exc)}") from None
     return message  # type: ignore[return-value]
 
 

@@ -18,7 +18,7 @@ one id and an id can never smuggle in a ``/`` (dora-rs #2666). A field written `
 layout may be ``*`` when building (a subscription, queryable or query covering many); ``{name}``
 must be an id; a last field ``{name?}`` may be absent (the empty string). Parsers take a concrete
 key (a sample's, a token's or a reply's) and return the shape's record, or raise
-ProtocolError("foreign_key") when the key is not of that shape; ``vt_db_pattern`` and
+ProtocolError(ErrorCode.FOREIGN_KEY) when the key is not of that shape; ``vt_db_pattern`` and
 ``parse_tracker_query`` read the key expression of an incoming query, which may hold wildcards.
 """
 
@@ -30,7 +30,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Generic, Literal, TypeVar, assert_never, get_args
 
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 
 VERSION_SEGMENT = "v1"
 DEFAULT_ROOT = "cpt"
@@ -48,7 +48,7 @@ def check_id(value: str | int, what: str = "id") -> str:
     text = str(value)
     if not _ID.match(text):
         raise ProtocolError(
-            "bad_id",
+            ErrorCode.BAD_ID,
             f"{what} {text!r} is not a valid key chunk: use 1 to 64 of A-Z a-z 0-9 _ -",
         )
     return text
@@ -401,7 +401,9 @@ class Keys:
 
     def __post_init__(self) -> None:
         if not _ROOT.match(self.root):
-            raise ProtocolError("bad_root", f"key root {self.root!r} must be 1 to 4 plain chunks")
+            raise ProtocolError(
+                ErrorCode.BAD_ROOT, f"key root {self.root!r} must be 1 to 4 plain chunks"
+            )
 
     @property
     def base(self) -> str:
@@ -415,18 +417,20 @@ class Keys:
         return self._fill(shape, values, wildcards=wildcards)
 
     def parse(self, shape: Shape[R], key: str) -> R:
-        """The record of a concrete key of ``shape``; ProtocolError("foreign_key") if it is not
+        """The record of a concrete key of ``shape``; ProtocolError(ErrorCode.FOREIGN_KEY) if it is not
         one (another shape, root or version, or a chunk that is not an id)."""
         chunks = self._after_base(key)
         n = len(shape.chunks)
         if not (len(chunks) == n or (len(chunks) == n - 1 and shape.chunks[-1].optional)) or any(
             chunks[i] != literal for i, literal in shape.literals
         ):
-            raise ProtocolError("foreign_key", f"key {key!r} is not {self.base}/{shape.layout}")
+            raise ProtocolError(
+                ErrorCode.FOREIGN_KEY, f"key {key!r} is not {self.base}/{shape.layout}"
+            )
         values = [chunks[i] for i in shape.holes if i < len(chunks)]  # an absent optional: ""
         for got in values:
             if not _ID.match(got):
-                raise ProtocolError("foreign_key", f"key {key!r}: {got!r} is not an id")
+                raise ProtocolError(ErrorCode.FOREIGN_KEY, f"key {key!r}: {got!r} is not an id")
         return shape.record(*values)
 
     # -- membership -------------------------------------------------------------------------
@@ -444,7 +448,7 @@ class Keys:
         """The instance id of a liveliness token (of ``service``, when given)."""
         parsed = self.parse(ALIVE, key)
         if service is not None and parsed.service != service:
-            raise ProtocolError("foreign_key", f"key {key!r} is not a {service} token")
+            raise ProtocolError(ErrorCode.FOREIGN_KEY, f"key {key!r} is not a {service} token")
         return parsed.instance
 
     def alive_ids(self, keys: Iterable[str], service: str | None = None) -> list[str]:
@@ -563,7 +567,7 @@ class Keys:
         (fnmatch), a concrete database as itself."""
         chunks = self._after_base(key)
         if chunks[:1] != ["vt"]:
-            raise ProtocolError("foreign_key", f"key {key!r} is not a VT store key")
+            raise ProtocolError(ErrorCode.FOREIGN_KEY, f"key {key!r} is not a VT store key")
         pattern = chunks[1] if len(chunks) >= 3 else _ANY
         return _ANY if pattern == "**" else pattern.replace("$*", "*")
 
@@ -585,25 +589,25 @@ class Keys:
         return self._fill(TRACKER_SUMMARY, (prefix,))
 
     def parse_tracker_query(self, key: str) -> TrackerQuery:
-        """The tracker query a key asks; ProtocolError("bad_query") saying what is asked wrong.
+        """The tracker query a key asks; ProtocolError(ErrorCode.BAD_QUERY) saying what is asked wrong.
 
         A query's key expression is a person's: this says which part is wrong (a topic, the
         number of arguments, an id), then reads the key with its shape."""
         chunks = self._after_base(key)
         if chunks[:1] != ["tracker"]:
-            raise ProtocolError("bad_query", f"{key} is not a tracker key")
+            raise ProtocolError(ErrorCode.BAD_QUERY, f"{key} is not a tracker key")
         rest = chunks[1:]
         topics = ", ".join(_TRACKER_TOPICS)
         if not rest:
-            raise ProtocolError("bad_query", f"tracker query needs a topic: {topics}")
+            raise ProtocolError(ErrorCode.BAD_QUERY, f"tracker query needs a topic: {topics}")
         topic, args = rest[0], rest[1:]
         shape = _TRACKER_QUERIES.get(topic)
         if shape is None:
-            raise ProtocolError("bad_query", f"unknown tracker topic {topic!r}: {topics}")
+            raise ProtocolError(ErrorCode.BAD_QUERY, f"unknown tracker topic {topic!r}: {topics}")
         if not shape.chunks[-1].optional and len(args) != 1:
-            raise ProtocolError("bad_query", f"tracker/{topic}/<run> names exactly one run")
+            raise ProtocolError(ErrorCode.BAD_QUERY, f"tracker/{topic}/<run> names exactly one run")
         if len(args) > 1:
-            raise ProtocolError("bad_query", f"tracker/{topic}[/<prefix>] takes one prefix")
+            raise ProtocolError(ErrorCode.BAD_QUERY, f"tracker/{topic}[/<prefix>] takes one prefix")
         for arg in args:
             check_id(arg, _WHAT.get(shape.fields[0], shape.fields[0]))
         query: TrackerQuery = self.parse(shape, key)
@@ -642,7 +646,7 @@ class Keys:
     def _after_base(self, key: str) -> list[str]:
         prefix = self.base + "/"
         if not key.startswith(prefix):
-            raise ProtocolError("foreign_key", f"key {key!r} is not under {self.base}")
+            raise ProtocolError(ErrorCode.FOREIGN_KEY, f"key {key!r} is not under {self.base}")
         return key[len(prefix) :].split("/")
 
 

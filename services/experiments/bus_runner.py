@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.codec import decode, unpack
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import AbortRun, ErrorReply, RunAccepted, RunRequest
 from services.experiments.campaign import RunControlError
 from services.experiments.placement import Placement
@@ -237,7 +237,7 @@ class BusRunner:
         except ProtocolError as exc:
             raise RunControlError(f"run {req.run}: bad reply to start: {exc.reason}") from None
         if isinstance(msg, ErrorReply):
-            if msg.code == "run_exists" and attempt > 0:
+            if msg.code == ErrorCode.RUN_EXISTS and attempt > 0:
                 return  # our earlier ask started it; only its answer was lost
             raise RunControlError(f"run {req.run} refused: {msg.code}: {msg.message}")
 

@@ -38,7 +38,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import TypeVar
 
-from protocol import ProtocolError, decode
+from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch, ObservationBatch
 from protocol.keys import Keys
 from protocol.messages import (
@@ -221,7 +221,7 @@ class AgentHost:
             for i in mine:
                 await self.bus.publish(
                     self.keys.event(started.run, i),
-                    ErrorReply(code="bad_params", message=str(exc)[:4096]),
+                    ErrorReply(code=ErrorCode.BAD_PARAMS, message=str(exc)[:4096]),
                 )
             return
         robots: dict[int, RobotRun] = {}
@@ -239,7 +239,7 @@ class AgentHost:
             for i in mine:
                 await self.bus.publish(
                     self.keys.event(started.run, i),
-                    ErrorReply(code="store_unavailable", message=str(exc)[:4096]),
+                    ErrorReply(code=ErrorCode.STORE_UNAVAILABLE, message=str(exc)[:4096]),
                 )
             return
         run = _Run(started, robots, tracks=tracks)
@@ -475,7 +475,7 @@ class AgentHost:
             cmd = Command(run=started.run, robot=robot, k=obs.k, v_m_s=0.0, omega_rad_s=0.0)
             await self.bus.publish(
                 self.keys.event(started.run, robot),
-                ErrorReply(code="agent_error", message=f"cycle {obs.k}: {exc}"[:4096]),
+                ErrorReply(code=ErrorCode.AGENT_ERROR, message=f"cycle {obs.k}: {exc}"[:4096]),
             )
         rr.last_k, rr.last_cmd = obs.k, cmd
         return cmd, events

@@ -26,7 +26,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.keys import Keys
 from protocol.messages import ErrorReply
 from services.runtime.bridge import Bridge, Policy
@@ -309,7 +309,7 @@ class Bus:
         """Answer queries on ``key`` with ``async handler(query)``, one task per query.
 
         A handler that raises ``ProtocolError`` answers with an ``ErrorReply`` carrying its code;
-        any other exception is logged and answered with ``ErrorReply(code="internal")``. Either
+        any other exception is logged and answered with ``ErrorReply(code=ErrorCode.INTERNAL)``. Either
         way the service keeps running. The query is finalized in ``finally``.
         """
         loop = self._running_loop()
@@ -325,11 +325,11 @@ class Bus:
                 log.warning("bad query", extra={"key": key, "code": exc.code, "reason": exc.reason})
                 reply_err(q, ErrorReply(code=exc.code, message=exc.reason[:4096]))
             except asyncio.CancelledError:
-                reply_err(q, ErrorReply(code="shutdown", message="the service is stopping"))
+                reply_err(q, ErrorReply(code=ErrorCode.SHUTDOWN, message="the service is stopping"))
                 raise
             except Exception as exc:
                 log.exception("query handler failed", extra={"key": key})
-                reply_err(q, ErrorReply(code="internal", message=repr(exc)[:4096]))
+                reply_err(q, ErrorReply(code=ErrorCode.INTERNAL, message=repr(exc)[:4096]))
             finally:
                 with contextlib.suppress(Exception):
                     q.drop()

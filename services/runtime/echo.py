@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 
 from protocol.codec import decode, encode
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.keys import Keys
 from protocol.messages import ErrorReply
 from services.runtime.bus import IncomingQuery
@@ -40,7 +40,7 @@ def make_main(raw: bool) -> Main:
 
         async def on_ping(q: IncomingQuery) -> None:
             if q.parameters.get("fail"):
-                q.reply_err(ErrorReply(code="asked_to_fail", message="ping?fail=1"))
+                q.reply_err(ErrorReply(code=ErrorCode.ASKED_TO_FAIL, message="ping?fail=1"))
             else:
                 q.reply(key_ping, q.payload if q.payload is not None else b"pong")
 

@@ -31,13 +31,14 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import Literal
 
-from protocol import ErrorReply, ProtocolError, check_id, decode, encode
+from protocol import ErrorCode, ErrorReply, ProtocolError, check_id, decode, encode
 from protocol.vt import VtAck, VtDump, VtNear, VtNearReply, VtStats
 from services.runtime import Bus, Membership, Subscription
 from services.vt_store.batch_path import BatchPath
 from services.vt_store.core import DEFAULT_CAPACITY
 from services.vt_store.ledger import Ledger
 from services.vt_store.quorum import (
+    RETRYABLE,
     Action,
     Done,
     Publish,
@@ -291,10 +292,10 @@ class BusStore:
                         return [from_item(i) for i in msg.vts]
                     if not reply.is_timeout:
                         err = _error(reply.payload)
-                        if err.code == "unknown_db":
+                        if err.code == ErrorCode.UNKNOWN_DB:
                             self._reader = rid
                             return []  # a caught-up replica has no write for it yet: empty
-                        if err.code not in ("shutdown", "internal"):
+                        if err.code not in RETRYABLE:
                             raise StoreRefused(f"{key}: {err.code}: {err.message}")
                 tried.append(rid)
                 if self._reader == rid:
@@ -361,4 +362,6 @@ def _error(payload: bytes) -> ErrorReply:
     try:
         return decode(payload, [ErrorReply])
     except ProtocolError:
-        return ErrorReply(code="unreadable", message=payload[:200].decode("utf-8", "replace"))
+        return ErrorReply(
+            code=ErrorCode.UNREADABLE, message=payload[:200].decode("utf-8", "replace")
+        )

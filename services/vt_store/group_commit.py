@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 from typing import NamedTuple, Protocol
 
-from protocol import ProtocolError
+from protocol import ErrorCode, ProtocolError
 from protocol.codec import decode_strict
 from protocol.keys import Keys
 from protocol.vt import MAX_BATCH_WRITES, VtWrite, VtWriteBatch
@@ -96,7 +96,7 @@ class GroupCommit:
             self.replica.persistence.ensure_db(name, capacity)
         elif db.capacity != capacity:
             raise ProtocolError(
-                "capacity_mismatch",
+                ErrorCode.CAPACITY_MISMATCH,
                 f"database {name!r} has capacity {db.capacity}; this write asks for {capacity}",
             )
         return db
@@ -164,7 +164,7 @@ class GroupCommit:
                 where = self.replica.keys.parse_vt_batch(key)
                 if where.db != batch.db or where.actor != batch.writer:
                     raise ProtocolError(
-                        "bad_db", f"batch of {batch.writer} for {batch.db!r} on {key}"
+                        ErrorCode.BAD_DB, f"batch of {batch.writer} for {batch.db!r} on {key}"
                     )
             except ProtocolError as exc:
                 self.replica.counters["bad_ops"] += 1

@@ -25,7 +25,10 @@ from collections.abc import Set
 from dataclasses import dataclass, field
 from typing import Literal
 
-RETRYABLE = frozenset({"shutdown", "internal"})  # error codes that mean "try again", not "no"
+from protocol.errors import ErrorCode
+
+# The error codes that mean "try again", not "no".
+RETRYABLE: frozenset[ErrorCode] = frozenset({ErrorCode.SHUTDOWN, ErrorCode.INTERNAL})
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ import logging
 import math
 from typing import Any
 
-from protocol import ProtocolError, decode
+from protocol import ErrorCode, ProtocolError, decode
 from protocol.vt import (
     VtAck,
     VtNear,
@@ -193,7 +193,9 @@ class Replica:
         name = self._concrete(q)
         msg = decode(q.payload or b"", [VtWrite])
         if msg.db != name:
-            raise ProtocolError("bad_db", f"write for {msg.db!r} sent on the key of {name!r}")
+            raise ProtocolError(
+                ErrorCode.BAD_DB, f"write for {msg.db!r} sent on the key of {name!r}"
+            )
         fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         await self._queue.put((msg, fut))
         await fut
@@ -234,7 +236,9 @@ class Replica:
                 try:
                     msg = decode(sample.payload, [VtWrite])
                     if self.keys.parse_vt_ops(sample.key).db != msg.db:
-                        raise ProtocolError("bad_db", f"write for {msg.db!r} on {sample.key}")
+                        raise ProtocolError(
+                            ErrorCode.BAD_DB, f"write for {msg.db!r} on {sample.key}"
+                        )
                 except ProtocolError as exc:
                     self.counters["bad_ops"] += 1
                     self.log.warning("bad write published", extra={"reason": str(exc)})
@@ -304,7 +308,7 @@ class Replica:
     def _concrete(self, q: IncomingQuery) -> str:
         pattern = self._db_pattern(q)
         if "*" in pattern:
-            raise ProtocolError("bad_db", f"a write names one database, not {pattern!r}")
+            raise ProtocolError(ErrorCode.BAD_DB, f"a write names one database, not {pattern!r}")
         return pattern
 
     def _matching(self, q: IncomingQuery) -> list[str]:
@@ -312,7 +316,7 @@ class Replica:
         if "*" not in pattern:
             if pattern not in self.dbs:
                 raise ProtocolError(
-                    "unknown_db",
+                    ErrorCode.UNKNOWN_DB,
                     f"replica {self.id} holds no database {pattern!r} "
                     f"(it holds {len(self.dbs)}: {', '.join(sorted(self.dbs)[:20])})",
                 )
@@ -330,9 +334,9 @@ def _near_request(q: IncomingQuery) -> VtNear:
             fields["k"] = int(p["k"])
     except (KeyError, ValueError) as exc:
         raise ProtocolError(
-            "bad_parameters", f"near needs x, y, r (metres) and optionally k: {exc}"
+            ErrorCode.BAD_PARAMETERS, f"near needs x, y, r (metres) and optionally k: {exc}"
         ) from None
     try:
         return VtNear(**fields)
     except ValueError as exc:
-        raise ProtocolError("invalid", f"near: {exc}") from None
+        raise ProtocolError(ErrorCode.INVALID, f"near: {exc}") from None

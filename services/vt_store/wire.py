@@ -11,7 +11,7 @@ from typing import Any
 
 import msgpack
 
-from protocol import PROTOCOL_VERSION, ProtocolError
+from protocol import PROTOCOL_VERSION, ErrorCode, ProtocolError
 from protocol.codec import MAX_PAYLOAD_BYTES
 from protocol.vt import (
     MAX_PART_RECORDS,
@@ -127,7 +127,8 @@ def _pack(wire: dict[str, Any]) -> bytes:
     payload: bytes = msgpack.packb(wire, use_bin_type=True)
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise ProtocolError(
-            "oversize", f"{wire['kind']} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
+            ErrorCode.OVERSIZE,
+            f"{wire['kind']} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}",
         )
     return payload
 

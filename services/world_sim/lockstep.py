@@ -34,6 +34,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import ClassVar, Generic, Literal, Protocol, TypeVar, assert_never
 
+from protocol.errors import ErrorCode
+
 
 class CommandLike(Protocol):
     """What the barrier reads of a command (``protocol.messages.Command`` has these)."""
@@ -65,7 +67,7 @@ class BarrierSettings:
 
 @dataclass(frozen=True)
 class Reject:
-    reason: str  # wrong_channel | not_in_run | wrong_cycle
+    reason: ErrorCode  # WRONG_CHANNEL | NOT_IN_RUN | WRONG_CYCLE
     detail: str
 
 
@@ -157,13 +159,15 @@ class _Roster(Generic[C]):
     def screen(self, cmd: C, channel_robot: str) -> list[Action[C]] | None:
         """None if the barrier takes ``cmd``; else what to do instead (a reject, or nothing)."""
         if cmd.run != self.run or str(cmd.robot) != channel_robot:
-            return [Reject("wrong_channel", f"{cmd.run}/{cmd.robot} on robot {channel_robot}")]
+            return [
+                Reject(ErrorCode.WRONG_CHANNEL, f"{cmd.run}/{cmd.robot} on robot {channel_robot}")
+            ]
         if cmd.robot not in self.live:
-            return [Reject("not_in_run", f"robot {cmd.robot} is not live in {self.run}")]
+            return [Reject(ErrorCode.NOT_IN_RUN, f"robot {cmd.robot} is not live in {self.run}")]
         if cmd.k < self.k:
             return []  # a late answer to a re-sent observation
         if cmd.k > self.k + 1:
-            return [Reject("wrong_cycle", f"k {cmd.k} while at {self.k}")]
+            return [Reject(ErrorCode.WRONG_CYCLE, f"k {cmd.k} while at {self.k}")]
         return None
 
     def drop(self, robot: int) -> bool:

@@ -22,7 +22,7 @@ import logging
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
-from protocol import ProtocolError, decode
+from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch
 from protocol.keys import Keys
 from protocol.messages import Command, RunEnded, TruthFrame
@@ -61,7 +61,7 @@ class RunTask:
     robots: Membership
     join_timeout_s: float
     subscriber_timeout_s: float
-    reject: Callable[[str, str, str], None]  # (reason, detail, key)
+    reject: Callable[[ErrorCode, str, str], None]  # (reason, detail, key)
     finish: Callable[[str, RunEnded], Awaitable[None]]
     drop_grace_s: float = 0.0  # a vanished token may come back this long (router fail-over)
     plume_every: int = DEFAULT_EVERY  # cycles between PlumeFrames for watchers (0: none)
@@ -298,7 +298,9 @@ class RunTask:
             try:
                 batch = decode(sample.payload, [CommandBatch])
                 if self.keys.parse_host_cmd(sample.key).run != batch.run:
-                    raise ProtocolError("wrong_channel", f"batch of {batch.run} on {sample.key}")
+                    raise ProtocolError(
+                        ErrorCode.WRONG_CHANNEL, f"batch of {batch.run} on {sample.key}"
+                    )
             except ProtocolError as exc:
                 self.reject(exc.code, exc.reason, sample.key)
                 continue

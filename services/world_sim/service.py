@@ -39,7 +39,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from protocol import ProtocolError, decode
+from protocol import ErrorCode, ProtocolError, decode
 from protocol.keys import Keys
 from protocol.messages import (
     AbortRun,
@@ -114,7 +114,7 @@ class Simulator:
                 for name, st in list(self.runs.items()):
                     await self._finish(name, st.world.abort("the simulator is stopping"))
 
-    def reject(self, reason: str, detail: str, key: str) -> None:
+    def reject(self, reason: ErrorCode, detail: str, key: str) -> None:
         self.rejected[reason] += 1
         self.log.warning(
             "rejected",
@@ -131,22 +131,24 @@ class Simulator:
             run = self.keys.parse_run_start(q.key).run
             req = decode(q.payload or b"", [RunRequest])
         except ProtocolError as exc:
-            self.reject("bad_request", exc.reason, q.key)
-            q.reply_err(ErrorReply(code="bad_request", message=exc.reason[:4096]))
+            self.reject(ErrorCode.BAD_REQUEST, exc.reason, q.key)
+            q.reply_err(ErrorReply(code=ErrorCode.BAD_REQUEST, message=exc.reason[:4096]))
             return
         if req.run != run:
             msg = f"the request names run {req.run!r} but was sent to {q.key}"
-            self.reject("bad_request", msg, q.key)
-            q.reply_err(ErrorReply(code="bad_request", message=msg))
+            self.reject(ErrorCode.BAD_REQUEST, msg, q.key)
+            q.reply_err(ErrorReply(code=ErrorCode.BAD_REQUEST, message=msg))
             return
         if run in self.runs:
-            self.reject("run_exists", run, q.key)
-            q.reply_err(ErrorReply(code="run_exists", message=f"run {run} is already running"))
+            self.reject(ErrorCode.RUN_EXISTS, run, q.key)
+            q.reply_err(
+                ErrorReply(code=ErrorCode.RUN_EXISTS, message=f"run {run} is already running")
+            )
             return
         if len(self.runs) >= self.settings.max_runs:
-            self.reject("busy", run, q.key)
+            self.reject(ErrorCode.BUSY, run, q.key)
             msg = f"simulator {self.sim_id} runs {len(self.runs)} runs, its limit"
-            q.reply_err(ErrorReply(code="busy", message=msg))
+            q.reply_err(ErrorReply(code=ErrorCode.BUSY, message=msg))
             return
         try:
             # A fresh shared database per run instance: replicas persist their databases, so a
@@ -156,8 +158,8 @@ class Simulator:
             db = req.memory if req.memory is not None else fresh_db_name(run)
             world = World(req, sim_id=self.sim_id, vt_db=db)
         except ValueError as exc:
-            self.reject("bad_params", str(exc), q.key)
-            q.reply_err(ErrorReply(code="bad_params", message=str(exc)[:4096]))
+            self.reject(ErrorCode.BAD_PARAMS, str(exc), q.key)
+            q.reply_err(ErrorReply(code=ErrorCode.BAD_PARAMS, message=str(exc)[:4096]))
             return
         s = self.settings
         barrier: Barrier[Command] = make_barrier(
@@ -205,12 +207,14 @@ class Simulator:
             run = self.keys.parse_run_abort(q.key).run
             reason = decode(q.payload, [AbortRun]).reason if q.payload else "aborted by request"
         except ProtocolError as exc:
-            self.reject("bad_request", exc.reason, q.key)
-            q.reply_err(ErrorReply(code="bad_request", message=exc.reason[:4096]))
+            self.reject(ErrorCode.BAD_REQUEST, exc.reason, q.key)
+            q.reply_err(ErrorReply(code=ErrorCode.BAD_REQUEST, message=exc.reason[:4096]))
             return
         st = self.runs.get(run)
         if st is None:
-            q.reply_err(ErrorReply(code="unknown_run", message=f"no run {run} on {self.sim_id}"))
+            q.reply_err(
+                ErrorReply(code=ErrorCode.UNKNOWN_RUN, message=f"no run {run} on {self.sim_id}")
+            )
             return
         ended = st.world.abort(reason)
         if st.task is not None and st.task is not asyncio.current_task():

@@ -12,6 +12,7 @@ from protocol import (
     Collision,
     Command,
     CommandBatch,
+    ErrorCode,
     ErrorReply,
     Message,
     Observation,
@@ -89,7 +90,8 @@ def examples() -> dict[str, Message]:
         RunEnded(
             run="run-7", k=420, t_s=210.0, reason="timeout", detail="2 robots not home", dropped=[3]
         ),
-        ErrorReply(code="unknown_run", message="no run named run-9 is active on sim0"),
+        # An ErrorCode member: the golden bytes prove the enum encodes as its string.
+        ErrorReply(code=ErrorCode.UNKNOWN_RUN, message="no run named run-9 is active on sim0"),
         Observation(
             run="run-7",
             robot=1,
