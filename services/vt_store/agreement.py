@@ -9,9 +9,10 @@ this module only moves bytes and time for the schedule.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import logging
-from typing import Protocol
+from typing import Protocol, assert_never
 
 from protocol import ProtocolError, decode
 from protocol.keys import Keys
@@ -20,10 +21,12 @@ from services.runtime import Bus, Subscription
 from services.vt_store.anti_entropy import (
     AntiEntropy,
     CatchUp,
+    CatchUpAction,
     ListDatabases,
     PublishDigest,
     Pull,
     ScheduleSettings,
+    ServeReads,
 )
 from services.vt_store.core import Database
 
@@ -62,19 +65,20 @@ class Agreement:
         """Pull the state of every live peer (they are caught up: they hold a token)."""
         peers = sorted(await self._settled_peers())
         plan = CatchUp(peers)
-        todo: list[object] = list(plan.start())
+        todo: collections.deque[CatchUpAction] = collections.deque(plan.start())
         while todo:
-            action = todo.pop(0)
-            if isinstance(action, ListDatabases):
-                names = await self._list_databases(action.peer)
-                todo += (
-                    plan.unreachable(action.peer)
-                    if names is None
-                    else plan.listed(action.peer, names)
-                )
-            elif isinstance(action, Pull):
-                await self.sync_from(action.peer, action.name)
-                todo += plan.pulled(action.name, action.peer)
+            action = todo.popleft()
+            match action:
+                case ListDatabases(peer=peer):
+                    names = await self._list_databases(peer)
+                    todo += plan.unreachable(peer) if names is None else plan.listed(peer, names)
+                case Pull(name=name, peer=peer):
+                    await self.sync_from(peer, name)
+                    todo += plan.pulled(name, peer)
+                case ServeReads():
+                    pass  # the replica declares its read queryables once this returns
+                case _:
+                    assert_never(action)
         assert plan.serving
         self.replica.log.info(
             "caught up",
@@ -142,28 +146,33 @@ class Agreement:
             await asyncio.sleep(self.digest_interval_s)  # a period, not a wait for an event
             versions = {name: self.replica.versions.get(name, 0) for name in self.replica.dbs}
             for action in self.schedule.tick(loop.time(), versions, self.replica.digest):
-                if isinstance(action, PublishDigest):
-                    db = self.replica.dbs[action.name]
-                    await self.replica.bus.publish(
-                        self.replica.keys.vt_digest(action.name, self.replica.id),
-                        VtDigest(
-                            db=action.name,
-                            replica=self.replica.id,
-                            digest=action.digest,
-                            size=db.size,
-                            capacity=db.capacity,
-                        ),
-                        reliable=False,
-                        priority="data_low",
-                    )
-                    continue
-                name, peer = action.name, action.peer
-                self.replica.log.debug("repairing", extra={"db": name, "peer": peer})
-                try:
-                    await self.sync_from(peer, name)
-                except Exception:  # a peer gone mid-sync: its next digest tries again
-                    self.replica.counters["sync_failures"] += 1
-                    self.replica.log.exception("repair failed", extra={"db": name, "peer": peer})
+                match action:
+                    case PublishDigest(name=name, digest=digest):
+                        db = self.replica.dbs[name]
+                        await self.replica.bus.publish(
+                            self.replica.keys.vt_digest(name, self.replica.id),
+                            VtDigest(
+                                db=name,
+                                replica=self.replica.id,
+                                digest=digest,
+                                size=db.size,
+                                capacity=db.capacity,
+                            ),
+                            reliable=False,
+                            priority="data_low",
+                        )
+                    case Pull(name=name, peer=peer):
+                        await self._repair(name, peer)
+                    case _:
+                        assert_never(action)
+
+    async def _repair(self, name: str, peer: str) -> None:
+        self.replica.log.debug("repairing", extra={"db": name, "peer": peer})
+        try:
+            await self.sync_from(peer, name)
+        except Exception:  # a peer gone mid-sync: its next digest tries again
+            self.replica.counters["sync_failures"] += 1
+            self.replica.log.exception("repair failed", extra={"db": name, "peer": peer})
 
     async def listen(self, sub: Subscription) -> None:
         async for sample in sub:

@@ -49,6 +49,10 @@ class ServeReads:
     """Caught up: declare the read queryables and the liveliness token."""
 
 
+CatchUpAction = ListDatabases | Pull | ServeReads  # what ``CatchUp`` asks of the shell
+TickAction = PublishDigest | Pull  # what ``AntiEntropy.tick`` asks of the shell
+
+
 @dataclass(frozen=True, kw_only=True)
 class ScheduleSettings:
     busy_digest_s: float = 2.0
@@ -79,11 +83,11 @@ class AntiEntropy:
 
     def tick(
         self, now_s: float, versions: Mapping[str, int], digest: Callable[[str], str]
-    ) -> list[PublishDigest | Pull]:
+    ) -> list[TickAction]:
         """One period: ``versions`` of the databases held; ``digest(name)`` their digests (only
         called for the databases published this tick: it costs O(N) after a change)."""
         s = self.settings
-        out: list[PublishDigest | Pull] = []
+        out: list[TickAction] = []
         for name, version in versions.items():
             quiet = self.last_version.get(name) == version
             self.last_version[name] = version

@@ -20,7 +20,7 @@ from protocol.vt import VtAcks
 from services.runtime import Publisher, Subscription
 from services.vt_store.batching import Batcher, Key
 from services.vt_store.ledger import Records
-from services.vt_store.quorum import Action, Done, Query, WaitReplicas
+from services.vt_store.quorum import Action, Done
 from services.vt_store.types import WriteBatch
 from services.vt_store.wire import batch_payload, op_wire, write_message
 
@@ -76,20 +76,13 @@ class BatchPath:
         try:
             action = await fut
             if isinstance(action, Done):
-                return
+                return  # acknowledged by batch: the common case
             self.counters["fallbacks"] += 1
-            # Query: alone on the query path from here, with the same quorum (acks of batches
-            # still arriving keep counting).
+            # Alone on the query path from here, with the same quorum (acks of batches still
+            # arriving keep counting); the store's driver dispatches every action.
             quorum = self._batcher.quorum(key)
             payload = encode(write_message(rec, self.store.capacity_of(db)))
-            while True:
-                if isinstance(action, Query):
-                    action = (await self.store.query_write(db, payload, quorum))[0]
-                elif isinstance(action, WaitReplicas):
-                    await self.store.wait_replicas(1, timeout_s=action.timeout_s)
-                    action = Query()
-                else:
-                    return self.store.final(db, batch, action)
+            await self.store.settle(db, batch, payload, quorum, [action])
         finally:
             self._waiting.pop(key, None)
             self._ops.pop(key, None)

@@ -25,11 +25,12 @@ lock-step snapshot rule holds whichever replica answers.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import zlib
 from collections.abc import Callable
 from types import TracebackType
-from typing import Literal
+from typing import Literal, assert_never
 
 from protocol import ErrorCode, ErrorReply, ProtocolError, check_id, decode, encode
 from protocol.vt import VtAck, VtDump, VtNear, VtNearReply, VtStats
@@ -45,6 +46,7 @@ from services.vt_store.quorum import (
     Query,
     Refused,
     Unavailable,
+    Verdict,
     WaitReplicas,
     WriteQuorum,
 )
@@ -187,23 +189,52 @@ class BusStore:
         quorum = WriteQuorum(self.acks, self.writes, self.resend_s, self.wait_s)
         loop = asyncio.get_running_loop()
         key = (db, rec.actor, rec.seq)
-        pending = self._pending[key] = _Pending(quorum)
+        pending = self._pending[key] = _Pending(quorum, rec.actor)
         try:
-            actions = quorum.start(loop.time())
-            while True:
-                action = actions[0]  # the quorum returns one action per event
-                if isinstance(action, Publish):
-                    await self.bus.publish(self.keys.vt_ops(db, rec.actor), payload)
-                    actions = await self._await_acks(pending)
-                elif isinstance(action, Query):
-                    actions = await self.query_write(db, payload, quorum)
-                elif isinstance(action, WaitReplicas):
-                    await self.wait_replicas(1, timeout_s=action.timeout_s)
-                    actions = [Query()]
-                else:
-                    return self.final(db, batch, action)
+            await self.settle(db, batch, payload, quorum, quorum.start(loop.time()), pending)
         finally:
             del self._pending[key]
+
+    async def settle(
+        self,
+        db: str,
+        batch: WriteBatch,
+        payload: bytes,
+        quorum: WriteQuorum,
+        actions: list[Action],
+        pending: _Pending | None = None,
+    ) -> None:
+        """Execute the quorum's actions in order, adding what it says after each, until its
+        verdict: return on ``Done``, raise on ``Refused`` or ``Unavailable``.
+
+        An event may return any number of actions (none: nothing to do yet), so every one is
+        executed; the first verdict ends the write. ``pending`` is the write's slot for the
+        pub/sub acknowledgements; a write without one (the batch path's fall-back: its batch
+        was its publication) is never asked to publish.
+        """
+        todo = collections.deque(actions)
+        while todo:
+            action = todo.popleft()
+            match action:
+                case Publish():
+                    if pending is None:
+                        raise RuntimeError(
+                            f"a write of {batch.actor} on the query path was asked to publish"
+                        )
+                    await self.bus.publish(self.keys.vt_ops(db, pending.actor), payload)
+                    todo += await self._await_acks(pending)
+                case Query():
+                    todo += await self.query_write(db, payload, quorum)
+                case WaitReplicas(timeout_s=timeout_s):
+                    await self.wait_replicas(1, timeout_s=timeout_s)
+                    todo.append(Query())
+                case Done() | Refused() | Unavailable():
+                    return self.final(db, batch, action)
+                case _:
+                    assert_never(action)
+        # Each step's outcome is an action (query_done and the ack wait always say one): a
+        # quorum that says nothing more before its verdict is a bug, not a slow replica.
+        raise RuntimeError(f"the quorum of a write of {batch.actor} stopped without a verdict")
 
     @property
     def writer(self) -> str:
@@ -218,20 +249,23 @@ class BusStore:
     def capacity_of(self, db: str) -> int:
         return self._capacities.get(db, self.capacity)
 
-    def final(self, db: str, batch: WriteBatch, action: Action) -> None:
+    def final(self, db: str, batch: WriteBatch, verdict: Verdict) -> None:
         """Return (done) or raise (refused, unavailable) on a quorum's last word."""
-        if isinstance(action, Done):
-            return
-        if isinstance(action, Refused):
-            raise StoreRefused(f"{self.keys.vt_write(db)}: {action.code}: {action.message}")
-        assert isinstance(action, Unavailable), action
-        want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
-        raise StoreUnavailable(
-            f"write of {batch.actor} (cycle {batch.k}) on "
-            f"{self.keys.vt_write(db)} was acknowledged by "
-            f"{sorted(action.acked) or 'no replica'}, not {want} "
-            f"(live: {sorted(action.live)}) within {self.wait_s} s; {START_HINT}"
-        )
+        match verdict:
+            case Done():
+                return
+            case Refused(code=code, message=message):
+                raise StoreRefused(f"{self.keys.vt_write(db)}: {code}: {message}")
+            case Unavailable(acked=acked, live=live):
+                want = "every live replica" if self.acks is None else f"{self.acks} replica(s)"
+                raise StoreUnavailable(
+                    f"write of {batch.actor} (cycle {batch.k}) on "
+                    f"{self.keys.vt_write(db)} was acknowledged by "
+                    f"{sorted(acked) or 'no replica'}, not {want} "
+                    f"(live: {sorted(live)}) within {self.wait_s} s; {START_HINT}"
+                )
+            case _:
+                assert_never(verdict)
 
     async def _await_acks(self, pending: _Pending) -> list[Action]:
         """Wait for published acknowledgements (fed by ``_take_acks``) or the resend timer."""
@@ -344,10 +378,11 @@ class BusStore:
 class _Pending:
     """A write in flight: its quorum, and what the quorum said about acks from the pump."""
 
-    __slots__ = ("actions", "event", "quorum")
+    __slots__ = ("actions", "actor", "event", "quorum")
 
-    def __init__(self, quorum: WriteQuorum) -> None:
+    def __init__(self, quorum: WriteQuorum, actor: str) -> None:
         self.quorum = quorum
+        self.actor = actor  # the slot it is published under (vt/<db>/ops/<actor>)
         self.actions: list[Action] = []
         self.event = asyncio.Event()
 

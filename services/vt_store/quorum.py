@@ -65,7 +65,8 @@ class Unavailable:
     live: frozenset[str]
 
 
-Action = Publish | Query | WaitReplicas | Done | Refused | Unavailable
+Verdict = Done | Refused | Unavailable  # a write's last word
+Action = Publish | Query | WaitReplicas | Verdict
 
 
 def enough(acks: int | None, acked: Set[str], live: Set[str]) -> bool:

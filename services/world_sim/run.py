@@ -21,6 +21,7 @@ import contextlib
 import logging
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
+from typing import assert_never
 
 from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch
@@ -136,24 +137,31 @@ class RunTask:
         advance, st.advance = st.advance, None
         return advance
 
-    async def _execute(self, run: str, st: RunState, actions: list[Action[Command]]) -> None:
+    async def _execute(
+        self, run: str, st: RunState, actions: list[Action[Command]], key: str | None = None
+    ) -> None:
+        """Execute the barrier's actions in order; ``key``: where the command it judged came
+        from (a ``Reject`` is counted against it)."""
         for a in actions:
-            if isinstance(a, Reject):
-                self.reject(a.reason, a.detail, self.keys.cmd(run, "*"))
-            elif isinstance(a, Resend):
-                await self._send(st, set(a.robots))
-            elif isinstance(a, Drop):
-                if a.robot not in st.world.ids:
-                    continue
-                dropped = st.world.drop(a.robot, a.reason)
-                st.arrived.set()
-                self.log.warning(
-                    "robot dropped", extra={"run": run, "robot": a.robot, "reason": a.reason}
-                )
-                await self.bus.publish(self.keys.truth(run), dropped)
-            else:
-                st.advance = a
-                st.arrived.set()
+            match a:
+                case Reject(reason=reason, detail=detail):
+                    self.reject(reason, detail, key or self.keys.cmd(run, "*"))
+                case Resend(robots=robots):
+                    await self._send(st, set(robots))
+                case Drop(robot=robot, reason=why):
+                    if robot not in st.world.ids:
+                        continue
+                    dropped = st.world.drop(robot, why)
+                    st.arrived.set()
+                    self.log.warning(
+                        "robot dropped", extra={"run": run, "robot": robot, "reason": why}
+                    )
+                    await self.bus.publish(self.keys.truth(run), dropped)
+                case Advance():
+                    st.advance = a
+                    st.arrived.set()
+                case _:
+                    assert_never(a)
 
     async def _emit(self, run: str, st: RunState, obs: Sensed, truth: TruthFrame | None) -> None:
         """Publish a cycle's observations for the robots still live (none once the run has
@@ -282,11 +290,9 @@ class RunTask:
             except ProtocolError as exc:
                 self.reject(exc.code, exc.reason, sample.key)
                 continue
-            actions = st.barrier.command(cmd, key_robot, loop.time())
-            for a in actions:
-                if isinstance(a, Reject):
-                    self.reject(a.reason, a.detail, sample.key)
-            await self._execute(run, st, [a for a in actions if not isinstance(a, Reject)])
+            await self._execute(
+                run, st, st.barrier.command(cmd, key_robot, loop.time()), sample.key
+            )
             # Wake the cycle loop even without an Advance: the barrier's next deadline may have
             # moved (the last command is in, a paced cycle now waits for its pace, not a resend).
             st.arrived.set()
@@ -306,8 +312,5 @@ class RunTask:
                 continue
             for cmd in batch.commands:
                 actions = st.barrier.command(cmd, str(cmd.robot), loop.time())
-                for a in actions:
-                    if isinstance(a, Reject):
-                        self.reject(a.reason, a.detail, sample.key)
-                await self._execute(run, st, [a for a in actions if not isinstance(a, Reject)])
+                await self._execute(run, st, actions, sample.key)
             st.arrived.set()
