@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol.messages import Behaviour, Command, Observation, RunStarted
+from services.misuse import Misuse
 from services.robot_agent.behaviours import Transition, advance
 from services.robot_agent.events import Event, TrackOutStart, behaviour_event, trackout_record
 from services.robot_agent.methods import MethodSetup, Situation, create
@@ -81,6 +82,7 @@ class Agent:
         self.trackout: TrackOutStart | None = None
         self.n_trackouts = 0
         self.finished = False
+        self.last_k: int | None = None  # the cycle last stepped
 
     @property
     def pose(self) -> tuple[float, float, float] | None:
@@ -142,6 +144,12 @@ class Agent:
 
     # -- the cycle --------------------------------------------------------------------------
     def step(self, obs: Observation, reads: dict[NearQuery, list[VT]]) -> AgentStep:
+        # Out of order is the shell's bug: it answers a re-sent or stale observation itself
+        # (services/robot_agent/service.py) and stops stepping once the run has ended.
+        if self.finished:
+            raise Misuse(f"step() of agent {self.robot} after finish()")
+        if self.last_k is not None and obs.k <= self.last_k:
+            raise Misuse(f"step() of agent {self.robot} at cycle {obs.k} after {self.last_k}")
         if obs.robot != self.robot:
             raise ValueError(f"observation for robot {obs.robot} given to agent {self.robot}")
         needed = self.reads_for(obs)
@@ -151,6 +159,7 @@ class Agent:
         p = self.perception.peek(obs)
         tr = self._transition(p)
         self.perception.commit(obs, p)
+        self.last_k = obs.k
         events: list[Event] = []
         writes: WriteBatch | None = None
         old = self.behaviour

@@ -24,6 +24,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 
+from services.misuse import Misuse
+
 
 @dataclass(frozen=True)
 class PublishDigest:
@@ -133,14 +135,21 @@ class AntiEntropy:
 
 @dataclass
 class CatchUp:
-    """A starting replica pulls every database of every live peer before it serves reads."""
+    """A starting replica pulls every database of every live peer before it serves reads.
+
+    A listing of a peer not (or no longer) asked, or a pull reported twice, is a no-op (a late
+    reply); ``start`` twice raises ``Misuse`` (services/misuse.py)."""
 
     peers: list[str]
     listing: set[str] = field(default_factory=set)
     pulls: set[tuple[str, str]] = field(default_factory=set)
     serving: bool = False
+    started: bool = False
 
     def start(self) -> list[ListDatabases | ServeReads]:
+        if self.started:
+            raise Misuse("start() of a catch-up already started")
+        self.started = True
         self.listing = set(self.peers)
         return [ListDatabases(p) for p in sorted(self.peers)] + self._maybe_serve()
 

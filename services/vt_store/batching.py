@@ -28,6 +28,7 @@ import heapq
 from collections.abc import Iterable, Sequence, Set
 from dataclasses import dataclass
 
+from services.misuse import Misuse
 from services.vt_store.quorum import Action, Done, Query, WriteQuorum
 
 WriteId = tuple[str, int]  # (actor slot, seq): a write's id within its database
@@ -78,7 +79,7 @@ class Batcher:
         """A new write of ``records`` inserts + partials; it goes out with the next flush."""
         key = (db, *wid)
         if key in self._quorums:
-            raise ValueError(f"write {key} is already in flight")
+            raise Misuse(f"write {key} is already in flight")
         q = WriteQuorum(self.acks_wanted, "pubsub", self.resend_s, self.wait_s)
         q.start(now_s)  # -> [Publish]: the flush is its publication
         self._quorums[key] = q

@@ -16,7 +16,9 @@ Rules: the write is done once the replicas asked for have acknowledged it (``ack
 live replica, at least one; ``acks=n``: any n distinct ones; duplicate acknowledgements count
 once). Published writes not acknowledged within ``resend_s`` of the last acknowledgement go on by
 query, which also reports refusals. Queries repeat (a write is idempotent) until enough acks or
-``wait_s`` after the first query; with no live replica the client waits for one first.
+``wait_s`` after the first query; with no live replica the client waits for one first. An
+acknowledgement, refusal or timer after the verdict is a no-op (the network is late); ``start``
+twice is the client's own bug and raises ``Misuse`` (services/misuse.py).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from protocol.errors import ErrorCode
+from services.misuse import Misuse
 
 # The error codes that mean "try again", not "no".
 RETRYABLE: frozenset[ErrorCode] = frozenset({ErrorCode.SHUTDOWN, ErrorCode.INTERNAL})
@@ -85,6 +88,8 @@ class WriteQuorum:
     query_deadline_s: float = 0.0
 
     def start(self, now_s: float) -> list[Action]:
+        if self.phase != "new":
+            raise Misuse(f"start() of a write quorum already {self.phase}")
         if self.writes == "pubsub":
             self.phase = "published"
             self.resend_at_s = now_s + self.resend_s

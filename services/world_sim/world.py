@@ -38,6 +38,7 @@ from protocol.messages import (
     TruthFrame,
 )
 from protocol.methods import shares_db
+from services.misuse import Misuse
 from services.seeding import world_seed
 from services.world_sim.camera import Camera
 from services.world_sim.layout import Layout, layout_for_field
@@ -138,7 +139,7 @@ class World:
     def reset_sensed(self) -> Sensed:
         """``reset``, returning cycle 0's sensing (services/world_sim/sensed.py)."""
         if self._reset_done:
-            raise RuntimeError("reset() called twice")
+            raise Misuse("reset() called twice")
         steps = round(self.params.spin_up_s / self.params.dt_s)
         chunk = self.params.substeps
         for start in range(0, steps, chunk):
@@ -156,9 +157,11 @@ class World:
     def step_sensed(self, commands: dict[int, Command]) -> tuple[Sensed, TruthFrame]:
         """``step``, returning cycle k + 1's sensing (services/world_sim/sensed.py)."""
         if not self._reset_done:
-            raise RuntimeError("step() before reset()")
+            raise Misuse("step() before reset()")
         if self._ended is not None:
-            raise RuntimeError(f"run {self.request.run} has ended ({self._ended.reason})")
+            raise Misuse(
+                f"step() of run {self.request.run}, which has ended ({self._ended.reason})"
+            )
         index = {r: i for i, r in enumerate(self.ids)}
         for robot, cmd in commands.items():
             if robot not in index:

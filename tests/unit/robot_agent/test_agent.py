@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from protocol.messages import BehaviourEvent, TrackOutRecord
+from services.misuse import Misuse
 from services.robot_agent import Agent, AgentParams
 from services.vt_store.types import VT, NearQuery, VTId, vt_id
 
@@ -227,3 +228,19 @@ def test_private_database_reads_only_s_prime_at_the_end() -> None:
     assert [(d.id, d.dq) for d in step.writes.deltas] == [
         (VTId(7, "r0"), pytest.approx(0.5 * (14.0 - 9.0)))
     ]
+
+
+def test_stepping_out_of_order_is_the_shells_misuse() -> None:
+    # The shell answers a re-sent observation itself and stops stepping once the run ended
+    # (services/robot_agent/service.py); the core says so instead of stepping twice.
+    agent = make("vtf")
+    feed(agent, RISE[:3])
+    with pytest.raises(Misuse, match="at cycle 2 after 2"):
+        feed(agent, [100.0], k0=2)
+    with pytest.raises(Misuse, match="at cycle 1 after 2"):
+        feed(agent, [100.0], k0=1)
+    feed(agent, [100.0], k0=4)  # a missed cycle is no misuse: cycle 3's frame never came
+    agent.finish(5)
+    assert agent.finish(5) == []  # a duplicate run end (the network's) stays a no-op
+    with pytest.raises(Misuse, match="after finish"):
+        feed(agent, [100.0], k0=6)

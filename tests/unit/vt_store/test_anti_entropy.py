@@ -6,13 +6,16 @@ from __future__ import annotations
 
 from random import Random
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 
+from services.misuse import Misuse
 from services.vt_store.anti_entropy import (
     AntiEntropy,
     CatchUp,
+    CatchUpAction,
     ListDatabases,
     PublishDigest,
     Pull,
@@ -202,7 +205,7 @@ def test_catch_up_serves_reads_only_after_every_pull(
 ) -> None:
     """Peers answer in any order (None: unreachable); reads start exactly when nothing is left."""
     plan = CatchUp(sorted(listing))
-    todo: list[object] = list(plan.start())
+    todo: list[CatchUpAction] = list(plan.start())
     assert [a for a in todo if isinstance(a, ListDatabases)] == [
         ListDatabases(p) for p in sorted(listing)
     ]
@@ -221,3 +224,16 @@ def test_catch_up_serves_reads_only_after_every_pull(
             todo += plan.pulled(a.name, a.peer)
     assert served == 1
     assert pulled == {(n, p) for p, names in listing.items() if names for n in names}
+
+
+def test_starting_a_catch_up_twice_is_misuse_but_late_replies_are_not() -> None:
+    plan = CatchUp(["r1"])
+    assert plan.start() == [ListDatabases("r1")]
+    with pytest.raises(Misuse, match="already started"):
+        plan.start()
+    assert plan.listed("r1", ["db-a"]) == [Pull("db-a", "r1")]
+    assert plan.listed("r1", ["db-a", "db-b"]) == []  # a duplicated listing: nothing new
+    assert plan.pulled("db-a", "r1") == [ServeReads()]
+    assert plan.pulled("db-a", "r1") == []  # reported twice
+    assert plan.unreachable("r1") == []  # the peer vanished after the catch-up
+    assert plan.serving

@@ -16,6 +16,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 from protocol import decode, encode
 from protocol.codec import decode_strict
 from protocol.vt import VtAcks, VtOp, VtWriteBatch, VtWriteId
+from services.misuse import Misuse
 from services.vt_store.batching import Batcher, Key, PublishBatch, WriteId, acks_for
 from services.vt_store.ledger import Ledger, Records
 from services.vt_store.quorum import Done, Query, Refused, Unavailable, WaitReplicas, enough
@@ -279,7 +280,7 @@ def test_flush_cuts_by_writes_and_records_and_skips_forgotten() -> None:
         (("a5", 1), ("a6", 1)),
     ]
     assert b.flush() == []
-    with pytest.raises(ValueError, match="already in flight"):
+    with pytest.raises(Misuse, match="already in flight"):
         b.submit(DB, ("a0", 1), 1, 0.0)
 
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
+from services.misuse import Misuse
 from services.vt_store.quorum import (
     Done,
     Publish,
@@ -132,3 +134,21 @@ class QuorumVsModel(RuleBasedStateMachine):
 
 QuorumVsModel.TestCase.settings = settings(max_examples=200, stateful_step_count=40, deadline=None)
 TestQuorum = QuorumVsModel.TestCase
+
+
+@pytest.mark.parametrize("writes", ["query", "pubsub"])
+def test_starting_a_quorum_twice_is_misuse_but_late_input_is_not(writes: str) -> None:
+    q = WriteQuorum(1, "pubsub" if writes == "pubsub" else "query", RESEND_S, WAIT_S)
+    q.start(0.0)
+    with pytest.raises(Misuse, match=r"already (published|querying)"):
+        q.start(0.1)
+    q.ack("r0", {"r0"}, 0.2)
+    if writes == "query":
+        assert q.query_done({"r0"}, 0.2) == [Done(frozenset({"r0"}))]
+    with pytest.raises(Misuse, match="already over"):
+        q.start(0.3)
+    # The network's late or duplicated input after the verdict: silent no-ops.
+    assert q.ack("r1", {"r0", "r1"}, 0.4) == []
+    assert q.refused("bad_db", "late") == []
+    assert q.timer({"r0"}, 9.0) == []
+    assert q.query_done({"r0"}, 9.0) == []

@@ -7,6 +7,7 @@ import pytest
 
 from protocol.base import Message
 from protocol.messages import Command, RunRequest
+from services.misuse import Misuse
 from services.world_sim.world import World
 
 
@@ -182,3 +183,16 @@ def test_every_message_of_a_crowded_run_is_valid_on_the_wire(field: str) -> None
     assert collisions > 0
     for m in messages:
         assert decode(encode(m), [type(m)]) == m
+
+
+def test_driving_the_world_out_of_order_is_misuse() -> None:
+    w = World(req(n_robots=1, world={"spin_up_s": 0.0}))
+    with pytest.raises(Misuse, match=r"step\(\) before reset"):
+        w.step({})
+    w.reset()
+    with pytest.raises(Misuse, match="called twice"):
+        w.reset()
+    w.step(cmds(w, 0))
+    w.abort("operator stop")
+    with pytest.raises(Misuse, match="which has ended"):
+        w.step(cmds(w, 1))
