@@ -1,4 +1,5 @@
-"""No module of protocol/, services/ or deploy/ imports itself through others (issue 10).
+"""No module of protocol/, services/ or deploy/ imports itself through others (issue 10), and
+only ``services/runtime`` imports zenoh (docs/runtime.md).
 
 The graph is read from the source with ``ast``: one node per module (a package is its
 ``__init__``), one edge per import that runs, at the top of a module or inside a function;
@@ -16,6 +17,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 TREES = ("protocol", "services", "deploy")
+# Benchmarks that measure bare zenoh-python as the baseline our adapter is compared with: the only
+# zenoh imports outside services/runtime (bench/ is no part of the system, nothing imports it).
+ZENOH_BASELINES = frozenset({"bench/bus_latency.py", "bench/cycle_breakdown.py"})
 
 
 def modules(root: Path = ROOT) -> dict[str, Path]:
@@ -131,3 +135,46 @@ def test_the_graph_sees_lazy_and_package_imports_but_not_type_checking_ones(
 
 def test_no_module_imports_itself_through_others() -> None:
     assert circles(import_graph()) == []
+
+
+def zenoh_importers(root: Path = ROOT) -> set[str]:
+    """Files of protocol/, services/, deploy/ and bench/ with any import of zenoh (TYPE_CHECKING
+    ones too: an annotation in a zenoh type leaks it as surely as a call)."""
+    out: set[str] = set()
+    for tree in (*TREES, "bench"):
+        for path in sorted((root / tree).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                if any(n == "zenoh" or n.startswith("zenoh.") for n in names):
+                    out.add(path.relative_to(root).as_posix())
+    return out
+
+
+def test_the_zenoh_rule_sees_every_kind_of_import(tmp_path: Path) -> None:
+    files = {
+        "services/runtime/bus.py": "import zenoh\n",
+        "services/a.py": "def f():\n    from zenoh import Session\n",
+        "services/b.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import zenoh.ext\n",
+        "services/c.py": "import zenohlike\nfrom .zenoh import x\n",
+        "deploy/d.py": "",
+    }
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    assert zenoh_importers(tmp_path) == {
+        "services/runtime/bus.py",
+        "services/a.py",
+        "services/b.py",
+    }
+
+
+def test_only_the_runtime_imports_zenoh() -> None:
+    found = zenoh_importers()
+    outside = {f for f in found if not f.startswith("services/runtime/")} - ZENOH_BASELINES
+    assert outside == set(), "import zenoh only in services/runtime (docs/runtime.md)"
+    assert found >= ZENOH_BASELINES  # a baseline that stopped importing zenoh leaves the list
