@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar, Generic, Literal, Protocol, TypeVar, assert_never
 
 from protocol.errors import ErrorCode
+from services.misuse import Misuse
 
 
 class CommandLike(Protocol):
@@ -215,6 +216,8 @@ class LockstepBarrier(Generic[C]):
 
     # -- events ------------------------------------------------------------------------------
     def cycle_started(self, k: int, awaiting: Iterable[int], now_s: float) -> list[Action[C]]:
+        if self.phase is not LockstepPhase.IDLE:  # the shell starts a cycle after an Advance
+            raise Misuse(f"cycle_started({k}) while cycle {self.k} is {self.phase.value}")
         self.roster.start(k, awaiting)
         self.phase = LockstepPhase.COLLECTING
         self.started_s = self.last_send_s = now_s
@@ -335,6 +338,8 @@ class RealtimeBarrier(Generic[C]):
 
     # -- events ------------------------------------------------------------------------------
     def cycle_started(self, k: int, awaiting: Iterable[int], now_s: float) -> list[Action[C]]:
+        if self.phase is not RealtimePhase.IDLE:  # the shell starts a cycle after an Advance
+            raise Misuse(f"cycle_started({k}) while cycle {self.k} is {self.phase.value}")
         self.roster.start(k, awaiting)
         self.phase = RealtimePhase.TICKING
         if not self.started:

@@ -10,14 +10,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
+from services.misuse import Misuse
 from services.world_sim.lockstep import (
     Advance,
     Barrier,
     BarrierSettings,
+    Clock,
     Drop,
     LockstepBarrier,
     Reject,
@@ -257,3 +260,17 @@ def test_first_observations_are_resent_soon_until_a_robot_answers() -> None:
     assert b.deadline_s() == 0.11 + 2.0
     assert b.timer(0.25) == []
     assert b.timer(2.2) == [Resend((1,))]
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_starting_a_cycle_before_the_last_advanced_is_misuse(clock: Clock) -> None:
+    """The shell starts cycle k + 1 after cycle k's Advance; a late or duplicated command is
+    the network's and stays harmless."""
+    b: Barrier[Cmd] = make_barrier(RUN, {0}, clock=clock, settings=BarrierSettings(cycle_s=0.5))
+    b.cycle_started(0, [0], 0.0)
+    with pytest.raises(Misuse, match=r"cycle_started\(0\) while cycle 0 is"):
+        b.cycle_started(0, [0], 0.1)
+    got = b.command(Cmd(RUN, 0, 0, 1), "0", 0.2) + b.timer(0.5)
+    assert [a.k for a in got if isinstance(a, Advance)] == [0]
+    assert b.command(Cmd(RUN, 0, 0, 1), "0", 0.6) == []  # late twin of an applied command
+    b.cycle_started(1, [0], 0.6)  # after the Advance: allowed
