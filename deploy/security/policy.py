@@ -186,10 +186,37 @@ def access_control(k: Keys) -> dict[str, Any]:
             )
         subjects.append({"id": role, "usernames": [role]})
         policies.append({"id": role, "rules": ["receive", *ids], "subjects": [role]})
-    return {
+    acl = {
         "enabled": True,
         "default_permission": "deny",
         "rules": rules,
         "subjects": subjects,
         "policies": policies,
     }
+    check_access_control(acl)
+    return acl
+
+
+def check_access_control(acl: dict[str, Any]) -> None:
+    """Raise ``ValueError`` unless the section's ids are unique and every policy names some rules
+    and subjects, all of them defined in the section. Zenoh checks the section's shape when it is
+    put in a config (``services.runtime.bus.zenoh_config``) but these only when a router opens
+    with it, and then refuses to start: this finds them where the section is made."""
+    problems: list[str] = []
+    defined: dict[str, set[str]] = {}
+    for section in ("rules", "subjects", "policies"):
+        ids = [item.get("id") for item in acl.get(section, [])]
+        problems += [f"{section}: id {i!r} twice" for i in dict.fromkeys(ids) if ids.count(i) > 1]
+        defined[section] = {str(i) for i in ids}
+    for policy in acl.get("policies", []):
+        for section in ("rules", "subjects"):
+            named = policy.get(section) or []
+            if not named:
+                problems.append(f"policy {policy.get('id')!r} names no {section}")
+            problems += [
+                f"policy {policy.get('id')!r}: no {section[:-1]} {n!r}"
+                for n in named
+                if n not in defined[section]
+            ]
+    if problems:
+        raise ValueError("access control: " + "; ".join(problems))

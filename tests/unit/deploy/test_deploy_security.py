@@ -3,17 +3,29 @@ lab test tests/integration/lab/test_lab_security.py checks what a router really 
 
 from __future__ import annotations
 
+import copy
 import ipaddress
+import json
+import re
 import stat
 from pathlib import Path
+from typing import Any
 
 import pytest
+import zenoh
 from cryptography import x509
 from cryptography.hazmat.primitives.asymmetric import ec
 
 from deploy.deployment import load
 from deploy.security.init import init, parse_hosts
-from deploy.security.policy import ANSWER, PUT, ROLES, access_control, grants
+from deploy.security.policy import (
+    ANSWER,
+    PUT,
+    ROLES,
+    access_control,
+    check_access_control,
+    grants,
+)
 from protocol.keys import Keys
 from services.runtime import SessionSettings
 from services.runtime.bus import zenoh_config
@@ -48,11 +60,47 @@ def test_roles_keep_to_their_keys() -> None:
         assert all(e.startswith(k.base + "/") for e in rule["key_exprs"])
 
 
-def test_zenoh_accepts_the_access_control(secure: Path) -> None:
-    import json
+def _open_router(acl: dict[str, Any]) -> None:
+    """Open (and close) a Zenoh router on a loopback ephemeral port with ``acl``: Zenoh checks
+    the section's references only here, and refuses to start on a bad one."""
+    s = SessionSettings(mode="router", connect=(), listen=("tcp/127.0.0.1:0",), access_control=acl)
+    zenoh.open(zenoh_config(s)).close()
 
+
+def test_zenoh_opens_a_router_with_the_access_control(secure: Path) -> None:
     acl = json.loads((secure / "acl.json").read_text())
-    zenoh_config(SessionSettings(mode="router", access_control=acl))  # raises if rejected
+    assert acl == access_control(Keys())  # what init wrote is the derived policy, checked
+    check_access_control(acl)
+    _open_router(acl)
+
+
+def _broken(acl: dict[str, Any], how: str) -> dict[str, Any]:
+    bad = copy.deepcopy(acl)
+    if how == "unknown rule":
+        bad["policies"][1]["rules"].append("no-such-rule")
+    elif how == "unknown subject":
+        bad["policies"].append({"id": "ghost", "rules": ["receive"], "subjects": ["nobody"]})
+    elif how == "rule id twice":
+        bad["rules"].append(dict(bad["rules"][1]))
+    elif how == "no subjects":
+        bad["policies"][0]["subjects"] = []
+    return bad
+
+
+@pytest.mark.parametrize("how", ["unknown rule", "unknown subject", "rule id twice", "no subjects"])
+def test_the_check_refuses_what_zenoh_refuses(how: str) -> None:
+    bad = _broken(access_control(Keys()), how)
+    expected = {
+        "unknown rule": "policy 'world': no rule 'no-such-rule'",
+        "unknown subject": "policy 'ghost': no subject 'nobody'",
+        "rule id twice": "rules: id 'router-0' twice",
+        "no subjects": "policy 'router' names no subjects",
+    }[how]
+    with pytest.raises(ValueError, match=re.escape(expected)):
+        check_access_control(bad)
+    zenoh_config(SessionSettings(mode="router", access_control=bad))  # its shape passes ...
+    with pytest.raises(zenoh.ZError, match="Access control not enabled"):
+        _open_router(bad)  # ... but no router opens with it
 
 
 def test_certificates_chain_to_the_ca_and_name_their_hosts(secure: Path) -> None:
