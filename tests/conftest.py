@@ -7,6 +7,10 @@ Reuse them from any test (no import needed, pytest finds them):
 - ``router``: a ``python -m services.runtime.router`` process on a free port, started once per
   test and stopped after it; ``router.endpoint`` is ``tcp/127.0.0.1:<port>``.
 - ``bus_settings(endpoint, mode="peer")``: ``SessionSettings`` for a session joined to it.
+- ``missing(reason)``: a test cannot run for want of something the machine lacks (root,
+  ``/dev/net/tun``, Debian's chromium): skipped, saying why, on a developer's machine; failed
+  under CI (``CI`` set, as CI services do), where ``.ci/run`` provides it, so nothing is silently
+  left untested there.
 - ``spawn``: start ``python -m <module> <args>`` (``cwd=`` optional) and wait until it logs
   ``alive`` (its liveliness token is declared); ``wait_alive=False`` to skip; every process is
   stopped (SIGTERM, then SIGKILL) at teardown. ``sp.wait_log("msg")`` waits for a log line.
@@ -29,6 +33,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NoReturn
 
 import pytest
 
@@ -52,6 +57,13 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def missing(reason: str) -> NoReturn:
+    """Skip the test, or fail it under CI (see the module's docstring)."""
+    if os.environ.get("CI", "").lower() not in ("", "0", "false"):
+        pytest.fail(f"{reason}: CI must provide it (.ci/run installs it and runs as root)")
+    pytest.skip(reason)
 
 
 @pytest.fixture

@@ -1,7 +1,9 @@
 """The viewer in the default deployment, in a real browser: a new user's path, end to end.
 
 One deployment for the module (``cpt up`` on free ports: router, VT store replicas, world,
-tracker, robot agents, viewer), then:
+tracker, robot agents, viewer), and one unpaced run on it that the tests which only read a
+finished run share (``ended_run``); each test makes what it reads, so any one passes alone and in
+any order. Then:
 - the JSON API and a run's WebSocket stream agree with the tracker's record; a watcher that
   never reads does not hold a run up;
 - headless Chromium (Debian's ``chromium``, driven by Playwright, never ``playwright install``)
@@ -14,11 +16,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import os
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
+import urllib.request
 from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +29,7 @@ from typing import Any
 
 import aiohttp
 import pytest
-from conftest import REPO, ServiceProcess, free_port, start_process
+from conftest import REPO, ServiceProcess, free_port, missing, start_process
 
 pytestmark = pytest.mark.integration
 
@@ -115,6 +118,31 @@ def finish(proc: subprocess.Popen[bytes], timeout_s: float = 240.0) -> str:
     return out.decode()
 
 
+def tracker_has_ended(d: Deployment, run: str) -> None:
+    """Block until the deployment's viewer lists ``run`` as ended with its metrics, i.e. the
+    tracker has finalised its record (``cpt run`` returns on the run's end, not the tracker's).
+    Synchronous, for module fixtures, which run outside the tests' event loops."""
+    direct = urllib.request.build_opener(urllib.request.ProxyHandler({}))  # loopback: no proxy
+    deadline = time.monotonic() + TIMEOUT_S
+    while True:
+        with direct.open(d.url + "api/runs", timeout=TIMEOUT_S) as resp:
+            rows = json.load(resp)["runs"]
+        row = next((r for r in rows if r["run"] == run), None)
+        if row is not None and row["status"] == "ended" and row.get("sr") is not None:
+            return
+        assert time.monotonic() < deadline, f"the tracker did not finalise {run}: {row}"
+        time.sleep(0.2)
+
+
+@pytest.fixture(scope="module")
+def ended_run(deployment: Deployment) -> str:
+    """An unpaced run (field S, cVTF, seed 5), finished and finalised by the tracker: the run the
+    replay, ``cpt view``, ``cpt export`` and paced-run tests read. Its name."""
+    finish(cpt_run(deployment, "ended"))
+    tracker_has_ended(deployment, "ended-S-cvtf")
+    return "ended-S-cvtf"
+
+
 async def get_json(session: aiohttp.ClientSession, url: str) -> Any:
     async with session.get(url) as resp:
         assert resp.status == 200, await resp.text()
@@ -200,9 +228,7 @@ async def test_api_and_stream_agree_with_the_tracker(deployment: Deployment) -> 
 
 def _need_chromium() -> None:
     if not CHROMIUM.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} is missing: .ci/run installs Debian's chromium")
-        pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)")
+        missing(f"{CHROMIUM} is missing (apt-get install -y chromium)")
 
 
 @contextlib.asynccontextmanager
@@ -247,7 +273,7 @@ async def _drawn(page: Any) -> dict[str, list[int]]:
     return dict(json.loads(raw))
 
 
-async def test_a_paced_run_moves_on_the_page(deployment: Deployment) -> None:
+async def test_a_paced_run_moves_on_the_page(deployment: Deployment, ended_run: str) -> None:
     d, run = deployment, "paced-S-cvtf"
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     async with chromium() as browser:
@@ -279,8 +305,9 @@ async def test_a_paced_run_moves_on_the_page(deployment: Deployment) -> None:
     # the pace changed the wall clock only: the Track-Outs completed before its time limit are
     # those the unpaced run of the same seed had by then
     async with aiohttp.ClientSession(timeout=aiohttp.ClientTimeout(total=TIMEOUT_S)) as session:
+        await until_ended(session, d.url, run)  # cpt run returns before the tracker finalises
         paced = (await get_json(session, d.url + f"api/runs/{run}"))["result"]
-        unpaced = (await get_json(session, d.url + "api/runs/api-S-cvtf"))["result"]
+        unpaced = (await get_json(session, d.url + f"api/runs/{ended_run}"))["result"]
     limit_k = paced["ended"]["k"]
 
     def before_limit(rec: dict[str, Any]) -> list[dict[str, Any]]:
@@ -294,10 +321,11 @@ async def test_a_paced_run_moves_on_the_page(deployment: Deployment) -> None:
     assert before_limit(paced) == before_limit(unpaced)
 
 
-async def test_the_replay_of_a_finished_run_shows_its_trackouts(deployment: Deployment) -> None:
-    d = deployment
-    run = "replay-S-cvtf"
-    finish(cpt_run(d, "replay"))
+async def test_the_replay_of_a_finished_run_shows_its_trackouts(
+    deployment: Deployment, ended_run: str
+) -> None:
+    d, run = deployment, ended_run
+    ARTEFACTS.mkdir(parents=True, exist_ok=True)
     async with chromium() as browser:
         page, problems = await _page(browser)
         await page.goto(d.url)
@@ -340,12 +368,10 @@ async def test_the_replay_of_a_finished_run_shows_its_trackouts(deployment: Depl
 
 
 async def test_cpt_view_serves_the_page_against_a_running_deployment(
-    deployment: Deployment,
+    deployment: Deployment, ended_run: str
 ) -> None:
-    """``cpt view`` serves the same page against a running deployment (then ``cpt export`` asks
-    its tracker over the bus for the same recorded run and writes it as MCAP)."""
-    d, run = deployment, "export-S-cvtf"
-    finish(cpt_run(d, "export"))
+    """``cpt view`` serves the same page against a running deployment."""
+    d, run = deployment, ended_run
     http = f"127.0.0.1:{free_port()}"
     view = start_process(
         "deploy", "view", "--connect", d.endpoint, "--http", http, name="cpt view", cwd=d.cwd
@@ -361,8 +387,11 @@ async def test_cpt_view_serves_the_page_against_a_running_deployment(
         view.close()
 
 
-def test_cpt_export_asks_the_tracker_over_the_bus(deployment: Deployment, tmp_path: Path) -> None:
-    d, run = deployment, "export-S-cvtf"
+def test_cpt_export_asks_the_tracker_over_the_bus(
+    deployment: Deployment, ended_run: str, tmp_path: Path
+) -> None:
+    """``cpt export`` asks the tracker over the bus for a recorded run and writes it as MCAP."""
+    d, run = deployment, ended_run
     out = tmp_path / "run.mcap"
     proc = subprocess.run(
         [

@@ -1,5 +1,6 @@
-"""Fixtures of the host lab (``deploy.lab``): hosts as network namespaces, skipped where they
-cannot be made (not root, no iproute2 or /dev/net/tun); CI runs as root, so there they run.
+"""Fixtures of the host lab (``deploy.lab``): hosts as network namespaces. Where they cannot be
+made (not root, no iproute2 or /dev/net/tun) every test here is skipped, saying why, except under
+CI (``CI`` set), where that fails them: CI runs as root and must run them.
 
 - ``lab_factory(k)``: a ``Lab`` of k hosts, destroyed at teardown (its processes stopped first),
   even if the test fails.
@@ -14,11 +15,17 @@ import threading
 from collections.abc import Callable, Iterator
 
 import pytest
+from conftest import missing
 
 from deploy.lab import Lab, unavailable
 
-_why = unavailable()
-requires_lab = pytest.mark.skipif(_why is not None, reason=f"host lab: {_why}")
+
+@pytest.fixture(scope="session", autouse=True)
+def _lab_available() -> None:
+    # Session scope: set up before the modules' lab fixtures (a placement makes its lab).
+    why = unavailable()
+    if why is not None:
+        missing(f"host lab: {why}")
 
 
 @pytest.fixture

@@ -34,9 +34,7 @@ from deploy.lab.scenarios import (
     wait_log,
 )
 
-from .conftest import requires_lab
-
-pytestmark = [pytest.mark.integration, pytest.mark.slow, requires_lab]
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")

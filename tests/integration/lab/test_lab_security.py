@@ -19,9 +19,9 @@ import pytest
 from deploy.lab import Lab
 from deploy.security.init import init, parse_hosts
 
-from .conftest import Lines, requires_lab
+from .conftest import Lines
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow, requires_lab]
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 def test_secured_deployment_refuses_strangers_and_keeps_roles_to_their_keys(
