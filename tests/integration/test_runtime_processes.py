@@ -131,5 +131,5 @@ def test_router_stops_cleanly_on_sigterm(router: Router) -> None:
 def test_bad_flags_fail_with_a_message(spawn: Spawn) -> None:
     sp = spawn("services.runtime.echo", "--id", "not/one/chunk", wait_alive=False)
     assert sp.proc.wait(timeout=30) != 0
-    sp.proc.wait()
-    assert "not a valid key chunk" in "\n".join(sp.raw) or sp.proc.returncode != 0
+    sp.close()  # its stderr read to the end
+    assert "not a valid key chunk" in "\n".join(sp.raw), sp.stderr()

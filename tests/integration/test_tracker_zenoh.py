@@ -8,7 +8,6 @@ identical, metric for metric.
 
 from __future__ import annotations
 
-import importlib.util
 from collections.abc import Callable
 from pathlib import Path
 
@@ -18,13 +17,7 @@ from conftest import Router, ServiceProcess
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-needs_world_service = pytest.mark.skipif(
-    importlib.util.find_spec("services.world_sim.__main__") is None,
-    reason="the world simulator service (python -m services.world_sim) does not exist yet",
-)
 
-
-@needs_world_service
 def test_inproc_and_zenoh_campaigns_give_identical_cells(
     router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
 ) -> None:

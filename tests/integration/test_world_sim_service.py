@@ -117,7 +117,7 @@ async def play(
             await asyncio.sleep(0.2)  # let the last truth frame land; nothing waits on it
             for t in tasks:
                 t.cancel()
-    assert sorted(seen) == sorted(robots) or set(seen) <= set(robots)
+    assert sorted(seen) == sorted(robots)  # each robot played was observed, and no other
     return started, seen, truth, ended
 
 

@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[3]
 
 
@@ -65,11 +63,6 @@ def test_no_import_cycle_between_packages() -> None:
     assert package_map.cycles(package_map.package_graph(by_name=False)) == []
 
 
-@pytest.mark.skipif(
-    not (ROOT / "services/experiments").is_dir(),
-    reason="services/experiments does not exist yet: until the experiments leave "
-    "services/tracker (issue 10 item 1) the tracker imports the world, agent and store cores",
-)
 def test_tracker_depends_on_protocol_and_runtime_alone() -> None:
     deps = package_map.package_graph()["services.tracker"]
     assert deps <= {"protocol", "services.runtime"}, sorted(deps)
