@@ -74,7 +74,7 @@ def host_files(lab: Lab, workdir: Path, routers: int = 1) -> dict[str, Path]:
     a_services |= {
         "vt_store": {**store, "ids": ["vt0"], "args": [*store["args"], *both]},  # type: ignore[list-item]
         "tracker": {"module": "services.tracker", "ids": ["0"],
-                    "args": ["--db", str(workdir / "tracker.sqlite"), "--grace-s", "0.3", *both]},
+                    "args": ["--db", str(workdir / "tracker.sqlite"), "--grace-s", "10", *both]},
         "world_sim": {"module": "services.world_sim", "ids": ["sim0"],
                       "args": [*both, "--drop-grace-s", "5"]},
     }  # fmt: skip

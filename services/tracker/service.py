@@ -38,7 +38,12 @@ from services.runtime import IncomingQuery, Membership, ServiceContext
 from services.tracker.collector import Collector
 from services.tracker.storage import RunStore
 
-DEFAULT_GRACE_S = 1.0  # wall time after a run's end before its records are closed
+# Wall time after a run's end before its records are closed without every robot's RobotFinished.
+# Runs normally close sooner, on the last RobotFinished; the grace only bounds the wait for an agent
+# whose last message is lost. So it is long: at 1 s (0.3 s in the lab) a loaded machine or a lossy
+# link delayed the agents' cut records past it, and the run closed without them (2 of 5 cut
+# Track-Outs missing in the lab's delay-and-loss scenario, 4 of 33 records in a viewer test).
+DEFAULT_GRACE_S = 10.0
 DEFAULT_COMMIT_S = 0.5
 # A simulator whose token vanished and is not back within this long is dead, and its runs under
 # way are closed "aborted". Long enough for a client failing over between two routers (its

@@ -34,7 +34,7 @@ def start_services(
     worlds = [spawn("services.world_sim", *bus, "--id", f"sim{i}") for i in range(sims)]
     spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
     db = str(tmp / "tracker.sqlite")
-    spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "0.3")
+    spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "10")
     return worlds
 
 
