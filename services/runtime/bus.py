@@ -46,6 +46,7 @@ from services.runtime.handles import (
     reply_err,
     to_reply,
     to_sample,
+    to_sample_with_attachment,
 )
 from services.runtime.membership import Membership, membership
 from services.runtime.reachability import open_failure
@@ -159,7 +160,11 @@ class Bus:
         reliable: bool = True,
         express: bool = False,
         priority: PriorityName | None = None,
+        best_effort: bool = False,
     ) -> Publisher:
+        """A declared publisher. ``reliable``: blocking congestion control (as ``publish``).
+        ``best_effort``: Zenoh's best-effort reliability on the links as well (what rmw_zenoh
+        uses for a best-effort ROS 2 QoS; docs/ros2.md)."""
         pub = self.session.declare_publisher(
             key,
             congestion_control=zenoh.CongestionControl.BLOCK
@@ -167,8 +172,9 @@ class Bus:
             else zenoh.CongestionControl.DROP,
             express=express or None,
             priority=priority_of(priority),
+            reliability=zenoh.Reliability.BEST_EFFORT if best_effort else None,
         )
-        return Publisher(pub, key)
+        return Publisher(pub, key, self._loop)
 
     async def wait_subscribers(self, key: str, *, timeout_s: float) -> None:
         """Wait until some subscriber matches ``key`` (Zenoh does not buffer for subscribers that
@@ -213,19 +219,26 @@ class Bus:
     # -- subscribe ----------------------------------------------------------------------------
     @contextlib.asynccontextmanager
     async def subscribe(
-        self, key: str, *, policy: Policy = "block", maxsize: int = 1024
+        self,
+        key: str,
+        *,
+        policy: Policy = "block",
+        maxsize: int = 1024,
+        attachments: bool = False,
     ) -> AsyncIterator[Subscription]:
         """Subscribe to ``key`` (may contain ``*``/``**``) with a bounded queue and a policy.
 
         ``block``: samples queue in a Zenoh FIFO channel drained by one thread in batches (one
         GIL hand-over and one loop wake-up per batch, not per sample); a full queue holds
         Zenoh's receive path. ``drop_oldest``: a callback into a deque that drops the oldest.
+        ``attachments``: fill ``Sample.attachment`` (off by default: it costs per sample).
         """
         bridge: Bridge[Sample] = Bridge(self._running_loop(), policy=policy, maxsize=maxsize)
+        convert = to_sample_with_attachment if attachments else to_sample
         if policy == "drop_oldest":
 
             def on_sample(s: zenoh.Sample) -> None:
-                bridge.put(to_sample(s))
+                bridge.put(convert(s))
 
             sub: Any = self.session.declare_subscriber(key, on_sample)
             drainer = None
@@ -233,7 +246,7 @@ class Bus:
             sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(maxsize))
             drainer = threading.Thread(
                 target=drain,
-                args=(sub.handler, bridge, min(maxsize, 1024)),
+                args=(sub.handler, bridge, min(maxsize, 1024), convert),
                 daemon=True,
                 name=f"sub {key}",
             )

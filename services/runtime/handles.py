@@ -52,6 +52,7 @@ class Sample:
     key: str
     payload: bytes
     kind: Literal["put", "delete"] = "put"
+    attachment: bytes | None = None  # filled only by ``Bus.subscribe(..., attachments=True)``
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +75,16 @@ DELETE_KIND = zenoh.SampleKind.DELETE
 def to_sample(s: zenoh.Sample) -> Sample:
     return Sample(
         str(s.key_expr), s.payload.to_bytes(), "delete" if s.kind == DELETE_KIND else "put"
+    )
+
+
+def to_sample_with_attachment(s: zenoh.Sample) -> Sample:
+    att = s.attachment
+    return Sample(
+        str(s.key_expr),
+        s.payload.to_bytes(),
+        "delete" if s.kind == DELETE_KIND else "put",
+        None if att is None else att.to_bytes(),
     )
 
 
@@ -186,12 +197,36 @@ class Token:
 class Publisher:
     """A declared publisher for one hot key (cheaper than ``Bus.publish`` per message)."""
 
-    def __init__(self, pub: zenoh.Publisher, key: str) -> None:
+    def __init__(
+        self, pub: zenoh.Publisher, key: str, loop: asyncio.AbstractEventLoop | None = None
+    ) -> None:
         self._pub = pub
         self.key = key
+        self._loop = loop
+        self._listeners: list[Any] = []
 
-    async def publish(self, payload: Payload) -> None:
-        self._pub.put(as_bytes(payload))
+    async def publish(self, payload: Payload, *, attachment: bytes | None = None) -> None:
+        self.put(payload, attachment=attachment)
+
+    def put(self, payload: Payload, *, attachment: bytes | None = None) -> None:
+        """``publish`` without the coroutine, for callers already on the loop."""
+        if attachment is None:
+            self._pub.put(as_bytes(payload))
+        else:
+            self._pub.put(as_bytes(payload), attachment=attachment)
+
+    def on_matching(self, callback: Callable[[bool], None]) -> None:
+        """Call ``callback(matching)`` on the loop whenever subscribers appear or all leave
+        (Zenoh's matching status; the listener lives as long as the publisher)."""
+        loop = self._loop
+        if loop is None:
+            raise RuntimeError("this publisher was made without a loop")
+
+        def on_status(status: Any) -> None:  # a Zenoh thread: hand over, nothing else
+            with contextlib.suppress(RuntimeError):  # the loop closed at shutdown
+                loop.call_soon_threadsafe(callback, bool(status.matching))
+
+        self._listeners.append(self._pub.declare_matching_listener(on_status))
 
     @property
     def matching(self) -> bool:
@@ -200,6 +235,10 @@ class Publisher:
         return bool(status.matching)
 
     def close(self) -> None:
+        for listener in self._listeners:
+            with contextlib.suppress(Exception):
+                listener.undeclare()
+        self._listeners.clear()
         with contextlib.suppress(Exception):
             self._pub.undeclare()
 
@@ -210,8 +249,14 @@ class Publisher:
         self.close()
 
 
-def drain(handler: Any, bridge: Bridge[Sample], batch_max: int) -> None:
+def drain(
+    handler: Any,
+    bridge: Bridge[Sample],
+    batch_max: int,
+    convert: Callable[[zenoh.Sample], Sample] = to_sample,
+) -> None:
     """Thread body: block in recv() without the GIL, then take what else is queued, hand over."""
+    to_sample = convert
     while True:
         try:
             first = handler.recv()
