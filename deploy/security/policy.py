@@ -21,6 +21,9 @@ Roles and why they hold what they hold:
   channels); cannot start runs nor change the store.
 - ``viewer``: the web viewer service: what an observer reads, plus the plume frames, the active
   runs and its own token.
+- ``ros2``: the ROS 2 gateway (docs/ros2.md): reads the run channels, observations and commands,
+  publishes the ROS 2 topics (``<domain>/<root>/**`` and ``<domain>/tf/**``) and declares
+  rmw_zenoh's liveliness tokens (``@ros2_lv/**``). Every session may receive those topics.
 - ``supervisor``: ``cpt up`` itself (liveliness only, and its own token).
 - ``router``: other routers (a router-to-router link carries everything).
 
@@ -44,6 +47,7 @@ ROLES = (
     "operator",
     "observer",
     "viewer",
+    "ros2",
     "supervisor",
 )
 # The role each service of a deployment runs as (deploy/deployment.py).
@@ -54,6 +58,7 @@ SERVICE_ROLES = {
     "vt_store": "store",
     "tracker": "tracker",
     "viewer": "viewer",
+    "ros2_gateway": "ros2",
 }
 
 PUT = ("put", "delete")
@@ -87,7 +92,7 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
         Grant(QUERY, (k.vt_write(), *store_reads)),
     ]
     out: dict[str, list[Grant]] = {
-        "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**",))],
+        "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**", *ros2_keys(k), ROS2_LIVELINESS))],
         "world": [
             Grant(
                 ANSWER,
@@ -150,11 +155,33 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
             Grant(SUB, run_channels),
             Grant(TOKEN, (k.alive_all("viewer"),)),
         ],
+        "ros2": [
+            Grant(
+                SUB,
+                (
+                    *run_channels,
+                    k.obs("*", "*"),
+                    k.fleet_obs("*"),
+                    k.cmd("*", "*"),
+                    k.host_cmd("*", "*"),
+                ),
+            ),
+            Grant(PUT, ros2_keys(k)),
+            Grant(TOKEN, (k.alive_all("ros2_gateway"), ROS2_LIVELINESS)),
+        ],
         "supervisor": [Grant(TOKEN, (k.alive_all("deploy"),))],
     }
     for role in ROLES:
         out[role].append(Grant(LIVELINESS_READ, (k.alive_all(),)))
     return out
+
+
+ROS2_LIVELINESS = "@ros2_lv/**"
+
+
+def ros2_keys(k: Keys) -> tuple[str, ...]:
+    """The gateway's ROS 2 topics on every domain: its namespace ``/<root>`` and ``/tf``."""
+    return (f"*/{k.root}/**", "*/tf/**")
 
 
 def access_control(k: Keys) -> dict[str, Any]:
@@ -165,7 +192,7 @@ def access_control(k: Keys) -> dict[str, Any]:
             "permission": "allow",
             "flows": ["egress"],
             "messages": list(EVERY_MESSAGE),
-            "key_exprs": [f"{k.base}/**"],
+            "key_exprs": [f"{k.base}/**", *ros2_keys(k), ROS2_LIVELINESS],
         }
     ]
     subjects: list[dict[str, Any]] = []

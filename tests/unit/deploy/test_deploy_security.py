@@ -22,9 +22,11 @@ from deploy.security.policy import (
     ANSWER,
     PUT,
     ROLES,
+    ROS2_LIVELINESS,
     access_control,
     check_access_control,
     grants,
+    ros2_keys,
 )
 from protocol.keys import Keys
 from services.runtime import SessionSettings
@@ -56,8 +58,15 @@ def test_roles_keep_to_their_keys() -> None:
     acl = access_control(k)
     assert acl["default_permission"] == "deny"
     assert {s["id"] for s in acl["subjects"]} == set(ROLES)
+    ros2 = {*ros2_keys(k), ROS2_LIVELINESS}  # the ROS 2 gateway's topics and tokens
     for rule in acl["rules"]:
-        assert all(e.startswith(k.base + "/") for e in rule["key_exprs"])
+        assert all(e.startswith(k.base + "/") or e in ros2 for e in rule["key_exprs"])
+    # Only the gateway publishes ROS 2 topics or declares rmw_zenoh tokens.
+    for role in ROLES:
+        may = _may(role, PUT, "*/cpt/**") or _may(role, ("liveliness_token",), ROS2_LIVELINESS)
+        assert may == (role in ("ros2", "router")), role
+    assert _may("ros2", PUT, "*/tf/**")
+    assert not _may("ros2", PUT, k.cmd("*", "*"))  # it never drives a robot
 
 
 def _open_router(acl: dict[str, Any]) -> None:
@@ -130,7 +139,8 @@ def test_secrets_are_private_and_the_deployment_loads(secure: Path) -> None:
         users[inst.service] = argv[argv.index("--user") + 1]
         assert "--tls-mtls" in argv
     assert users == {"router": "router", "vt_store": "store", "tracker": "tracker",
-                     "world_sim": "world", "robot_agent": "robot", "viewer": "viewer"}  # fmt: skip
+                     "world_sim": "world", "robot_agent": "robot", "viewer": "viewer",
+                     "ros2_gateway": "ros2"}  # fmt: skip
 
 
 def test_security_dir_gives_a_role_its_session(secure: Path) -> None:
