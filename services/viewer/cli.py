@@ -1,9 +1,10 @@
-"""``cpt view`` and ``cpt export``: the viewer in this terminal, and a run as an MCAP file.
+"""``cpt view`` and ``cpt export``: the viewer in this terminal, and a run as MCAP or a rosbag2.
 
 cpt view                                   # against the local deployment (tcp/127.0.0.1:7447)
 cpt view --connect tcp/10.0.0.5:7447 --http 127.0.0.1:7481
 cpt export RUN --mcap run.mcap             # the tracker's record over the bus
 cpt export RUN --mcap run.mcap --db .cpt/tracker.sqlite   # or from the tracker's file
+cpt export RUN --rosbag run_bag            # a rosbag2 (MCAP storage) with the ROS 2 topics
 """
 
 from __future__ import annotations
@@ -37,12 +38,19 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
     e = subparsers.add_parser(
         "export",
-        help="write a recorded run as MCAP (Foxglove's schemas)",
+        help="write a recorded run as MCAP (Foxglove's schemas) or a rosbag2 (ROS 2 topics)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     e.add_argument("run", help="the run's id, as `cpt run` printed it")
-    e.add_argument("--mcap", required=True, type=Path, metavar="FILE", help="the file to write")
+    out = e.add_mutually_exclusive_group(required=True)
+    out.add_argument("--mcap", type=Path, metavar="FILE", help="the MCAP file to write")
+    out.add_argument(
+        "--rosbag",
+        type=Path,
+        metavar="DIR",
+        help="the rosbag2 directory to write (MCAP storage, docs/ros2.md); must not exist",
+    )
     e.add_argument(
         "--db",
         type=Path,
@@ -112,8 +120,9 @@ def _record_from_db(path: Path, run: str) -> dict[str, Any]:
 
 
 def export_cmd(args: argparse.Namespace) -> int:
-    from services.viewer.mcap_export import export
-
+    if args.rosbag is not None and args.rosbag.exists():
+        print(f"cpt export: {args.rosbag} exists already", file=sys.stderr)
+        return 1
     try:
         if args.db is not None:
             rec = _record_from_db(args.db, args.run)
@@ -130,6 +139,17 @@ def export_cmd(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
+    if args.rosbag is not None:
+        from services.ros2.rosbag_export import export_rosbag
+
+        counts = export_rosbag(rec["result"], args.rosbag, plume_every=args.plume_every)
+        print(
+            f"{args.rosbag}: {sum(counts.values())} messages on {len(counts)} topics "
+            f"({', '.join(f'{t} {n}' for t, n in sorted(counts.items()))})"
+        )
+        return 0
+    from services.viewer.mcap_export import export
+
     counts = export(rec["result"], args.mcap, plume_every=args.plume_every)
     total = sum(counts.values())
     print(
