@@ -18,8 +18,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2.metadata import (
+from rosbags.interfaces import (
     Qos,
     QosDurability,
     QosHistory,
@@ -27,6 +26,7 @@ from rosbags.rosbag2.metadata import (
     QosReliability,
     QosTime,
 )
+from rosbags.rosbag2 import StoragePlugin, Writer
 
 from services.ros2 import topics as tp
 from services.ros2 import typestore as ts
