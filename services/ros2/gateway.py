@@ -131,8 +131,10 @@ class Gateway:
         k = self.keys
         keys = [
             (k.truth("*"), "drop_oldest"),
+            # The fleet's batch only: the world publishes a robot's own observation, and the
+            # batch, only while someone subscribes to it, so subscribing to both would make
+            # the world send each cycle twice (services/world_sim/run.py).
             (k.fleet_obs("*"), "drop_oldest"),
-            (k.obs("*", "*"), "drop_oldest"),
             (k.cmd("*", "*"), "drop_oldest"),
             (k.host_cmd("*", "*"), "drop_oldest"),
             (k.event("*", "*"), "block"),

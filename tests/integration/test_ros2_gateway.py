@@ -42,22 +42,25 @@ async def test_a_zenoh_client_reads_robot_poses_and_the_ros2_graph(
     key = f"0/cpt/robot0/pose/geometry_msgs::msg::dds_::PoseStamped_/{rosbags.hash_rihs01(POSE)}"
     settings = bus_settings(router.endpoint, mode="client")
     async with Bus(settings) as bus:
-        # The graph: the node's token and its pose publisher's, whatever the gateway's zid.
+        # The graph: the node's token and its publishers', whatever the gateway's zid (declared
+        # one after the other at its start: wait for the last robot's too).
+        want = {"/tf", "/cpt/markers", "/cpt/robot0/pose", "/cpt/robot3/cmd_vel", "/cpt/robot3/gas"}
         async with asyncio.timeout(10.0):
             while True:
                 tokens = await bus.alive("@ros2_lv/0/**")
-                if any(t.endswith("/NN/%/%cpt/cpt_gateway") for t in tokens):
+                pubs = [parse_token(t) for t in tokens if "/MP/" in t]
+                node_tokens = [t for t in tokens if t.endswith("/NN/%/%cpt/cpt_gateway")]
+                if node_tokens and want <= {p.topic for p in pubs}:
                     break
                 await asyncio.sleep(0.1)
-        node = parse_token(next(t for t in tokens if t.endswith("/NN/%/%cpt/cpt_gateway")))
-        pubs = [parse_token(t) for t in tokens if "/MP/" in t]
+        node = parse_token(node_tokens[0])
         pose_pub = next(p for p in pubs if p.topic == "/cpt/robot0/pose")
         assert pose_pub.zid == node.zid
         assert (pose_pub.ros_type, pose_pub.type_hash) == (POSE, rosbags.hash_rihs01(POSE))
         assert pose_pub.qos is not None
         assert not pose_pub.qos.reliable  # a sensor stream: best effort
-        topics = {p.topic for p in pubs}
-        assert {"/tf", "/cpt/markers", "/cpt/robot3/cmd_vel", "/cpt/robot3/gas"} <= topics
+        assert all(p.zid == node.zid and p.node_name == "cpt_gateway" for p in pubs)
+        assert len({p.entity_id for p in pubs}) == len(pubs)  # one id per entity
         pose_token = next(t for t in tokens if "/MP/" in t and "%cpt%robot0%pose/" in t)
         assert not any(r.get("msg") == "watched: taking the run's feeds" for r in system.lines)
 
