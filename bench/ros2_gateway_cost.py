@@ -7,7 +7,7 @@ runs the same small lock-step campaign twice through it, first with nobody subsc
 ROS 2 topic, then with a plain Zenoh subscriber on every ROS 2 key of the domain (``0/**``) in
 this process, and prints each process's CPU seconds over each campaign and the gateway's share
 of the deployment's CPU. Unwatched, the gateway holds only its declarations and the run
-announcements; the figure to compare with is the 2 % of issue 20.
+announcements; the budget it is held to is 2 % of the deployment's CPU.
 """
 
 from __future__ import annotations

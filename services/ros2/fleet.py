@@ -6,8 +6,8 @@
 Each robot subscribes to ``robot<i>/cmd_vel`` (``geometry_msgs/msg/Twist``: ``linear.x`` m/s,
 ``angular.z`` rad/s) and publishes ``robot<i>/pose`` (``PoseStamped`` in ``map``),
 ``robot<i>/gas`` and ``robot<i>/anemometer`` (``olfaction_msgs``), as a robot driver plus an
-overhead tracker would (docs/ros2.md). Behind them runs ``services/world_sim/world.World`` for
-the field and seed: the plume spins up, then the world steps once per cycle (``cycle_s``, 0.5 s)
+overhead tracker would (docs/ros2.md). Behind them runs the world simulator's ``World``
+(``services/world_sim/world.py``) for the field and seed: the plume spins up, then the world steps once per cycle (``cycle_s``, 0.5 s)
 in real time with each robot's newest command (held from cycle to cycle, zero until the first),
 and the publishers send the newest state at their own rates. Poses are the world's ground truth
 (what a tracking system measures), gas the simulated sensor's reading, the anemometer the wind

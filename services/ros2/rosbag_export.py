@@ -1,8 +1,8 @@
 """A recorded run as a rosbag2 (``cpt export RUN --rosbag DIR``; docs/ros2.md).
 
-Built, like the MCAP export (``services/viewer/mcap_export.py``), from the tracker's record of the
-run through the replay bundle (``services/viewer/replay.replay_of``), and written by rosbags'
-rosbag2 writer with MCAP storage, CDR by rosbags' serializer, each connection with its type's
+Built, like the MCAP export (``services/viewer/mcap_export.py``), from the tracker's record of
+the run through the replay bundle (``replay_of`` in ``services/viewer/replay.py``), and written
+by rosbags' rosbag2 writer with MCAP storage, CDR by rosbags' serializer, each connection with its type's
 RIHS01 hash and the QoS the gateway offers. The topics are the gateway's (``topics.py``) as far
 as the record holds them: ``/cpt/robot<i>/pose`` and ``/tf`` at every recorded cycle (headings
 as the replay derives them), ``/cpt/robot<i>/behaviour`` at each change, ``/cpt/markers`` with

@@ -111,7 +111,8 @@ def robot_tf(robot: int | str, x: float, y: float, theta: float, t_ns: int) -> A
 
 
 def arena_markers(arena: dict[str, Any], t_ns: int) -> list[Any]:
-    """Walls, source, start and end points of ``arena`` (``services/viewer/arena.arena_of``)."""
+    """Walls, source, start and end points of ``arena`` (``arena_of`` in
+    ``services/viewer/arena.py``)."""
     x, y = float(arena["x_m"]), float(arena["y_m"])
     sx, sy = arena["source"]
     out = [
@@ -140,8 +141,8 @@ def arena_markers(arena: dict[str, Any], t_ns: int) -> list[Any]:
 
 
 def trackout_marker(to: dict[str, Any], n_robots: int, t_ns: int) -> Any:
-    """A Track-Out (``services/viewer/scene.trackout_json``) as a line, start -> end, coloured
-    by its outcome; one id per robot and index, so each stays drawn."""
+    """A Track-Out (``trackout_json`` in ``services/viewer/scene.py``) as a line, start -> end,
+    coloured by its outcome; one id per robot and index, so each stays drawn."""
     (x0, y0), (x1, y1) = to["start"], to["end"]
     return ts.marker(
         "trackouts",
