@@ -10,4 +10,7 @@
 - ``gateway.py`` / ``__main__.py``: the gateway service, publishing while something subscribes.
 - ``dds.py``: the same topics over DDS (Cyclone DDS), opt-in.
 - ``rosbag_export.py``: ``cpt export RUN --rosbag DIR``.
+- ``fleet.py``: an emulated ROS 2 fleet (the world simulator behind a real fleet's topics).
+- ``lab.py`` / ``lab_bridge.py``: the lab TOML, the observation rule, and the service that
+  stands in for the world simulator when the robots are real.
 """

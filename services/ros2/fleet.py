@@ -22,11 +22,13 @@ import asyncio
 import contextlib
 import logging
 import time
+from pathlib import Path
 from typing import Any
 
 from protocol.messages import Command, Observation, RunRequest, TruthFrame
 from services.ros2 import topics as tp
 from services.ros2 import typestore as ts
+from services.ros2.lab import Lab, LabRobot, lab_toml
 from services.ros2.rmw_zenoh import Node
 from services.ros2.zenoh_node import ZenohNode
 from services.runtime import (
@@ -109,6 +111,37 @@ class EmulatedFleet:
             )
 
 
+def fleet_request(args: argparse.Namespace) -> RunRequest:
+    return RunRequest(
+        run="fleet", field=args.field, method="bus", n_robots=args.robots, seed=args.seed
+    )
+
+
+def lab_of(world: World, domain: int, namespace: str) -> Lab:
+    """The lab a real fleet like this one would be described by (docs/ros2.md)."""
+    st = world.started
+    return Lab(
+        sim="lab0",
+        arena=(world.layout.x_m, world.layout.y_m),
+        source=(st.source.x, st.source.y),
+        robots=tuple(
+            LabRobot(
+                id=r.robot,
+                start=(r.start.x, r.start.y),
+                end=(r.end.x, r.end.y),
+                pose=tp.pose_topic(r.robot),
+                gas=tp.gas_topic(r.robot),
+                anemometer=tp.anemometer_topic(r.robot),
+                cmd_vel=tp.cmd_vel_topic(r.robot),
+            )
+            for r in st.robots
+        ),
+        cycle_s=st.cycle_s,
+        domain=domain,
+        namespace=namespace,
+    )
+
+
 async def _every(period_s: float, action: Any) -> None:
     """Call ``action`` at ``t0 + n * period_s`` (no drift)."""
     t0 = time.monotonic()
@@ -129,10 +162,7 @@ async def serve(ctx: ServiceContext, args: argparse.Namespace) -> None:
 
         dds = DdsNode(node, peers=args.dds_peers.split(","))
         transports.append(dds)
-    request = RunRequest(
-        run="fleet", field=args.field, method="bus", n_robots=args.robots, seed=args.seed
-    )
-    fleet = EmulatedFleet(request, transports)
+    fleet = EmulatedFleet(fleet_request(args), transports)
     await asyncio.to_thread(fleet.start)
     ctx.ready()
     ctx.log.info("fleet up", extra={"robots": args.robots, "field": args.field})
@@ -179,7 +209,20 @@ def cli(argv: list[str] | None = None) -> int:
     p.add_argument("--robots", type=int, default=4)
     p.add_argument("--pose-hz", type=float, default=2.0)
     p.add_argument("--sensor-hz", type=float, default=2.0)
+    p.add_argument(
+        "--write-lab",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write this fleet's lab TOML (arena, source, robots) for the lab bridge, then exit",
+    )
     args = p.parse_args(argv)
+    if args.write_lab is not None:
+        world = World(fleet_request(args))
+        args.write_lab.write_text(
+            lab_toml(lab_of(world, args.domain, args.namespace or "/cpt")), "utf-8"
+        )
+        return 0
 
     async def entry(ctx: ServiceContext) -> None:
         await serve(ctx, args)
