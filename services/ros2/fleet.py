@@ -1,7 +1,7 @@
 """An emulated ROS 2 fleet: our world simulator behind the topics a real fleet offers.
 
     python -m services.ros2.fleet --field S --seed 3 --robots 4 [--pose-hz 2 --sensor-hz 2]
-                                  [--domain 0] [--namespace /cpt] [--dds]
+                                  [--domain 0] [--namespace /cpt] [--dds | --dds-only]
 
 Each robot subscribes to ``robot<i>/cmd_vel`` (``geometry_msgs/msg/Twist``: ``linear.x`` m/s,
 ``angular.z`` rad/s) and publishes ``robot<i>/pose`` (``PoseStamped`` in ``map``),
@@ -154,10 +154,10 @@ async def _every(period_s: float, action: Any) -> None:
 
 async def serve(ctx: ServiceContext, args: argparse.Namespace) -> None:
     node = Node(args.domain, args.namespace or f"/{ctx.keys.root}", args.node_name)
-    zn = ZenohNode(ctx.bus, node)
-    transports: list[Any] = [zn]
+    zn = ZenohNode(ctx.bus, node) if not args.dds_only else None
+    transports: list[Any] = [zn] if zn is not None else []
     dds = None
-    if args.dds:
+    if args.dds or args.dds_only:
         from services.ros2.dds import DdsNode
 
         dds = DdsNode(node, peers=args.dds_peers.split(","))
@@ -169,6 +169,7 @@ async def serve(ctx: ServiceContext, args: argparse.Namespace) -> None:
 
     async def take_zenoh(robot: int) -> None:
         topic = tp.cmd_vel_topic(robot)
+        assert zn is not None
         async with zn.subscribe(topic) as sub:
             async for sample in sub:
                 with contextlib.suppress(Exception):  # a foreign payload is skipped
@@ -184,7 +185,8 @@ async def serve(ctx: ServiceContext, args: argparse.Namespace) -> None:
     try:
         async with asyncio.TaskGroup() as tg:
             for r in fleet.robots:
-                tg.create_task(take_zenoh(r))
+                if zn is not None:
+                    tg.create_task(take_zenoh(r))
             if dds is not None:
                 readers = {r: dds.reader(tp.cmd_vel_topic(r)) for r in fleet.robots}
                 tg.create_task(_every(0.05, lambda: take_dds(readers)))
@@ -192,7 +194,8 @@ async def serve(ctx: ServiceContext, args: argparse.Namespace) -> None:
             tg.create_task(_every(1.0 / args.pose_hz, fleet.publish_poses))
             tg.create_task(_every(1.0 / args.sensor_hz, fleet.publish_sensors))
     finally:
-        zn.close()
+        if zn is not None:
+            zn.close()
         if dds is not None:
             dds.close()
 
@@ -209,6 +212,9 @@ def cli(argv: list[str] | None = None) -> int:
     p.add_argument("--robots", type=int, default=4)
     p.add_argument("--pose-hz", type=float, default=2.0)
     p.add_argument("--sensor-hz", type=float, default=2.0)
+    p.add_argument(
+        "--dds-only", action="store_true", help="the topics over DDS only, not over rmw_zenoh"
+    )
     p.add_argument(
         "--write-lab",
         type=Path,

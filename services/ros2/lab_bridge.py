@@ -66,10 +66,15 @@ SUBSCRIBER_WAIT_S = 10.0
 
 
 class LabBridge:
-    def __init__(self, bus: Bus, keys: Keys, lab: Lab, zn: ZenohNode) -> None:
-        self.bus, self.keys, self.lab, self.zn = bus, keys, lab, zn
+    def __init__(
+        self, bus: Bus, keys: Keys, lab: Lab, zn: ZenohNode | None, dds: Any | None = None
+    ) -> None:
+        """``zn``: the robots' topics over rmw_zenoh; ``dds`` (a ``DdsNode``): over DDS. One
+        of them, or both (the newest reading from either counts)."""
+        self.bus, self.keys, self.lab, self.zn, self.dds = bus, keys, lab, zn, dds
         self.readings: dict[int, Readings] = {r.id: Readings() for r in lab.robots}
-        self.cmd_pubs = {r.id: zn.publisher(r.cmd_vel) for r in lab.robots}
+        nodes = [n for n in (zn, dds) if n is not None]
+        self.cmd_pubs = {r.id: _Fanout([n.publisher(r.cmd_vel) for n in nodes]) for r in lab.robots}
         self.active: dict[str, RunStarted] = {}
         self.busy = False
         self.runs: set[asyncio.Task[None]] = set()
@@ -77,17 +82,42 @@ class LabBridge:
     # -- the robots' topics ------------------------------------------------------------------
     async def listen(self) -> None:
         async with asyncio.TaskGroup() as tg:
+            polled = []
             for r in self.lab.robots:
                 rd = self.readings[r.id]
-                tg.create_task(self._topic(r.pose, rd.on_pose))
-                tg.create_task(self._topic(r.gas, rd.on_gas))
-                tg.create_task(self._topic(r.anemometer, rd.on_anemometer))
+                for topic, handle in (
+                    (r.pose, rd.on_pose),
+                    (r.gas, rd.on_gas),
+                    (r.anemometer, rd.on_anemometer),
+                ):
+                    if self.zn is not None:
+                        tg.create_task(self._topic(topic, handle))
+                    if self.dds is not None:
+                        polled.append((topic, self.dds.reader(topic), handle))
+            if polled:
+                tg.create_task(self._poll_dds(polled))
+
+    async def _poll_dds(self, readers: list[tuple[Any, Any, Any]]) -> None:
+        """Cyclone's readers are polled (every 20 ms: well inside a 0.5 s cycle)."""
+        from services.ros2.dds import from_idl
+
+        while True:
+            now = time.monotonic()
+            for topic, reader, handle in readers:
+                for sample in reader.take(N=32):
+                    try:
+                        handle(from_idl(sample, topic.ros_type), now)
+                    except Exception:
+                        log.warning("bad DDS sample", extra={"topic": topic.name})
+            await asyncio.sleep(0.02)
 
     async def _topic(self, topic: Any, handle: Any) -> None:
-        async with self.zn.subscribe(topic) as sub:
+        zn = self.zn
+        assert zn is not None
+        async with zn.subscribe(topic) as sub:
             async for sample in sub:
                 try:
-                    handle(self.zn.decode(topic, sample).message, time.monotonic())
+                    handle(zn.decode(topic, sample).message, time.monotonic())
                 except Exception:  # a foreign payload is skipped, never fatal
                     log.warning("bad ROS 2 sample", extra={"key": sample.key})
 
@@ -275,16 +305,44 @@ class LabBridge:
             k += 1
 
 
+class _Fanout:
+    """One robot's ``cmd_vel`` on every transport the bridge uses."""
+
+    def __init__(self, sinks: list[Any]) -> None:
+        self.sinks = sinks
+
+    def publish(self, message: Any) -> None:
+        for s in self.sinks:
+            s.publish(message)
+
+
 def cli(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m services.ros2.lab_bridge", description=__doc__)
     add_session_args(p)
     p.add_argument("--lab", type=Path, required=True, help="the lab TOML (docs/ros2.md)")
+    p.add_argument(
+        "--ros",
+        choices=("zenoh", "dds", "both"),
+        default="zenoh",
+        help="how the robots' topics travel: rmw_zenoh's layout, DDS (Cyclone), or both",
+    )
+    p.add_argument(
+        "--dds-peers",
+        default="127.0.0.1",
+        help="DDS: the addresses to discover peers at, comma separated (default loopback only)",
+    )
     args = p.parse_args(argv)
     lab = load_lab(args.lab)
 
     async def entry(ctx: ServiceContext) -> None:
-        zn = ZenohNode(ctx.bus, Node(lab.domain, lab.namespace, "cpt_lab_bridge"))
-        bridge = LabBridge(ctx.bus, ctx.keys, lab, zn)
+        node = Node(lab.domain, lab.namespace, "cpt_lab_bridge")
+        zn = ZenohNode(ctx.bus, node) if args.ros in ("zenoh", "both") else None
+        dds = None
+        if args.ros in ("dds", "both"):
+            from services.ros2.dds import DdsNode
+
+            dds = DdsNode(node, peers=args.dds_peers.split(","))
+        bridge = LabBridge(ctx.bus, ctx.keys, lab, zn, dds)
         k = ctx.keys
         try:
             async with (
@@ -296,7 +354,10 @@ def cli(argv: list[str] | None = None) -> int:
                 ctx.log.info("lab bridge up", extra={"sim": lab.sim, "robots": len(lab.robots)})
                 await bridge.listen()
         finally:
-            zn.close()
+            if zn is not None:
+                zn.close()
+            if dds is not None:
+                dds.close()
 
     return run_service(
         "lab_bridge",

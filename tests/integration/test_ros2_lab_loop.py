@@ -1,7 +1,8 @@
 """The closed loop through ROS 2: agents -> lab bridge -> ROS 2 topics -> emulated fleet, and back.
 
 Real processes on one router: the emulated fleet (``python -m services.ros2.fleet``: the world
-simulator behind cmd_vel / pose / gas / anemometer, over rmw_zenoh's keys), the lab bridge
+simulator behind cmd_vel / pose / gas / anemometer, over rmw_zenoh's keys, or over DDS alone in
+a DDS domain of its own on loopback), the lab bridge
 (``python -m services.ros2.lab_bridge`` with the fleet's own lab TOML), the robot agents and the
 tracker, unchanged. A real-time run is started as any run is; it must end, the tracker must have
 recorded it from the tracked poses, and the agents' behaviours must show they sensed the plume
@@ -11,6 +12,7 @@ through the ROS 2 topics (a Wait ends only at a detection).
 from __future__ import annotations
 
 import asyncio
+import os
 import subprocess
 import sys
 from collections.abc import Callable
@@ -28,18 +30,35 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(300
 TIME_LIMIT_S = 60.0
 
 
-@pytest.fixture
-def loop_system(spawn: Callable[..., ServiceProcess], router: Router, tmp_path: Path) -> Router:
+@pytest.fixture(params=["zenoh", "dds"])
+def loop_system(
+    request: pytest.FixtureRequest,
+    spawn: Callable[..., ServiceProcess],
+    router: Router,
+    tmp_path: Path,
+) -> Router:
     lab = tmp_path / "lab.toml"
-    fleet_args = ["--field", "S", "--seed", "5", "--robots", "4"]
+    domain = 1 + (router.port + os.getpid()) % 200  # DDS: a domain no other test uses
+    fleet_args = ["--field", "S", "--seed", "5", "--robots", "4", "--domain", str(domain)]
+    ros = ["--dds-only"] if request.param == "dds" else []
+    bridge_ros = ["--ros", request.param]
     subprocess.run(
         [sys.executable, "-m", "services.ros2.fleet", *fleet_args, "--write-lab", str(lab)],
         check=True,
     )
     bus = ["--connect", router.endpoint]
     spawn("services.tracker", *bus, "--id", "t0", "--db", str(tmp_path / "t.sqlite"))
-    spawn("services.ros2.fleet", *bus, "--id", "f0", *fleet_args, name="fleet")
-    spawn("services.ros2.lab_bridge", *bus, "--id", "b0", "--lab", str(lab), name="bridge")
+    spawn("services.ros2.fleet", *bus, "--id", "f0", *fleet_args, *ros, name="fleet")
+    spawn(
+        "services.ros2.lab_bridge",
+        *bus,
+        "--id",
+        "b0",
+        "--lab",
+        str(lab),
+        *bridge_ros,
+        name="bridge",
+    )
     spawn("services.robot_agent", "--robots", "0-3", *bus, "--id", "ra")
     return router
 
