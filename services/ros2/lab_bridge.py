@@ -359,9 +359,11 @@ def cli(argv: list[str] | None = None) -> int:
             if dds is not None:
                 dds.close()
 
+    # It declares itself as the world simulator ``[lab] sim`` (token alive/world_sim/<sim>), so
+    # run control places runs on it and the tracker watches it as it watches any simulator.
     return run_service(
-        "lab_bridge",
-        args.id,
+        "world_sim",
+        lab.sim,
         entry,
         settings_from_args(args),
         shutdown_s=3.0,
