@@ -27,7 +27,7 @@ from typing import Any
 from protocol.base import Point
 from protocol.batch import CommandBatch
 from protocol.codec import decode
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.keys import Keys
 from protocol.messages import (
     Command,
@@ -124,16 +124,19 @@ class LabBridge:
     # -- run control -------------------------------------------------------------------------
     async def on_start(self, q: IncomingQuery) -> None:
         if q.payload is None:
-            raise ProtocolError("bad_request", "a run start carries a RunRequest")
+            raise ProtocolError(ErrorCode.BAD_REQUEST, "a run start carries a RunRequest")
         req = decode(q.payload, [RunRequest])
         if req.clock != "realtime":
-            raise ProtocolError("unsupported", "a lab runs in real time only (clock=realtime)")
+            raise ProtocolError(
+                ErrorCode.BAD_REQUEST, "a lab runs in real time only (clock=realtime)"
+            )
         if req.n_robots != len(self.lab.robots):
             raise ProtocolError(
-                "bad_request", f"this lab has {len(self.lab.robots)} robots, not {req.n_robots}"
+                ErrorCode.BAD_REQUEST,
+                f"this lab has {len(self.lab.robots)} robots, not {req.n_robots}",
             )
         if self.busy:
-            raise ProtocolError("busy", f"lab {self.lab.sim} is running a run already")
+            raise ProtocolError(ErrorCode.BUSY, f"lab {self.lab.sim} is running a run already")
         self.busy = True
         q.reply(q.key, RunAccepted(run=req.run, sim=self.lab.sim))
         task = asyncio.get_running_loop().create_task(self._run(req))
