@@ -52,6 +52,12 @@ def cli(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--robots", type=int, default=4, help="publishers declared at start for robots 0..N-1"
     )
+    p.add_argument(
+        "--lab",
+        action="store_true",
+        help="real robots (or the emulated fleet) own their pose, gas, anemometer and cmd_vel "
+        "topics: publish only /tf, markers and behaviour",
+    )
     args = p.parse_args(argv)
 
     async def entry(ctx: ServiceContext) -> None:
@@ -65,7 +71,7 @@ def cli(argv: list[str] | None = None) -> int:
 
             dds = DdsNode(node, peers=args.dds_peers.split(","))
             transports.append(dds)
-        gw = Gateway(ctx.bus, ctx.keys, transports, robots=args.robots)
+        gw = Gateway(ctx.bus, ctx.keys, transports, robots=args.robots, robots_own=not args.lab)
         ctx.log.info(
             "ROS 2 gateway up",
             extra={"node": zn.token_key, "domain": args.domain, "dds": bool(args.dds)},

@@ -59,7 +59,17 @@ class Transport(Protocol):
 class Gateway:
     """Publishes what ``bus`` carries on ``transports`` while something subscribes."""
 
-    def __init__(self, bus: Bus, keys: Keys, transports: list[Transport], robots: int = 4) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        keys: Keys,
+        transports: list[Transport],
+        robots: int = 4,
+        *,
+        robots_own: bool = True,
+    ) -> None:
+        """``robots_own=False`` (a lab, docs/ros2.md): no pose, gas, anemometer or cmd_vel."""
+        self.robots_own = robots_own
         self.bus = bus
         self.keys = keys
         self.transports = transports
@@ -74,7 +84,7 @@ class Gateway:
 
     # -- publishers -------------------------------------------------------------------------
     def _ensure_fleet(self, n: int) -> None:
-        for topic in tp.fleet_topics(n):
+        for topic in tp.fleet_topics(n, robots_own=self.robots_own):
             if topic.name in self.sinks:
                 continue
             sinks = [t.publisher(topic) for t in self.transports]

@@ -71,10 +71,13 @@ def robot_topics(robot: int | str) -> list[Topic]:
     ]
 
 
-def fleet_topics(n_robots: int) -> list[Topic]:
+def fleet_topics(n_robots: int, *, robots_own: bool = True) -> list[Topic]:
+    """The gateway's topics. ``robots_own=False`` leaves out the topics real robots publish or
+    subscribe to themselves (pose, gas, anemometer, cmd_vel): in a lab they are the robots'
+    and the lab bridge's, and the gateway would echo them back."""
     out = [TF_TOPIC, MARKERS_TOPIC]
     for i in range(n_robots):
-        out.extend(robot_topics(i))
+        out.extend(robot_topics(i) if robots_own else [behaviour_topic(i)])
     return out
 
 

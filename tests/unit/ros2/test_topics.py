@@ -91,3 +91,8 @@ def test_arena_markers() -> None:
     source = next(m for m in ms if m.ns == "source")
     assert (source.pose.position.x, source.pose.position.y) == (1.0, 2.5)
     assert {m.ns for m in ms} == {"arena", "source", "start", "end"}
+
+
+def test_in_a_lab_the_gateway_leaves_the_robots_topics_to_them() -> None:
+    names = {t.name for t in tp.fleet_topics(2, robots_own=False)}
+    assert names == {"/tf", "markers", "robot0/behaviour", "robot1/behaviour"}
