@@ -46,6 +46,11 @@ class ErrorCode(enum.StrEnum):
     UNKNOWN_DB = "unknown_db"  # a concrete database the replica does not hold
     BAD_PARAMETERS = "bad_parameters"  # a near query without x, y, r
     UNREADABLE = "unreadable"  # an error reply that did not decode (the client's own tag)
+    # the store's admission bounds (services/vt_store/admission.py)
+    OUT_OF_WINDOW = "out_of_window"  # a cycle or order outside the database's window
+    STALE = "stale"  # an insert the window would drop at once
+    TOO_MANY_ORPHANS = "too_many_orphans"
+    TOO_MANY_DATABASES = "too_many_databases"
     # the robot agent (services/robot_agent/)
     STORE_UNAVAILABLE = "store_unavailable"
     AGENT_ERROR = "agent_error"

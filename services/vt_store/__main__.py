@@ -14,6 +14,7 @@ from services.runtime import (
     run_service,
     settings_from_args,
 )
+from services.vt_store.admission import MAX_DATABASES, MAX_LEAD_CYCLES, MAX_ORPHANS, Limits
 from services.vt_store.persist import Persistence
 from services.vt_store.replica import Replica
 
@@ -39,6 +40,24 @@ def parser() -> argparse.ArgumentParser:
         default=0.25,
         help="how often the replica publishes its digests (anti-entropy), s",
     )
+    p.add_argument(
+        "--max-lead-cycles",
+        type=int,
+        default=MAX_LEAD_CYCLES,
+        help="refuse a write whose cycle leads its database's clock by more (docs/vt_store.md)",
+    )
+    p.add_argument(
+        "--max-orphans",
+        type=int,
+        default=MAX_ORPHANS,
+        help="orphan VTs (deltas whose insert is unseen) per database at most",
+    )
+    p.add_argument(
+        "--max-databases",
+        type=int,
+        default=MAX_DATABASES,
+        help="databases this replica holds at most; a write creating one more is refused",
+    )
     add_session_args(p)
     return p
 
@@ -63,6 +82,7 @@ def cli(argv: list[str] | None = None) -> int:
                 ctx.bus,
                 persistence,
                 digest_interval_s=args.digest_interval_s,
+                limits=Limits(args.max_lead_cycles, args.max_orphans, args.max_databases),
                 log=ctx.log,
             )
             await replica.serve(ctx)

@@ -117,6 +117,9 @@ class Database:
         self._cell_m = cell_m
         self.floor: VTId | None = None
         self.visible_k = 0  # base holds every record of cycles < visible_k
+        # The database's own clock: the largest cycle of any record it accepted (merged or held).
+        # Writes are admitted only within a window of it (services/vt_store/admission.py).
+        self.clock = 0
         self._entries: dict[VTId, _Entry] = {}
         self._orphans: dict[VTId, dict[str, Slot]] = {}
         self._heap: list[VTId] = []  # ids in the window, min first (lazy: may hold evicted ids)
@@ -129,11 +132,15 @@ class Database:
     def apply(self, inserts: Iterable[InsertRec] = (), slots: Iterable[SlotRec] = ()) -> Changes:
         """Merge records (any order, duplicates allowed). Records of cycles >= visible_k are held."""
         for rec in inserts:
+            if rec.k > self.clock:
+                self.clock = rec.k
             if rec.k < self.visible_k:
                 self._merge_insert(rec)
             else:
                 self._hold(rec.k).add_insert(rec)
         for srec in slots:
+            if srec.k > self.clock:
+                self.clock = srec.k
             if srec.k < self.visible_k:
                 self._merge_slot(srec)
             else:
@@ -183,6 +190,41 @@ class Database:
         return len(self._entries)
 
     @property
+    def orphan_count(self) -> int:
+        """VT ids with slots but no insert: orphans, and held slots naming no VT known yet."""
+        pending = {i for h in self._held.values() for i, _ in h.slots}
+        if pending:
+            pending -= self._entries.keys()
+            pending -= self._orphans.keys()
+            for h in self._held.values():
+                pending -= h.inserts.keys()
+        return len(self._orphans) + len(pending)
+
+    def knows(self, i: VTId) -> bool:
+        """Whether ``i`` is a VT of the window or a held insert, or already has orphan slots."""
+        return (
+            i in self._entries
+            or i in self._orphans
+            or any(i in h.inserts for h in self._held.values())
+        )
+
+    def lowest_kept(self) -> VTId | None:
+        """The smallest id the window keeps once the held records are folded in, if it is full
+        then (a new insert below it would be evicted at once); None while it is not full."""
+        held = sorted({i for h in self._held.values() for i in h.inserts} - self._entries.keys())
+        excess = len(self._entries) + len(held) - self.capacity
+        if excess < 0:
+            return None
+        if not held:
+            while self._heap[0] not in self._entries:  # the heap is lazy: drop evicted ids
+                heapq.heappop(self._heap)
+            return self._heap[0]
+        # The (excess + 1)-th smallest of window and held inserts is among the excess + 1
+        # smallest of each.
+        base = heapq.nsmallest(excess + 1, (i for i in self._heap if i in self._entries))
+        return sorted(base + held[: excess + 1])[excess]
+
+    @property
     def held_count(self) -> int:
         return sum(len(h.inserts) + len(h.slots) for h in self._held.values())
 
@@ -193,6 +235,7 @@ class Database:
         twin._grid = None
         twin.floor = self.floor
         twin.visible_k = self.visible_k
+        twin.clock = self.clock
         twin._entries = {i: _Entry(e.rec, dict(e.slots), e.q) for i, e in self._entries.items()}
         twin._orphans = {i: dict(s) for i, s in self._orphans.items()}
         twin._heap = list(self._heap)

@@ -17,6 +17,7 @@ from protocol import ErrorCode, ProtocolError
 from protocol.codec import decode_strict
 from protocol.keys import Keys
 from protocol.vt import MAX_BATCH_WRITES, VtWrite, VtWriteBatch
+from services.vt_store.admission import Limits, check_kept, check_window
 from services.vt_store.batching import WriteId, acks_for
 from services.vt_store.core import Changes, Database, InsertRec, SlotRec
 from services.vt_store.persist import Persistence
@@ -68,6 +69,7 @@ class Holder(Protocol):
     versions: dict[str, int]
     counters: dict[str, int]
     log: logging.Logger
+    limits: Limits  # the admission bounds (services/vt_store/admission.py)
 
     @property
     def keys(self) -> Keys: ...
@@ -91,6 +93,13 @@ class GroupCommit:
         dbs = self.replica.dbs
         db = dbs.get(name)
         if db is None:
+            limit = self.replica.limits.max_databases
+            if len(dbs) >= limit:
+                raise ProtocolError(
+                    ErrorCode.TOO_MANY_DATABASES,
+                    f"replica {self.replica.id} holds {len(dbs)} databases, its cap "
+                    f"(--max-databases {limit}); {name!r} is not created",
+                )
             db = Database(name, capacity)
             dbs[name] = db
             self.replica.persistence.ensure_db(name, capacity)
@@ -115,6 +124,9 @@ class GroupCommit:
         try:
             for w in writes:
                 try:
+                    # The window is checked before the database exists or folds: a refused
+                    # write changes nothing (services/vt_store/admission.py).
+                    check_window(rep.dbs.get(w.db), w.db, w.k, w.inserts, w.slots, rep.limits)
                     db = self.database(w.db, w.capacity)
                 except ProtocolError as exc:
                     outcomes.append(exc)
@@ -126,6 +138,11 @@ class GroupCommit:
                 # (lock-step): fold them, so that a replica nobody reads from does not hold a
                 # whole run's records.
                 t.absorb(db.fold(w.k))
+                try:
+                    check_kept(db, w.inserts, w.slots, rep.limits)
+                except ProtocolError as exc:
+                    outcomes.append(exc)
+                    continue
                 t.absorb(db.apply(w.inserts, w.slots))
                 t.inserts.extend(w.inserts)
                 t.slots.extend(w.slots)

@@ -12,8 +12,9 @@ cycle k sees exactly the writes of cycles before k.
 
 from __future__ import annotations
 
-from services.vt_store.core import DEFAULT_CAPACITY, Database
-from services.vt_store.ledger import Ledger
+from services.vt_store.admission import Limits, check_kept, check_window
+from services.vt_store.core import DEFAULT_CAPACITY, Database, InsertRec, SlotRec
+from services.vt_store.ledger import Ledger, check_batch
 from services.vt_store.spatial import DEFAULT_CELL_M
 from services.vt_store.types import VT, WriteBatch
 
@@ -21,13 +22,20 @@ from services.vt_store.types import VT, WriteBatch
 class InprocStore:
     """Named databases in this process; implements ``StoreClient``."""
 
-    def __init__(self, capacity: int = DEFAULT_CAPACITY, *, cell_m: float = DEFAULT_CELL_M) -> None:
+    def __init__(
+        self,
+        capacity: int = DEFAULT_CAPACITY,
+        *,
+        cell_m: float = DEFAULT_CELL_M,
+        limits: Limits | None = None,
+    ) -> None:
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.capacity = capacity
         self._cell_m = cell_m
         self._dbs: dict[str, Database] = {}
         self._ledger = Ledger()
+        self.limits = limits or Limits()
 
     def create(self, db: str, capacity: int | None = None) -> Database:
         """Create ``db`` with its own N (or return it if it exists with the same N)."""
@@ -48,9 +56,16 @@ class InprocStore:
         return self.database(db).near(x, y, r, k=k)
 
     def write(self, db: str, batch: WriteBatch) -> None:
-        rec = self._ledger.records(db, batch)  # raises before anything changes
+        # The replicas' admission rules (services/vt_store/admission.py), so that a write is
+        # refused alike in either wiring, before the ledger counts it or anything changes.
+        check_batch(batch)
+        inserts = [InsertRec(i.id, batch.k, i.sx, i.sy, i.ex, i.ey, i.q0) for i in batch.inserts]
+        named = [SlotRec(d.id, batch.actor, 0, batch.k, 0.0) for d in batch.deltas]
+        check_window(self._dbs.get(db), db, batch.k, inserts, named, self.limits)
         target = self.database(db)
         target.fold(batch.k)  # every read of the cycles before k is done (as in a replica)
+        check_kept(target, inserts, named, self.limits)
+        rec = self._ledger.records(db, batch)  # raises before anything changes
         target.apply(rec.inserts, rec.slots)
 
     def databases(self) -> list[str]:

@@ -39,6 +39,7 @@ from protocol.vt import (
     VtWrite,
 )
 from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
+from services.vt_store.admission import Limits
 from services.vt_store.agreement import Agreement
 from services.vt_store.anti_entropy import ScheduleSettings
 from services.vt_store.core import Database
@@ -70,6 +71,7 @@ class Replica:
         *,
         digest_interval_s: float = 0.25,
         sync_timeout_s: float = 10.0,
+        limits: Limits | None = None,
         log: logging.Logger | None = None,
     ) -> None:
         self.id = replica_id
@@ -80,6 +82,7 @@ class Replica:
         self.caught_up = False
         self.digest_interval_s = digest_interval_s
         self.sync_timeout_s = sync_timeout_s
+        self.limits = limits or Limits()
         self.log = log or logging.getLogger("cpt.vt_store.replica")
         self.versions: dict[str, int] = dict.fromkeys(self.dbs, 0)
         self._digests: dict[str, tuple[int, str]] = {}
