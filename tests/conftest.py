@@ -21,6 +21,7 @@ Option ``--regen-golden`` rewrites ``tests/golden/*.msgpack`` from the examples 
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import json
 import os
 import queue
@@ -64,6 +65,30 @@ def missing(reason: str) -> NoReturn:
     if os.environ.get("CI", "").lower() not in ("", "0", "false"):
         pytest.fail(f"{reason}: CI must provide it (.ci/run installs it and runs as root)")
     pytest.skip(reason)
+
+
+def listening_sockets(pid: int) -> set[tuple[str, int]]:
+    """The TCP (v4 and v6) sockets process ``pid`` listens on, as (address, port), read from
+    /proc: the socket inodes among its open files, matched against /proc/<pid>/net/tcp{,6}."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        with contextlib.suppress(OSError):
+            target = os.readlink(fd)
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    out: set[tuple[str, int]] = set()
+    for table, width in (("tcp", 4), ("tcp6", 16)):
+        for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]:
+            cols = line.split()
+            local, state, inode = cols[1], cols[3], cols[9]
+            if state != "0A" or inode not in inodes:  # 0A: TCP_LISTEN
+                continue
+            addr_hex, port_hex = local.split(":")
+            raw = bytes.fromhex(addr_hex)
+            # /proc prints each 32-bit word in host (little-endian) order
+            words = b"".join(raw[i : i + 4][::-1] for i in range(0, width, 4))
+            out.add((str(ipaddress.ip_address(words)), int(port_hex, 16)))
+    return out
 
 
 @pytest.fixture

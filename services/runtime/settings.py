@@ -17,14 +17,26 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from protocol.codec import MAX_PAYLOAD_BYTES
 from protocol.keys import DEFAULT_ROOT, Keys, check_id
 from services.runtime.credentials import session_fields
 
 Mode = Literal["router", "peer", "client"]
+PEER_LISTEN = ("tcp/127.0.0.1:0",)  # what a peer listens on unless told
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"  # Zenoh's usual port, loopback only
+# Zenoh reassembles a fragmented message up to ``transport/link/rx/max_message_size`` (default
+# 1 GiB) before anyone looks at it: a 256 MiB payload reached every replica and grew each by
+# 300 MB before the codec's 4 MiB check refused it. Every session the project opens (routers
+# included) drops what is larger than the codec's limit plus room for the key expression and
+# the message's own headers, at the link, before it is assembled in full.
+TRANSPORT_HEADROOM_BYTES = 64 * 1024
+MAX_MESSAGE_BYTES = MAX_PAYLOAD_BYTES + TRANSPORT_HEADROOM_BYTES
+# One batch on a link (Zenoh's default and maximum, 65535): the receive buffer holds one batch,
+# a larger message travels as fragments of it, reassembled up to MAX_MESSAGE_BYTES.
+BATCH_BYTES = 65_535
 
 
 class TlsSettings(BaseModel):
@@ -61,7 +73,10 @@ class SessionSettings(BaseModel):
     connect: tuple[str, ...] = (DEFAULT_ROUTER_ENDPOINT,)
     # Peers listen on a loopback ephemeral port by default so a one-machine deployment never
     # opens a port on the network; pass e.g. tcp/0.0.0.0:0 to accept direct links from other hosts.
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    # A client has every link through its router and listens nowhere unless given endpoints. An
+    # empty tuple is passed to Zenoh as an empty list: no listener at all (left out, Zenoh's own
+    # default would apply, which for a peer is every interface).
+    listen: tuple[str, ...] = PEER_LISTEN
     root: str = DEFAULT_ROOT
     multicast_scouting: bool = False
     # Link lease, ms: a hung (not crashed) process is declared dead after about one lease.
@@ -74,6 +89,13 @@ class SessionSettings(BaseModel):
     access_control: dict[str, Any] | None = None  # Zenoh's ``access_control`` section as is
     extra: dict[str, Any] = Field(default_factory=dict)  # raw Zenoh config path -> JSON value
 
+    @model_validator(mode="before")
+    @classmethod
+    def _client_listens_nowhere(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "listen" not in data and data.get("mode") == "client":
+            return {**data, "listen": ()}
+        return data
+
     @property
     def keys(self) -> Keys:
         return Keys(self.root)
@@ -83,11 +105,13 @@ class SessionSettings(BaseModel):
         pairs: list[tuple[str, Any]] = [
             ("mode", self.mode),
             ("scouting/multicast/enabled", self.multicast_scouting),
+            ("transport/link/rx/max_message_size", MAX_MESSAGE_BYTES),
+            ("transport/link/rx/buffer_size", BATCH_BYTES),
+            ("transport/link/tx/batch_size", BATCH_BYTES),
         ]
         if self.connect:
             pairs.append(("connect/endpoints", list(self.connect)))
-        if self.listen:
-            pairs.append(("listen/endpoints", list(self.listen)))
+        pairs.append(("listen/endpoints", list(self.listen)))
         if self.lease_ms is not None:
             pairs.append(("transport/link/tx/lease", self.lease_ms))
         if self.connect_timeout_ms is not None:
@@ -240,6 +264,8 @@ def settings_from_args(
         update["connect"] = connect
     if (listen := _endpoints(args.listen)) is not None:
         update["listen"] = listen
+    elif update.get("mode") == "client" and base.listen == PEER_LISTEN:
+        update["listen"] = ()  # a client listens nowhere unless asked
     if args.root is not None:
         update["root"] = args.root
     if args.zenoh_config is not None:

@@ -16,7 +16,7 @@ from protocol import ErrorReply, decode, encode
 from protocol.vt import VtNear, VtWrite
 from services.runtime import Bus
 from services.vt_store import Delta, Insert, VTId, WriteBatch, vt_id
-from services.vt_store.bus_client import BusStore
+from services.vt_store.bus_client import BusStore, StoreRefused
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
@@ -299,5 +299,109 @@ def test_plain_get_on_stats_returns_documented_maps(
                 assert m["size"] == 1
                 assert m["q_mean"] == 2.0
                 assert isinstance(m["digest"], str)
+
+    asyncio.run(run())
+
+
+def _freeze_write(seq: int) -> VtWrite:
+    """Issue 24's freeze attack: 64 inserts at order 2**62 in one write."""
+    return VtWrite.model_validate(
+        {
+            "db": "frozen",
+            "k": 3,
+            "actor": "evil",
+            "seq": seq,
+            "inserts": [
+                {"order": 2**62 - i, "origin": "evil", "sx": 1, "sy": 1, "ex": 1, "ey": 1, "q0": 9}
+                for i in range(64)
+            ],
+        }
+    )
+
+
+def test_huge_orders_are_refused_by_every_replica_and_later_writes_kept(
+    router: Router, replicas: dict[str, ServiceProcess]
+) -> None:
+    async def run() -> None:
+        async with Bus(bus_settings(router.endpoint)) as bus, BusStore(bus, capacity=8) as store:
+            await store.wait_replicas(3)
+            await store.write(
+                "frozen",
+                WriteBatch(k=0, actor="r0", inserts=[Insert(vt_id(0, 0, "r0"), 1, 1, 1, 1, 0.5)]),
+            )
+            k = bus.keys
+            for seq in range(1, 5):  # four writes, on the query path: every replica says why
+                replies = await bus.query(
+                    k.vt_write("frozen"), payload=encode(_freeze_write(seq)), timeout_s=5
+                )
+                assert len(replies) == len(REPLICAS)
+                for r in replies:
+                    assert not r.ok
+                    assert decode(r.payload, [ErrorReply]).code == "out_of_window"
+            # the published paths take no reply: the replicas drop and count them
+            for seq in range(5, 9):
+                await bus.publish(k.vt_ops("frozen", "evil"), encode(_freeze_write(seq)))
+            # A buggy client through BusStore gets the refusal as StoreRefused.
+            buggy = WriteBatch(
+                k=1, actor="r1", inserts=[Insert(VTId(2**62, "r1"), 1, 1, 1, 1, 0.5)]
+            )
+            with pytest.raises(StoreRefused, match="out_of_window"):
+                await store.write("frozen", buggy)
+            # Later valid writes are kept by every replica (N = 8: the window moves on them).
+            for kk in range(1, 20):
+                ins = Insert(vt_id(kk, 0, "r0"), 1, 1, 1, 1, 0.5)
+                await store.write("frozen", WriteBatch(k=kk, actor="r0", inserts=[ins]))
+            await _converged(store, "frozen", 3)
+            want = [vt_id(kk, 0, "r0") for kk in range(12, 20)]
+            for rid in REPLICAS:
+                assert [v.id for v in await store.dump("frozen", replica=rid)] == want
+
+    asyncio.run(run())
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise AssertionError(f"no VmRSS for {pid}")
+
+
+def test_a_64_mib_message_is_dropped_at_the_transport(
+    router: Router, replicas: dict[str, ServiceProcess]
+) -> None:
+    """Every session caps a message at the codec's limit plus headroom
+    (transport/link/rx/max_message_size): the router drops a 64 MiB publication before any
+    replica sees it, so no replica grows, and the next write goes through."""
+
+    async def run() -> None:
+        async with Bus(bus_settings(router.endpoint)) as bus, BusStore(bus) as store:
+            await store.wait_replicas(3)
+            await store.write(
+                "big",
+                WriteBatch(k=0, actor="r0", inserts=[Insert(vt_id(0, 0, "r0"), 1, 1, 1, 1, 1)]),
+            )
+            pids = {rid: p.proc.pid for rid, p in replicas.items()}
+            before = {rid: _rss_mb(pid) for rid, pid in pids.items()}
+            router_before = _rss_mb(router.process.proc.pid)
+            blob = bytes(64 * 1024 * 1024)
+            # The attacker's own session takes messages of any size: the cap that counts is the
+            # receiving side's (the router's, then each replica's).
+            raw = bus_settings(
+                router.endpoint, extra={"transport/link/rx/max_message_size": 1 << 30}
+            )
+            async with Bus(raw) as evil:
+                for key in (evil.keys.vt_ops("big", "evil"), evil.keys.vt_batch("big", "wevil")):
+                    await evil.publish(key, blob)
+                await evil.query(evil.keys.vt_write("big"), payload=blob, timeout_s=5)
+            await store.write(
+                "big",
+                WriteBatch(k=1, actor="r0", inserts=[Insert(vt_id(1, 0, "r0"), 1, 1, 1, 1, 1)]),
+            )
+            await _converged(store, "big", 3)
+            for rid, pid in pids.items():
+                assert _rss_mb(pid) - before[rid] < 50, (rid, before[rid], _rss_mb(pid))
+            assert _rss_mb(router.process.proc.pid) - router_before < 50 + 64
+            stats = await store.stats("big")
+            assert {s.size for s in stats} == {2}
 
     asyncio.run(run())

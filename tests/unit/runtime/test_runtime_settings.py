@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from protocol.codec import MAX_PAYLOAD_BYTES
 from services.runtime import SessionSettings, add_session_args, settings_from_args, zenoh_config
 
 
@@ -42,7 +43,24 @@ def test_flags_override_and_endpoint_lists() -> None:
     assert s.connect == ("tcp/10.0.0.1:7447", "tcp/10.0.0.2:7447")
     assert s.listen == ()
     assert s.keys.alive("x", 1) == "lab2/v1/alive/x/1"
-    assert "listen/endpoints" not in dict(s.zenoh_pairs())
+    # An empty list, not left out: left out, Zenoh's default would listen on every interface.
+    assert dict(s.zenoh_pairs())["listen/endpoints"] == []
+
+
+def test_a_client_listens_nowhere_unless_asked() -> None:
+    assert parse("--mode", "client").listen == ()
+    assert SessionSettings(mode="client").listen == ()
+    assert parse("--mode", "client", "--listen", "tcp/127.0.0.1:0").listen == ("tcp/127.0.0.1:0",)
+    assert parse("--mode", "peer", "--listen", "none").listen == ()
+    assert parse().listen == ("tcp/127.0.0.1:0",)  # a peer: loopback only
+
+
+def test_every_session_caps_messages_at_the_codec_limit() -> None:
+    for s in (parse(), parse("--mode", "client"), SessionSettings(mode="router")):
+        pairs = dict(s.zenoh_pairs())
+        assert pairs["transport/link/rx/max_message_size"] == MAX_PAYLOAD_BYTES + 64 * 1024
+        assert pairs["transport/link/tx/batch_size"] == pairs["transport/link/rx/buffer_size"]
+        zenoh_config(s)  # Zenoh accepts them
 
 
 def test_base_values_survive_when_flags_are_absent() -> None:
