@@ -62,7 +62,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def view(args: argparse.Namespace) -> int:
-    from services.viewer.app import entry_for
+    from services.viewer.app import entry_for, guard_of
 
     settings = settings_from_args(args, base=CLIENT_DEFAULTS)
 
@@ -70,8 +70,10 @@ def view(args: argparse.Namespace) -> int:
         print(f"viewer: {url} (on {', '.join(settings.connect)}; Ctrl-C stops it)", flush=True)
 
     try:
-        main = entry_for(args.http or DEFAULT_HTTP, args.vt_poll_s, on_url=say)
-    except ValueError as exc:
+        main = entry_for(
+            args.http or DEFAULT_HTTP, args.vt_poll_s, on_url=say, guard=guard_of(args)
+        )
+    except (OSError, ValueError) as exc:
         print(f"cpt view: {exc}", file=sys.stderr)
         return 2
     return run_service(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+from collections.abc import Awaitable, Callable
 from importlib import resources
 from typing import Any
 
@@ -21,10 +22,30 @@ from aiohttp import WSMsgType, web
 
 from protocol.errors import ProtocolError
 from protocol.keys import check_id
+from services.viewer.guard import TOKEN_COOKIE, Guard
 from services.viewer.service import TrackerUnavailable, Viewer
 
+Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".png": "image/png"}
 VIEWER_KEY: web.AppKey[Viewer] = web.AppKey("viewer", Viewer)
+GUARD_KEY: web.AppKey[Guard] = web.AppKey("guard", Guard)
+
+
+@web.middleware
+async def check_host(request: web.Request, handler: Handler) -> web.StreamResponse:
+    """Host and Origin checked before any route (services/viewer/guard.py)."""
+    verdict = request.app[GUARD_KEY].check(
+        request.headers.get("Host"),
+        request.headers.get("Origin"),
+        request.query.get("token"),
+        request.cookies.get(TOKEN_COOKIE),
+    )
+    if verdict.status != 200:
+        return web.Response(status=verdict.status, text=verdict.reason + "\n")
+    response = await handler(request)
+    if verdict.set_cookie and isinstance(response, web.Response):
+        response.set_cookie(TOKEN_COOKIE, request.query["token"], httponly=True, samesite="Strict")
+    return response
 
 
 def _static(name: str) -> tuple[bytes, str] | None:
@@ -124,9 +145,10 @@ async def stream(request: web.Request) -> web.StreamResponse:
     return ws
 
 
-def app_for(viewer: Viewer) -> web.Application:
-    app = web.Application()
+def app_for(viewer: Viewer, guard: Guard | None = None) -> web.Application:
+    app = web.Application(middlewares=[check_host])
     app[VIEWER_KEY] = viewer
+    app[GUARD_KEY] = guard or Guard()
     app.router.add_get("/", index)
     app.router.add_get("/static/{name}", static)
     app.router.add_get("/api/runs", runs)
@@ -136,9 +158,9 @@ def app_for(viewer: Viewer) -> web.Application:
     return app
 
 
-async def serve(viewer: Viewer, host: str, port: int) -> web.AppRunner:
+async def serve(viewer: Viewer, host: str, port: int, guard: Guard | None = None) -> web.AppRunner:
     """Start serving; the caller cleans the runner up (``await runner.cleanup()``)."""
-    runner = web.AppRunner(app_for(viewer), access_log=None)
+    runner = web.AppRunner(app_for(viewer, guard), access_log=None)
     await runner.setup()
     site = web.TCPSite(runner, host, port)
     await site.start()
