@@ -10,6 +10,7 @@ Ctrl-C (or SIGTERM) stops every child and exits 0.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import socket
 import sys
@@ -168,6 +169,20 @@ def supervisor_settings(d: Deployment) -> SessionSettings:
     return settings_from_args(p.parse_args(argv))
 
 
+def private_files(log_dir: Path) -> None:
+    """A secured deployment keeps what it writes to its own user: files 0600 in folders 0700.
+
+    The umask is inherited by every child, so the SQLite files of the store and the tracker (and
+    SQLite's -wal/-shm beside them, which take the database's mode), the logs and every folder a
+    child creates get it; the log folder and the logs already there are tightened too."""
+    os.umask(0o077)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_dir.chmod(0o700)
+    for f in log_dir.iterdir():
+        if f.is_file():
+            f.chmod(0o600)
+
+
 def viewer_url(d: Deployment) -> str | None:
     """The URL of the deployment's viewer page (None: no viewer, or it picks a free port)."""
     spec = d.services.get("viewer")
@@ -207,6 +222,8 @@ def run(args: argparse.Namespace) -> int:
             )
             return 1
     log_dir = Path(args.log_dir).resolve()
+    if d.security.authenticates:
+        private_files(log_dir)
     sup_id = args.id or "deploy-" + re.sub(r"[^A-Za-z0-9_-]", "-", socket.gethostname())[:50]
 
     async def main(ctx: ServiceContext) -> None:

@@ -25,6 +25,7 @@ from protocol.messages import (
     TrackOutRecord,
     TruthFrame,
 )
+from services.runtime.files import follow_umask
 from services.tracker.records import RunResult, TrajectoryBuilder
 
 _SCHEMA = """
@@ -58,6 +59,8 @@ class RunStore:
         self._db = sqlite3.connect(str(path), check_same_thread=False)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
+        if str(path) != ":memory:":
+            follow_umask(Path(path))  # a secured deployment's file stays private
         self._db.executescript(_SCHEMA)
         self._db.commit()
 

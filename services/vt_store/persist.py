@@ -19,6 +19,7 @@ import sqlite3
 from collections.abc import Iterable
 from pathlib import Path
 
+from services.runtime.files import follow_umask
 from services.vt_store.core import Changes, Database, InsertRec, SlotRec
 from services.vt_store.spatial import DEFAULT_CELL_M
 from services.vt_store.types import VTId
@@ -49,6 +50,7 @@ class Persistence:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._conn = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
         self._conn.execute("PRAGMA journal_mode=WAL")
+        follow_umask(self.path)  # a secured deployment's file stays private
         self._conn.execute("PRAGMA synchronous=NORMAL")
         self._conn.executescript(_SCHEMA)
         columns = {row[1] for row in self._conn.execute("PRAGMA table_info(inserts)")}
