@@ -89,10 +89,17 @@ class Security(_Strict):
         )
 
     def role_flags(self, role: str | None) -> list[str]:
-        """``--user/--password-file`` of ``role`` from the credentials directory."""
+        """``--user/--password-file`` of ``role`` from the credentials directory, and the role's
+        own certificate (``<role>.pem`` beside the host's, as ``cpt security init`` writes one
+        per robot-agent process) when there is one; given after the host's, it wins."""
         if self.credentials is None or role is None:
             return []
-        return ["--user", role, "--password-file", str(Path(self.credentials) / f"{role}.password")]
+        out = ["--user", role, "--password-file", str(Path(self.credentials) / f"{role}.password")]
+        if self.tls_cert is not None:
+            own = Path(self.tls_cert).parent / f"{role}.pem"
+            if own.exists():
+                out += ["--tls-cert", str(own), "--tls-key", str(own.with_suffix(".key"))]
+        return out
 
     def flags(self, *, router: bool) -> list[str]:
         out: list[str] = []
@@ -216,7 +223,8 @@ class Instance:
 
     @property
     def role(self) -> str | None:
-        return self.spec.role or SERVICE_ROLES.get(self.service)
+        role = self.spec.role or SERVICE_ROLES.get(self.service)
+        return None if role is None else role.replace("{id}", self.instance)
 
 
 def local_endpoint(listen: str) -> str:

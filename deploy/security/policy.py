@@ -11,9 +11,16 @@ Roles and why they hold what they hold:
 
 - ``world``: answers run control (``run/*/start``, ``run/*/abort``, ``sim/*/runs``), publishes a
   run's announce, observations, truth frames and end, subscribes to the robots' commands.
-- ``robot``: subscribes to announces, ends and its observations; publishes commands and events;
-  is a VT store client (writes, reads, acknowledgements). It cannot answer ``run/*/start`` nor
-  publish truth frames.
+- ``agent-<id>``, one user (and one certificate, whose common name is the user) per robot-agent
+  process ``<id>`` of the fleet layout (``Fleet``): subscribes to announces, ends, the fleet's
+  observations and its own robots'; publishes commands and events of **its own robots only**
+  (``run/*/robot/<i>/cmd|event``) and its own batch (``run/*/host/<id>/cmd``); declares only its
+  own liveliness tokens (``alive/robot_agent/<id>``, ``alive/robot/<i>``); is a VT store client.
+  It cannot answer ``run/*/start``, publish truth frames, or speak for another agent's robots.
+  What a static ACL cannot scope: the VT store keys of the runs an agent takes part in (runs and
+  their databases are named at run time, the router's ACL is fixed at start), so every agent may
+  write any database; the store's admission bounds (services/vt_store/admission.py) and the
+  threat model in docs/deploy.md say what that still allows.
 - ``store``: a VT store replica (its queryables, the operation log and digests, anti-entropy).
 - ``tracker``: subscribes to every run's channels, answers ``tracker/**``, publishes its notices.
 - ``operator``: starts and aborts runs and reads results (``cpt run``, ``campaign``, ...).
@@ -38,7 +45,6 @@ from protocol.keys import Keys
 ROLES = (
     "router",
     "world",
-    "robot",
     "store",
     "tracker",
     "operator",
@@ -46,11 +52,12 @@ ROLES = (
     "viewer",
     "supervisor",
 )
-# The role each service of a deployment runs as (deploy/deployment.py).
+AGENT_ROLE = "agent-{id}"  # a robot-agent process's user: one per process of the fleet layout
+# The role each service of a deployment runs as (deploy/deployment.py); "{id}": the instance id.
 SERVICE_ROLES = {
     "router": "router",
     "world_sim": "world",
-    "robot_agent": "robot",
+    "robot_agent": AGENT_ROLE,
     "vt_store": "store",
     "tracker": "tracker",
     "viewer": "viewer",
@@ -71,8 +78,68 @@ class Grant:
     keys: tuple[str, ...]
 
 
-def grants(k: Keys) -> dict[str, list[Grant]]:
-    """Role -> what it may send to the router (ingress)."""
+Fleet = dict[str, tuple[int, ...]]  # robot-agent process id -> the robots it hosts
+DEFAULT_FLEET: Fleet = {"robots0-3": (0, 1, 2, 3)}  # deploy/deployments/local.toml's one agent
+
+
+def agent_user(agent: str) -> str:
+    return AGENT_ROLE.replace("{id}", agent)
+
+
+def check_fleet(fleet: Fleet) -> None:
+    """Every robot hosted by one agent only, every agent hosting at least one."""
+    seen: dict[int, str] = {}
+    for agent, robots in fleet.items():
+        if not robots:
+            raise ValueError(f"agent {agent!r} hosts no robot")
+        for r in robots:
+            if r in seen:
+                raise ValueError(f"robot {r} is hosted by both {seen[r]!r} and {agent!r}")
+            seen[r] = agent
+
+
+def agent_grants(k: Keys, agent: str, robots: tuple[int, ...]) -> list[Grant]:
+    """What one robot-agent process may send: its own robots' keys, the shared reads."""
+    return [
+        Grant(
+            SUB,
+            (
+                k.run_announce("*"),
+                k.run_end("*"),
+                k.fleet_obs("*"),
+                *(k.obs("*", r) for r in robots),
+            ),
+        ),
+        Grant(
+            PUT,
+            (
+                *(k.cmd("*", r) for r in robots),
+                *(k.event("*", r) for r in robots),
+                k.host_cmd("*", agent),
+            ),
+        ),
+        Grant(QUERY, (k.runs_active("*"),)),
+        *store_client_grants(k),
+        Grant(
+            TOKEN,
+            (k.alive("robot_agent", agent), *(k.alive("robot", r) for r in robots)),
+        ),
+    ]
+
+
+def store_client_grants(k: Keys) -> list[Grant]:
+    store_reads = (k.vt_stats(), k.vt_dump(), k.vt_near())
+    return [
+        Grant(PUT, (k.vt_ops(), k.vt_batch())),
+        Grant(SUB, (k.vt_ack(), k.vt_acks())),
+        Grant(QUERY, (k.vt_write(), *store_reads)),
+    ]
+
+
+def grants(k: Keys, fleet: Fleet | None = None) -> dict[str, list[Grant]]:
+    """Role -> what it may send to the router (ingress); one ``agent-<id>`` role per agent."""
+    fleet = DEFAULT_FLEET if fleet is None else fleet
+    check_fleet(fleet)
     run_channels = (
         k.run_announce("*"),
         k.run_end("*"),
@@ -81,11 +148,6 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
         k.plume("*"),
     )
     store_reads = (k.vt_stats(), k.vt_dump(), k.vt_near())
-    store_client = [
-        Grant(PUT, (k.vt_ops(),)),
-        Grant(SUB, (k.vt_ack(),)),
-        Grant(QUERY, (k.vt_write(), *store_reads)),
-    ]
     out: dict[str, list[Grant]] = {
         "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**",))],
         "world": [
@@ -107,17 +169,10 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
             Grant(SUB, (k.cmd("*", "*"), k.host_cmd("*", "*"))),
             Grant(TOKEN, (k.alive_all("world_sim"),)),
         ],
-        "robot": [
-            Grant(SUB, (k.run_announce("*"), k.run_end("*"), k.obs("*", "*"), k.fleet_obs("*"))),
-            Grant(PUT, (k.cmd("*", "*"), k.host_cmd("*", "*"), k.event("*", "*"))),
-            Grant(QUERY, (k.runs_active("*"),)),
-            *store_client,
-            Grant(TOKEN, (k.alive_all("robot_agent"), k.alive_all("robot"))),
-        ],
         "store": [
             Grant(ANSWER, (k.vt_write(), k.vt_sync(), *store_reads)),
-            Grant(SUB, (k.vt_ops(), k.vt_digest())),
-            Grant(PUT, (k.vt_ack(), k.vt_digest())),
+            Grant(SUB, (k.vt_ops(), k.vt_batch(), k.vt_digest())),
+            Grant(PUT, (k.vt_ack(), k.vt_acks(), k.vt_digest())),
             Grant(QUERY, (k.vt_sync(), k.vt_stats())),
             Grant(TOKEN, (k.alive_all("vt_store"),)),
         ],
@@ -152,13 +207,21 @@ def grants(k: Keys) -> dict[str, list[Grant]]:
         ],
         "supervisor": [Grant(TOKEN, (k.alive_all("deploy"),))],
     }
-    for role in ROLES:
-        out[role].append(Grant(LIVELINESS_READ, (k.alive_all(),)))
+    for agent, robots in fleet.items():
+        out[agent_user(agent)] = agent_grants(k, agent, robots)
+    for role_grants in out.values():
+        role_grants.append(Grant(LIVELINESS_READ, (k.alive_all(),)))
     return out
 
 
-def access_control(k: Keys) -> dict[str, Any]:
-    """Zenoh's ``access_control`` section (zenoh 1.x: rules, subjects, policies; deny by default)."""
+def access_control(k: Keys, fleet: Fleet | None = None) -> dict[str, Any]:
+    """Zenoh's ``access_control`` section (zenoh 1.x: rules, subjects, policies; deny by default).
+
+    An agent's subject is its user *and* its certificate's common name (Zenoh matches a subject
+    when every property given matches): its password alone, or another agent's certificate with
+    it, opens a session that gets none of its rights."""
+    fleet = DEFAULT_FLEET if fleet is None else fleet
+    agents = {agent_user(a) for a in fleet}
     rules: list[dict[str, Any]] = [
         {
             "id": "receive",
@@ -170,7 +233,7 @@ def access_control(k: Keys) -> dict[str, Any]:
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
-    for role, role_grants in grants(k).items():
+    for role, role_grants in grants(k, fleet).items():
         ids = []
         for i, g in enumerate(role_grants):
             rid = f"{role}-{i}"
@@ -184,7 +247,10 @@ def access_control(k: Keys) -> dict[str, Any]:
                     "key_exprs": list(g.keys),
                 }
             )
-        subjects.append({"id": role, "usernames": [role]})
+        subject: dict[str, Any] = {"id": role, "usernames": [role]}
+        if role in agents:
+            subject["cert_common_names"] = [role]
+        subjects.append(subject)
         policies.append({"id": role, "rules": ["receive", *ids], "subjects": [role]})
     acl = {
         "enabled": True,

@@ -27,7 +27,7 @@ from protocol.errors import ProtocolError
 from protocol.messages import ErrorReply
 from protocol.vt import VtAck, VtStats, VtWrite
 from services.runtime import Bus, SessionSettings
-from services.runtime.credentials import session_fields
+from services.runtime.credentials import load_index, session_fields
 from services.runtime.endpoints import parse_endpoint
 
 PROBE_DB = "security-probe"
@@ -98,7 +98,7 @@ async def probe(directory: Path, router: str | None = None) -> dict[str, Any]:
 
     async with (
         Bus(s("observer")) as obs,
-        Bus(s("robot")) as robot,
+        Bus(s(_an_agent(d))) as robot,
         Bus(s("world")) as world,
         Bus(s("operator")) as op,
     ):
@@ -161,6 +161,14 @@ async def probe(directory: Path, router: str | None = None) -> dict[str, Any]:
         "refused": len(refused),
         "as_expected": sum(a["ok"] for a in attempts),
     }
+
+
+def _an_agent(directory: Path) -> str:
+    """A robot-agent process's user (agent-<id>: one per process, deploy/security/policy.py)."""
+    found = sorted((directory / load_index(directory)["credentials"]).glob("agent-*.password"))
+    if not found:
+        raise SystemExit(f"{directory} has no robot-agent user (agent-*.password)")
+    return str(found[0].stem)
 
 
 async def _replies(bus: Bus, key: str, payload: bytes | None, kind: type[Any]) -> list[Any]:

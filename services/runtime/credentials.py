@@ -50,6 +50,10 @@ def session_fields(directory: Path | str, role: str | None, host: str | None) ->
         roles = sorted(p.stem for p in (d / raw["credentials"]).glob("*.password"))
         raise SecurityDirError(f"no role {role!r} in {d} (roles: {', '.join(roles)})")
     cert, key = str(d / hosts[name]["cert"]), str(d / hosts[name]["key"])
+    own = (d / hosts[name]["cert"]).parent / f"{role}.pem"
+    connect_cert, connect_key = cert, key
+    if own.exists():  # a robot-agent process's own certificate: its ACL subject names it
+        connect_cert, connect_key = str(own), str(own.with_suffix(".key"))
     return {
         "mode": "client",
         "connect": (raw["router"],),
@@ -57,8 +61,8 @@ def session_fields(directory: Path | str, role: str | None, host: str | None) ->
         "root": raw.get("root", "cpt"),
         "tls": {
             "root_ca_certificate": str(d / raw["ca"]),
-            "connect_certificate": cert,
-            "connect_private_key": key,
+            "connect_certificate": connect_cert,
+            "connect_private_key": connect_key,
             "listen_certificate": cert,
             "listen_private_key": key,
             "enable_mtls": True,

@@ -16,12 +16,13 @@ import zenoh
 from cryptography import x509
 from cryptography.hazmat.primitives.asymmetric import ec
 
-from deploy.deployment import load
-from deploy.security.init import init, parse_hosts
+from deploy.deployment import DeploymentError, load
+from deploy.security.init import init, parse_fleet, parse_hosts
 from deploy.security.policy import (
     ANSWER,
     PUT,
     ROLES,
+    Fleet,
     access_control,
     check_access_control,
     grants,
@@ -43,19 +44,22 @@ def _may(role: str, messages: tuple[str, ...], key: str) -> bool:
     return any(set(g.messages) & set(messages) and key in g.keys for g in grants(Keys())[role])
 
 
+AGENT = "agent-robots0-3"  # the default deployment's one robot-agent process
+
+
 def test_roles_keep_to_their_keys() -> None:
     k = Keys()
     assert _may("world", ANSWER, k.run_start("*"))
-    assert not _may("robot", ANSWER, k.run_start("*"))  # a robot cannot answer run start
+    assert not _may(AGENT, ANSWER, k.run_start("*"))  # a robot cannot answer run start
     assert _may("world", PUT, k.truth("*"))
-    assert not _may("robot", PUT, k.truth("*"))  # nor publish truth frames
+    assert not _may(AGENT, PUT, k.truth("*"))  # nor publish truth frames
     for key in (k.vt_write(), k.vt_ops()):
         assert not any(_may("observer", m, key) for m in ("put", "query"))
     assert not _may("observer", ("query",), k.run_start("*"))
     assert _may("operator", ("query",), k.run_start("*"))
     acl = access_control(k)
     assert acl["default_permission"] == "deny"
-    assert {s["id"] for s in acl["subjects"]} == set(ROLES)
+    assert {s["id"] for s in acl["subjects"]} == {*ROLES, AGENT}
     for rule in acl["rules"]:
         assert all(e.startswith(k.base + "/") for e in rule["key_exprs"])
 
@@ -130,7 +134,7 @@ def test_secrets_are_private_and_the_deployment_loads(secure: Path) -> None:
         users[inst.service] = argv[argv.index("--user") + 1]
         assert "--tls-mtls" in argv
     assert users == {"router": "router", "vt_store": "store", "tracker": "tracker",
-                     "world_sim": "world", "robot_agent": "robot", "viewer": "viewer"}  # fmt: skip
+                     "world_sim": "world", "robot_agent": AGENT, "viewer": "viewer"}  # fmt: skip
 
 
 def test_security_dir_gives_a_role_its_session(secure: Path) -> None:
@@ -144,3 +148,65 @@ def test_security_dir_gives_a_role_its_session(secure: Path) -> None:
         session_fields(secure, "admin", None)
     with pytest.raises(SecurityDirError, match="cpt security init"):
         session_fields(secure / "nope", None, None)
+
+
+def _grants_of(fleet: Fleet, role: str) -> dict[str, set[str]]:
+    out: dict[str, set[str]] = {}
+    for g in grants(Keys(), fleet)[role]:
+        for m in g.messages:
+            out.setdefault(m, set()).update(g.keys)
+    return out
+
+
+def test_each_agent_holds_only_its_own_robots_keys() -> None:
+    k = Keys()
+    fleet: Fleet = {"a": (0, 1), "b": (2, 3)}
+    a = _grants_of(fleet, "agent-a")
+    assert a["put"] >= {k.cmd("*", 0), k.cmd("*", 1), k.event("*", 0), k.host_cmd("*", "a")}
+    robot_keys = {key for key in a["put"] if "/robot/" in key or "/host/" in key}
+    assert robot_keys == {
+        k.cmd("*", 0), k.cmd("*", 1), k.event("*", 0), k.event("*", 1), k.host_cmd("*", "a")
+    }  # fmt: skip
+    assert a["liveliness_token"] == {
+        k.alive("robot_agent", "a"), k.alive("robot", 0), k.alive("robot", 1)
+    }  # fmt: skip
+    assert "robot" not in grants(k, fleet)  # no shared robot user any more
+    acl = access_control(k, fleet)
+    subject = next(s for s in acl["subjects"] if s["id"] == "agent-b")
+    assert subject == {"id": "agent-b", "usernames": ["agent-b"], "cert_common_names": ["agent-b"]}
+    with pytest.raises(ValueError, match="hosted by both"):
+        grants(k, {"a": (0, 1), "b": (1,)})
+
+
+def test_the_fleet_layout_from_flags() -> None:
+    assert parse_fleet(None, None, 4) is None
+    assert parse_fleet(["0-1", "x=2,3"], None, 4) == {"robots0-1": (0, 1), "x": (2, 3)}
+    assert parse_fleet(None, 3, 8) == {
+        "robots0-1": (0, 1),
+        "robots2-4": (2, 3, 4),
+        "robots5-7": (5, 6, 7),
+    }
+    with pytest.raises(DeploymentError, match="hosted by both"):
+        parse_fleet(["0-1", "1-2"], None, 4)
+    with pytest.raises(DeploymentError):
+        parse_fleet(["0-1"], 2, 4)
+
+
+def test_init_gives_each_agent_its_user_certificate_and_instance(tmp_path: Path) -> None:
+    layout = init(tmp_path, parse_hosts(["A"]), fleet={"robots0-1": (0, 1), "robots2-3": (2, 3)})
+    d = load(tmp_path / "deployment.toml")
+    agents = [i for i in d.instances() if i.service == "robot_agent"]
+    assert [i.instance for i in agents] == list(layout)
+    for inst in agents:
+        argv = inst.argv(d)
+        user = argv[argv.index("--user") + 1]
+        assert user == f"agent-{inst.instance}"
+        # its own certificate, after the host's: the one the session uses
+        assert argv[len(argv) - 1 - argv[::-1].index("--tls-cert") + 1].endswith(f"{user}.pem")
+        assert argv[argv.index("--robots") + 1] == ",".join(map(str, layout[inst.instance]))
+        cert = x509.load_pem_x509_certificate((tmp_path / "certs" / f"{user}.pem").read_bytes())
+        cn = cert.subject.get_attributes_for_oid(x509.oid.NameOID.COMMON_NAME)[0].value
+        assert cn == user
+        assert session_fields(tmp_path, user, None)["tls"]["connect_certificate"].endswith(
+            f"{user}.pem"
+        )
