@@ -40,6 +40,7 @@ class ErrorCode(enum.StrEnum):
     WRONG_CHANNEL = "wrong_channel"  # a command or batch on another run's or robot's key
     NOT_IN_RUN = "not_in_run"  # a command of a robot that is not live in the run
     WRONG_CYCLE = "wrong_cycle"  # a command more than one cycle ahead
+    FOREIGN_ROBOT = "foreign_robot"  # a host's batch with a command of another host's robot
     # the VT store (services/vt_store/)
     BAD_DB = "bad_db"  # a write naming another database than its key, or a wildcard
     CAPACITY_MISMATCH = "capacity_mismatch"  # a write asking for another N than the database has

@@ -220,8 +220,13 @@ def deployment_toml(
             lines.append(f"ids = {_toml_value(spec.ids)}")
         elif spec.count is not None:
             lines += [f"count = {spec.count}", f"id_prefix = {_toml_value(spec.id_prefix)}"]
-        if spec.args:
-            lines.append(f"args = {_toml_value(spec.args)}")
+        args = list(spec.args)
+        if name == "world_sim" and fleet:
+            # the world checks that a host's command batch carries only its own robots
+            for agent, robots in fleet.items():
+                args += ["--fleet", f"{agent}={','.join(str(r) for r in robots)}"]
+        if args:
+            lines.append(f"args = {_toml_value(args)}")
         for k, v in spec.instance_args.items():
             lines.append(f"instance_args.{k} = {_toml_value(v)}")
         if spec.role:

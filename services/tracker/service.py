@@ -24,7 +24,7 @@ from typing import Any
 import msgpack
 
 from protocol.codec import decode
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import (
     BehaviourEvent,
     RobotDropped,
@@ -69,6 +69,7 @@ class TrackerService:
     ) -> None:
         self.ctx = ctx
         self.world_grace_s = world_grace_s
+        self.foreign = 0  # records refused for arriving on another robot's key
         self._checking: dict[str, asyncio.Task[None]] = {}  # sim -> its check after a leave
         self.collector = Collector(RunStore(db_path))
         self.grace_s = grace_s
@@ -122,20 +123,46 @@ class TrackerService:
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
             tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
             tg.create_task(
-                self._consume(events, (BehaviourEvent, TrackOutRecord, RobotFinished), self._event)
+                self._consume(
+                    events,
+                    (BehaviourEvent, TrackOutRecord, RobotFinished),
+                    self._event,
+                    self._on_its_own_key,
+                )
             )
             tg.create_task(self._consume(ends, (RunEnded,), self._end))
             tg.create_task(self._committer())
             tg.create_task(self._watch_worlds())
 
-    async def _consume(self, sub: Any, kinds: tuple[type, ...], handle: Any) -> None:
+    async def _consume(
+        self, sub: Any, kinds: tuple[type, ...], handle: Any, check: Any = None
+    ) -> None:
         async for batch in sub.batches(limit=512):
             for sample in batch:
                 msg = self.ctx.decoded(sample, kinds)
-                if msg is None:
+                if msg is None or (check is not None and not check(sample.key, msg)):
                     continue
                 handle(msg)
             self._dirty.set()
+
+    def _on_its_own_key(
+        self, key: str, msg: BehaviourEvent | TrackOutRecord | RobotFinished
+    ) -> bool:
+        """A robot's record counts only on that robot's own key: the key names the sender (in a
+        secured deployment the router lets only the agent hosting robot i publish on
+        ``run/<run>/robot/<i>/event``), the payload is whatever the sender wrote."""
+        if key == self.ctx.keys.event(msg.run, msg.robot):
+            return True
+        self.foreign += 1
+        self.ctx.log.warning(
+            "rejected",
+            extra={
+                "reason": ErrorCode.WRONG_CHANNEL,
+                "detail": f"a record of {msg.run}/robot {msg.robot} on {key}",
+                "count": self.foreign,
+            },
+        )
+        return False
 
     def _announce(self, msg: RunStarted) -> None:
         self.collector.on_announce(msg)

@@ -14,6 +14,21 @@ from services.runtime import add_session_args, exit_process, run_service, settin
 from services.world_sim.service import SimSettings, main
 
 
+def parse_fleet_flags(values: list[str] | None) -> dict[str, frozenset[int]] | None:
+    """``--fleet HOST=ROBOTS`` flags -> host -> robots (None without any)."""
+    if not values:
+        return None
+    from services.robot_agent.service import parse_robots
+
+    out: dict[str, frozenset[int]] = {}
+    for v in values:
+        host, sep, robots = v.partition("=")
+        if not sep or not host:
+            raise ValueError(f"--fleet expects HOST=ROBOTS, got {v!r}")
+        out[host] = frozenset(parse_robots(robots))
+    return out
+
+
 def cli(argv: list[str] | None = None) -> int:
     d = SimSettings()
     p = argparse.ArgumentParser(
@@ -57,8 +72,20 @@ def cli(argv: list[str] | None = None) -> int:
         default=d.plume_every,
         help="cycles between plume frames for watchers (0: none)",
     )
+    p.add_argument(
+        "--fleet",
+        action="append",
+        default=None,
+        metavar="HOST=ROBOTS",
+        help="a robot-agent process and its robots, e.g. robots0-1=0,1 (repeatable; secured "
+        "deployments): a host's command batch may carry only its own robots' commands",
+    )
     add_session_args(p)
     args = p.parse_args(argv)
+    try:
+        fleet = parse_fleet_flags(args.fleet)
+    except ValueError as exc:
+        p.error(str(exc))
     settings = SimSettings(
         join_timeout_s=args.join_timeout_s,
         subscriber_timeout_s=args.subscriber_timeout_s,
@@ -67,6 +94,7 @@ def cli(argv: list[str] | None = None) -> int:
         max_runs=args.max_runs,
         drop_grace_s=args.drop_grace_s,
         plume_every=args.plume_every,
+        fleet=fleet,
     )
     return run_service(
         "world_sim",

@@ -66,6 +66,7 @@ class RunTask:
     finish: Callable[[str, RunEnded], Awaitable[None]]
     drop_grace_s: float = 0.0  # a vanished token may come back this long (router fail-over)
     plume_every: int = DEFAULT_EVERY  # cycles between PlumeFrames for watchers (0: none)
+    fleet: dict[str, frozenset[int]] | None = None  # host -> its robots (secured deployments)
 
     async def run(self, run: str, st: RunState) -> None:
         w = st.world
@@ -303,14 +304,25 @@ class RunTask:
         async for sample in sub:
             try:
                 batch = decode(sample.payload, [CommandBatch])
-                if self.keys.parse_host_cmd(sample.key).run != batch.run:
+                where = self.keys.parse_host_cmd(sample.key)
+                if where.run != batch.run:
                     raise ProtocolError(
                         ErrorCode.WRONG_CHANNEL, f"batch of {batch.run} on {sample.key}"
                     )
             except ProtocolError as exc:
                 self.reject(exc.code, exc.reason, sample.key)
                 continue
+            # The key names its sender (the router's ACL lets only agent <host> publish on
+            # host/<host>/cmd): in a secured deployment it may speak for its own robots only.
+            own = None if self.fleet is None else self.fleet.get(where.host, frozenset())
             for cmd in batch.commands:
+                if own is not None and cmd.robot not in own:
+                    self.reject(
+                        ErrorCode.FOREIGN_ROBOT,
+                        f"host {where.host} sent a command of robot {cmd.robot}, not its own",
+                        sample.key,
+                    )
+                    continue
                 actions = st.barrier.command(cmd, str(cmd.robot), loop.time())
                 await self._execute(run, st, actions, sample.key)
             st.arrived.set()

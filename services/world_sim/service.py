@@ -75,6 +75,9 @@ class SimSettings:
     # at once). A client failing over to a second router loses its tokens for a moment.
     drop_grace_s: float = 0.0
     plume_every: int = DEFAULT_EVERY  # cycles between PlumeFrames for watchers (0: none)
+    # The fleet layout of a secured deployment (robot-agent process id -> the robots it hosts):
+    # a host's command batch may carry only its own robots' commands. None: not checked.
+    fleet: dict[str, frozenset[int]] | None = None
 
 
 class Simulator:
@@ -187,6 +190,7 @@ class Simulator:
             finish=self._finish,
             drop_grace_s=s.drop_grace_s,
             plume_every=s.plume_every,
+            fleet=s.fleet,
         )
         st.task = self.tg.create_task(task.run(run, st))
         self.log.info(

@@ -171,3 +171,31 @@ async def test_bad_queries_get_error_replies_and_the_service_keeps_running(
         await bus.publish(bus.keys.truth("x"), b"\x00garbage")
         unknown = await _ask(bus, bus.keys.tracker_run("never-ran"))
         assert unknown == {"run": "never-ran", "status": "unknown"}
+
+
+async def test_a_record_on_another_robots_key_is_refused(
+    router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
+) -> None:
+    """Issue 24: forged successful Track-Outs for robot 2 sent on robot 0's key (all a robot's
+    credentials let it publish) do not enter robot 2's results; the tracker logs them."""
+    res = inproc.run(RunRequest(run="svc-f", field="S", method="cvtf", seed=4, time_limit_s=60.0))
+    assert res.trackouts
+    tracker = _tracker(spawn, router, tmp_path / "tracker.sqlite")
+    async with Bus(bus_settings(router.endpoint, mode="client")) as bus:
+        k = bus.keys
+        await _wait_ready(bus, res.run)
+        await bus.publish(k.run_announce(res.run), res.started)
+        forged = [
+            t.model_copy(update={"robot": 2, "outcome": "success", "k_end": t.k_end + 1000 + i})
+            for i, t in enumerate(res.trackouts * 8)
+        ]
+        for rec in forged:
+            await bus.publish(k.event(res.run, 0), rec)  # on robot 0's key: not robot 2's
+        await _stream(bus, res, _frames(res))
+        await bus.publish(k.run_end(res.run), res.ended)
+        got = await _until(bus, lambda d: "result" in d, k.tracker_run(res.run))
+        result = RunResult.from_json(got["result"])
+        assert result.trackouts == res.trackouts
+        assert result.metrics() == res.metrics()
+    rejected = tracker.wait_log("rejected", reason="wrong_channel")
+    assert rejected["count"] >= 1

@@ -242,3 +242,33 @@ async def test_two_runs_at_once_realtime_keeps_going_without_an_answer_and_abort
     assert aborted.detail == "test over"
     assert published == aborted
     assert sim.terminate() == 0
+
+
+async def test_a_host_batch_may_carry_only_its_own_robots(
+    router: Router, spawn: Callable[..., ServiceProcess]
+) -> None:
+    """Issue 24: with --fleet (a secured deployment's layout), host h's command batch asking
+    robot 2 (another host's) to be done is refused; the run goes on with every robot."""
+    from protocol.batch import CommandBatch
+
+    sim = start_sim(spawn, router, "--fleet", "h0=0,1", "--fleet", "h1=2,3")
+    async with Bus(bus_settings(router.endpoint)) as bus:
+        tokens = [bus.token(bus.keys.alive("robot", str(i))) for i in range(4)]
+
+        def on_obs(o: Observation) -> None:
+            if o.k == 1 and o.robot == 0:
+                asyncio.get_running_loop().create_task(forge())
+
+        async def forge() -> None:
+            done = Command(run="rf", robot=2, k=1, v_m_s=0.0, omega_rad_s=0.0, done=True)
+            batch = CommandBatch(run="rf", k=1, commands=[done])
+            await bus.publish(bus.keys.host_cmd("rf", "h0"), batch)
+
+        _, seen, _, ended = await play(bus, request("rf"), [0, 1, 2, 3], on_obs)
+        for t in tokens:
+            t.close()
+    assert ended.reason == "timeout"
+    assert ended.dropped == []
+    assert seen[2] == list(range(8))  # robot 2 was not ended by the forged "done"
+    sim.wait_log("rejected", reason="foreign_robot")
+    assert sim.terminate() == 0
