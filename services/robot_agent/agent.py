@@ -70,7 +70,7 @@ class Agent:
         self.source = (setup.source.x, setup.source.y)
         self.method = create(
             self.params.method,
-            MethodSetup(setup.run, robot, self.actor, self.params, rng, self.source),
+            MethodSetup(setup.run, robot, self.actor, self.params, rng),
         )
         self.perception = Perception(robot, self.start, self.params, tracks)
         self.pilot = Pilot(self.params)

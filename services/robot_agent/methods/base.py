@@ -48,7 +48,8 @@ class MethodSetup:
     actor: str  # the robot's writer name in the store ("r<robot>")
     params: AgentParams
     rng: np.random.Generator  # the robot's generator (services/seeding.py): draw only from it
-    source: tuple[float, float]  # (x, y) m, the source as the run announced it (records only)
+    # No source position: a method sees only what a real robot senses (issue 24; the agent's
+    # own "at the source" test is not a method's business).
 
 
 @dataclass(frozen=True, slots=True)
