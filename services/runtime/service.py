@@ -16,6 +16,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any, NoReturn
@@ -28,6 +29,7 @@ from services.runtime.handles import Sample
 from services.runtime.lifeline import die_with_parent
 from services.runtime.logs import configure_logging
 from services.runtime.settings import SessionSettings
+from services.runtime.throttle import Throttle
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -54,6 +56,7 @@ class ServiceContext:
     settings: SessionSettings
     stopping: asyncio.Event = field(default_factory=asyncio.Event)
     bad_messages: int = 0  # payloads that failed to decode, since the start
+    throttle: Throttle = field(default_factory=Throttle)  # log lines of refused input
     _token: Token | None = None
 
     def decoded(self, sample: Sample, kinds: tuple[type, ...]) -> Any | None:
@@ -63,15 +66,18 @@ class ServiceContext:
             return decode(sample.payload, expect=kinds)
         except ProtocolError as exc:
             self.bad_messages += 1
-            self.log.warning(
-                "bad message",
-                extra={
-                    "key": sample.key,
-                    "code": exc.code,
-                    "reason": exc.reason,
-                    "bad": self.bad_messages,
-                },
-            )
+            events = self.throttle.admit(("bad message", exc.code), time.monotonic())
+            if events is not None:  # one line per code per interval (services/runtime/throttle.py)
+                self.log.warning(
+                    "bad message",
+                    extra={
+                        "key": sample.key,
+                        "code": exc.code,
+                        "reason": exc.reason,
+                        "bad": self.bad_messages,
+                        "events": events,
+                    },
+                )
             return None
 
     def ready(self) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import time
 from pathlib import Path
 from typing import Any
 
@@ -154,14 +155,17 @@ class TrackerService:
         if key == self.ctx.keys.event(msg.run, msg.robot):
             return True
         self.foreign += 1
-        self.ctx.log.warning(
-            "rejected",
-            extra={
-                "reason": ErrorCode.WRONG_CHANNEL,
-                "detail": f"a record of {msg.run}/robot {msg.robot} on {key}",
-                "count": self.foreign,
-            },
-        )
+        events = self.ctx.throttle.admit(("rejected", "wrong_channel"), time.monotonic())
+        if events is not None:  # one line per interval (services/runtime/throttle.py)
+            self.ctx.log.warning(
+                "rejected",
+                extra={
+                    "reason": ErrorCode.WRONG_CHANNEL,
+                    "detail": f"a record of {msg.run}/robot {msg.robot} on {key}",
+                    "count": self.foreign,
+                    "events": events,
+                },
+            )
         return False
 
     def _announce(self, msg: RunStarted) -> None:

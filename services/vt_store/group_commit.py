@@ -11,12 +11,14 @@ replica. Kept apart because it is the one place that decides when a write counts
 from __future__ import annotations
 
 import logging
+import time
 from typing import NamedTuple, Protocol
 
 from protocol import ErrorCode, ProtocolError
 from protocol.codec import decode_strict
 from protocol.keys import Keys
 from protocol.vt import MAX_BATCH_WRITES, VtWrite, VtWriteBatch
+from services.runtime.throttle import Throttle
 from services.vt_store.admission import Limits, check_kept, check_window
 from services.vt_store.batching import WriteId, acks_for
 from services.vt_store.core import Changes, Database, InsertRec, SlotRec
@@ -70,6 +72,7 @@ class Holder(Protocol):
     counters: dict[str, int]
     log: logging.Logger
     limits: Limits  # the admission bounds (services/vt_store/admission.py)
+    throttle: Throttle  # log lines of refused input (services/runtime/throttle.py)
 
     @property
     def keys(self) -> Keys: ...
@@ -81,6 +84,16 @@ class GroupCommit:
 
     def __init__(self, replica: Holder) -> None:
         self.replica = replica
+
+    def refused(self, what: str, exc: ProtocolError) -> None:
+        """Log a dropped publication: one line per kind and code per interval, counted."""
+        rep = self.replica
+        events = rep.throttle.admit((what, exc.code), time.monotonic())
+        if events is not None:
+            rep.log.warning(
+                what,
+                extra={"reason": str(exc), "bad_ops": rep.counters["bad_ops"], "events": events},
+            )
 
     def bump(self, name: str) -> None:
         """A database changed: its version moves (digests and stats are cached by version)."""
@@ -185,7 +198,7 @@ class GroupCommit:
                     )
             except ProtocolError as exc:
                 self.replica.counters["bad_ops"] += 1
-                self.replica.log.warning("bad write batch published", extra={"reason": str(exc)})
+                self.refused("bad write batch published", exc)
                 continue
             for actor, seq, k, inserts, slots in batch_writes(batch):
                 writes.append(Write(batch.db, batch.capacity, k, inserts, slots))

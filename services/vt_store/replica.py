@@ -39,6 +39,7 @@ from protocol.vt import (
     VtWrite,
 )
 from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
+from services.runtime.throttle import Throttle
 from services.vt_store.admission import Limits
 from services.vt_store.agreement import Agreement
 from services.vt_store.anti_entropy import ScheduleSettings
@@ -83,6 +84,7 @@ class Replica:
         self.digest_interval_s = digest_interval_s
         self.sync_timeout_s = sync_timeout_s
         self.limits = limits or Limits()
+        self.throttle = Throttle()
         self.log = log or logging.getLogger("cpt.vt_store.replica")
         self.versions: dict[str, int] = dict.fromkeys(self.dbs, 0)
         self._digests: dict[str, tuple[int, str]] = {}
@@ -244,7 +246,7 @@ class Replica:
                         )
                 except ProtocolError as exc:
                     self.counters["bad_ops"] += 1
-                    self.log.warning("bad write published", extra={"reason": str(exc)})
+                    self.group.refused("bad write published", exc)
                     continue
                 msgs.append(msg)
             try:

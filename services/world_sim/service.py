@@ -34,6 +34,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 import uuid
 from collections import Counter
 from collections.abc import Callable
@@ -50,6 +51,7 @@ from protocol.messages import (
     RunRequest,
 )
 from services.runtime import Bus, IncomingQuery, Membership, ServiceContext
+from services.runtime.throttle import Throttle
 from services.world_sim.lockstep import Barrier, BarrierSettings, make_barrier
 from services.world_sim.plume_frame import DEFAULT_EVERY
 from services.world_sim.run import RunState, RunTask
@@ -96,6 +98,7 @@ class Simulator:
         self.ready = ready
         self.runs: dict[str, RunState] = {}
         self.rejected: Counter[str] = Counter()
+        self.throttle = Throttle()
         self.robots: Membership | None = None
 
     # -- serving ---------------------------------------------------------------------------
@@ -119,6 +122,9 @@ class Simulator:
 
     def reject(self, reason: ErrorCode, detail: str, key: str) -> None:
         self.rejected[reason] += 1
+        events = self.throttle.admit(reason, time.monotonic())
+        if events is None:
+            return  # one line per reason per interval (services/runtime/throttle.py)
         self.log.warning(
             "rejected",
             extra={
@@ -126,6 +132,7 @@ class Simulator:
                 "detail": detail[:300],
                 "key": key,
                 "count": self.rejected[reason],
+                "events": events,
             },
         )
 

@@ -262,7 +262,8 @@ async def test_a_host_batch_may_carry_only_its_own_robots(
         async def forge() -> None:
             done = Command(run="rf", robot=2, k=1, v_m_s=0.0, omega_rad_s=0.0, done=True)
             batch = CommandBatch(run="rf", k=1, commands=[done])
-            await bus.publish(bus.keys.host_cmd("rf", "h0"), batch)
+            for _ in range(500):  # a flood: refused alike, logged once per interval
+                await bus.publish(bus.keys.host_cmd("rf", "h0"), batch)
 
         _, seen, _, ended = await play(bus, request("rf"), [0, 1, 2, 3], on_obs)
         for t in tokens:
@@ -272,3 +273,5 @@ async def test_a_host_batch_may_carry_only_its_own_robots(
     assert seen[2] == list(range(8))  # robot 2 was not ended by the forged "done"
     sim.wait_log("rejected", reason="foreign_robot")
     assert sim.terminate() == 0
+    lines = [r for r in sim.lines if r.get("reason") == "foreign_robot"]
+    assert len(lines) == 1  # 500 refusals, one line (services/runtime/throttle.py)
