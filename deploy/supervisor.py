@@ -16,7 +16,10 @@ message naming them, rather than starting a second copy.
 from __future__ import annotations
 
 import asyncio
+import codecs
 import contextlib
+import logging
+import logging.handlers
 import os
 import signal
 import sys
@@ -34,6 +37,8 @@ BACKOFF_MAX_S = 30.0
 HEALTHY_AFTER_S = 60.0  # a child that ran this long starts its backoff from the beginning again
 MAX_FAILURES = 5  # consecutive failures before the deployment gives up
 KILL_MARGIN_S = 3.0  # beyond a child's shutdown_s before SIGKILL
+LOG_MAX_BYTES = 16 * 1024 * 1024  # a child's log file rotates beyond this size
+LOG_BACKUPS = 3  # rotated files kept (<name>.log.1 .. .3)
 
 
 class DeployFailed(RuntimeError):
@@ -52,6 +57,8 @@ class Child:
     failures: int = 0
     first_alive: asyncio.Event = field(default_factory=asyncio.Event)
     failed: BaseException | None = None
+    log: RotatingLog | None = None  # the child's output, rotated by size
+    pump: asyncio.Future[None] | None = None  # copies the child's output into ``log``
 
     @property
     def pid(self) -> int | None:
@@ -125,6 +132,7 @@ class Supervisor:
                         f"{c.inst.label} did not come alive within {c.inst.spec.ready_timeout_s} s; stopping it"
                     )
                     code = await self._terminate(c)
+            await _drain(c)  # its last words are in the log before anyone reads it
             if self.stopping:
                 return
             ran_s = time.monotonic() - c.started_at
@@ -163,23 +171,25 @@ class Supervisor:
     async def _start(self, c: Child) -> None:
         # parent_env: the child dies with this supervisor, even if it is SIGKILLed (lifeline).
         env = {**os.environ, **c.inst.spec.env, "PYTHONUNBUFFERED": "1", **parent_env()}
-        with c.log_path.open("ab") as log:
-            log.write(
-                f"\n=== cpt up: start {c.starts + 1} of {c.inst.label}: python -m {' '.join(c.argv)}\n".encode()
-            )
-            log.flush()
-            c.proc = await asyncio.create_subprocess_exec(
-                sys.executable,
-                "-m",
-                *c.argv,
-                stdin=asyncio.subprocess.DEVNULL,
-                stdout=log,
-                stderr=log,
-                env=env,
-                # Own session: a Ctrl-C in the terminal reaches only the supervisor, which then
-                # stops the services before the router, each exactly once.
-                start_new_session=True,
-            )
+        if c.log is None:
+            c.log = RotatingLog(c.log_path)
+        c.log.write(
+            f"\n=== cpt up: start {c.starts + 1} of {c.inst.label}: python -m {' '.join(c.argv)}\n"
+        )
+        c.proc = await asyncio.create_subprocess_exec(
+            sys.executable,
+            "-m",
+            *c.argv,
+            stdin=asyncio.subprocess.DEVNULL,
+            stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.STDOUT,
+            env=env,
+            # Own session: a Ctrl-C in the terminal reaches only the supervisor, which then
+            # stops the services before the router, each exactly once.
+            start_new_session=True,
+        )
+        assert c.proc.stdout is not None
+        c.pump = asyncio.ensure_future(_pump(c.proc.stdout, c.log))
         c.starts += 1
         c.started_at = time.monotonic()
         self.ctx.log.info(
@@ -233,7 +243,53 @@ class Supervisor:
         ):
             codes = await asyncio.gather(*(self._terminate(c) for c in group))
             for c, code in zip(group, codes, strict=True):
+                await _drain(c)
                 self.ctx.log.info("child stopped", extra={"child": c.inst.label, "code": code})
+        for c in self.children:
+            await _drain(c)
+            if c.log is not None:
+                c.log.close()
+
+
+class RotatingLog:
+    """A child's log file, rotated by size: ``<name>.log`` up to LOG_MAX_BYTES, then renamed
+    ``<name>.log.1`` (up to LOG_BACKUPS old files), so a flood of output cannot fill the disk.
+    The stdlib's RotatingFileHandler, fed the child's output as is."""
+
+    def __init__(self, path: Path) -> None:
+        self.handler = logging.handlers.RotatingFileHandler(
+            path, maxBytes=LOG_MAX_BYTES, backupCount=LOG_BACKUPS, encoding="utf-8"
+        )
+        self.handler.terminator = ""
+        self.handler.setFormatter(logging.Formatter("%(message)s"))
+        self._decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+
+    def write(self, text: str) -> None:
+        self.handler.emit(logging.makeLogRecord({"msg": text, "args": None}))
+
+    def feed(self, data: bytes) -> None:
+        text = self._decoder.decode(data)
+        if text:
+            self.write(text)
+
+    def close(self) -> None:
+        self.handler.close()
+
+
+async def _drain(c: Child) -> None:
+    """Wait (briefly) for a child's output to reach its log after the child exited."""
+    pump, c.pump = c.pump, None
+    if pump is None:
+        return
+    # Something else holding the pipe open: wait_for cancels the copy after the bound.
+    with contextlib.suppress(TimeoutError):
+        await asyncio.wait_for(pump, timeout=2.0)
+
+
+async def _pump(stream: asyncio.StreamReader, log: RotatingLog) -> None:
+    """Copy a child's output to its log until the child closes it (exits)."""
+    while data := await stream.read(65536):
+        log.feed(data)
 
 
 def _tail(path: Path, lines: int = 12) -> str:
