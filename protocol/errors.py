@@ -40,12 +40,18 @@ class ErrorCode(enum.StrEnum):
     WRONG_CHANNEL = "wrong_channel"  # a command or batch on another run's or robot's key
     NOT_IN_RUN = "not_in_run"  # a command of a robot that is not live in the run
     WRONG_CYCLE = "wrong_cycle"  # a command more than one cycle ahead
+    FOREIGN_ROBOT = "foreign_robot"  # a host's batch with a command of another host's robot
     # the VT store (services/vt_store/)
     BAD_DB = "bad_db"  # a write naming another database than its key, or a wildcard
     CAPACITY_MISMATCH = "capacity_mismatch"  # a write asking for another N than the database has
     UNKNOWN_DB = "unknown_db"  # a concrete database the replica does not hold
     BAD_PARAMETERS = "bad_parameters"  # a near query without x, y, r
     UNREADABLE = "unreadable"  # an error reply that did not decode (the client's own tag)
+    # the store's admission bounds (services/vt_store/admission.py)
+    OUT_OF_WINDOW = "out_of_window"  # a cycle or order outside the database's window
+    STALE = "stale"  # an insert the window would drop at once
+    TOO_MANY_ORPHANS = "too_many_orphans"
+    TOO_MANY_DATABASES = "too_many_databases"
     # the robot agent (services/robot_agent/)
     STORE_UNAVAILABLE = "store_unavailable"
     AGENT_ERROR = "agent_error"

@@ -11,12 +11,15 @@ replica. Kept apart because it is the one place that decides when a write counts
 from __future__ import annotations
 
 import logging
+import time
 from typing import NamedTuple, Protocol
 
 from protocol import ErrorCode, ProtocolError
 from protocol.codec import decode_strict
 from protocol.keys import Keys
 from protocol.vt import MAX_BATCH_WRITES, VtWrite, VtWriteBatch
+from services.runtime.throttle import Throttle
+from services.vt_store.admission import Limits, check_kept, check_window
 from services.vt_store.batching import WriteId, acks_for
 from services.vt_store.core import Changes, Database, InsertRec, SlotRec
 from services.vt_store.persist import Persistence
@@ -68,6 +71,8 @@ class Holder(Protocol):
     versions: dict[str, int]
     counters: dict[str, int]
     log: logging.Logger
+    limits: Limits  # the admission bounds (services/vt_store/admission.py)
+    throttle: Throttle  # log lines of refused input (services/runtime/throttle.py)
 
     @property
     def keys(self) -> Keys: ...
@@ -80,6 +85,16 @@ class GroupCommit:
     def __init__(self, replica: Holder) -> None:
         self.replica = replica
 
+    def refused(self, what: str, exc: ProtocolError) -> None:
+        """Log a dropped publication: one line per kind and code per interval, counted."""
+        rep = self.replica
+        events = rep.throttle.admit((what, exc.code), time.monotonic())
+        if events is not None:
+            rep.log.warning(
+                what,
+                extra={"reason": str(exc), "bad_ops": rep.counters["bad_ops"], "events": events},
+            )
+
     def bump(self, name: str) -> None:
         """A database changed: its version moves (digests and stats are cached by version)."""
         versions = self.replica.versions
@@ -91,6 +106,13 @@ class GroupCommit:
         dbs = self.replica.dbs
         db = dbs.get(name)
         if db is None:
+            limit = self.replica.limits.max_databases
+            if len(dbs) >= limit:
+                raise ProtocolError(
+                    ErrorCode.TOO_MANY_DATABASES,
+                    f"replica {self.replica.id} holds {len(dbs)} databases, its cap "
+                    f"(--max-databases {limit}); {name!r} is not created",
+                )
             db = Database(name, capacity)
             dbs[name] = db
             self.replica.persistence.ensure_db(name, capacity)
@@ -115,6 +137,9 @@ class GroupCommit:
         try:
             for w in writes:
                 try:
+                    # The window is checked before the database exists or folds: a refused
+                    # write changes nothing (services/vt_store/admission.py).
+                    check_window(rep.dbs.get(w.db), w.db, w.k, w.inserts, w.slots, rep.limits)
                     db = self.database(w.db, w.capacity)
                 except ProtocolError as exc:
                     outcomes.append(exc)
@@ -126,6 +151,11 @@ class GroupCommit:
                 # (lock-step): fold them, so that a replica nobody reads from does not hold a
                 # whole run's records.
                 t.absorb(db.fold(w.k))
+                try:
+                    check_kept(db, w.inserts, w.slots, rep.limits)
+                except ProtocolError as exc:
+                    outcomes.append(exc)
+                    continue
                 t.absorb(db.apply(w.inserts, w.slots))
                 t.inserts.extend(w.inserts)
                 t.slots.extend(w.slots)
@@ -168,7 +198,7 @@ class GroupCommit:
                     )
             except ProtocolError as exc:
                 self.replica.counters["bad_ops"] += 1
-                self.replica.log.warning("bad write batch published", extra={"reason": str(exc)})
+                self.refused("bad write batch published", exc)
                 continue
             for actor, seq, k, inserts, slots in batch_writes(batch):
                 writes.append(Write(batch.db, batch.capacity, k, inserts, slots))

@@ -39,6 +39,8 @@ from protocol.vt import (
     VtWrite,
 )
 from services.runtime import Bus, IncomingQuery, ServiceContext, Subscription
+from services.runtime.throttle import Throttle
+from services.vt_store.admission import Limits
 from services.vt_store.agreement import Agreement
 from services.vt_store.anti_entropy import ScheduleSettings
 from services.vt_store.core import Database
@@ -70,6 +72,7 @@ class Replica:
         *,
         digest_interval_s: float = 0.25,
         sync_timeout_s: float = 10.0,
+        limits: Limits | None = None,
         log: logging.Logger | None = None,
     ) -> None:
         self.id = replica_id
@@ -80,6 +83,8 @@ class Replica:
         self.caught_up = False
         self.digest_interval_s = digest_interval_s
         self.sync_timeout_s = sync_timeout_s
+        self.limits = limits or Limits()
+        self.throttle = Throttle()
         self.log = log or logging.getLogger("cpt.vt_store.replica")
         self.versions: dict[str, int] = dict.fromkeys(self.dbs, 0)
         self._digests: dict[str, tuple[int, str]] = {}
@@ -241,7 +246,7 @@ class Replica:
                         )
                 except ProtocolError as exc:
                     self.counters["bad_ops"] += 1
-                    self.log.warning("bad write published", extra={"reason": str(exc)})
+                    self.group.refused("bad write published", exc)
                     continue
                 msgs.append(msg)
             try:
