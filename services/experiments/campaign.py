@@ -42,6 +42,9 @@ from services.tracker.storage import RunStore
 
 RunOne = Callable[[RunRequest], RunResult]
 RunSequence = Callable[[list[RunRequest]], list[RunResult]]
+# Runs every unit (one run, or one fleet-memory sequence) and hands each result to the callback
+# as it comes: a cluster's tasks (services/experiments/cluster.py) instead of a local pool.
+RunUnits = Callable[[Sequence[list[RunRequest]], Callable[[RunResult], None]], None]
 
 
 class RunControlError(RuntimeError):
@@ -170,6 +173,7 @@ def execute(
     console: Console | None = None,
     on_interrupt: Callable[[], None] | None = None,
     run_sequence: RunSequence | None = None,
+    run_units: RunUnits | None = None,
 ) -> list[RunResult]:
     """Run every request; results in request order. Each result goes into ``store`` as it comes;
     with ``resume``, requests whose result is already there (same request) are not run again.
@@ -179,7 +183,8 @@ def execute(
     memory cannot be rebuilt from a part).
 
     ``pool="process"`` needs a picklable ``run_one`` (a module-level function); runs over the bus
-    spend their time waiting, so they use ``pool="thread"``.
+    spend their time waiting, so they use ``pool="thread"``. ``run_units``, if given, runs the
+    units instead of the pool (a cluster's tasks; ``workers`` and ``pool`` are then unused).
     """
     done: dict[str, RunResult] = {}
     todo: list[list[RunRequest]] = []
@@ -189,7 +194,8 @@ def execute(
             done.update({r.run: o for r, o in zip(unit, old, strict=True) if o is not None})
         else:
             todo.append(unit)
-    if any(len(u) > 1 or u[0].memory is not None for u in todo) and run_sequence is None:
+    sequences = any(len(u) > 1 or u[0].memory is not None for u in todo)
+    if sequences and run_sequence is None and run_units is None:
         raise RunControlError("this wiring cannot run fleet-memory sequences")
     bar = _progress(console or Console(stderr=True)) if progress else None
     task = bar.add_task(description, total=len(requests), completed=len(done)) if bar else None
@@ -204,7 +210,10 @@ def execute(
     if bar is not None:
         bar.start()
     try:
-        _run_all(todo, run_one, run_sequence, workers, pool, finished, on_interrupt)
+        if run_units is not None:
+            run_units(todo, finished)
+        else:
+            _run_all(todo, run_one, run_sequence, workers, pool, finished, on_interrupt)
     finally:
         if bar is not None:
             bar.stop()

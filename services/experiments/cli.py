@@ -27,6 +27,7 @@ from services.experiments.campaign import Cell
 from services.experiments.execution import (
     CommandError,
     Execution,
+    Transport,
     run_campaign,
     run_sweep,
     transport,
@@ -55,7 +56,7 @@ FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
 # The default is the services over the bus; `--transport inproc` wires the same cores in
 # one process for speed.
-DEFAULT_TRANSPORT = "zenoh"
+DEFAULT_TRANSPORT: Transport = "zenoh"
 
 
 # -- shared options -----------------------------------------------------------------------
@@ -66,8 +67,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--transport",
         choices=("inproc", "zenoh"),
-        default=DEFAULT_TRANSPORT,
-        help="zenoh (default): the services over the bus; inproc: the cores in this process (fast)",
+        default=None,
+        help="zenoh (default): the services over the bus; inproc: the cores in this process "
+        "(fast; the only one with --cluster)",
     )
     p.add_argument("--workers", type=int, default=1, help="runs at once (default %(default)s)")
     p.add_argument(
@@ -130,6 +132,28 @@ def _many(p: argparse.ArgumentParser) -> None:
         help="fleet memory (design §6.2): each cell's runs in sequences of K "
         "consecutive seeds that keep their VT databases from run to run",
     )
+    _cluster_option(p)
+
+
+def _cluster_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="local|ADDRESS",
+        help="each run (each sequence) one task of a Dask cluster, the in-process cores: "
+        "local (--workers processes here) or a scheduler's address (tcp://HOST:8786) whose "
+        "workers run `dask worker ADDRESS --nthreads 1` (docs/experiments.md)",
+    )
+
+
+def _transport(args: argparse.Namespace, default: Transport = DEFAULT_TRANSPORT) -> Transport:
+    """--transport as given; without it inproc with --cluster, else ``default``."""
+    given: Transport | None = args.transport
+    if getattr(args, "cluster", None) is not None:
+        if given not in (None, "inproc"):
+            raise CommandError("--cluster runs the in-process cores: drop --transport zenoh")
+        return "inproc"
+    return given or default
 
 
 def _fields(text: str) -> list[Field_]:
@@ -160,7 +184,7 @@ def _execution(args: argparse.Namespace, runs: int | None = None) -> Execution:
         runs=runs if runs is not None else getattr(args, "runs", 1),
         seed=args.seed,
         overrides=over.merged(from_sets(args.sets)),
-        transport=args.transport,
+        transport=_transport(args),
         workers=args.workers,
         resume=args.resume,
         name=args.name,
@@ -169,6 +193,7 @@ def _execution(args: argparse.Namespace, runs: int | None = None) -> Execution:
         connect=args.connect,
         sequence=getattr(args, "sequence", 0),
         security=_secured(args),
+        cluster=getattr(args, "cluster", None),
     )
 
 
@@ -191,7 +216,7 @@ def _secured(args: argparse.Namespace) -> SessionSettings | None:
 def cmd_run(args: argparse.Namespace) -> int:
     if args.pace is not None:
         args.sets = [*args.sets, f"pace={args.pace}"]
-        if args.transport == "inproc":
+        if _transport(args) == "inproc":
             print(
                 "cpt run: --pace paces the world service; in process it has nothing to watch "
                 "and runs at full speed",
@@ -253,6 +278,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from services.experiments import cluster
+
+    with cluster.shared(args.cluster, args.workers):  # one local cluster for every part
+        return _reproduce(args)
+
+
+def _reproduce(args: argparse.Namespace) -> int:
     from services.experiments.reproduction import write_reproduction
 
     out: Path = args.out
@@ -301,7 +333,8 @@ def cmd_study(args: argparse.Namespace) -> int:
             sweep_runs=args.sweep_runs,
             deciding_runs=args.deciding_runs,
             workers=args.workers,
-            transport=args.transport,
+            transport=_transport(args, "inproc"),
+            cluster=args.cluster,
             root=args.root,
             connect=args.connect,
             security=_secured(args),
@@ -394,7 +427,8 @@ def _register_study(sub: Any) -> None:
     )
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--only", default=None, help="comma list of part names (default: all)")
-    p.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc")
+    p.add_argument("--transport", choices=("inproc", "zenoh"), default=None, help="default inproc")
+    _cluster_option(p)
     p.add_argument(
         "--report",
         type=Path,

@@ -25,7 +25,7 @@ from typing import Any, Literal
 from protocol.messages import Field_, Method, RunRequest
 from services.experiments import campaign as camp
 from services.experiments import report
-from services.experiments.campaign import Cell, Planned, RunOne, RunSequence
+from services.experiments.campaign import Cell, Planned, RunOne, RunSequence, RunUnits
 from services.experiments.overrides import OverrideError, Overrides
 from services.experiments.sweep import sweep_cells
 from services.runtime import SessionSettings
@@ -57,24 +57,37 @@ class Execution:
     sequence: int = 0  # K > 1: fleet-memory sequences of K runs per cell (design §6.2)
     # zenoh: a secured deployment's session (--security DIR): used as is, never embedded
     security: SessionSettings | None = None
+    # the in-process cores as tasks of a Dask cluster: "local" (--workers processes) or a
+    # scheduler's address (services/experiments/cluster.py); transport is then "inproc"
+    cluster: str | None = None
 
 
 @dataclass(frozen=True)
 class Wiring:
-    """What runs a campaign's runs: one run, one fleet-memory sequence, the pool kind, and what
-    to do on an interrupt."""
+    """What runs a campaign's runs: one run, one fleet-memory sequence, the pool kind, what to
+    do on an interrupt, and (on a cluster) what runs all units instead of the pool."""
 
     run_one: RunOne
     run_sequence: RunSequence
     pool: str
     on_interrupt: Callable[[], None] | None
+    run_units: RunUnits | None = None
 
 
 @contextmanager
 def transport(ex: Execution) -> Iterator[Wiring]:
     """The chosen wiring's run callables, pool kind and interrupt handler: over the bus, the
     deployment is decided here, once (``bus_runner.bus_transport``), and kept until the block
-    ends. Only ``transport``, ``root``, ``connect`` and ``security`` of ``ex`` matter here."""
+    ends; on a cluster, the scheduler (a local cluster started) likewise. Only ``transport``,
+    ``root``, ``connect``, ``security``, ``cluster`` and ``workers`` of ``ex`` matter here."""
+    if ex.cluster is not None:
+        from services.experiments import cluster, inproc
+
+        if ex.transport != "inproc":
+            raise CommandError("--cluster runs the in-process cores: it takes --transport inproc")
+        with cluster.connect(ex.cluster, ex.workers, announce=ex.progress) as c:
+            yield Wiring(inproc.run, inproc.run_sequence, "cluster", c.cancel_all, c.run_units)
+        return
     if ex.transport == "inproc":
         from services.experiments import inproc
 
@@ -138,6 +151,7 @@ def _execute(
                 description=description,
                 on_interrupt=w.on_interrupt,
                 run_sequence=w.run_sequence,
+                run_units=w.run_units,
             )
         finally:
             store.close()
@@ -154,6 +168,8 @@ def _config(ex: Execution, command: str, **extra: Any) -> dict[str, Any]:
         "transport": ex.transport,
         "workers": ex.workers,
     }
+    if ex.cluster is not None:  # where the runs ran, not what they are: not in the name
+        out["cluster"] = ex.cluster
     if ex.sequence > 1:  # only then, so the names of earlier campaigns stay what they were
         out["sequence"] = ex.sequence
     return out
@@ -163,7 +179,7 @@ def _name(ex: Execution, config: dict[str, Any]) -> str:
     if ex.name:
         return ex.name
     return camp.campaign_name(
-        {k: v for k, v in config.items() if k not in ("transport", "workers")}
+        {k: v for k, v in config.items() if k not in ("transport", "workers", "cluster")}
     )
 
 

@@ -306,9 +306,11 @@ def part_execution(
     root: str = "cpt",
     connect: str | None = None,
     security: SessionSettings | None = None,
+    cluster: str | None = None,
 ) -> Execution:
     """How one part runs: its seed base and settings, always resuming from its store
-    (``security``: the session of a secured deployment, as ``--security DIR`` gives it)."""
+    (``security``: the session of a secured deployment, as ``--security DIR`` gives it;
+    ``cluster``: ``local`` or a Dask scheduler's address, as ``--cluster`` gives it)."""
     return Execution(
         runs=runs,
         seed=part.seed,
@@ -321,4 +323,5 @@ def part_execution(
         connect=connect,
         sequence=part.sequence,
         security=security,
+        cluster=cluster,
     )

@@ -35,6 +35,7 @@ def run_part(
     connect: str | None = None,
     security: SessionSettings | None = None,
     wiring: Wiring | None = None,
+    cluster: str | None = None,
 ) -> tuple[dict[str, Any], list[RunResult]]:
     """One part into ``out/<part>``: summary.json and the campaign outputs, study.json, figures
     (over ``wiring``, the study's deployment, if given; else over one opened for the part)."""
@@ -47,6 +48,7 @@ def run_part(
         root=root,
         connect=connect,
         security=security,
+        cluster=cluster,
     )
     dest = out / part.name
     if part.param is None:
@@ -95,6 +97,7 @@ def run_study(
     root: str = "cpt",
     connect: str | None = None,
     security: SessionSettings | None = None,
+    cluster: str | None = None,
     progress: bool = True,
     report: Path | None = None,
     render_only: bool = False,
@@ -104,12 +107,22 @@ def run_study(
     ``runs`` per cell of the main campaigns, ``sweep_runs`` of the Figs. 9-11 sweeps,
     ``deciding_runs`` of the what-decides parts (default ``sweep_runs``); ``report`` is a
     Markdown file whose ``<!-- study:NAME -->`` blocks are regenerated; ``security`` the session
-    of a secured deployment (``cpt study --security DIR --role operator``).
+    of a secured deployment (``cpt study --security DIR --role operator``); ``cluster``
+    ``local`` (one local Dask cluster started for every part) or a scheduler's address
+    (``--cluster``).
     """
     t0 = time.perf_counter()
     todo = list(parts) if not render_only else []
     if todo:  # one deployment for every part, decided before the first run
-        where = Execution(transport=transport, root=root, connect=connect, security=security)
+        where = Execution(
+            transport=transport,
+            workers=workers,
+            progress=progress,
+            root=root,
+            connect=connect,
+            security=security,
+            cluster=cluster,
+        )
         with open_transport(where) as wiring:
             for part in todo:
                 t_part = time.perf_counter()
@@ -124,6 +137,7 @@ def run_study(
                     root=root,
                     connect=connect,
                     security=security,
+                    cluster=cluster,
                     wiring=wiring,
                 )
                 print(
