@@ -15,6 +15,9 @@ so every ratio is measured side by side within one script, never against an olde
 4. bench/fleet_realtime.py    fleets at 2 Hz over 4 agent processes: lateness, drops, cost
 5. bench/campaign_ratio.py    two simulators and two agent processes, workers 1-4: runs/s
 6. bench/world_bench.py       world physics against pompy at equal puff count
+7. bench/cluster_throughput.py  the local pool against a local Dask cluster, workers 1, 2, 4
+8. bench/engine_overhead.py   Dask's own cost per task (Ray's: the same script run by hand with
+                              an interpreter that has Ray, docs/performance.md section 7)
 """
 
 from __future__ import annotations
@@ -65,6 +68,14 @@ def items(quick: bool) -> dict[int, tuple[str, list[str]]]:
             ],
         ),
         6: ("world physics against pompy", ["world_bench.py", *(["--quick"] if quick else [])]),
+        7: (
+            "campaigns on a Dask cluster",
+            ["cluster_throughput.py", "--workers", "1,2" if quick else "1,2,4"],
+        ),
+        8: (
+            "the cluster engine's cost per task",
+            ["engine_overhead.py", "--engine", "dask", "--tasks", "500" if quick else "2000"],
+        ),
     }
 
 
@@ -91,7 +102,7 @@ def load() -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", default="1,2,3,4,5,6")
+    ap.add_argument("--only", default="1,2,3,4,5,6,7,8")
     args = ap.parse_args()
     print(machine())
     todo = items(args.quick)

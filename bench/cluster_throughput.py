@@ -11,8 +11,9 @@ every write) and CPU-s per run (the command and all its processes: ``RUSAGE_CHIL
 
 Then what is serial in the campaign process whatever the number of workers: per result, its
 unpickling and its write to runs.sqlite (``put_result``), measured on the campaign's own runs;
-with the engine's per-task overhead (``bench/engine_overhead.py``) that is the rate no number of
-hosts can pass. The estimate for 10,000 runs with H hosts of C cores is
+with the engine's own cost per task (``bench/engine_overhead.py``'s Dask measurement, with a
+result of the real size, unless ``--engine-overhead-ms`` is given) that is the rate no number
+of hosts can pass. The estimate for 10,000 runs with H hosts of C cores is
 ``max(10,000 x CPU-s per run / (H x C), 10,000 x serial s per result)``.
 
 The machine is shared: the load (/proc/loadavg) is printed beside every figure.
@@ -21,6 +22,7 @@ The machine is shared: the load (/proc/loadavg) is printed beside every figure.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import pickle
 import resource
@@ -33,7 +35,8 @@ from typing import Any
 
 from services.tracker.storage import RunStore
 
-REPO = Path(__file__).resolve().parents[1]
+BENCH = Path(__file__).resolve().parent
+REPO = BENCH.parent
 
 
 def load() -> str:
@@ -101,7 +104,7 @@ def main() -> None:
     p.add_argument("--methods", default="bus,cvtf")
     p.add_argument("--time-limit-s", type=float, default=120.0)
     p.add_argument("--engine-overhead-ms", type=float, default=None,
-                   help="per-task overhead of the engine (bench/engine_overhead.py), for the estimate")  # fmt: skip
+                   help="the engine's cost per task for the estimate (default: measured here)")  # fmt: skip
     p.add_argument("--cores-per-host", type=int, default=2)
     args = p.parse_args()
     base = Path(tempfile.mkdtemp(prefix="cpt-bench-cluster-"))
@@ -125,12 +128,27 @@ def main() -> None:
     unpickle, put, size = serial_per_result(base / "dask1" / "runs.sqlite"
                                             if (base / "dask1").exists()
                                             else base / f"dask{rows[0][0]}" / "runs.sqlite")  # fmt: skip
-    overhead = (args.engine_overhead_ms or 0.0) / 1e3
+    if args.engine_overhead_ms is None:
+        # The engine's own cost per task with a result of the real size (bench/engine_overhead.py).
+        spec = importlib.util.spec_from_file_location(
+            "engine_overhead", BENCH / "engine_overhead.py"
+        )
+        assert spec is not None
+        assert spec.loader is not None
+        eo = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(eo)
+        fig = eo.dask_engine(500, size)
+        print(
+            f"dask, 500 tasks on 1 worker: noop {fig['noop'] * 1e3:.2f} ms/task, a {size} B "
+            f"result {fig['payload'] * 1e3:.2f} ms/task; load {load()}"
+        )
+        args.engine_overhead_ms = fig["payload"] * 1e3
+    overhead = args.engine_overhead_ms / 1e3
     serial = unpickle + put + overhead
     print(
         f"serial in the campaign process per result: unpickle {unpickle * 1e3:.2f} ms, "
         f"put_result {put * 1e3:.2f} ms (pickled result {size / 1e3:.0f} kB)"
-        + (f", engine {overhead * 1e3:.2f} ms/task" if overhead else "")
+        + f", engine {overhead * 1e3:.2f} ms/task"
         + f": at most {1 / serial:.0f} runs/s whatever the hosts; load {load()}"
     )
     cpu = min(cpu_cluster)  # the least loaded measurement of a run's CPU on the cluster
