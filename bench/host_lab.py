@@ -16,7 +16,10 @@ host, then each scenario runs on it and prints what it measured:
   alive, next run complete?;
 - two_routers: a placement with two routers on A, one killed mid-run: outcome, robots dropped;
 - realtime: late commands per robot-cycle of real-time runs with 0, 20 and 250 ms on B;
-- security: a secured deployment on a two-host lab, probed from the other host: tried, refused.
+- security: a secured deployment on a two-host lab, probed from the other host: tried, refused;
+- cluster: a three-host lab of its own, a Dask scheduler and the campaign on A, one worker on
+  each of B and C (``--cluster``): the campaign plain, then with B cut and killed while it runs
+  a task: identical cells?, wall times, when B was killed, the tasks it held.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from deploy.lab import Lab, unavailable
+from deploy.lab import Lab, dask_cluster, unavailable
 from deploy.lab.placement import Placement, start
 from deploy.lab.scenarios import (
     SMALL,
@@ -259,10 +262,33 @@ def security_fig(_: Placement, tmp: Path) -> Figures:
                 "refused_attempts": [x["name"] for x in rep["attempts"] if x["outcome"] == "refused"]}  # fmt: skip
 
 
+def cluster_fig(_: Placement, tmp: Path) -> Figures:
+    args = ["--fields", "S", "--methods", "bus,cvtf", "--runs", "4", "--seed", "11",
+            "--set", "time_limit_s=30", "--no-progress", "--name", "labc"]  # fmt: skip
+    ref = inproc_campaign(tmp / "cluster-ref", args)
+    with Lab(3) as lab:
+        t = time.perf_counter()
+        pl = dask_cluster.start(lab, tmp / "cluster-logs")
+        up = time.perf_counter() - t
+        t = time.perf_counter()
+        plain = dask_cluster.campaign(pl, tmp / "cluster-plain", args)
+        plain_s = time.perf_counter() - t
+        lost = dask_cluster.campaign_losing_host(pl, tmp / "cluster-kill", args, "B")
+    return {
+        "cluster_up_s": round(up, 1),
+        "plain_identical": plain["cells"] == ref["cells"],
+        "plain_s": round(plain_s, 1),
+        "killed_identical": lost["summary"]["cells"] == ref["cells"],
+        "b_killed_at_s": round(lost["killed_s"], 1),
+        "killed_s": round(lost["wall_s"], 1),
+        "tasks_lost_with_b": lost["lost"],
+    }
+
+
 SCENARIOS: dict[str, Callable[[Placement, Path], Figures]] = {
     "placement": placement_fig, "delay": delay_fig, "partition_d": partition_d_fig,
     "partition_c": partition_c_fig, "router_kill": router_kill_fig, "realtime": realtime_fig,
-    "two_routers": two_routers_fig, "security": security_fig,
+    "two_routers": two_routers_fig, "security": security_fig, "cluster": cluster_fig,
 }  # fmt: skip
 
 

@@ -114,3 +114,32 @@ def kill_host(pl: DaskPlacement, name: str) -> None:
     deadline = time.monotonic() + 10
     while h.pids() and time.monotonic() < deadline:
         time.sleep(0.1)  # the kernel reaps them; nothing to wait on from here
+
+
+def campaign_losing_host(
+    pl: DaskPlacement, out: Path, args: Sequence[str], host: str = "B", timeout_s: float = 600
+) -> dict[str, Any]:
+    """``cpt campaign ARGS --cluster ADDRESS`` on the scheduler's host, with ``host`` killed
+    (``kill_host``) as soon as it is running a task. Returns the summary, the keys of the tasks
+    the host held (``lost``), when it was killed and when the campaign ended (s from its start)."""
+    log = out.parent / f"{out.name}.log"
+    t0 = time.monotonic()
+    proc = pl.scheduler.popen(*campaign_argv(pl, out, args), log=log)
+    try:
+        busy = probe(pl, "--busy", host, timeout_s=300)
+        kill_host(pl, host)
+        killed_s = time.monotonic() - t0
+        code = proc.wait(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    if code != 0 or not (out / "summary.json").exists():
+        raise ScenarioError(
+            f"cpt campaign --cluster failed ({code}):\n{log.read_text(errors='replace')[-3000:]}"
+        )
+    return {
+        "summary": json.loads((out / "summary.json").read_text()),
+        "lost": list(busy["processing"][host]),
+        "killed_s": killed_s,
+        "wall_s": time.monotonic() - t0,
+    }
