@@ -278,13 +278,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from services.experiments import cluster
-
-    with cluster.shared(args.cluster, args.workers):  # one local cluster for every part
-        return _reproduce(args)
-
-
-def _reproduce(args: argparse.Namespace) -> int:
     from services.experiments.reproduction import write_reproduction
 
     out: Path = args.out
@@ -292,7 +285,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     ex = _execution(args)
     sweep_ex = _execution(args, runs=args.sweep_runs or args.runs)
     sweeps: dict[str, dict[str, Any]] = {}
-    # One deployment for the campaign and every sweep, decided before the first run.
+    # One deployment (or cluster) for the campaign and every sweep, decided before the first run.
     with transport(ex) as wiring:
         main, _ = run_campaign(
             ex,

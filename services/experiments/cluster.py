@@ -28,7 +28,6 @@ import logging
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from contextvars import ContextVar
 from typing import Any
 
 from protocol.messages import RunRequest
@@ -36,8 +35,6 @@ from services.experiments.campaign import RunControlError
 from services.tracker.records import RunResult
 
 LOCAL = "local"
-# The local cluster of a ``shared`` block: every campaign of the block joins it.
-_shared_local: ContextVar[str | None] = ContextVar("cpt_shared_local_cluster", default=None)
 
 
 class ClusterError(RunControlError):
@@ -134,29 +131,9 @@ def local_cluster(workers: int) -> Iterator[str]:
 
 
 @contextmanager
-def shared(spec: str | None, workers: int) -> Iterator[None]:
-    """One local cluster for several campaigns (``cpt reproduce``, ``cpt study``): with
-    ``local``, the campaigns of the block join one ``LocalCluster`` started here, instead of
-    each starting its own (their summaries still say ``local``). Nothing for an address."""
-    if spec != LOCAL or _shared_local.get() is not None:
-        yield
-        return
-    with local_cluster(workers) as address:
-        token = _shared_local.set(address)
-        try:
-            yield
-        finally:
-            _shared_local.reset(token)
-
-
-@contextmanager
 def _scheduler(spec: str, workers: int) -> Iterator[str]:
     if spec != LOCAL:
         yield spec
-        return
-    address = _shared_local.get()
-    if address is not None:
-        yield address
         return
     with local_cluster(workers) as address:
         yield address

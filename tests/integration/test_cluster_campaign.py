@@ -22,7 +22,6 @@ from typing import Any
 import psutil
 import pytest
 
-from services.experiments import cluster
 from services.experiments.execution import Execution, run_campaign
 from services.experiments.overrides import from_sets
 from services.tracker.storage import RunStore
@@ -148,15 +147,3 @@ def test_ctrl_c_cancels_the_tasks_and_resume_completes_the_campaign(tmp_path: Pa
     want = json.loads((ref / "summary.json").read_text())
     assert got["cells"] == want["cells"]
     assert _stored(out) == _stored(ref)
-
-
-def test_the_campaigns_of_a_shared_block_join_one_local_cluster() -> None:
-    """``cpt reproduce`` and ``cpt study`` start one local cluster for all their parts."""
-    with cluster.shared("local", 1):
-        with cluster.connect("local", 1, announce=False) as a:
-            first = a.client.scheduler.address
-        with cluster.connect("local", 1, announce=False) as b:
-            assert b.client.scheduler.address == first
-            assert b.workers() == 1
-    with cluster.connect("local", 1, announce=False) as c:
-        assert c.client.scheduler.address != first  # outside the block: a cluster of its own
