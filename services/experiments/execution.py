@@ -85,7 +85,7 @@ def transport(ex: Execution) -> Iterator[Wiring]:
 
         if ex.transport != "inproc":
             raise CommandError("--cluster runs the in-process cores: it takes --transport inproc")
-        with cluster.connect(ex.cluster, ex.workers, announce=ex.progress) as c:
+        with cluster.connect(ex.cluster, ex.workers) as c:  # says where, even --no-progress
             yield Wiring(inproc.run, inproc.run_sequence, "cluster", c.cancel_all, c.run_units)
         return
     if ex.transport == "inproc":
