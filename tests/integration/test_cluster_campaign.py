@@ -9,6 +9,7 @@ mid-campaign) is tests/integration/lab/test_lab_cluster.py.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -21,6 +22,7 @@ from typing import Any
 
 import psutil
 import pytest
+from conftest import free_port
 
 from services.experiments.execution import Execution, run_campaign
 from services.experiments.overrides import from_sets
@@ -147,3 +149,68 @@ def test_ctrl_c_cancels_the_tasks_and_resume_completes_the_campaign(tmp_path: Pa
     want = json.loads((ref / "summary.json").read_text())
     assert got["cells"] == want["cells"]
     assert _stored(out) == _stored(ref)
+
+
+def _probe(address: str, *args: str, timeout_s: float = 120) -> dict[str, Any]:
+    done = subprocess.run(
+        [sys.executable, "-m", "deploy.lab.dask_probe", address, "--timeout-s", str(timeout_s),
+         *args],
+        cwd=REPO, capture_output=True, text=True, timeout=timeout_s + 60,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    data: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return data
+
+
+def test_a_scheduler_by_address_survives_a_worker_killed_mid_task(tmp_path: Path) -> None:
+    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, the campaign joining
+    by address; worker w1 SIGKILLed (with its nanny) while it runs a task: w2 runs it again,
+    and the cells and stored runs are those of ``--transport inproc``."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    port, http = free_port(), free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def start(*cmd: str, name: str) -> None:
+        log = (tmp_path / f"{name}.log").open("wb")
+        procs.append(
+            subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+                             start_new_session=True)
+        )  # fmt: skip
+        log.close()
+
+    try:
+        start(dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+              "--dashboard-address", f"127.0.0.1:{http}", name="scheduler")  # fmt: skip
+        for w in ("w1", "w2"):
+            start(dask, "worker", address, "--host", "127.0.0.1", "--name", w, "--nthreads", "1",
+                  "--nworkers", "1", "--no-dashboard", name=w)  # fmt: skip
+        _probe(address, "--workers", "2")
+        out = tmp_path / "cluster"
+        cmd = [sys.executable, "-m", "deploy", *CAMPAIGN, "--no-progress"]
+        campaign = subprocess.Popen(
+            [*cmd, "--out", str(out), "--cluster", address],
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        )  # fmt: skip
+        lost = _probe(address, "--busy", "w1", timeout_s=300)["processing"]["w1"]
+        assert lost
+        os.killpg(procs[1].pid, signal.SIGKILL)  # w1: its nanny and its worker process
+        _, err = campaign.communicate(timeout=600)
+        assert campaign.returncode == 0, err.decode()[-3000:]
+        assert set(_probe(address)["workers"]) == {"w2"}
+    finally:
+        for p in procs:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=30)
+    ref = tmp_path / "inproc"
+    done = subprocess.run(
+        [*cmd, "--out", str(ref), "--transport", "inproc", "--workers", "2"],
+        cwd=REPO, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    got = json.loads((out / "summary.json").read_text())
+    assert got["cells"] == json.loads((ref / "summary.json").read_text())["cells"]
+    stored = _stored(out)
+    assert stored == _stored(ref)
+    assert any(k.startswith(f"cpt-run-{r}-") for r in stored for k in lost)
