@@ -19,9 +19,7 @@ from deploy.lab import Lab
 from deploy.lab.dask_cluster import DaskPlacement, campaign, campaign_losing_host, probe, start
 from deploy.lab.scenarios import inproc_campaign
 
-from .conftest import requires_lab
-
-pytestmark = [pytest.mark.integration, pytest.mark.slow, requires_lab, pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900)]
 
 ARGS = ["--fields", "S", "--methods", "bus,cvtf", "--runs", "4", "--seed", "11",
         "--set", "time_limit_s=30", "--no-progress", "--name", "labc"]  # fmt: skip
