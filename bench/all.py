@@ -1,6 +1,6 @@
 """Every performance figure of docs/performance.md, one command.
 
-    .venv/bin/python bench/all.py            # about 15-25 min on the shared 2-core machine
+    .venv/bin/python bench/all.py            # about 20-30 min on the shared 2-core machine
     .venv/bin/python bench/all.py --quick    # shorter runs, rougher figures
     .venv/bin/python bench/all.py --only 1,6 # some items only
 
