@@ -1,6 +1,6 @@
 """Log lines for refused input, rate-limited: at most one line per source per interval.
 
-A flood of bad input (issue 24: 400,000 wrong-cycle commands added 16 MB to the world's log and
+A flood of bad input (measured: 400,000 wrong-cycle commands added 16 MB to the world's log and
 slowed its runs 2.2x) must not become a flood of log lines. ``Throttle`` lets the first event of
 a source through, then at most one line per ``interval_s``; each line carries how many events of
 that source it stands for (``events``), so the counts stay exact while the lines stay few.

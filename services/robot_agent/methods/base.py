@@ -48,7 +48,7 @@ class MethodSetup:
     actor: str  # the robot's writer name in the store ("r<robot>")
     params: AgentParams
     rng: np.random.Generator  # the robot's generator (services/seeding.py): draw only from it
-    # No source position: a method sees only what a real robot senses (issue 24; the agent's
+    # No source position: a method sees only what a real robot senses (docs/deploy.md's threat model; the agent's
     # own "at the source" test is not a method's business).
 
 

@@ -77,7 +77,9 @@ class StoreVsModel(RuleBasedStateMachine):
     def read(self, x: float, y: float, r: float) -> None:
         got = self.store.near("db", x, y, r, k=self.k)
         model = self.model_window(self.k)
-        want = [i for i in model if math.hypot(i_x(self, i) - x, i_y(self, i) - y) <= r]
+        # The index's own test, squared (spatial.py): hypot differs where a square underflows,
+        # as Hypothesis found with a VT at y = 5e-324 read at y = 0 with r = 0.
+        want = [i for i in model if (i_x(self, i) - x) ** 2 + (i_y(self, i) - y) ** 2 <= r * r]
         assert [v.id for v in got] == sorted(want)
         for v in got:
             assert v.q == model[v.id]
