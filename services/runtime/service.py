@@ -95,6 +95,23 @@ class ServiceContext:
 
 Main = Callable[[ServiceContext], Awaitable[None]]
 
+# Which event loop a service runs on (docs/runtime.md): uvloop unless this says "asyncio".
+# bench/bus_cuts.py measures both, side by side, through it.
+EVENT_LOOP_ENV = "CPT_EVENT_LOOP"
+
+
+def event_loop_factory() -> Callable[[], asyncio.AbstractEventLoop] | None:
+    """uvloop's loop (libuv; its ``call_soon_threadsafe`` and timers cost less Python per
+    wake-up, and a service wakes a few times per cycle) unless ``CPT_EVENT_LOOP=asyncio``."""
+    choice = os.environ.get(EVENT_LOOP_ENV, "uvloop")
+    if choice == "asyncio":
+        return None
+    if choice != "uvloop":
+        raise ValueError(f"{EVENT_LOOP_ENV}={choice!r}: expected uvloop or asyncio")
+    import uvloop  # only the services import it: a client's own loop stays its own
+
+    return uvloop.new_event_loop
+
 
 def run_service(
     service: str,
@@ -112,7 +129,8 @@ def run_service(
     log = configure_logging(service, instance, log_level)
     die_with_parent()  # a child of `cpt up` stops when its supervisor dies, even by SIGKILL
     try:
-        return asyncio.run(_run(service, instance, main, settings, shutdown_s, ready, log))
+        with asyncio.Runner(loop_factory=event_loop_factory()) as runner:
+            return runner.run(_run(service, instance, main, settings, shutdown_s, ready, log))
     except KeyboardInterrupt:  # a signal before the handlers were installed
         return EXIT_OK
 

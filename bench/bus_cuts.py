@@ -1,0 +1,111 @@
+"""The bus campaign with and without each of issue 22's cuts, side by side, same script.
+
+    .venv/bin/python bench/bus_cuts.py [--cuts loop --fields S --methods bus,cvtf --runs 2]
+                                       [--rounds 2]
+
+A cut is an environment variable the services honour, set for the whole deployment (``cpt up``
+passes its environment to its children): ``loop`` is ``CPT_EVENT_LOOP`` (asyncio's own loop
+before, uvloop after; services/runtime/service.py); ``codec`` is ``CPT_FAST_CODEC`` (0 before:
+every hot message through pydantic; 1 after: the compiled path of protocol/fast.py). Each round
+runs the campaign through a fresh deployment once per side, the sides alternating (the machine
+is shared: the same load for both within a round), and prints the wall time, each process's CPU
+per cycle over the campaign (start excluded) and whether both sides gave identical cells.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from campaign_ratio import campaign, cells, deployment, processes_cpu
+from profile_bus import campaign_cycles
+
+from services.experiments.bus_runner import embedded_deployment
+
+# cut -> (environment variable, value before, value after)
+CUTS: dict[str, tuple[str, str, str]] = {
+    "loop": ("CPT_EVENT_LOOP", "asyncio", "uvloop"),
+    "codec": ("CPT_FAST_CODEC", "0", "1"),
+}
+
+
+def one_side(
+    base: Path, args: argparse.Namespace, env: dict[str, str]
+) -> tuple[float, dict[str, float], int]:
+    """A fresh deployment under ``env``, the campaign, its stop: campaign wall time, each
+    process's campaign CPU, the cycles run."""
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        with embedded_deployment("cpt", base / "logs", deployment(base, 1, 1)) as endpoint:
+            started = processes_cpu(endpoint)
+            t0 = time.perf_counter()
+            campaign(base / "zenoh", "zenoh", args, 1, endpoint)
+            wall = time.perf_counter() - t0
+            ended = processes_cpu(endpoint)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    cpu = {k: v - started.get(k, 0.0) for k, v in ended.items()}
+    return wall, cpu, campaign_cycles(base / "logs")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cuts", default="loop", help="comma-separated: " + ", ".join(CUTS))
+    p.add_argument("--fields", default="S")
+    p.add_argument("--methods", default="bus,cvtf")
+    p.add_argument("--runs", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--baseline", default="", help="VAR=value,... set on both sides")
+    args = p.parse_args()
+    common = dict(kv.split("=", 1) for kv in args.baseline.split(",") if kv)
+    print(
+        f"load average {os.getloadavg()[0]:.1f}; campaign: fields {args.fields}, methods "
+        f"{args.methods}, {args.runs} runs each; both sides: {common or 'defaults'}"
+    )
+    for cut in args.cuts.split(","):
+        var, before, after = CUTS[cut]
+        totals: dict[str, list[float]] = {before: [], after: []}
+        for r in range(args.rounds):
+            out: dict[str, tuple[float, dict[str, float], int]] = {}
+            dirs: dict[str, Path] = {}
+            for value in (before, after) if r % 2 == 0 else (after, before):
+                dirs[value] = Path(tempfile.mkdtemp(prefix=f"cpt-bench-cuts-{cut}-"))
+                out[value] = one_side(dirs[value], args, common | {var: value})
+            same = cells(dirs[before] / "zenoh") == cells(dirs[after] / "zenoh")
+            print(f"  {cut} round {r + 1} (load {os.getloadavg()[0]:.1f}), cells identical: {same}")
+            for value in (before, after):
+                wall, cpu, cycles = out[value]
+                total = sum(cpu.values())
+                totals[value].append(1000 * total / cycles)
+                per = ", ".join(
+                    f"{k} {1000 * v / cycles:.2f}"
+                    for k, v in sorted(cpu.items(), key=lambda kv: -kv[1])
+                    if v >= 0.05
+                )
+                print(
+                    f"    {var}={value}: {wall:5.1f} s, {cycles} cycles, CPU {total:.1f} s = "
+                    f"{1000 * total / cycles:.2f} ms/cycle; ms/cycle: {per}"
+                )
+        with contextlib.suppress(statistics.StatisticsError):
+            b, a = statistics.median(totals[before]), statistics.median(totals[after])
+            print(
+                f"  {cut}: median CPU per cycle, all processes: {before} {b:.2f} ms, "
+                f"{after} {a:.2f} ms ({100 * (a - b) / b:+.0f} %)"
+            )
+
+
+if __name__ == "__main__":
+    main()
