@@ -6,6 +6,7 @@ from protocol.base import PROTOCOL_VERSION, Message, Point
 from protocol.batch import CommandBatch, ObservationBatch, RobotReading
 from protocol.codec import decode, encode, register, registered_kinds, to_wire, unpack
 from protocol.errors import ErrorCode, ProtocolError
+from protocol.fast import register as _fast_register
 from protocol.keys import DEFAULT_KEYS, Keys, check_id
 from protocol.messages import (
     AbortRun,
@@ -51,7 +52,8 @@ register(
     ObservationBatch,
     CommandBatch,
 )
-del _messages
+_fast_register(ObservationBatch, CommandBatch, TruthFrame, Observation, Command)
+del _messages, _fast_register
 
 __all__ = [
     "DEFAULT_KEYS",

@@ -27,6 +27,7 @@ from typing import Any, TypeVar
 import msgpack
 from pydantic import BaseModel, ValidationError
 
+from protocol import fast as _fast
 from protocol.base import PROTOCOL_VERSION, Message
 from protocol.errors import ErrorCode, ProtocolError
 
@@ -122,6 +123,11 @@ def _model_of(obj: Any, expect: Iterable[type[M]] | None) -> tuple[str, type[Mes
 
 def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | None = None) -> M:
     """Decode one message; ``expect`` limits the kinds this channel accepts."""
+    if expect is not None and isinstance(data, bytes) and len(data) <= MAX_PAYLOAD_BYTES:
+        # the per-cycle messages' compiled path (protocol/fast.py): what it refuses comes here
+        fast = _fast.try_decode(data, expect)
+        if fast is not None:
+            return fast
     obj = unpack(data)
     kind, model = _model_of(obj, expect)
     try:

@@ -1,0 +1,180 @@
+"""A compiled decoder for the per-cycle messages: same acceptance, a fraction of the Python.
+
+Each cycle the world decodes command batches and the agents an observation batch; the tracker
+decodes a truth frame. ``codec.decode`` unpacks with msgpack, walks the depth, validates with
+pydantic and re-encodes to check the canonical form, ~4 passes over the payload in Python
+(docs/performance.md, "The bus's Python tax"). Here msgspec decodes and validates the same bytes
+in one compiled pass into a Struct derived from the pydantic model (same fields, same bounds,
+same pattern), and the pydantic message is then assembled from the validated values without a
+second validation.
+
+The fast path accepts a strict subset of what ``codec.decode`` accepts: a map with exactly the
+declared fields at every level (what our encoder emits), each already of its wire type. Anything
+else -- a missing or unknown field, a bound broken, bad bytes -- is left to ``codec.decode``,
+which then gives its usual answer and error message. So hostile input is refused with the same
+``ProtocolError`` as before, and an accepted message is equal to what ``codec.decode`` returns
+(tests/unit/protocol/test_protocol_fast.py checks both on hostile and random payloads). With
+exact fields the nesting is the schema's (3 levels), within ``codec.MAX_DEPTH``.
+
+``CPT_FAST_CODEC=0`` turns the path off (bench/bus_cuts.py measures both sides).
+"""
+
+from __future__ import annotations
+
+import os
+import types
+import typing
+from collections.abc import Callable
+from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin
+
+import annotated_types
+import msgspec
+from pydantic import BaseModel
+
+M = TypeVar("M", bound=BaseModel)
+
+ENABLED = os.environ.get("CPT_FAST_CODEC", "1") != "0"
+
+_SET = object.__setattr__
+
+
+def _bounds(metadata: list[Any]) -> dict[str, Any]:
+    """msgspec.Meta arguments for a pydantic field's constraints (refusing any we don't map)."""
+    meta: dict[str, Any] = {}
+    for m in metadata:
+        if isinstance(m, annotated_types.Ge):
+            meta["ge"] = m.ge
+        elif isinstance(m, annotated_types.Le):
+            meta["le"] = m.le
+        elif isinstance(m, annotated_types.MaxLen):
+            meta["max_length"] = m.max_length
+        elif type(m).__name__ == "_PydanticGeneralMetadata" and set(vars(m)) == {"pattern"}:
+            pattern: str = m.pattern
+            # pydantic's (Rust) regex: $ is the end of the text; Python's re also matches $
+            # before a final newline, \Z does not.
+            if pattern.endswith("$"):
+                pattern = pattern[:-1] + r"\Z"
+            meta["pattern"] = pattern
+        else:
+            raise TypeError(f"no msgspec equivalent for the constraint {m!r}")
+    return meta
+
+
+class _Plan:
+    """How to turn one validated Struct back into its pydantic model: per field, None (a plain
+    value) or the nested model's plan (applied to each item of a list)."""
+
+    def __init__(self, model: type[BaseModel]) -> None:
+        self.model = model
+        self.nested: dict[str, tuple[_Plan, bool]] = {}  # field -> (plan, is a list)
+        fields: list[tuple[str, Any]] = []
+        names = list(model.model_fields)
+        for name in names:
+            info = model.model_fields[name]
+            if info.alias not in (None, name):
+                raise TypeError(f"{model.__name__}.{name}: aliases are not supported")
+            fields.append((name, self._type(name, info.annotation, info.metadata)))
+        self.struct: type[msgspec.Struct] = msgspec.defstruct(
+            f"Fast{model.__name__}", fields, forbid_unknown_fields=True, frozen=True
+        )
+        self.names = tuple(names)
+
+    def _type(self, name: str, annotation: Any, metadata: list[Any]) -> Any:
+        origin = get_origin(annotation)
+        meta = _bounds(metadata)
+        if annotation in (int, float, str, bool):
+            base: Any = annotation
+        elif origin is Literal:
+            base = annotation
+        elif origin is list:
+            (item,) = get_args(annotation)
+            if not (isinstance(item, type) and issubclass(item, BaseModel)):
+                raise TypeError(f"list of {item!r} is not supported")
+            plan = _Plan(item)
+            self.nested[name] = (plan, True)
+            base = list[plan.struct]  # type: ignore[name-defined]
+        elif isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            plan = _Plan(annotation)
+            self.nested[name] = (plan, False)
+            base = plan.struct
+        elif origin in (Union, types.UnionType):
+            args = get_args(annotation)
+            if len(args) != 2 or type(None) not in args:
+                raise TypeError(f"union {annotation!r} is not supported")
+            (inner,) = (a for a in args if a is not type(None))
+            inner_meta: list[Any] = []
+            if get_origin(inner) is Annotated:
+                inner, *extra = get_args(inner)
+                for e in extra:
+                    inner_meta += getattr(e, "metadata", [e])
+            return typing.Optional[self._type(name, inner, inner_meta)]  # noqa: UP045
+        else:
+            raise TypeError(f"{self.model.__name__}.{name}: {annotation!r} is not supported")
+        return Annotated[base, msgspec.Meta(**meta)] if meta else base
+
+    def build(self, s: Any) -> BaseModel:
+        """The pydantic model of a validated Struct, assembled as ``model_construct`` does (every
+        field set, no extras, no private state), without its per-field Python overhead."""
+        values = {n: getattr(s, n) for n in self.names}
+        for name, (plan, many) in self.nested.items():
+            v = values[name]
+            if many:
+                values[name] = [plan.build(x) for x in v]
+            elif v is not None:
+                values[name] = plan.build(v)
+        m = self.model.__new__(self.model)
+        _SET(m, "__dict__", values)
+        _SET(m, "__pydantic_fields_set__", set(self.names))
+        _SET(m, "__pydantic_extra__", None)
+        _SET(m, "__pydantic_private__", None)
+        return m
+
+
+def _check_plain(model: type[BaseModel]) -> None:
+    """Only models whose validation is their fields' types and bounds can skip pydantic."""
+    deco = model.__pydantic_decorators__
+    if any((deco.validators, deco.field_validators, deco.model_validators, deco.root_validators)):
+        raise TypeError(f"{model.__name__} has validators: decode it with codec.decode")
+    if model.model_config.get("extra") != "ignore" or model.__pydantic_post_init__ is not None:
+        raise TypeError(f"{model.__name__}: unsupported model configuration")
+    for info in model.model_fields.values():
+        ann = info.annotation
+        for sub in (ann, *get_args(ann)):
+            if isinstance(sub, type) and issubclass(sub, BaseModel):
+                _check_plain(sub)
+
+
+_DECODERS: dict[type[BaseModel], Callable[[bytes | bytearray | memoryview], BaseModel]] = {}
+
+
+def register(*models: type[BaseModel]) -> None:
+    """Give ``models`` the compiled path (TypeError for a model it cannot mirror exactly)."""
+    for model in models:
+        _check_plain(model)
+        plan = _Plan(model)
+        dec = msgspec.msgpack.Decoder(plan.struct)
+
+        def decode_one(
+            data: bytes | bytearray | memoryview,
+            dec: msgspec.msgpack.Decoder[Any] = dec,
+            plan: _Plan = plan,
+        ) -> BaseModel:
+            return plan.build(dec.decode(data))
+
+        _DECODERS[model] = decode_one
+
+
+def try_decode(data: bytes | bytearray | memoryview, expect: typing.Iterable[type[M]]) -> M | None:
+    """The message if one of ``expect`` with the compiled path takes these bytes; else None
+    (then ``codec.decode`` decides, with its own error if it refuses them)."""
+    if not ENABLED:
+        return None
+    for model in expect:
+        dec = _DECODERS.get(model)
+        if dec is None:
+            continue
+        try:
+            return dec(data)  # type: ignore[return-value]
+        except (msgspec.DecodeError, msgspec.ValidationError, TypeError):
+            continue
+    return None
