@@ -1,4 +1,4 @@
-"""The bus campaign with and without each of issue 22's cuts, side by side, same script.
+"""The bus campaign with and without each cut of the bus's Python tax, side by side, same script.
 
     .venv/bin/python bench/bus_cuts.py [--cuts loop --fields S --methods bus,cvtf --runs 2]
                                        [--rounds 2]

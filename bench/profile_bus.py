@@ -44,54 +44,69 @@ from campaign_ratio import campaign, deployment, processes_cpu
 
 from services.experiments.bus_runner import embedded_deployment
 
-# (category, regex on "function (file:line)"), tried on each frame from the innermost out; the
-# first frame that matches any rule names the sample's category. Order within one frame: the
-# first rule that matches.
+# (category, regex on a frame's ``module:function``), tried on each frame from the innermost out;
+# the first frame that matches any rule names the sample's category. Libraries that serve many
+# callers (pydantic, msgpack, msgspec, json, numpy) match no rule, so their time goes to the
+# caller: pydantic inside the codec is codec, inside the tracker's storage (JSON) storage, numpy
+# inside the step physics. Building a message without validation (``model_construct``, the
+# world's way) is its own category.
 CATEGORIES: list[tuple[str, str]] = [
-    ("logging", r"\(logging/|services/runtime/logs\.py"),
+    ("logging", r"^logging\b|^services\.runtime\.logs:"),
     (
-        "codec",
-        r"protocol/codec\.py|site-packages/msgpack|site-packages/pydantic|site-packages/msgspec",
+        "messages (build)",
+        r"^pydantic\.main:BaseModel\.model_construct$|^protocol\.(messages|batch)",
     ),
-    ("messages (build)", r"protocol/(messages|batch|base|vt|scene)\.py"),
-    ("zenoh calls", r"site-packages/zenoh|services/runtime/bus\.py"),
-    ("numba compile", r"site-packages/(numba|llvmlite)"),
+    ("codec", r"^protocol\.(codec|fast):"),
+    ("zenoh calls", r"^zenoh\b|^services\.runtime\.bus:"),
+    ("numba compile or cache load", r"^(numba|llvmlite)\b"),
     (
         "physics",
-        r"services/world_sim/(world|plume|plume_frame|physics_kernels|wind|sensors|sensed|robots|camera)\.py",
+        r"^services\.world_sim\."
+        r"(world|plume|plume_frame|physics_kernels|wind|sensors|sensed|robots|camera):",
     ),
-    ("world lockstep/glue", r"services/world_sim/"),
-    ("policy", r"services/robot_agent/(?!service\.py)"),
-    ("agent glue", r"services/robot_agent/service\.py"),
-    ("tracker storage", r"services/tracker/storage\.py|sqlite3"),
-    ("tracker", r"services/tracker/"),
-    ("vt store", r"services/vt_store/"),
-    ("runtime", r"services/runtime/"),
-    ("asyncio", r"asyncio/|uvloop"),
-    ("numpy", r"site-packages/numpy"),
+    ("world lockstep/glue", r"^services\.world_sim\."),
+    ("policy", r"^services\.robot_agent\.(?!service:)"),
+    ("agent glue", r"^services\.robot_agent\.service:"),
+    ("tracker storage", r"^services\.tracker\.storage:|^sqlite3\b"),
+    ("tracker", r"^services\.tracker\."),
+    ("vt store", r"^services\.vt_store\."),
+    ("runtime", r"^services\.runtime\."),
+    ("asyncio", r"^(asyncio|uvloop|selectors)\b"),
 ]
 _RULES = [(name, re.compile(rx)) for name, rx in CATEGORIES]
 _FRAME = re.compile(r"^(?P<func>.*) \((?P<file>.*?)(?::(?P<line>\d+))?\)$")
+_ROOTS = ("site-packages/", "/lib/python3.11/", str(Path(__file__).resolve().parents[1]) + "/")
+
+
+def module_of(frame: str) -> tuple[str, str]:
+    """(function, dotted module) of a py-spy frame ``function (file:line)``."""
+    m = _FRAME.match(frame)
+    if m is None:
+        return frame, ""
+    path = m["file"]
+    for root in _ROOTS:
+        if root in path:
+            path = path.split(root, 1)[1]
+            break
+    return m["func"], path.removesuffix(".py").removesuffix("/__init__").replace("/", ".")
 
 
 def category(frames: list[str]) -> str:
     for frame in reversed(frames):
+        func, module = module_of(frame)
+        where = f"{module}:{func}"
         for name, rx in _RULES:
-            if rx.search(frame):
+            if rx.search(where):
                 return name
     return "other"
 
 
 def leaf(frames: list[str]) -> str:
-    """The innermost frame, without its line number, the file shortened."""
-    m = _FRAME.match(frames[-1]) if frames else None
-    if m is None:
-        return frames[-1] if frames else "?"
-    path = m["file"]
-    for cut in ("site-packages/", "/lib/python3.11/", "cpt-vtf/", "h22prof/"):
-        if cut in path:
-            path = path.split(cut, 1)[1]
-    return f"{m['func']} ({path})"
+    """The innermost frame as ``function (module)``."""
+    if not frames:
+        return "?"
+    func, module = module_of(frames[-1])
+    return f"{func} ({module})"
 
 
 def read_raw(path: Path) -> list[tuple[list[str], int]]:

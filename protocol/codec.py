@@ -27,9 +27,9 @@ from typing import Any, TypeVar
 import msgpack
 from pydantic import BaseModel, ValidationError
 
-from protocol import fast as _fast
 from protocol.base import PROTOCOL_VERSION, Message
 from protocol.errors import ErrorCode, ProtocolError
+from protocol.fast import try_decode as _fast_decode
 
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # 4 MiB: a whole-database dump stays under this
 MAX_DEPTH = 16
@@ -125,7 +125,7 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
     """Decode one message; ``expect`` limits the kinds this channel accepts."""
     if expect is not None and isinstance(data, bytes) and len(data) <= MAX_PAYLOAD_BYTES:
         # the per-cycle messages' compiled path (protocol/fast.py): what it refuses comes here
-        fast = _fast.try_decode(data, expect)
+        fast = _fast_decode(data, expect)
         if fast is not None:
             return fast
     obj = unpack(data)
