@@ -95,20 +95,20 @@ class ServiceContext:
 
 Main = Callable[[ServiceContext], Awaitable[None]]
 
-# Which event loop a service runs on (docs/runtime.md): uvloop unless this says "asyncio".
-# bench/bus_cuts.py measures both, side by side, through it.
+# Which event loop a service runs on (docs/runtime.md): asyncio's own unless this says "uvloop"
+# (an optional dependency, the bench extra). bench/bus_cuts.py measures both, side by side,
+# through it; uvloop did not pay on the shared machine (docs/performance.md §7).
 EVENT_LOOP_ENV = "CPT_EVENT_LOOP"
 
 
 def event_loop_factory() -> Callable[[], asyncio.AbstractEventLoop] | None:
-    """uvloop's loop (libuv; its ``call_soon_threadsafe`` and timers cost less Python per
-    wake-up, and a service wakes a few times per cycle) unless ``CPT_EVENT_LOOP=asyncio``."""
-    choice = os.environ.get(EVENT_LOOP_ENV, "uvloop")
+    """None (asyncio's loop) unless ``CPT_EVENT_LOOP=uvloop`` asks for libuv's."""
+    choice = os.environ.get(EVENT_LOOP_ENV, "asyncio")
     if choice == "asyncio":
         return None
     if choice != "uvloop":
-        raise ValueError(f"{EVENT_LOOP_ENV}={choice!r}: expected uvloop or asyncio")
-    import uvloop  # only the services import it: a client's own loop stays its own
+        raise ValueError(f"{EVENT_LOOP_ENV}={choice!r}: expected asyncio or uvloop")
+    import uvloop  # only when asked for: it is not a dependency of the services
 
     return uvloop.new_event_loop
 
