@@ -95,6 +95,24 @@ class ServiceContext:
 
 Main = Callable[[ServiceContext], Awaitable[None]]
 
+# Which event loop a service runs on (docs/runtime.md): asyncio's own unless this says "uvloop"
+# (an optional dependency, the bench extra). bench/bus_cuts.py measures both, side by side,
+# through it; uvloop did not pay on the shared machine (docs/performance.md section 8).
+EVENT_LOOP_ENV = "CPT_EVENT_LOOP"
+
+
+def event_loop_factory() -> Callable[[], asyncio.AbstractEventLoop] | None:
+    """None (asyncio's loop) unless ``CPT_EVENT_LOOP=uvloop`` asks for libuv's."""
+    choice = os.environ.get(EVENT_LOOP_ENV, "asyncio")
+    if choice == "asyncio":
+        return None
+    if choice != "uvloop":
+        raise ValueError(f"{EVENT_LOOP_ENV}={choice!r}: expected asyncio or uvloop")
+    import uvloop  # only when asked for: it is not a dependency of the services
+
+    factory: Callable[[], asyncio.AbstractEventLoop] = uvloop.new_event_loop
+    return factory
+
 
 def run_service(
     service: str,
@@ -112,7 +130,8 @@ def run_service(
     log = configure_logging(service, instance, log_level)
     die_with_parent()  # a child of `cpt up` stops when its supervisor dies, even by SIGKILL
     try:
-        return asyncio.run(_run(service, instance, main, settings, shutdown_s, ready, log))
+        with asyncio.Runner(loop_factory=event_loop_factory()) as runner:
+            return runner.run(_run(service, instance, main, settings, shutdown_s, ready, log))
     except KeyboardInterrupt:  # a signal before the handlers were installed
         return EXIT_OK
 

@@ -12,13 +12,17 @@ import pytest
 REPO = Path(__file__).resolve().parents[3]
 CHECKED = ("services", "deploy", "bench")
 SPLITTERS = {"split", "rsplit", "partition", "rpartition"}
+# Modules that own another layout than ours, so they split on "/" by right: rmw_zenoh's key
+# expressions and liveliness tokens (docs/ros2.md), and ROS type names ``pkg/msg/Name``. They may
+# still write no ``<root>/v1/...`` string.
+OTHER_LAYOUTS = {"services/ros2/rmw_zenoh.py", "services/ros2/typestore.py"}
 
 
 def _sources() -> list[Path]:
     return sorted(p for d in CHECKED for p in (REPO / d).rglob("*.py"))
 
 
-def _violations(tree: ast.AST) -> list[str]:
+def _violations(tree: ast.AST, *, may_split: bool = False) -> list[str]:
     docstrings = {
         id(node.body[0].value)
         for node in ast.walk(tree)
@@ -30,7 +34,8 @@ def _violations(tree: ast.AST) -> list[str]:
     out = []
     for node in ast.walk(tree):
         if (
-            isinstance(node, ast.Call)
+            not may_split
+            and isinstance(node, ast.Call)
             and isinstance(node.func, ast.Attribute)
             and node.func.attr in SPLITTERS
             and node.args
@@ -55,4 +60,9 @@ def test_the_check_catches_what_it_forbids() -> None:
 
 @pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(REPO)))
 def test_no_key_strings_or_key_splitting_outside_protocol(path: Path) -> None:
-    assert _violations(ast.parse(path.read_text(), str(path))) == []
+    may_split = str(path.relative_to(REPO)) in OTHER_LAYOUTS
+    assert _violations(ast.parse(path.read_text(), str(path)), may_split=may_split) == []
+
+
+def test_the_other_layouts_exist() -> None:
+    assert all((REPO / p).is_file() for p in OTHER_LAYOUTS)
