@@ -12,6 +12,7 @@ profile above one half), the angle between upwind and the bearing to the inlet.
 
     .venv/bin/python bench/world_figures.py            # writes docs/figures/world_*.png
     .venv/bin/python bench/world_figures.py --seconds 120 --no-plots
+    .venv/bin/python bench/world_figures.py --no-plots --set airflow=cfd   # the computed air
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.messages import RunRequest
+from protocol.messages import ParamValue, RunRequest
+from services.experiments.overrides import parse_value
+from services.world_sim.wind import WindField
 from services.world_sim.world import World
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "figures"
@@ -65,8 +68,14 @@ class Measured:
     puffs: int
 
 
-def measure(field: str, seconds: float, seed: int) -> Measured:
-    w = World(RunRequest(run=f"fig{field}", field=field, method="stay", n_robots=4, seed=seed))
+def measure(
+    field: str, seconds: float, seed: int, world: dict[str, ParamValue] | None = None
+) -> Measured:
+    w = World(
+        RunRequest(
+            run=f"fig{field}", field=field, method="stay", n_robots=4, seed=seed, world=world or {}
+        )
+    )
     w.reset()
     snap_xs = np.linspace(0.0, w.layout.x_m, 141)
     snap_ys = np.linspace(0.0, w.layout.y_m, 101)
@@ -86,9 +95,12 @@ def measure(field: str, seconds: float, seed: int) -> Measured:
             u = w.wind.velocity(at)
             speeds.append(np.abs(u))
             err = np.full(len(at), np.inf)
-            for jet in w.wind.jets:
-                err = np.minimum(err, np.degrees(np.abs(np.angle(-u * np.conj(jet.at - at)))))
-            errs.append(err[w.wind.jet_profile(at) > 0.5])
+            for jet in w.layout.jets:
+                inlet = complex(*jet.at)
+                err = np.minimum(err, np.degrees(np.abs(np.angle(-u * np.conj(inlet - at)))))
+            # The computed flow (airflow = "cfd") has no jet profile: every plume point counts.
+            wind = w.wind
+            errs.append(err[wind.jet_profile(at) > 0.5] if isinstance(wind, WindField) else err)
         for _ in range(p.substeps):
             w.plume.step()
             w.wind.advance()
@@ -177,12 +189,14 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
+    world = {k: parse_value(v) for k, _, v in (s.partition("=") for s in args.sets)}
     print(
         f"{'field':5} {'puffs':>5} {'sweep@3m':>9}  intermittency P(c>1ppm) at 1/3/5 m  mean ppm 1/3/5 m"
     )
     for field in "MSN":
-        m = measure(field, args.seconds, args.seed)
+        m = measure(field, args.seconds, args.seed, world)
         idx = [int(np.argmin(np.abs(m.dist - d))) for d in (1.0, 3.0, 5.0) if d <= m.dist.max()]
         inter, mean = m.intermittency[1.0], m.mean
         print(

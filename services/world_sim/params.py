@@ -75,6 +75,37 @@ class WorldParams:
     )
     room_flow_m_s: float = _p(0.1, "m/s", "background room flow, rms (uniform OU vector)", 0.0, 2.0)
     room_flow_tau_s: float = _p(10.0, "s", "room flow time scale", 0.01, 1e4)
+    # -- computed airflow (airflow = "cfd", docs/world_sim.md) --------------------------------
+    airflow: str = field(
+        default="kinematic",
+        metadata={
+            "unit": "-",
+            "doc": "the air: 'kinematic' jets (wind.py) or 'cfd', a cached 2-D flow solution",
+            "choices": ("kinematic", "cfd"),
+        },
+    )
+    cfd_cell_m: float = _p(0.1, "m", "cfd: grid cell side", 0.02, 1.0)
+    cfd_mixing_length_m: float = _p(
+        0.3,
+        "m",
+        "cfd: mixing length l_m of the eddy viscosity nu_t = l_m^2 x strain rate",
+        0.0,
+        1.0,
+    )
+    cfd_spin_up_s: float = _p(
+        48.0,
+        "s",
+        "cfd: solver spin-up before recording, rounded up to whole fan periods",
+        0.0,
+        3600.0,
+    )
+    cfd_record_s: float = _p(
+        48.0,
+        "s",
+        "cfd: recorded flow (repeated in a run), rounded up to whole fan periods",
+        0.1,
+        3600.0,
+    )
     # -- plume (Farrell et al. 2002 filament model) ----------------------------------------
     release_rate_hz: float = _p(20.0, "puffs/s", "Poisson puff release rate", 0.0, 1e4)
     puff_r0_m: float = _p(0.02, "m", "puff radius at release", 1e-4, 1.0)
@@ -142,7 +173,14 @@ class WorldParams:
         return cls(**kwargs)
 
 
-def _coerce(f: dataclasses.Field[Any], raw: Any) -> float | int:
+def _coerce(f: dataclasses.Field[Any], raw: Any) -> float | int | str:
+    choices = f.metadata.get("choices")
+    if choices is not None:
+        if not isinstance(raw, str) or raw.strip().lower() not in choices:
+            raise ValueError(
+                f"world parameter {f.name}: {raw!r} is not one of {', '.join(choices)}"
+            )
+        return str(raw.strip().lower())
     lo, hi, unit = f.metadata["lo"], f.metadata["hi"], f.metadata["unit"]
     if f.name == "turn_rate_deg_s" and isinstance(raw, str):
         if raw.strip().lower() in ("instant", "inf"):

@@ -24,7 +24,7 @@ from protocol.scene import PlumeFrame
 from services.seeding import world_seed
 from services.world_sim.layout import layout_for_field
 from services.world_sim.params import WorldParams
-from services.world_sim.plume import Plume
+from services.world_sim.plume import Plume, Wind
 from services.world_sim.wind import WindField, build_wind
 
 DEFAULT_EVERY = 4  # cycles between frames: 2 s of simulated time at 0.5 s cycles
@@ -76,9 +76,7 @@ def grid_concentration(plume: Plume, xs: np.ndarray, ys: np.ndarray) -> np.ndarr
     return out
 
 
-def frame_of(
-    run: str, k: int, t_s: float, plume: Plume, wind: WindField, grid: FrameGrid
-) -> PlumeFrame:
+def frame_of(run: str, k: int, t_s: float, plume: Plume, wind: Wind, grid: FrameGrid) -> PlumeFrame:
     """The frame of the plume and wind as they are now."""
     xs, ys = grid.axes(grid.cell_m)
     conc = grid_concentration(plume, xs, ys)

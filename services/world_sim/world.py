@@ -41,6 +41,7 @@ from protocol.methods import shares_db
 from services.misuse import Misuse
 from services.seeding import world_seed
 from services.world_sim.camera import Camera
+from services.world_sim.cfd_wind import CfdWind, build_cfd_wind
 from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.plume import Plume
@@ -68,7 +69,8 @@ class World:
         starts, ends = self.layout.robot_points(n, p.robot_radius_m)
         arena = (self.layout.x_m, self.layout.y_m)
         s_wind, s_plume, s_gas, s_anemo, s_cam = world_seed(request.seed).spawn(5)
-        self.wind: WindField = build_wind(
+        build = build_cfd_wind if p.airflow == "cfd" else build_wind
+        self.wind: WindField | CfdWind = build(
             request.field, self.layout, p, np.random.default_rng(s_wind)
         )
         self.plume = Plume(
