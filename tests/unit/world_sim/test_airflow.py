@@ -14,6 +14,7 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 from protocol.messages import Command, RunRequest
+from services.experiments.overrides import from_sets
 from services.world_sim import airflow_cache
 from services.world_sim.airflow_cfd import FlowSpec, Solver, flow_spec, solve
 from services.world_sim.cfd_wind import CfdWind
@@ -48,6 +49,8 @@ def test_airflow_setting_is_checked() -> None:
         WorldParams.from_params({"airflow": "lbm"})
     with pytest.raises(ValueError, match="not one of"):
         WorldParams.from_params({"airflow": 1})
+    # ``cpt run --set airflow=cfd`` reaches the world
+    assert from_sets(["airflow=cfd"]).world == {"airflow": "cfd"}
 
 
 @pytest.mark.parametrize("field", ["S", "N"])
