@@ -19,6 +19,7 @@ from services.world_sim import airflow_cache
 from services.world_sim.airflow_cfd import FlowSpec, flow_spec
 from services.world_sim.layout import Layout
 from services.world_sim.params import WorldParams
+from services.world_sim.wind import WindField, build_wind
 
 
 @njit(cache=True)
@@ -114,3 +115,11 @@ def build_cfd_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Ge
     record_s = spec.record_frames * spec.frame_s
     start = float(rng.uniform(0.0, record_s))
     return CfdWind(spec, frames, p.dt_s, start)
+
+
+def build_air(
+    field: str, layout: Layout, p: WorldParams, rng: np.random.Generator
+) -> WindField | CfdWind:
+    """The wind of ``p.airflow``: the kinematic jets (``wind.build_wind``) or the computed flow."""
+    build = build_cfd_wind if p.airflow == "cfd" else build_wind
+    return build(field, layout, p, rng)

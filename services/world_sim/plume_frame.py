@@ -22,10 +22,11 @@ import numpy as np
 from protocol.messages import RunRequest
 from protocol.scene import PlumeFrame
 from services.seeding import world_seed
+from services.world_sim.cfd_wind import CfdWind, build_air
 from services.world_sim.layout import layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.plume import Plume, Wind
-from services.world_sim.wind import WindField, build_wind
+from services.world_sim.wind import WindField
 
 DEFAULT_EVERY = 4  # cycles between frames: 2 s of simulated time at 0.5 s cycles
 _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
@@ -109,12 +110,12 @@ def frame_of(run: str, k: int, t_s: float, plume: Plume, wind: Wind, grid: Frame
     )
 
 
-def _plume_and_wind(request: RunRequest) -> tuple[WorldParams, Plume, WindField]:
+def _plume_and_wind(request: RunRequest) -> tuple[WorldParams, Plume, WindField | CfdWind]:
     """The wind and plume of ``World(request)``, built from the same streams (world.py)."""
     p = WorldParams.from_params(request.world)
     layout = layout_for_field(request.field)
     s_wind, s_plume, *_ = world_seed(request.seed).spawn(5)
-    wind = build_wind(request.field, layout, p, np.random.default_rng(s_wind))
+    wind = build_air(request.field, layout, p, np.random.default_rng(s_wind))
     plume = Plume(
         complex(*layout.source),
         wind,
@@ -130,7 +131,7 @@ def _plume_and_wind(request: RunRequest) -> tuple[WorldParams, Plume, WindField]
     return p, plume, wind
 
 
-def _advance(plume: Plume, wind: WindField, steps: int) -> None:
+def _advance(plume: Plume, wind: WindField | CfdWind, steps: int) -> None:
     # World._physics: prune once, then each sub-step moves the plume in the wind of its time.
     plume.prune()
     for _ in range(steps):

@@ -41,14 +41,14 @@ from protocol.methods import shares_db
 from services.misuse import Misuse
 from services.seeding import world_seed
 from services.world_sim.camera import Camera
-from services.world_sim.cfd_wind import CfdWind, build_cfd_wind
+from services.world_sim.cfd_wind import CfdWind, build_air
 from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.plume import Plume
 from services.world_sim.robots import Bodies, Contacts
 from services.world_sim.sensed import Sensed
 from services.world_sim.sensors import Anemometers, GasSensors, robot_streams
-from services.world_sim.wind import WindField, build_wind
+from services.world_sim.wind import WindField
 
 _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
 
@@ -69,8 +69,7 @@ class World:
         starts, ends = self.layout.robot_points(n, p.robot_radius_m)
         arena = (self.layout.x_m, self.layout.y_m)
         s_wind, s_plume, s_gas, s_anemo, s_cam = world_seed(request.seed).spawn(5)
-        build = build_cfd_wind if p.airflow == "cfd" else build_wind
-        self.wind: WindField | CfdWind = build(
+        self.wind: WindField | CfdWind = build_air(
             request.field, self.layout, p, np.random.default_rng(s_wind)
         )
         self.plume = Plume(

@@ -20,6 +20,7 @@ from services.world_sim.airflow_cfd import FlowSpec, Solver, flow_spec, solve
 from services.world_sim.cfd_wind import CfdWind
 from services.world_sim.layout import layout_for_field
 from services.world_sim.params import WorldParams
+from services.world_sim.plume_frame import FrameGrid, frame_of, replay_frames
 from services.world_sim.world import World
 
 TINY: dict[str, float | str] = {
@@ -169,3 +170,20 @@ def test_a_world_in_the_computed_air_is_seeded(field: str) -> None:
     assert cfd != _run(field, TINY, seed=4)
     kinematic = _run(field, {k: v for k, v in TINY.items() if k != "airflow"})
     assert cfd != kinematic
+
+
+def test_replayed_plume_frames_use_the_computed_air() -> None:
+    """The viewer's replay (plume_frame.replay_frames) rebuilds the run's wind: the cfd one."""
+    req = RunRequest(run="pf", field="S", method="bus", seed=31, world={**TINY, "spin_up_s": 5.0})
+    w = World(req)
+    w.reset()
+    grid = FrameGrid()
+    live = [frame_of(req.run, 0, 0.0, w.plume, w.wind, grid)]
+    for k in range(1, 9):
+        w.step({})
+        if k % 4 == 0:
+            live.append(frame_of(req.run, k, w.t_s, w.plume, w.wind, grid))
+    assert list(replay_frames(req, last_k=8, every=4)) == live
+    kinematic = {k: v for k, v in req.world.items() if k != "airflow"}
+    other = req.model_copy(update={"world": kinematic})
+    assert list(replay_frames(other, last_k=8, every=4)) != live
