@@ -100,7 +100,8 @@ def transport(ex: Execution) -> Iterator[Wiring]:
 
 
 def validate(requests: Sequence[RunRequest]) -> None:
-    """Refuse bad settings before anything runs (once per distinct method and settings)."""
+    """Refuse bad settings before anything runs (once per distinct method and settings), and
+    compute the airflow the runs will read."""
     from services.experiments.inproc import RunSetupError
     from services.experiments.inproc import validate as check
 
@@ -113,6 +114,13 @@ def validate(requests: Sequence[RunRequest]) -> None:
                 check(req)
             except RunSetupError as exc:
                 raise CommandError(str(exc)) from None
+    # The computed airflow (world setting airflow = "cfd", docs/world_sim.md) of each field and
+    # setting, solved here once rather than by the first run that needs it.
+    from services.world_sim.cfd_wind import prepare_air
+
+    for key in sorted({json.dumps([req.field, req.world], sort_keys=True) for req in requests}):
+        field, world = json.loads(key)
+        prepare_air(field, world)
 
 
 @contextmanager

@@ -12,12 +12,15 @@ the cost of the kinematic lookup.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from numba import njit
 
+from protocol.messages import ParamValue
 from services.world_sim import airflow_cache
 from services.world_sim.airflow_cfd import FlowSpec, flow_spec
-from services.world_sim.layout import Layout
+from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.wind import WindField, build_wind
 
@@ -123,3 +126,15 @@ def build_air(
     """The wind of ``p.airflow``: the kinematic jets (``wind.build_wind``) or the computed flow."""
     build = build_cfd_wind if p.airflow == "cfd" else build_wind
     return build(field, layout, p, rng)
+
+
+def prepare_air(field: str, world: Mapping[str, ParamValue]) -> None:
+    """Compute (and cache) the flow a run of these settings will read, if it asks for one.
+
+    Commands call this before their runs start, so that no run (and no simulator answering a
+    start query over the bus, whose asker waits 15 s) spends a solve's 10-20 s building its
+    World. A no-op for the kinematic air and for a flow already cached.
+    """
+    p = WorldParams.from_params(world)
+    if p.airflow == "cfd":
+        airflow_cache.frames(flow_spec(field, layout_for_field(field), p))

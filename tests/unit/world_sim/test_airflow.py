@@ -14,6 +14,7 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 from protocol.messages import Command, RunRequest
+from services.experiments.execution import validate
 from services.experiments.overrides import from_sets
 from services.world_sim import airflow_cache
 from services.world_sim.airflow_cfd import FlowSpec, Solver, flow_spec, solve
@@ -187,3 +188,19 @@ def test_replayed_plume_frames_use_the_computed_air() -> None:
     kinematic = {k: v for k, v in req.world.items() if k != "airflow"}
     other = req.model_copy(update={"world": kinematic})
     assert list(replay_frames(other, last_k=8, every=4)) != live
+
+
+def test_commands_compute_the_flow_before_their_runs(cache_root: Path) -> None:
+    """execution.validate solves each field's flow once, so no run (nor a simulator's start
+    query) waits for a solve; the kinematic air asks for none."""
+    kinematic = {k: v for k, v in TINY.items() if k != "airflow"}
+    validate([RunRequest(run="a", field="N", method="bus", seed=1, world=kinematic)])
+    assert not cache_root.exists()
+    validate(
+        [
+            RunRequest(run=f"r{i}", field=f, method=m, seed=i, world=TINY)
+            for i, (f, m) in enumerate([("S", "bus"), ("S", "vtf"), ("N", "bus")])
+        ]
+    )
+    assert sorted(p.name[0] for p in cache_root.iterdir()) == ["N", "S"]
+    assert airflow_cache.path_for(_spec("S")).exists()
