@@ -44,6 +44,7 @@ def write_atomic(path: Path, frames: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; the cache is shared like any cache
         with os.fdopen(fd, "wb") as f:
             np.save(f, frames, allow_pickle=False)
             f.flush()

@@ -56,12 +56,13 @@ _FRAME_S = 0.2  # target spacing of the recorded frames (s); a divisor of T is u
 _CFL_DT = 0.05  # s at 0.1 m cells: the world's physics step; scaled with dx
 _INLET_SEED = 20260  # the fixed weather of field N's openings in the cached flow
 
-# Where the air leaves (our choice; the paper's lab gives none): a 1 m opening in the wall
-# facing the inlets, centred. (wall, centre along it m, width m); wall: "x1" is x = 7, "y1" y = 5.
+# Where the air leaves (our choice; the paper's lab gives none): an opening centred in the wall
+# facing the inlets, 1 m wide for the fan (0.5 m/s out) and 2 m for N, whose two 1 m inlets let
+# in about 1.6 m^2/s (0.8 m/s out, beside the start zone). (wall, centre along it m, width m); wall: "x1" is x = 7, "y1" y = 5.
 OUTLETS: dict[str, tuple[str, float, float]] = {
     "M": ("x1", 2.5, 1.0),
     "S": ("x1", 2.5, 1.0),
-    "N": ("y1", 3.5, 1.0),
+    "N": ("y1", 3.5, 2.0),
 }
 
 
