@@ -30,9 +30,10 @@ plug, exactly the volume the inlets let in at that step, so the discrete problem
 
 Fans: phi = axis + (scope / 2) sin(2 pi t / T), T = ``fan_period_s``, constant speed U0; the
 solve starts at t = 0 and records, after a spin-up rounded up to whole fan periods, a whole
-number of fan periods. Openings (field N): their OU meanders (own and shared) and gusts as in
-``wind.py``, drawn from a generator of fixed seed (``_INLET_SEED``) so the cached flow is one
-deterministic sample of that weather. Everything is float64 numpy and scipy on one thread, so a
+number of fan periods. Openings (field N): their meanders (own and shared) and gusts with the
+OU processes' spectra and variances of ``wind.py``, but periodic over the record (so the record
+repeats without a jump), drawn from a generator of fixed seed (``_INLET_SEED``): the cached flow
+is one deterministic sample of that weather. Everything is float64 numpy and scipy on one thread, so a
 rerun gives the same bytes.
 """
 
@@ -48,9 +49,8 @@ from scipy.sparse.linalg import splu
 
 from services.world_sim.layout import Layout
 from services.world_sim.params import WorldParams
-from services.world_sim.wind import _ou
 
-SOLVER_VERSION = "cfd-mac-3"  # part of the cache key: bump on any change to what is computed
+SOLVER_VERSION = "cfd-mac-4"  # part of the cache key: bump on any change to what is computed
 _NU_AIR = 1.5e-5  # m^2/s
 _FRAME_S = 0.2  # target spacing of the recorded frames (s); a divisor of T is used
 _CFL_DT = 0.05  # s at 0.1 m cells: the world's physics step; scaled with dx
@@ -245,18 +245,41 @@ class Solver:
         return csc_matrix(a)
 
     def _inflow_history(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """Per inlet, emitted direction (rad) and speed (m/s) at every step."""
+        """Per inlet, emitted direction (rad) and speed (m/s) at every step.
+
+        The openings' meanders and gusts repeat with the record's length, so the recorded flow,
+        once the spin-up has forgotten the start, is periodic as the fans' is and its repeat in
+        a run has no jump (``_periodic_ou``)."""
         spec, dt = self.spec, self.dt
         t = np.arange(steps) * dt
-        shared = _ou(self._rng, steps, spec.shared_sigma_rad, spec.shared_tau_s, dt, 0.0)
+        cycle = spec.record_frames * spec.steps_per_frame
+        shared = self._periodic_ou(steps, cycle, spec.shared_sigma_rad, spec.shared_tau_s)
         dirs, speeds = [], []
         for inl in spec.inlets:
-            meander = _ou(self._rng, steps, inl.meander_sigma_rad, inl.meander_tau_s, dt, 0.0)
-            gust = _ou(self._rng, steps, inl.gust_cv, inl.gust_tau_s, dt, 0.0)
+            meander = self._periodic_ou(steps, cycle, inl.meander_sigma_rad, inl.meander_tau_s)
+            gust = self._periodic_ou(steps, cycle, inl.gust_cv, inl.gust_tau_s)
             sweep = inl.half_scope_rad * np.sin(2.0 * np.pi * t / spec.period_s)
             dirs.append(inl.axis_rad + sweep + meander + shared)
             speeds.append(inl.speed_m_s * np.maximum(1.0 + gust, 0.1))
         return np.array(dirs), np.array(speeds)
+
+    def _periodic_ou(self, steps: int, cycle: int, sigma: float, tau_s: float) -> np.ndarray:
+        """``steps`` values of a stationary Gaussian process of std ``sigma`` with the OU
+        spectrum (time scale ``tau_s``) that repeats every ``cycle`` steps: random Fourier
+        coefficients on the cycle's harmonics, weighted by the Lorentzian 1 / (1 + (w tau)^2)
+        and scaled to the variance."""
+        if sigma == 0.0:
+            return np.zeros(steps)
+        freq = np.fft.rfftfreq(cycle, self.dt)
+        weight = 1.0 / (1.0 + (2.0 * np.pi * freq * tau_s) ** 2)
+        weight[0] = 0.0  # zero mean
+        coef = np.sqrt(weight) * (
+            self._rng.standard_normal(len(freq)) + 1j * self._rng.standard_normal(len(freq))
+        )
+        one = np.fft.irfft(coef, n=cycle)
+        one *= sigma / float(np.std(one))
+        out: np.ndarray = one[np.arange(steps) % cycle]
+        return out
 
     # -- boundary values -------------------------------------------------------------------
     def _apply_inflow(

@@ -204,3 +204,21 @@ def test_commands_compute_the_flow_before_their_runs(cache_root: Path) -> None:
     )
     assert sorted(p.name[0] for p in cache_root.iterdir()) == ["N", "S"]
     assert airflow_cache.path_for(_spec("S")).exists()
+
+
+def test_the_openings_weather_repeats_with_the_record() -> None:
+    """Field N's meanders and gusts repeat every record (so a run's repeat has no jump), with
+    the variances of the kinematic model's OU processes."""
+    spec = _spec("N", cfd_record_s=60.0, cfd_spin_up_s=60.0)
+    s = Solver(spec)
+    cycle = spec.record_frames * spec.steps_per_frame
+    dirs, speeds = s._dirs, s._speeds
+    later = dirs.shape[1] - cycle
+    assert later > cycle // 2
+    np.testing.assert_array_equal(dirs[:, :later], dirs[:, cycle:])
+    np.testing.assert_array_equal(speeds[:, :later], speeds[:, cycle:])
+    p = WorldParams()
+    own = math.hypot(p.nat_meander_deg, p.nat_shared_meander_deg)
+    spread = np.degrees(np.std(dirs[:, :cycle], axis=1))
+    assert np.all(np.abs(spread - own) < 0.35 * own)
+    assert np.all(np.abs(np.std(speeds[:, :cycle], axis=1) / p.nat_speed_m_s - p.nat_gust_cv) < 0.1)
