@@ -22,10 +22,11 @@ import numpy as np
 from protocol.messages import RunRequest
 from protocol.scene import PlumeFrame
 from services.seeding import world_seed
+from services.world_sim.cfd_wind import CfdWind, build_air
 from services.world_sim.layout import layout_for_field
 from services.world_sim.params import WorldParams
-from services.world_sim.plume import Plume
-from services.world_sim.wind import WindField, build_wind
+from services.world_sim.plume import Plume, Wind
+from services.world_sim.wind import WindField
 
 DEFAULT_EVERY = 4  # cycles between frames: 2 s of simulated time at 0.5 s cycles
 _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
@@ -76,9 +77,7 @@ def grid_concentration(plume: Plume, xs: np.ndarray, ys: np.ndarray) -> np.ndarr
     return out
 
 
-def frame_of(
-    run: str, k: int, t_s: float, plume: Plume, wind: WindField, grid: FrameGrid
-) -> PlumeFrame:
+def frame_of(run: str, k: int, t_s: float, plume: Plume, wind: Wind, grid: FrameGrid) -> PlumeFrame:
     """The frame of the plume and wind as they are now."""
     xs, ys = grid.axes(grid.cell_m)
     conc = grid_concentration(plume, xs, ys)
@@ -111,12 +110,12 @@ def frame_of(
     )
 
 
-def _plume_and_wind(request: RunRequest) -> tuple[WorldParams, Plume, WindField]:
+def _plume_and_wind(request: RunRequest) -> tuple[WorldParams, Plume, WindField | CfdWind]:
     """The wind and plume of ``World(request)``, built from the same streams (world.py)."""
     p = WorldParams.from_params(request.world)
     layout = layout_for_field(request.field)
     s_wind, s_plume, *_ = world_seed(request.seed).spawn(5)
-    wind = build_wind(request.field, layout, p, np.random.default_rng(s_wind))
+    wind = build_air(request.field, layout, p, np.random.default_rng(s_wind))
     plume = Plume(
         complex(*layout.source),
         wind,
@@ -132,7 +131,7 @@ def _plume_and_wind(request: RunRequest) -> tuple[WorldParams, Plume, WindField]
     return p, plume, wind
 
 
-def _advance(plume: Plume, wind: WindField, steps: int) -> None:
+def _advance(plume: Plume, wind: WindField | CfdWind, steps: int) -> None:
     # World._physics: prune once, then each sub-step moves the plume in the wind of its time.
     plume.prune()
     for _ in range(steps):
