@@ -10,7 +10,7 @@ Reuse them from any test (no import needed, pytest finds them):
 - ``missing(reason)``: a test cannot run for want of something the machine lacks (root,
   ``/dev/net/tun``, Debian's chromium): skipped, saying why, on a developer's machine; failed
   under CI (``CI`` set, as CI services do), where ``.ci/run`` provides it, so nothing is silently
-  left untested there.
+  left untested there. Under CI Hypothesis is derandomized (the same examples every run).
 - ``spawn``: start ``python -m <module> <args>`` (``cwd=`` optional) and wait until it logs
   ``alive`` (its liveliness token is declared); ``wait_alive=False`` to skip; every process is
   stopped (SIGTERM, then SIGKILL) at teardown. ``sp.wait_log("msg")`` waits for a log line.
@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import NoReturn
 
 import pytest
+from hypothesis import settings as hypothesis_settings
 
 from services.runtime import SessionSettings
 
@@ -60,9 +61,21 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def under_ci() -> bool:
+    return os.environ.get("CI", "").lower() not in ("", "0", "false")
+
+
+# Under CI Hypothesis draws the same examples every run (derandomize: seeded from each test), so
+# whether CI is green does not depend on the day's draw; a developer's runs keep exploring anew
+# (and so found two test models that disagreed with their core in the last bit of a float).
+hypothesis_settings.register_profile("ci", derandomize=True)
+if under_ci():
+    hypothesis_settings.load_profile("ci")
+
+
 def missing(reason: str) -> NoReturn:
     """Skip the test, or fail it under CI (see the module's docstring)."""
-    if os.environ.get("CI", "").lower() not in ("", "0", "false"):
+    if under_ci():
         pytest.fail(f"{reason}: CI must provide it (.ci/run installs it and runs as root)")
     pytest.skip(reason)
 

@@ -192,7 +192,9 @@ class LockstepVsModel(RuleBasedStateMachine):
             assert set(a.commands) == self.live, "stepped before every command was in"
             assert a.commands == {r: self.delivered[r] for r in self.live}
             if self.pace:
-                assert self.now - self.started >= CYCLE_S / self.pace
+                # The pace's end as the barrier computes it (start + cycle / pace): the difference
+                # form disagrees in the last bit (2.3 - 1.3 < 1.0, a Hypothesis find).
+                assert self.now >= self.started + CYCLE_S / self.pace
         else:
             assert self.now >= self.t0 + (self.k + 1) * CYCLE_S
             assert a.commands == {r: c for r, c in self.latest.items() if r in self.live}
@@ -213,7 +215,7 @@ class LockstepVsModel(RuleBasedStateMachine):
             return
         if self.clock == "lockstep":
             complete = self.live <= set(self.delivered)
-            paced = not self.pace or self.now - self.started >= CYCLE_S / self.pace
+            paced = not self.pace or self.now >= self.started + CYCLE_S / self.pace
             assert not (complete and paced), "every command in, yet no step"
         else:
             assert self.now < self.t0 + (self.k + 1) * CYCLE_S, "a realtime tick missed"
