@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from protocol.messages import ParamValue
-from services.world_sim import airflow_cache
+from services.world_sim.airflow_cache import frames as cached_frames
 from services.world_sim.airflow_cfd import FlowSpec, flow_spec
 from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
@@ -114,7 +114,7 @@ class CfdWind:
 def build_cfd_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Generator) -> CfdWind:
     """Field M, S or N's computed wind (cached on disk), its start time drawn from ``rng``."""
     spec = flow_spec(field, layout, p)
-    frames = airflow_cache.frames(spec)
+    frames = cached_frames(spec)
     record_s = spec.record_frames * spec.frame_s
     start = float(rng.uniform(0.0, record_s))
     return CfdWind(spec, frames, p.dt_s, start)
@@ -137,4 +137,4 @@ def prepare_air(field: str, world: Mapping[str, ParamValue]) -> None:
     """
     p = WorldParams.from_params(world)
     if p.airflow == "cfd":
-        airflow_cache.frames(flow_spec(field, layout_for_field(field), p))
+        cached_frames(flow_spec(field, layout_for_field(field), p))
