@@ -107,6 +107,9 @@ class ClusterRunner:
             self.client.cancel(self._futures, force=True)
 
 
+CLOSE_TIMEOUT_S = 10.0  # a client's or a local cluster's close, at most
+
+
 @contextmanager
 def local_cluster(workers: int) -> Iterator[str]:
     """A ``LocalCluster`` of ``workers`` single-threaded processes on 127.0.0.1; yields the
@@ -127,7 +130,9 @@ def local_cluster(workers: int) -> Iterator[str]:
     try:
         yield str(cluster.scheduler_address)
     finally:
-        cluster.close()
+        # Bounded: after a Ctrl-C to the whole process group the nannies' workers are gone, and
+        # an unbounded close waited on them for minutes on a loaded machine.
+        cluster.close(timeout=CLOSE_TIMEOUT_S)
 
 
 @contextmanager
@@ -165,4 +170,4 @@ def connect(spec: str, workers: int, *, announce: bool = True) -> Iterator[Clust
                 )
             yield runner
         finally:
-            client.close()
+            client.close(timeout=CLOSE_TIMEOUT_S)
