@@ -25,7 +25,10 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -86,20 +89,42 @@ class ClusterRunner:
         self._futures = [
             self.client.submit(run_unit, unit, key=task_key(unit), pure=False) for unit in todo
         ]
+        # Ctrl-C is noted by a handler and acted on here: raised from the signal itself it can land
+        # inside Dask's garbage-collection callback, which swallows it ("Exception ignored in"),
+        # and the campaign then ran on to its end (seen in CI).
+        interrupted = threading.Event()
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, lambda *_: interrupted.set()) if main else None
         try:
-            for fut in as_completed(self._futures):
-                try:
-                    results: list[RunResult] = fut.result()
-                except Exception as exc:
-                    raise ClusterError(f"task {fut.key}: {type(exc).__name__}: {exc}") from exc
-                for result in results:
-                    finished(result)
-                fut.release()
+            pending = as_completed(self._futures)
+            while True:
+                if interrupted.is_set():
+                    raise KeyboardInterrupt
+                batch = pending.next_batch(block=False)
+                if not batch:
+                    if pending.is_empty():
+                        break
+                    time.sleep(0.05)
+                    continue
+                for fut in batch:
+                    self._collect(fut, finished)
         except BaseException:
             self.cancel_all()
             raise
         finally:
+            if main:
+                signal.signal(signal.SIGINT, old)
             self._futures = []
+
+    @staticmethod
+    def _collect(fut: Any, finished: Callable[[RunResult], None]) -> None:
+        try:
+            results: list[RunResult] = fut.result()
+        except Exception as exc:
+            raise ClusterError(f"task {fut.key}: {type(exc).__name__}: {exc}") from exc
+        for result in results:
+            finished(result)
+        fut.release()
 
     def cancel_all(self) -> None:
         """Cancel every task of this campaign still queued or under way."""
