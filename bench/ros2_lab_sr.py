@@ -1,12 +1,13 @@
 """sr through the ROS 2 loop (real time) beside the lock-step simulator's, on the same seeds.
 
     .venv/bin/python bench/ros2_lab_sr.py [--methods bus,rbus,vtf,cvtf --runs 10 --seed 0]
-                                          [--time-limit-s 600]
+                                          [--time-limit-s 600] [--lanes 10] [--json FILE]
 
 A deployment without a world simulator (``cpt up`` on a free port: router, VT store replicas,
 tracker, robot agents) and, per run, a fresh emulated fleet (``services.ros2.fleet``, seeded
 with the run's seed, so its plume is the lock-step world's of that seed) with a fresh lab
-bridge (``services.ros2.lab_bridge``); the run goes through ``cpt run --set clock=realtime``.
+bridge (``services.ros2.lab_bridge``); the run goes to that bridge by name, real time. ``--lanes N`` runs N such loops side by
+side, each fleet under its own namespace and each bridge its own simulator.
 The same request, lock-step, runs in process (``services.experiments.inproc``). Per method it
 prints sr = successes / (successes + failures) over the runs' Track-Outs, both ways. The loop's
 robots see their poses exactly (the fleet publishes ground truth), the lock-step world's through
@@ -17,16 +18,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import queue
 import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from deploy.deployment import DEFAULT_FILE
 from protocol.messages import RunRequest
 from services.experiments import inproc
-from services.experiments.bus_runner import embedded_deployment
+from services.experiments.bus_runner import BusRunner, embedded_deployment
+from services.runtime.settings import SessionSettings
+
+
+START_GAP_S = 5.0  # the first lanes start this far apart: ten fleets spinning up at once
+# (each a plume spin-up) load two cores past what real time allows
 
 
 def deployment(base: Path) -> Path:
@@ -47,15 +55,22 @@ def sr_of(outcomes: list[str]) -> tuple[int, int]:
     return sum(1 for o in outcomes if o == "success"), sum(1 for o in outcomes if o == "failure")
 
 
-def loop_run(base: Path, endpoint: str, method: str, seed: int, limit_s: float) -> list[str]:
+def loop_run(
+    base: Path, runner: BusRunner, endpoint: str, lane: int, method: str, seed: int, limit_s: float
+) -> list[str]:
+    """One real-time run through the loop, on lane ``lane``: its own fleet under the namespace
+    ``/cpt/lane<lane>`` and its own lab bridge, simulator ``lane<lane>``, so that lanes run side
+    by side without sharing a topic or a simulator."""
+    sim, namespace = f"lane{lane}", f"/cpt/lane{lane}"
     lab = base / f"lab-{method}-{seed}.toml"
-    fleet = ["--field", "S", "--seed", str(seed), "--robots", "4"]
+    fleet = ["--field", "S", "--seed", str(seed), "--robots", "4", "--namespace", namespace]
     py = sys.executable
-    subprocess.run([py, "-m", "services.ros2.fleet", *fleet, "--write-lab", str(lab)], check=True)
+    write = [py, "-m", "services.ros2.fleet", *fleet, "--write-lab", str(lab), "--lab-sim", sim]
+    subprocess.run(write, check=True)
     bus = ["--connect", endpoint]
     procs = [
         subprocess.Popen(
-            [py, "-m", "services.ros2.fleet", *bus, "--id", f"f{seed}", *fleet],
+            [py, "-m", "services.ros2.fleet", *bus, "--id", f"f{lane}", *fleet],
             stderr=subprocess.DEVNULL,
         ),
         subprocess.Popen(
@@ -65,13 +80,15 @@ def loop_run(base: Path, endpoint: str, method: str, seed: int, limit_s: float) 
     ]
     try:
         time.sleep(8.0)  # the fleet's plume spins up; both declare their topics
-        out = base / f"out-{method}-{seed}"
-        cmd = [py, "-m", "deploy", "run", "--field", "S", "--method", method, "--seed", str(seed)]
-        cmd += ["--set", "clock=realtime", "--set", f"time_limit_s={limit_s}", *bus]
-        cmd += ["--out", str(out), "--no-progress", "--name", f"lab{seed}"]
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        data = json.loads((out / "run.json").read_text())
-        return [t["outcome"] for t in data["trackouts"]]
+        req = RunRequest(
+            run=f"lab-{method}-{seed}-{time.time_ns()}",
+            field="S",
+            method=method,
+            seed=seed,
+            time_limit_s=limit_s,
+            clock="realtime",
+        )
+        return [t.outcome for t in runner.run_one(req, sim=sim).trackouts]
     finally:
         for p in procs:
             p.terminate()
@@ -84,30 +101,72 @@ def lockstep_run(method: str, seed: int, limit_s: float) -> list[str]:
     return [t.outcome for t in inproc.run(req).trackouts]
 
 
+def pct(outcomes: list[str]) -> str:
+    s, f = sr_of(outcomes)
+    return f"{s}/{s + f} = {100 * s / max(s + f, 1):.1f} %"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--methods", default="bus,rbus,vtf,cvtf")
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--time-limit-s", type=float, default=600.0)
+    p.add_argument(
+        "--lanes", type=int, default=1, help="real-time runs side by side, each with its own fleet"
+    )
+    p.add_argument("--json", type=Path, default=None, help="also write each run's outcomes here")
     args = p.parse_args()
+    units = [(m, args.seed + i) for m in args.methods.split(",") for i in range(args.runs)]
+    loop: dict[tuple[str, int], list[str]] = {}
+    t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp)
-        with embedded_deployment("cpt", base / "logs", deployment(base)) as endpoint:
-            for method in args.methods.split(","):
-                loop: list[str] = []
-                lock: list[str] = []
-                for i in range(args.runs):
-                    seed = args.seed + i
-                    loop += loop_run(base, endpoint, method, seed, args.time_limit_s)
-                    lock += lockstep_run(method, seed, args.time_limit_s)
-                (ls, lf), (ks, kf) = sr_of(loop), sr_of(lock)
+        with (
+            embedded_deployment("cpt", base / "logs", deployment(base)) as endpoint,
+            BusRunner(
+                SessionSettings(mode="client", connect=(endpoint,), listen=(), root="cpt")
+            ) as runner,
+        ):
+            lanes: queue.Queue[int] = queue.Queue()
+            for lane in range(args.lanes):
+                lanes.put(lane)
+
+            def one(unit: tuple[str, int]) -> None:
+                lane = lanes.get()
+                time.sleep(lane * START_GAP_S * (len(loop) < args.lanes))
+                try:
+                    out = loop_run(base, runner, endpoint, lane, *unit, args.time_limit_s)
+                except Exception as exc:
+                    print(f"  {unit[0]:5s} seed {unit[1]}: failed: {exc!r}", flush=True)
+                    raise
+                finally:
+                    lanes.put(lane)
+                loop[unit] = out
                 print(
-                    f"S {method:5s} runs {args.runs} x {args.time_limit_s:.0f} s: "
-                    f"loop sr {ls}/{ls + lf} = {100 * ls / max(ls + lf, 1):.1f} %, "
-                    f"lock-step sr {ks}/{ks + kf} = {100 * ks / max(ks + kf, 1):.1f} %",
+                    f"  {unit[0]:5s} seed {unit[1]}: loop {pct(out)} "
+                    f"({len(loop)}/{len(units)}, {time.monotonic() - t0:.0f} s)",
                     flush=True,
                 )
+
+            with ThreadPoolExecutor(args.lanes) as pool:
+                list(pool.map(one, units))
+    lock = {u: lockstep_run(*u, args.time_limit_s) for u in units}
+    for method in args.methods.split(","):
+        mine = [u for u in units if u[0] == method]
+        lo = [o for u in mine for o in loop[u]]
+        ls = [o for u in mine for o in lock[u]]
+        print(
+            f"S {method:5s} runs {args.runs} x {args.time_limit_s:.0f} s: "
+            f"loop sr {pct(lo)}, lock-step sr {pct(ls)}",
+            flush=True,
+        )
+    if args.json is not None:
+        rows = [
+            {"method": m, "seed": s, "loop": loop[(m, s)], "lockstep": lock[(m, s)]}
+            for m, s in units
+        ]
+        args.json.write_text(json.dumps(rows, indent=1))
 
 
 if __name__ == "__main__":

@@ -124,8 +124,12 @@ class BusRunner:
         alive = {s: bool(await self.bus.alive(self.keys.alive_all(s))) for s in REQUIRED}
         return [s for s, up in alive.items() if not up]
 
-    def run_one(self, request: RunRequest) -> RunResult:
-        fut: Future[RunResult] = asyncio.run_coroutine_threadsafe(self._run(request), self._loop)
+    def run_one(self, request: RunRequest, sim: str | None = None) -> RunResult:
+        """One run, on simulator ``sim`` if named (a lab bridge whose robots the run needs),
+        else on the least busy live simulator."""
+        fut: Future[RunResult] = asyncio.run_coroutine_threadsafe(
+            self._run(request, sim), self._loop
+        )
         with self._lock:
             self._runs.add(fut)
         try:
@@ -159,10 +163,13 @@ class BusRunner:
             fut.cancel()
         wait(runs, timeout=timeout_s)
 
-    async def _run(self, req: RunRequest) -> RunResult:
+    async def _run(self, req: RunRequest, named: str | None = None) -> RunResult:
         bus, keys = self.bus, self.keys
         t0 = time.perf_counter()
-        sims = keys.alive_ids(await bus.alive(keys.alive_all("world_sim")), "world_sim")
+        if named is None:
+            sims = keys.alive_ids(await bus.alive(keys.alive_all("world_sim")), "world_sim")
+        else:
+            sims = [named]
         sim = self._placement.take(sims)
         try:
             async with bus.subscribe(keys.tracker_ended(req.run), maxsize=4) as ended:

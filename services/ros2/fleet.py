@@ -117,11 +117,11 @@ def fleet_request(args: argparse.Namespace) -> RunRequest:
     )
 
 
-def lab_of(world: World, domain: int, namespace: str) -> Lab:
+def lab_of(world: World, domain: int, namespace: str, sim: str = "lab0") -> Lab:
     """The lab a real fleet like this one would be described by (docs/ros2.md)."""
     st = world.started
     return Lab(
-        sim="lab0",
+        sim=sim,
         arena=(world.layout.x_m, world.layout.y_m),
         source=(st.source.x, st.source.y),
         robots=tuple(
@@ -222,11 +222,17 @@ def cli(argv: list[str] | None = None) -> int:
         metavar="FILE",
         help="write this fleet's lab TOML (arena, source, robots) for the lab bridge, then exit",
     )
+    p.add_argument(
+        "--lab-sim",
+        default="lab0",
+        metavar="NAME",
+        help="with --write-lab: the simulator name its lab bridge answers as (one per fleet)",
+    )
     args = p.parse_args(argv)
     if args.write_lab is not None:
         world = World(fleet_request(args))
         args.write_lab.write_text(
-            lab_toml(lab_of(world, args.domain, args.namespace or "/cpt")), "utf-8"
+            lab_toml(lab_of(world, args.domain, args.namespace or "/cpt", args.lab_sim)), "utf-8"
         )
         return 0
 
