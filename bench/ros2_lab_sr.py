@@ -32,9 +32,22 @@ from services.experiments import inproc
 from services.experiments.bus_runner import BusRunner, embedded_deployment
 from services.runtime.settings import SessionSettings
 
-
 START_GAP_S = 5.0  # the first lanes start this far apart: ten fleets spinning up at once
 # (each a plume spin-up) load two cores past what real time allows
+
+
+UP_TIMEOUT_S = 180.0
+
+
+def wait_for_lines(logs: list[Path], marks: tuple[str, ...], timeout_s: float) -> None:
+    """Until each log holds its mark (a service's "up" line), or TimeoutError."""
+    deadline = time.monotonic() + timeout_s
+    while not all(
+        m in log.read_text("utf-8", "replace") for log, m in zip(logs, marks, strict=True)
+    ):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"not up within {timeout_s:.0f} s: {[str(x) for x in logs]}")
+        time.sleep(0.25)
 
 
 def deployment(base: Path) -> Path:
@@ -68,18 +81,22 @@ def loop_run(
     write = [py, "-m", "services.ros2.fleet", *fleet, "--write-lab", str(lab), "--lab-sim", sim]
     subprocess.run(write, check=True)
     bus = ["--connect", endpoint]
+    logs = [base / f"lane{lane}-{seed}-{method}-{name}.log" for name in ("fleet", "bridge")]
     procs = [
         subprocess.Popen(
             [py, "-m", "services.ros2.fleet", *bus, "--id", f"f{lane}", *fleet],
-            stderr=subprocess.DEVNULL,
+            stderr=logs[0].open("wb"),
         ),
         subprocess.Popen(
             [py, "-m", "services.ros2.lab_bridge", *bus, "--lab", str(lab)],
-            stderr=subprocess.DEVNULL,
+            stderr=logs[1].open("wb"),
         ),
     ]
     try:
-        time.sleep(8.0)  # the fleet's plume spins up; both declare their topics
+        # Both up (the fleet's plume spun up: its poses flow), then two pose periods for the
+        # bridge to hold a pose of every robot: a run started before would drop them all.
+        wait_for_lines(logs, ('"fleet up"', '"lab bridge up"'), UP_TIMEOUT_S)
+        time.sleep(1.0)
         req = RunRequest(
             run=f"lab-{method}-{seed}-{time.time_ns()}",
             field="S",
