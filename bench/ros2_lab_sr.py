@@ -68,6 +68,9 @@ def sr_of(outcomes: list[str]) -> tuple[int, int]:
     return sum(1 for o in outcomes if o == "success"), sum(1 for o in outcomes if o == "failure")
 
 
+ends: dict[tuple[str, int], str] = {}  # each loop run's end: reason and cycle
+
+
 def loop_run(
     base: Path, runner: BusRunner, endpoint: str, lane: int, method: str, seed: int, limit_s: float
 ) -> list[str]:
@@ -105,7 +108,9 @@ def loop_run(
             time_limit_s=limit_s,
             clock="realtime",
         )
-        return [t.outcome for t in runner.run_one(req, sim=sim).trackouts]
+        result = runner.run_one(req, sim=sim)
+        ends[(method, seed)] = f"{result.ended.reason} at k={result.ended.k}"
+        return [t.outcome for t in result.trackouts]
     finally:
         for p in procs:
             p.terminate()
@@ -128,6 +133,9 @@ def main() -> None:
     p.add_argument("--methods", default="bus,rbus,vtf,cvtf")
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--only", default=None, help="comma list of method:seed units to run (a rerun of some)"
+    )
     p.add_argument("--time-limit-s", type=float, default=600.0)
     p.add_argument(
         "--lanes", type=int, default=1, help="real-time runs side by side, each with its own fleet"
@@ -135,6 +143,8 @@ def main() -> None:
     p.add_argument("--json", type=Path, default=None, help="also write each run's outcomes here")
     args = p.parse_args()
     units = [(m, args.seed + i) for m in args.methods.split(",") for i in range(args.runs)]
+    if args.only:
+        units = [(m, int(s)) for m, s in (u.split(":") for u in args.only.split(","))]
     loop: dict[tuple[str, int], list[str]] = {}
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
@@ -161,7 +171,7 @@ def main() -> None:
                     lanes.put(lane)
                 loop[unit] = out
                 print(
-                    f"  {unit[0]:5s} seed {unit[1]}: loop {pct(out)} "
+                    f"  {unit[0]:5s} seed {unit[1]}: loop {pct(out)}, {ends[unit]} "
                     f"({len(loop)}/{len(units)}, {time.monotonic() - t0:.0f} s)",
                     flush=True,
                 )
@@ -180,7 +190,13 @@ def main() -> None:
         )
     if args.json is not None:
         rows = [
-            {"method": m, "seed": s, "loop": loop[(m, s)], "lockstep": lock[(m, s)]}
+            {
+                "method": m,
+                "seed": s,
+                "loop": loop[(m, s)],
+                "loop_end": ends[(m, s)],
+                "lockstep": lock[(m, s)],
+            }
             for m, s in units
         ]
         args.json.write_text(json.dumps(rows, indent=1))
