@@ -34,6 +34,7 @@ class RobotReading(Message):
     gas: Finite
     wind_rel_u: WindComponent
     wind_rel_v: WindComponent
+    at_source: bool = False  # the referee's word, as in ``Observation``
 
 
 class ObservationBatch(Message):
@@ -69,6 +70,7 @@ class ObservationBatch(Message):
             wind_rel_v=reading.wind_rel_v,
             own=own,
             others=others,
+            at_source=reading.at_source,
         )
 
 

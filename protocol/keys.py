@@ -164,7 +164,9 @@ ShapeName = Literal[
     "sim_run_start",
     "run_abort",
     "runs_active",
+    "runs_brief",
     "run_announce",
+    "run_brief",
     "run_end",
     "truth",
     "plume",
@@ -206,11 +208,15 @@ def _layout(name: ShapeName) -> str:
             return "sim/{sim*}/run/{run*}/start"
         case "run_abort":
             return "run/{run*}/abort"
-        case "runs_active":  # the runs a simulator runs now (late-joining agents ask)
+        case "runs_active":  # the runs a simulator runs now, announced (tracker, viewer ask)
             return "sim/{sim*}/runs"
+        case "runs_brief":  # the same runs as the robots are told of them (late-joining agents)
+            return "sim/{sim*}/briefs"
         # one run's channels
-        case "run_announce":
+        case "run_announce":  # the simulator's RunStarted, source included
             return "run/{run*}/announce"
+        case "run_brief":  # the same without the source: what the robots are told
+            return "run/{run*}/brief"
         case "run_end":
             return "run/{run*}/end"
         case "truth":
@@ -343,7 +349,9 @@ RUN_START = Shape("run_start", RunKey)
 SIM_RUN_START = Shape("sim_run_start", SimRunKey)
 RUN_ABORT = Shape("run_abort", RunKey)
 RUNS_ACTIVE = Shape("runs_active", SimKey)
+RUNS_BRIEF = Shape("runs_brief", SimKey)
 RUN_ANNOUNCE = Shape("run_announce", RunKey)
+RUN_BRIEF = Shape("run_brief", RunKey)
 RUN_END = Shape("run_end", RunKey)
 TRUTH = Shape("truth", RunKey)
 PLUME = Shape("plume", RunKey)
@@ -374,7 +382,8 @@ ECHO_PING = Shape("echo_ping", EchoKey)
 SHAPES: dict[ShapeName, Shape[Any]] = {
     s.name: s
     for s in (
-        *(ALIVE, RUN_START, SIM_RUN_START, RUN_ABORT, RUNS_ACTIVE, RUN_ANNOUNCE, RUN_END),
+        *(ALIVE, RUN_START, SIM_RUN_START, RUN_ABORT, RUNS_ACTIVE, RUNS_BRIEF),
+        *(RUN_ANNOUNCE, RUN_BRIEF, RUN_END),
         *(TRUTH, PLUME, OBS, CMD, FLEET_OBS, HOST_CMD, EVENT),
         *(VT_WRITE, VT_OPS, VT_ACK, VT_BATCH, VT_ACKS),
         *(VT_NEAR, VT_STATS, VT_DUMP, VT_SYNC, VT_DIGEST),
@@ -484,12 +493,20 @@ class Keys:
         return self.parse(RUN_ABORT, key)
 
     def runs_active(self, sim: str = _ANY) -> str:
-        """Queryable of a simulator listing the runs it is running now (late-joining agents)."""
+        """Queryable of a simulator listing the runs it is running now, as announced (the
+        tracker at restart, a viewer that joined late)."""
         return self._fill(RUNS_ACTIVE, (sim,))
+
+    def runs_brief(self, sim: str = _ANY) -> str:
+        """The same runs as the robots are told of them (late-joining agents)."""
+        return self._fill(RUNS_BRIEF, (sim,))
 
     # -- one run's channels -----------------------------------------------------------------
     def run_announce(self, run: str = _ANY) -> str:
         return self._fill(RUN_ANNOUNCE, (run,))
+
+    def run_brief(self, run: str = _ANY) -> str:
+        return self._fill(RUN_BRIEF, (run,))
 
     def run_end(self, run: str = _ANY) -> str:
         return self._fill(RUN_END, (run,))

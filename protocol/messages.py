@@ -4,7 +4,8 @@ Channels and who speaks on them (keys in ``protocol.keys``):
 
 - ``run/<run>/start`` (query, answered by a world simulator): ``RunRequest`` -> ``RunAccepted`` | ``ErrorReply``
 - ``run/<run>/abort`` (query): ``AbortRun`` -> ``RunEnded`` | ``ErrorReply``
-- ``run/<run>/announce`` (pub, simulator): ``RunStarted`` -- robot agents join on it
+- ``run/<run>/announce`` (pub, simulator): ``RunStarted``, the source included (tracker, viewer)
+- ``run/<run>/brief`` (pub, simulator): ``RunStarted`` without the source -- robot agents join on it
 - ``run/<run>/robot/<i>/obs`` (pub, simulator, every cycle): ``Observation``
 - ``run/<run>/robot/<i>/cmd`` (pub, robot agent, answer to every observation): ``Command``
 - ``run/<run>/robot/<i>/event`` (pub, robot agent): ``BehaviourEvent`` | ``TrackOutRecord``
@@ -102,16 +103,33 @@ class RobotSetup(Message):
 
 
 class RunStarted(Message):
-    """Announced by the simulator once the plume has spun up; agents join on it."""
+    """Announced by the simulator once the plume has spun up; agents join on it.
+
+    ``source`` is where the ethanol source stands: the simulator's announcement
+    (``run/<run>/announce``) carries it for the tracker, the viewer and the ROS 2 gateway. What the
+    robots are told (``run/<run>/brief``, ``briefing()``) leaves it out, as no real robot knows
+    where the source is: the world's referee tells each robot when it has found it
+    (``Observation.at_source``, docs/design.md §3.3)."""
 
     kind: Literal["run_started"] = "run_started"
     run: Name
     sim: Name
     request: RunRequest
-    source: Point
+    source: Point | None
     robots: Annotated[list[RobotSetup], Field(max_length=MAX_FLEET)]
     cycle_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     vt_db: Name | None = None  # shared database of a cVTF run
+
+    def briefing(self) -> RunStarted:
+        """What the robots are told: all of it but the source."""
+        return self.model_copy(update={"source": None})
+
+    @property
+    def source_at(self) -> Point:
+        """The source, for those who are told it (ValueError on a robot's briefing)."""
+        if self.source is None:
+            raise ValueError(f"run {self.run}: a briefing does not say where the source is")
+        return self.source
 
 
 class AbortRun(Message):
@@ -159,6 +177,9 @@ class Observation(Message):
     wind_rel_v: WindComponent
     own: RobotPose | None
     others: Annotated[list[RobotPose], Field(max_length=MAX_FLEET)] = Field(default_factory=list)
+    # The referee's word (the lab's tracker, not a sensor): this robot is within the source
+    # radius (docs/design.md §3.3). A robot knows it has found the source only from this.
+    at_source: bool = False
 
 
 class Command(Message):
@@ -265,8 +286,11 @@ class TrackOutRecord(Message):
     sign_flips: Annotated[int, Field(ge=0, le=10_000_000)] = 0
     start: Point
     end: Point
-    source_dist_start_m: NonNeg
-    source_dist_end_m: NonNeg
+    # Distances to the source at the Track-Out's start and end: filled in by whoever knows the
+    # source (the tracker, services/tracker/metrics.py ``with_source_distances``); None as the
+    # robot sends it, since a robot does not know where the source is.
+    source_dist_start_m: NonNeg | None = None
+    source_dist_end_m: NonNeg | None = None
     psi_l_rad: Angle  # averaged wind direction (downwind) at the last detection point
     n_nearby: Annotated[int, Field(ge=0, le=10_000_000)] = 0
     q_chosen: Finite = 0.0

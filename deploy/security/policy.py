@@ -9,11 +9,13 @@ subscribe to or query, which the ingress rules decide. Every session runs as a Z
 
 Roles and why they hold what they hold:
 
-- ``world``: answers run control (``run/*/start``, ``run/*/abort``, ``sim/*/runs``), publishes a
-  run's announce, observations, truth frames and end, subscribes to the robots' commands.
+- ``world``: answers run control (``run/*/start``, ``run/*/abort``, ``sim/*/runs|briefs``),
+  publishes a run's announce and brief, observations, truth frames and end, subscribes to the
+  robots' commands.
 - ``agent-<id>``, one user (and one certificate, whose common name is the user) per robot-agent
-  process ``<id>`` of the fleet layout (``Fleet``): subscribes to announces, ends, the fleet's
-  observations and its own robots'; publishes commands and events of **its own robots only**
+  process ``<id>`` of the fleet layout (``Fleet``): subscribes to briefs (a run's announce without
+  the source: no robot is told where it is, and the announce itself is closed to agents), ends,
+  the fleet's observations and its own robots'; publishes commands and events of **its own robots only**
   (``run/*/robot/<i>/cmd|event``) and its own batch (``run/*/host/<id>/cmd``); declares only its
   own liveliness tokens (``alive/robot_agent/<id>``, ``alive/robot/<i>``); is a VT store client.
   It cannot answer ``run/*/start``, publish truth frames, or speak for another agent's robots.
@@ -31,6 +33,13 @@ Roles and why they hold what they hold:
 - ``ros2``: the ROS 2 gateway (docs/ros2.md): reads the run channels, observations and commands,
   publishes the ROS 2 topics (``<domain>/<root>/**`` and ``<domain>/tf/**``) and declares
   rmw_zenoh's liveliness tokens (``@ros2_lv/**``). Every session may receive those topics.
+- ``lab``: the lab bridge (docs/ros2.md), which stands in for the world simulator when the robots
+  are real: what ``world`` holds for run control and a run's channels (not the plume frames), plus
+  the robots' ROS 2 topics both ways (their poses and readings in, ``cmd_vel`` out) and rmw_zenoh's
+  liveliness tokens.
+- ``robots``: a fleet's ROS 2 drivers and trackers on the Zenoh network (rmw_zenoh), or the
+  emulated fleet (``services.ros2.fleet``): the ROS 2 topics and tokens only, nothing of the
+  runs, the store or the tracker.
 - ``supervisor``: ``cpt up`` itself (liveliness only, and its own token).
 - ``router``: other routers (a router-to-router link carries everything).
 
@@ -54,6 +63,8 @@ ROLES = (
     "observer",
     "viewer",
     "ros2",
+    "lab",
+    "robots",
     "supervisor",
 )
 AGENT_ROLE = "agent-{id}"  # a robot-agent process's user: one per process of the fleet layout
@@ -109,7 +120,7 @@ def agent_grants(k: Keys, agent: str, robots: tuple[int, ...]) -> list[Grant]:
         Grant(
             SUB,
             (
-                k.run_announce("*"),
+                k.run_brief("*"),  # not the announce: a robot is not told where the source is
                 k.run_end("*"),
                 k.fleet_obs("*"),
                 *(k.obs("*", r) for r in robots),
@@ -123,7 +134,7 @@ def agent_grants(k: Keys, agent: str, robots: tuple[int, ...]) -> list[Grant]:
                 k.host_cmd("*", agent),
             ),
         ),
-        Grant(QUERY, (k.runs_active("*"),)),
+        Grant(QUERY, (k.runs_brief("*"),)),
         *store_client_grants(k),
         Grant(
             TOKEN,
@@ -153,25 +164,29 @@ def grants(k: Keys, fleet: Fleet | None = None) -> dict[str, list[Grant]]:
         k.plume("*"),
     )
     store_reads = (k.vt_stats(), k.vt_dump(), k.vt_near())
+    # What a simulator (the world, or the lab bridge standing in for it) answers, publishes and
+    # takes: run control, a run's channels, the robots' commands.
+    sim_answers = (
+        k.run_start("*"),
+        k.sim_run_start("*", "*"),
+        k.runs_active("*"),
+        k.runs_brief("*"),
+    )
+    sim_puts = (
+        k.run_announce("*"),
+        k.run_brief("*"),
+        k.run_end("*"),
+        k.truth("*"),
+        k.obs("*", "*"),
+        k.fleet_obs("*"),
+    )
+    sim_subs = (k.cmd("*", "*"), k.host_cmd("*", "*"))
     out: dict[str, list[Grant]] = {
         "router": [Grant(EVERY_MESSAGE, (f"{k.base}/**", *ros2_keys(k), ROS2_LIVELINESS))],
         "world": [
-            Grant(
-                ANSWER,
-                (k.run_start("*"), k.sim_run_start("*", "*"), k.run_abort("*"), k.runs_active("*")),
-            ),
-            Grant(
-                PUT,
-                (
-                    k.run_announce("*"),
-                    k.run_end("*"),
-                    k.truth("*"),
-                    k.obs("*", "*"),
-                    k.fleet_obs("*"),
-                    k.plume("*"),
-                ),
-            ),
-            Grant(SUB, (k.cmd("*", "*"), k.host_cmd("*", "*"))),
+            Grant(ANSWER, (*sim_answers, k.run_abort("*"))),
+            Grant(PUT, (*sim_puts, k.plume("*"))),
+            Grant(SUB, sim_subs),
             Grant(TOKEN, (k.alive_all("world_sim"),)),
         ],
         "store": [
@@ -223,6 +238,17 @@ def grants(k: Keys, fleet: Fleet | None = None) -> dict[str, list[Grant]]:
             ),
             Grant(PUT, ros2_keys(k)),
             Grant(TOKEN, (k.alive_all("ros2_gateway"), ROS2_LIVELINESS)),
+        ],
+        "lab": [
+            Grant(ANSWER, sim_answers),
+            Grant(PUT, (*sim_puts, *ros2_keys(k))),
+            Grant(SUB, (*sim_subs, *ros2_keys(k))),
+            Grant(TOKEN, (k.alive_all("world_sim"), ROS2_LIVELINESS)),
+        ],
+        "robots": [
+            Grant(PUT, ros2_keys(k)),
+            Grant(SUB, ros2_keys(k)),
+            Grant(TOKEN, (k.alive_all("ros2_fleet"), ROS2_LIVELINESS)),
         ],
         "supervisor": [Grant(TOKEN, (k.alive_all("deploy"),))],
     }

@@ -221,7 +221,7 @@ def trajectory(result: RunResult, path: Path, title: str = "") -> Path:
             xs, ys, color=OUTCOME_COLOUR[rec.outcome], lw=2.6, alpha=0.75, solid_capstyle="round"
         )
         ax.plot(rec.start.x, rec.start.y, marker="o", ms=2.5, color="black")
-    src = result.started.source
+    src = result.started.source_at
     ax.plot(src.x, src.y, marker="*", ms=16, color="gold", mec="black", zorder=5)
     for setup in result.started.robots:
         colour = ROBOT_COLOURS[setup.robot % len(ROBOT_COLOURS)]

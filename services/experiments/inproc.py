@@ -28,6 +28,7 @@ from protocol.messages import (
     TrackOutRecord,
 )
 from services.seeding import robot_rng
+from services.tracker.metrics import with_source_distances
 from services.tracker.records import RunResult, TrajectoryBuilder
 from services.vt_store.fleet_memory import SequenceView, check_run_length, memory_db
 from services.vt_store.types import StoreClient
@@ -82,9 +83,10 @@ def run(
     params = AgentParams.from_params(request.params, request.method)
     if store is None:
         store = InprocStore(capacity=params.fifo_n)
+    briefing = started.briefing()  # the robots are not told where the source is
     agents = {
         s.robot: Agent(
-            started,
+            briefing,
             s.robot,
             params,
             robot_rng(request.seed, s.robot),
@@ -137,7 +139,7 @@ def run(
     return RunResult(
         request=request,
         started=started,
-        trackouts=tuple(trackouts),
+        trackouts=tuple(with_source_distances(t, started.source) for t in trackouts),
         events=tuple(events),
         trajectory=traj.build(),
         collisions=tuple(traj.collisions),

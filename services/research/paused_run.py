@@ -29,6 +29,7 @@ from services.research.policy_method import PolicyMethod, SharedPolicyMethod, re
 from services.robot_agent import Agent, AgentParams
 from services.robot_agent.methods.base import Reads, Situation
 from services.seeding import robot_rng
+from services.tracker.metrics import with_source_distances
 from services.vt_store import InprocStore
 from services.vt_store.types import VT, NearQuery
 from services.world_sim.world import World
@@ -136,7 +137,7 @@ class PausedRun:
             name = method if s.robot in self.controlled else request.method
             params = AgentParams.from_params(request.params, name)
             rng = robot_rng(request.seed, s.robot)
-            agent = Agent(started, s.robot, params, rng, self._database(s.robot, params))
+            agent = Agent(started.briefing(), s.robot, params, rng, self._database(s.robot, params))
             if s.robot in self.controlled:
                 cls = _EnvShared if params.shared_db else EnvPolicy
                 assert isinstance(agent.method, PolicyMethod)
@@ -239,6 +240,7 @@ class PausedRun:
     def _collect(self, events: Iterable[object], pause: Pause) -> None:
         for e in events:
             if isinstance(e, TrackOutRecord):
+                e = with_source_distances(e, self.started.source)
                 self.records.append(e)
                 if e.robot in self.methods:
                     r = reward(e.outcome, e.t_l, self.lambda_cycles)

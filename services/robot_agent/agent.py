@@ -67,7 +67,6 @@ class Agent:
         self.actor = f"r{robot}"
         self.start = (mine[0].start.x, mine[0].start.y)
         self.end = (mine[0].end.x, mine[0].end.y)
-        self.source = (setup.source.x, setup.source.y)
         self.method = create(
             self.params.method,
             MethodSetup(setup.run, robot, self.actor, self.params, rng),
@@ -90,7 +89,9 @@ class Agent:
 
     # -- what this cycle will do (pure) -----------------------------------------------------
     def _transition(self, p: Percept) -> Transition:
-        at_source = math.hypot(p.x - self.source[0], p.y - self.source[1]) <= self.params.d_th_m
+        # The robot is not told where the source is: the world's referee says when it is there
+        # (services/world_sim/referee.py, from the pose this robot estimates of itself).
+        at_source = p.at_source
         at_end = math.hypot(p.x - self.end[0], p.y - self.end[1]) <= self.params.goal_tol_m
         return advance(
             self.behaviour,
@@ -222,7 +223,6 @@ class Agent:
             self.setup.run,
             self.robot,
             self.params.method,
-            self.source,
             to,
             s.k,
             (s.x, s.y),

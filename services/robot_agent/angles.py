@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import math
 
+from services.kinematics import wrap  # (-pi, pi]; there, as the world's referee needs it too
 
-def wrap(angle_rad: float) -> float:
-    """``angle_rad`` wrapped to (-pi, pi]."""
-    a = math.remainder(angle_rad, 2.0 * math.pi)  # in [-pi, pi]
-    return math.pi if a == -math.pi else a
+__all__ = ["sgn", "wrap"]
 
 
 def sgn(value: float) -> float:

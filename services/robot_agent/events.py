@@ -6,7 +6,6 @@ dead-reckoned pose may stray a little outside).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from protocol.base import ARENA_X_M, ARENA_Y_M, Point
@@ -38,7 +37,6 @@ def trackout_record(
     run: str,
     robot: int,
     method: str,
-    source: tuple[float, float],
     to: TrackOutStart,
     k_end: int,
     end_xy: tuple[float, float],
@@ -61,8 +59,6 @@ def trackout_record(
         sign_flips=e.sign_flips,
         start=point(to.sx, to.sy),
         end=point(ex, ey),
-        source_dist_start_m=math.hypot(to.sx - source[0], to.sy - source[1]),
-        source_dist_end_m=math.hypot(ex - source[0], ey - source[1]),
         psi_l_rad=to.psi_l,
         n_nearby=e.n_nearby,
         q_chosen=e.q_chosen,

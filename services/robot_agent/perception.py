@@ -12,11 +12,10 @@ applies the same percept once the cycle is stepped.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from protocol.messages import Observation
-from services.robot_agent.angles import wrap
+from services.kinematics import dead_reckon
 from services.robot_agent.apf import FieldConfig, Obstacle
 from services.robot_agent.detection import Detector
 from services.robot_agent.params import AgentParams
@@ -35,6 +34,7 @@ class Percept:
     detected: bool
     mean_u_m_s: float = 0.0  # the averaged absolute wind
     mean_v_m_s: float = 0.0
+    at_source: bool = False  # the referee says it has found the source (Observation.at_source)
 
 
 class Perception:
@@ -68,13 +68,13 @@ class Perception:
         if obs.own is not None:
             x, y, theta = obs.own.x, obs.own.y, obs.own.theta
         else:  # dead reckoning over a missed camera frame
-            x = prev[0] + v * math.cos(mid) * dt
-            y = prev[1] + v * math.sin(mid) * dt
-            theta = wrap(prev[2] + omega * dt)
+            x, y, theta = dead_reckon(prev, v, omega, dt)
         u_abs, v_abs = absolute_wind(obs.wind_rel_u, obs.wind_rel_v, v, mid)
         mu, mv = self.wind.with_sample(u_abs, v_abs)
         detected = self.detector.peek(obs.gas)
-        return Percept(x, y, theta, u_abs, v_abs, direction(mu, mv), detected, mu, mv)
+        return Percept(
+            x, y, theta, u_abs, v_abs, direction(mu, mv), detected, mu, mv, obs.at_source
+        )
 
     def commit(self, obs: Observation, p: Percept) -> None:
         self.pose = (p.x, p.y, p.theta)

@@ -4,8 +4,9 @@
 robot it holds the liveliness token ``alive/robot/<i>`` (a simulator drops a robot whose token
 vanishes) beside the service's own ``alive/robot_agent/<id>``.
 
-Joining runs: the service subscribes to ``run/*/announce`` and, once subscribed, asks every
-simulator's ``sim/*/runs`` queryable for the runs already going (each reply a ``RunStarted``), so
+Joining runs: the service subscribes to ``run/*/brief`` and, once subscribed, asks every
+simulator's ``sim/*/briefs`` queryable for the runs already going (each reply a ``RunStarted``
+without the source: robots are not told where it is), so
 it joins a run whether it started before or after this process. For every hosted robot in a
 run it creates an ``Agent`` and a task that answers each ``Observation`` with a ``Command``:
 
@@ -162,7 +163,7 @@ class AgentHost:
         try:
             async with (
                 self._stack,
-                self.bus.subscribe(self.keys.run_announce("*"), maxsize=256) as announces,
+                self.bus.subscribe(self.keys.run_brief("*"), maxsize=256) as announces,
                 self.bus.subscribe(self.keys.run_end("*"), maxsize=256) as ends,
                 self.bus.liveliness_events(self.keys.alive_all("world_sim")) as sims,
             ):
@@ -193,19 +194,20 @@ class AgentHost:
         # have not reached it yet: wait (bounded) for a simulator's; none may be running.
         with contextlib.suppress(TimeoutError):
             await self.bus.wait_queryables(
-                self.keys.runs_active("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S
+                self.keys.runs_brief("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S
             )
-        replies = await self.bus.query(self.keys.runs_active("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S)
+        replies = await self.bus.query(self.keys.runs_brief("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S)
         out = []
         for r in replies:
             if r.ok:
-                started = self._decode(r.payload, RunStarted, r.key or "runs_active")
+                started = self._decode(r.payload, RunStarted, r.key or "runs_brief")
                 if started is not None:
                     out.append(started)
         return out
 
     # -- joining and leaving runs -----------------------------------------------------------
     async def join(self, started: RunStarted) -> None:
+        started = started.briefing()  # held by no agent, whoever sent it (docs/deploy.md)
         old = self.runs.get(started.run)
         if old is not None:
             if old.started == started:
@@ -406,6 +408,7 @@ class AgentHost:
                     wind_rel_v=r.wind_rel_v,
                     own=own.get(r.robot),
                     others=[],  # the others come from the shared tracks
+                    at_source=r.at_source,
                 ),
             )
             for r in batch.readings

@@ -123,7 +123,7 @@ def lab_of(world: World, domain: int, namespace: str, sim: str = "lab0") -> Lab:
     return Lab(
         sim=sim,
         arena=(world.layout.x_m, world.layout.y_m),
-        source=(st.source.x, st.source.y),
+        source=(st.source_at.x, st.source_at.y),
         robots=tuple(
             LabRobot(
                 id=r.robot,

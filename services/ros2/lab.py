@@ -6,7 +6,8 @@ each cycle. The TOML (docs/ros2.md)::
     [lab]
     sim = "lab0"            # the name the bridge answers run starts as
     arena = [7.0, 5.0]      # metres: x along the long side (design §2)
-    source = [1.0, 2.5]     # where the ethanol source stands
+    source = [1.0, 2.5]     # where the ethanol source stands (told to no robot)
+    source_radius_m = 0.45  # the referee's call: this close, a robot has found the source
     cycle_s = 0.5           # the agents' cycle (2 Hz)
     stale_pose_s = 1.0      # a pose older than this is a missed camera frame (own = None)
     lease_s = 5.0           # a robot with no pose for this long is dropped from the run
@@ -57,6 +58,7 @@ class Lab:
     lease_s: float = 5.0
     domain: int = 0
     namespace: str = "/cpt"
+    source_radius_m: float = 0.45
 
 
 def _pair(value: Any, what: str) -> tuple[float, float]:
@@ -99,6 +101,7 @@ def parse_lab(data: dict[str, Any]) -> Lab:
         lease_s=float(lab.get("lease_s", 5.0)),
         domain=int(lab.get("domain", 0)),
         namespace=str(lab.get("namespace", "/cpt")),
+        source_radius_m=float(lab.get("source_radius_m", 0.45)),
     )
 
 
@@ -122,6 +125,7 @@ def lab_toml(lab: Lab) -> str:
         f"lease_s = {lab.lease_s}",
         f"domain = {lab.domain}",
         f'namespace = "{lab.namespace}"',
+        f"source_radius_m = {lab.source_radius_m}",
     ]
     for r in lab.robots:
         lines += [
@@ -175,32 +179,40 @@ def _clamp(v: float, lo: float, hi: float) -> float:
     return min(hi, max(lo, v))
 
 
+def fix_of(lab: Lab, robot: int, readings: dict[int, Readings], now_s: float) -> RobotPose | None:
+    """The camera fix of ``robot`` now: its newest pose, clamped into the arena, whose walls no
+    robot passes; None if older than ``stale_pose_s`` (a frame the camera missed, design §4)."""
+    rd = readings.get(robot)
+    if rd is None or rd.pose is None or now_s - rd.pose_at_s > lab.stale_pose_s:
+        return None
+    x, y, theta = rd.pose
+    return RobotPose(
+        robot=robot,
+        x=_clamp(x, 0.0, lab.arena[0]),
+        y=_clamp(y, 0.0, lab.arena[1]),
+        theta=math.atan2(math.sin(theta), math.cos(theta)),
+    )
+
+
 def observation(
-    lab: Lab, run: str, robot: int, k: int, readings: dict[int, Readings], now_s: float
+    lab: Lab,
+    run: str,
+    robot: int,
+    k: int,
+    readings: dict[int, Readings],
+    now_s: float,
+    at_source: bool = False,
 ) -> Observation:
     """Robot ``robot``'s observation of cycle ``k`` from the newest readings.
 
-    A pose older than ``stale_pose_s`` counts as a frame the camera missed (``own`` None, and the
-    robot absent from the others' ``others``), as the simulated camera's misses do (design §4);
-    gas and wind are the newest readings however late (none yet: 0, as a sensor at rest).
-    Positions are clamped into the arena, whose walls no robot passes.
+    A stale pose counts as a frame the camera missed (``own`` None, and the robot absent from
+    the others' ``others``, ``fix_of``), as the simulated camera's misses do; gas and wind are
+    the newest readings however late (none yet: 0, as a sensor at rest). ``at_source``: the
+    referee's call (services/world_sim/referee.py), which the bridge makes.
     """
-
-    def fresh(r: int) -> RobotPose | None:
-        rd = readings.get(r)
-        if rd is None or rd.pose is None or now_s - rd.pose_at_s > lab.stale_pose_s:
-            return None
-        x, y, theta = rd.pose
-        return RobotPose(
-            robot=r,
-            x=_clamp(x, 0.0, lab.arena[0]),
-            y=_clamp(y, 0.0, lab.arena[1]),
-            theta=math.atan2(math.sin(theta), math.cos(theta)),
-        )
-
     me = readings.get(robot, Readings())
     u, v = me.wind_rel or (0.0, 0.0)
-    others = [p for r in readings if r != robot and (p := fresh(r)) is not None]
+    others = [p for r in readings if r != robot and (p := fix_of(lab, r, readings, now_s))]
     return Observation(
         run=run,
         robot=robot,
@@ -209,17 +221,25 @@ def observation(
         gas=me.gas if me.gas is not None else 0.0,
         wind_rel_u=_clamp(u, -20.0, 20.0),
         wind_rel_v=_clamp(v, -20.0, 20.0),
-        own=fresh(robot),
+        own=fix_of(lab, robot, readings, now_s),
         others=others,
+        at_source=at_source,
     )
 
 
 def observation_batch(
-    lab: Lab, run: str, k: int, robots: list[int], readings: dict[int, Readings], now_s: float
+    lab: Lab,
+    run: str,
+    k: int,
+    robots: list[int],
+    readings: dict[int, Readings],
+    now_s: float,
+    at_source: frozenset[int] = frozenset(),
 ) -> ObservationBatch:
     """The same observations of ``robots`` as one batch (the agents' batched cycle): the camera
-    frame is every fresh pose, the readings are each robot's own."""
-    obs = [observation(lab, run, r, k, readings, now_s) for r in robots]
+    frame is every fresh pose, the readings are each robot's own (``at_source``: the robots the
+    referee calls at the source)."""
+    obs = [observation(lab, run, r, k, readings, now_s, r in at_source) for r in robots]
     poses = {o.own.robot: o.own for o in obs if o.own is not None}
     for o in obs:
         for p in o.others:
@@ -230,7 +250,13 @@ def observation_batch(
         t_s=k * lab.cycle_s,
         poses=[poses[r] for r in sorted(poses)],
         readings=[
-            RobotReading(robot=o.robot, gas=o.gas, wind_rel_u=o.wind_rel_u, wind_rel_v=o.wind_rel_v)
+            RobotReading(
+                robot=o.robot,
+                gas=o.gas,
+                wind_rel_u=o.wind_rel_u,
+                wind_rel_v=o.wind_rel_v,
+                at_source=o.at_source,
+            )
             for o in obs
         ],
     )

@@ -43,6 +43,7 @@ from services.ros2 import typestore as ts
 from services.ros2.lab import (
     Lab,
     Readings,
+    fix_of,
     load_lab,
     observation,
     observation_batch,
@@ -60,6 +61,7 @@ from services.runtime import (
     settings_from_args,
 )
 from services.world_sim.lockstep import Advance, Barrier, BarrierSettings, Drop, make_barrier
+from services.world_sim.referee import SourceReferee
 
 log = logging.getLogger("cpt.ros2.lab_bridge")
 SUBSCRIBER_WAIT_S = 10.0
@@ -147,6 +149,10 @@ class LabBridge:
         for started in self.active.values():
             q.reply(self.keys.runs_active(self.lab.sim), started)
 
+    async def on_brief(self, q: IncomingQuery) -> None:
+        for started in self.active.values():
+            q.reply(self.keys.runs_brief(self.lab.sim), started.briefing())
+
     def started_of(self, req: RunRequest) -> RunStarted:
         lab = self.lab
         return RunStarted(
@@ -183,6 +189,7 @@ class LabBridge:
         started = self.started_of(req)
         self.active[run] = started
         await self.bus.publish(k_.run_announce(run), started)
+        await self.bus.publish(k_.run_brief(run), started.briefing())
         live = {r.id for r in lab.robots}
         barrier: Barrier[Command] = make_barrier(
             run, set(live), clock="realtime", settings=BarrierSettings(cycle_s=lab.cycle_s)
@@ -253,6 +260,9 @@ class LabBridge:
         dropped: list[int],
     ) -> tuple[Any, int]:
         lab, run, k_ = self.lab, req.run, self.keys
+        referee = SourceReferee(
+            lab.source, lab.source_radius_m, ((r.id, r.start) for r in lab.robots), lab.cycle_s
+        )
         k = 0
         while True:
             now = time.monotonic()
@@ -280,14 +290,18 @@ class LabBridge:
                 k_.truth(run), TruthFrame(run=run, k=k, t_s=k * lab.cycle_s, robots=robots)
             )
             awaiting = sorted(live - home)
+            calls = frozenset(
+                r for r in awaiting if referee.judge(r, fix_of(lab, r, self.readings, now))
+            )
             # Each way some agent listens, as the world sends them (services/world_sim/run.py).
             if batch_pub.matching:
                 await batch_pub.publish(
-                    observation_batch(lab, run, k, awaiting, self.readings, now)
+                    observation_batch(lab, run, k, awaiting, self.readings, now, calls)
                 )
             for r in awaiting:
                 if obs_pubs[r].matching:
-                    await obs_pubs[r].publish(observation(lab, run, r, k, self.readings, now))
+                    obs = observation(lab, run, r, k, self.readings, now, r in calls)
+                    await obs_pubs[r].publish(obs)
             actions = barrier.cycle_started(k, awaiting, now)
             while not any(isinstance(a, Advance) for a in actions):
                 deadline = barrier.deadline_s()
@@ -298,6 +312,7 @@ class LabBridge:
                     actions = barrier.timer(time.monotonic())
                     continue
                 if cmd.robot in live:
+                    referee.commanded(cmd.robot, cmd.v_m_s, cmd.omega_rad_s)
                     # The robot acts on a command at once; the barrier decides the cycle.
                     self.cmd_pubs[cmd.robot].publish(
                         ts.twist(0.0, 0.0) if cmd.done else ts.twist(cmd.v_m_s, cmd.omega_rad_s)
@@ -352,6 +367,7 @@ def cli(argv: list[str] | None = None) -> int:
                 ctx.bus.queryable(k.run_start("*"), bridge.on_start),
                 ctx.bus.queryable(k.sim_run_start(lab.sim, "*"), bridge.on_start),
                 ctx.bus.queryable(k.runs_active(lab.sim), bridge.on_active),
+                ctx.bus.queryable(k.runs_brief(lab.sim), bridge.on_brief),
             ):
                 ctx.ready()
                 ctx.log.info("lab bridge up", extra={"sim": lab.sim, "robots": len(lab.robots)})

@@ -28,6 +28,7 @@ import statistics
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from protocol.base import Point
 from protocol.messages import TrackOutRecord
 from protocol.methods import learns
 from services.tracker.bootstrap import bootstrap_rng, mean_ci, ratio_ci
@@ -36,8 +37,33 @@ RDO_MIN_GAIN_M = 0.02  # design §5: ends less than 2 cm closer to the source ->
 EPSILON_GREEDY_BRANCHES = frozenset({"greedy", "explore"})
 
 
+def with_source_distances(rec: TrackOutRecord, source: Point | None) -> TrackOutRecord:
+    """The record with its distances to the source filled in: the robot that sent it does not
+    know where the source is (protocol/messages.py ``RunStarted``); whoever records the run
+    does. A record that has them already, or a run without a known source, is left as it is."""
+    if source is None or rec.source_dist_start_m is not None:
+        return rec
+    return rec.model_copy(
+        update={
+            "source_dist_start_m": math.hypot(rec.start.x - source.x, rec.start.y - source.y),
+            "source_dist_end_m": math.hypot(rec.end.x - source.x, rec.end.y - source.y),
+        }
+    )
+
+
+def source_gain_m(rec: TrackOutRecord) -> float:
+    """How much closer to the source the Track-Out ended (ValueError if its distances are not
+    filled in: a record as the robot sent it, before ``with_source_distances``)."""
+    if rec.source_dist_start_m is None or rec.source_dist_end_m is None:
+        raise ValueError(f"Track-Out {rec.run}/{rec.robot}/{rec.index} has no source distances")
+    return rec.source_dist_start_m - rec.source_dist_end_m
+
+
 def trackout_rdo(rec: TrackOutRecord) -> float | None:
-    """rdo of one Track-Out (Table 1's definition), or None when its gain is under 2 cm."""
+    """rdo of one Track-Out (Table 1's definition), or None when its gain is under 2 cm (or
+    its distances to the source are not known)."""
+    if rec.source_dist_start_m is None or rec.source_dist_end_m is None:
+        return None
     gain_m = rec.source_dist_start_m - rec.source_dist_end_m
     if gain_m < RDO_MIN_GAIN_M:
         return None

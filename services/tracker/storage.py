@@ -26,6 +26,7 @@ from protocol.messages import (
     TruthFrame,
 )
 from services.runtime.files import follow_umask
+from services.tracker.metrics import with_source_distances
 from services.tracker.records import RunResult, TrajectoryBuilder
 
 _SCHEMA = """
@@ -201,7 +202,9 @@ class RunStore:
             request=started.request,
             started=started,
             trackouts=tuple(
-                TrackOutRecord.model_validate_json(b) for k, b in recs if k == "trackout"
+                with_source_distances(TrackOutRecord.model_validate_json(b), started.source)
+                for k, b in recs
+                if k == "trackout"
             ),
             events=tuple(
                 BehaviourEvent.model_validate_json(b) for k, b in recs if k == "behaviour"

@@ -29,7 +29,7 @@ def arena_of(started: RunStarted) -> dict[str, Any]:
         "x_m": layout.x_m,
         "y_m": layout.y_m,
         "start_heading_rad": layout.start_heading_rad,
-        "source": [started.source.x, started.source.y],
+        "source": [started.source_at.x, started.source_at.y],
         "jets": [{"name": j.name, "at": list(j.at), "axis_rad": j.axis_rad} for j in layout.jets],
         "robots": [
             {"id": r.robot, "start": [r.start.x, r.start.y], "end": [r.end.x, r.end.y]}

@@ -134,6 +134,9 @@ class WorldParams:
     cam_miss_prob: float = _p(0.02, "1", "chance a robot's fix is missing in a frame", 0.0, 1.0)
     # -- robots ----------------------------------------------------------------------------
     robot_radius_m: float = _p(0.15, "m", "robot disc radius", 0.01, 0.5)
+    source_radius_m: float = _p(
+        0.45, "m", "the referee's call: this close to the source, a robot has found it", 0.0, 5.0
+    )
     v_max_m_s: float = _p(0.15, "m/s", "speed bound on abs(v) (design §3.6)", 0.0, 5.0)
     turn_rate_deg_s: float = _p(
         30.0,

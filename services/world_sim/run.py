@@ -92,7 +92,10 @@ class RunTask:
                 tg.create_task(self._take_batches(run, st, batches))
                 tg.create_task(self._watch_robots(run, st))
                 await self._await_robots(run, st)
+                # The announcement (the source included) for the tracker and the watchers,
+                # then what the robots are told, on which they join (protocol/messages.py).
                 await self.bus.publish(self.keys.run_announce(run), w.started)
+                await self.bus.publish(self.keys.run_brief(run), w.started.briefing())
                 st.announced = True
                 self.log.info("run announced", extra={"run": run, "robots": list(w.ids)})
                 await self._await_subscribers(run, w.awaiting)

@@ -31,6 +31,7 @@ class Sensed:
     gas: list[float]  # per live robot
     wind_rel_u: list[float]
     wind_rel_v: list[float]
+    at_source: list[bool]  # per live robot: the referee's call (services/world_sim/referee.py)
 
     @property
     def robots(self) -> list[int]:
@@ -51,6 +52,7 @@ class Sensed:
             wind_rel_v=self.wind_rel_v[i],
             own=self.poses[i],
             others=others,
+            at_source=self.at_source[i],
         )
 
     def observations(self) -> list[Observation]:
@@ -86,6 +88,7 @@ class Sensed:
                     gas=self.gas[i],
                     wind_rel_u=self.wind_rel_u[i],
                     wind_rel_v=self.wind_rel_v[i],
+                    at_source=self.at_source[i],
                 )
                 for i, (r, a) in enumerate(zip(self.ids, self.awaited, strict=True))
                 if a and (robots is None or r in robots)

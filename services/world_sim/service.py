@@ -6,11 +6,14 @@ Queries it answers (keys from ``protocol.keys``):
   ``bad_params`` (the world refuses a parameter), ``busy`` (``--max-runs`` reached).
   Declared ``complete`` so that a ``target="best"`` start query reaches one simulator only.
 - ``run/<run>/abort`` (``AbortRun``) -> the ``RunEnded`` it caused, or ``ErrorReply unknown_run``.
-- ``sim/<id>/runs`` -> one ``RunStarted`` reply per run announced and not ended (late joiners).
+- ``sim/<id>/runs`` -> one ``RunStarted`` reply per run announced and not ended (the tracker at
+  restart, late viewers); ``sim/<id>/briefs`` -> the same runs as the robots are told of them,
+  without the source (late-joining agents).
 
 A run, once accepted: the plume spins up (``World.reset``, off the event loop); the simulator
 waits, at most ``--join-timeout-s``, for the liveliness tokens ``alive/robot/<i>`` of its robots
-and drops the missing ones; publishes ``RunStarted`` on ``run/<run>/announce``; waits (bounded)
+and drops the missing ones; publishes ``RunStarted`` on ``run/<run>/announce`` and its briefing
+(the source left out, for the robots) on ``run/<run>/brief``; waits (bounded)
 for each robot's observation subscriber; then every cycle publishes each robot's ``Observation``
 on ``robot/<i>/obs`` and the ``TruthFrame`` (and any ``RobotDropped``) on ``truth``, applies the
 ``Command``s from ``robot/<i>/cmd``, and ends with ``RunEnded`` on ``end``. Every
@@ -110,6 +113,7 @@ class Simulator:
             self.bus.queryable(k.sim_run_start(self.sim_id, "*"), self._on_start, complete=True),
             self.bus.queryable(k.run_abort("*"), self._on_abort),
             self.bus.queryable(k.runs_active(self.sim_id), self._on_active),
+            self.bus.queryable(k.runs_brief(self.sim_id), self._on_brief),
         ):
             self.robots = robots
             self.ready()  # the liveliness token says "serving": queryables are declared
@@ -237,6 +241,11 @@ class Simulator:
         for st in list(self.runs.values()):
             if st.announced and st.world.ended is None:
                 q.reply(self.keys.runs_active(self.sim_id), st.world.started)
+
+    async def _on_brief(self, q: IncomingQuery) -> None:
+        for st in list(self.runs.values()):
+            if st.announced and st.world.ended is None:
+                q.reply(self.keys.runs_brief(self.sim_id), st.world.started.briefing())
 
     async def _finish(self, run: str, ended: RunEnded) -> None:
         """Publish the run's end once and forget it."""

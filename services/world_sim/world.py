@@ -45,6 +45,7 @@ from services.world_sim.cfd_wind import CfdWind, build_air
 from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.plume import Plume
+from services.world_sim.referee import SourceReferee
 from services.world_sim.robots import Bodies, Contacts
 from services.world_sim.sensed import Sensed
 from services.world_sim.sensors import Anemometers, GasSensors, robot_streams
@@ -97,6 +98,9 @@ class World:
             v_max_m_s=p.v_max_m_s,
             turn_rate_rad_s=p.turn_rate_rad_s,
             cycle_s=p.cycle_s,
+        )
+        self.referee = SourceReferee(
+            self.layout.source, p.source_radius_m, enumerate(starts), p.cycle_s
         )
         self.ids: list[int] = list(range(n))  # live robots, aligned with the body arrays
         self._home = np.zeros(n, dtype=bool)
@@ -170,6 +174,7 @@ class World:
             i = index[robot]
             if self._home[i]:
                 continue
+            self.referee.commanded(robot, cmd.v_m_s, cmd.omega_rad_s)
             if cmd.done:
                 self._home[i] = True
                 self.bodies.command(i, 0.0, 0.0)
@@ -197,6 +202,7 @@ class World:
         self.gas.remove(i)
         self.anemometers.remove(i)
         self.camera.remove(i)
+        self.referee.forget(robot)
         self.dropped.append(robot)
         if self._ended is None:
             if not self.ids:
@@ -283,6 +289,7 @@ class World:
             gas=gas,
             wind_rel_u=rel_u,
             wind_rel_v=rel_v,
+            at_source=[self.referee.judge(r, q) for r, q in zip(self.ids, poses, strict=True)],
         )
         wu = np.clip(wind.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
         wv = np.clip(wind.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()

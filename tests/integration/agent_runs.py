@@ -12,9 +12,12 @@ from services.runtime import Bus
 def inproc(
     request: RunRequest, abort_at: int | None = None
 ) -> tuple[list[TrackOutRecord], list[BehaviourEvent]]:
-    """The reference: the same run in the tracker's in-process wiring (stopped on an abort)."""
+    """The reference: the same run in the tracker's in-process wiring (stopped on an abort),
+    its Track-Out records as the robots send them: without the distances to the source, which
+    only the tracker knows and fills in."""
     result = run(request, abort_at=abort_at)
-    return list(result.trackouts), list(result.events)
+    unknown = {"source_dist_start_m": None, "source_dist_end_m": None}
+    return [t.model_copy(update=unknown) for t in result.trackouts], list(result.events)
 
 
 async def robots_alive(bus: Bus, n: int) -> None:

@@ -2,7 +2,7 @@
 
 The simulator side here is a lock-step driver around the real ``World`` core (the world_sim
 service's own end-to-end test with this service lives in test_robot_agent_world_sim.py): it holds a
-simulator liveliness token, announces the run, answers ``runs_active``, publishes each cycle's
+simulator liveliness token, briefs the robots on the run, answers ``runs_brief``, publishes each cycle's
 observations once the agents' subscribers match, and steps the world when every command is in.
 The agents' results must equal the in-process wiring's for the same seed (docs/contracts.md).
 """
@@ -66,12 +66,12 @@ async def drive(
     events: asyncio.Queue[object] = asyncio.Queue()
 
     async def runs_active(q: IncomingQuery) -> None:
-        q.reply(keys.runs_active(sim), started)
+        q.reply(keys.runs_brief(sim), started.briefing())
 
     async with (
         bus.subscribe(keys.cmd(run, "*"), maxsize=4096) as cmds,
         bus.subscribe(keys.event(run, "*"), maxsize=65536) as evs,
-        bus.queryable(keys.runs_active(sim), runs_active),
+        bus.queryable(keys.runs_brief(sim), runs_active),
     ):
 
         async def pump() -> None:
@@ -85,7 +85,7 @@ async def drive(
             if on_started is not None:
                 on_started(started)
             if announce:
-                await bus.publish(keys.run_announce(run), started)
+                await bus.publish(keys.run_brief(run), started.briefing())
             for r in started.robots:
                 await bus.wait_subscribers(keys.obs(run, r.robot), timeout_s=CYCLE_TIMEOUT_S)
             obs = world.reset()

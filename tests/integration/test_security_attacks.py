@@ -46,7 +46,7 @@ async def _attack(secure: Path, stop: asyncio.Event) -> dict[str, int]:
     sent = {"forged_other_key": 0, "forged_own_key": 0, "freeze": 0, "wrong_cycle": 0}
     async with Bus(_as(secure, "agent-robots0-1")) as a:
         k = a.keys
-        async with a.subscribe(k.run_announce("*")) as ann:
+        async with a.subscribe(k.run_brief("*")) as ann:  # (the announce is closed to agents)
             started = decode((await ann.get(timeout_s=60)).payload, [RunStarted])
         run, db = started.run, started.vt_db
         assert db is not None

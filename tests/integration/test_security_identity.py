@@ -1,8 +1,8 @@
 """One identity per robot-agent process (issue 24): with one agent's credentials, forging another
-agent's robots' commands or events, speaking for its host, declaring its robots' tokens, or
-freezing a VT database is refused, against a real secured router (and a replica). Each refusal
-has a control: the same thing on the agent's own robots gets through, so a refusal cannot be an
-empty system."""
+agent's robots' commands or events, speaking for its host, declaring its robots' tokens, hearing
+where the source is (the run's announcement), or freezing a VT database is refused, against a
+real secured router (and a replica). Each refusal has a control: the same thing on the agent's
+own robots (or for another role) gets through, so a refusal cannot be an empty system."""
 
 from __future__ import annotations
 
@@ -84,6 +84,12 @@ async def test_one_agent_cannot_speak_for_another(spawn: Spawn, tmp_path: Path) 
         # Events (the results the tracker records).
         assert await _delivered(a, obs, k.event("run1", "*"), k.event("run1", 1))
         assert not await _delivered(a, obs, k.event("run1", "*"), k.event("run1", 3))
+        # The run's announcement (the source in it) reaches observers, not agents; its briefing
+        # (the same without the source) reaches agents.
+        announce, brief = k.run_announce("run1"), k.run_brief("run1")
+        assert await _delivered(world, obs, announce, announce)
+        assert not await _delivered(world, a, announce, announce)
+        assert await _delivered(world, a, brief, brief)
         # The agent's password with a certificate that is not its own gets none of its rights.
         assert not await _delivered(a_without_its_cert, world, k.cmd("run1", "*"), k.cmd("run1", 0))
         # Liveliness tokens: its own robots' only.

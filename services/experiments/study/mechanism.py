@@ -20,6 +20,7 @@ from protocol.methods import learns
 from services.experiments.paired import paired_difference
 from services.experiments.study.parts import Part
 from services.robot_agent.angles import wrap
+from services.tracker.metrics import source_gain_m
 from services.tracker.records import RunResult
 
 
@@ -51,7 +52,7 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
     travelled = [math.hypot(r.end.x - r.start.x, r.end.y - r.start.y) for r in done]
     duration = [max(0, r.k_end - r.k_start) for r in done]
     vtf = bool(recs) and learns(recs[0].method)
-    gain = [r.source_dist_start_m - r.source_dist_end_m for r in done]
+    gain = [source_gain_m(r) for r in done]
     # direction travelled against upwind at the last detection point (psi_L + pi, design §3.2):
     # VTF steers from it, BUS from the wind where the robot is now (Eq. 1)
     off = [
@@ -83,7 +84,8 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
         "stored_per_run": (sum(1 for r in recs if r.stored) / len(results)) if results else None,
         "travelled_mean_m": statistics.fmean(travelled) if travelled else None,
         "start_dist_mean_m": (
-            statistics.fmean(r.source_dist_start_m for r in done) if done else None
+            # (filled in: source_gain_m above refused any record without them)
+            statistics.fmean(r.source_dist_start_m or 0.0 for r in done) if done else None
         ),
         "source_gain_mean_m": statistics.fmean(gain) if gain else None,
         "away_share": _share(sum(1 for g in gain if g < -0.02), len(gain)),

@@ -65,12 +65,24 @@ def test_roles_keep_to_their_keys() -> None:
     ros2 = {*ros2_keys(k), ROS2_LIVELINESS}  # the ROS 2 gateway's topics and tokens
     for rule in acl["rules"]:
         assert all(e.startswith(k.base + "/") or e in ros2 for e in rule["key_exprs"])
-    # Only the gateway publishes ROS 2 topics or declares rmw_zenoh tokens.
+    # Only the gateway, the lab bridge and the robots' drivers publish ROS 2 topics or declare
+    # rmw_zenoh tokens.
     for role in ROLES:
         may = _may(role, PUT, "*/cpt/**") or _may(role, ("liveliness_token",), ROS2_LIVELINESS)
-        assert may == (role in ("ros2", "router")), role
+        assert may == (role in ("ros2", "lab", "robots", "router")), role
     assert _may("ros2", PUT, "*/tf/**")
     assert not _may("ros2", PUT, k.cmd("*", "*"))  # it never drives a robot
+    # The lab bridge stands in for the world: run control and a run's channels, not the store.
+    assert _may("lab", ANSWER, k.run_start("*")) and _may("lab", PUT, k.obs("*", "*"))
+    assert _may("lab", ("declare_subscriber",), "*/cpt/**")  # the robots' poses and readings
+    assert not any(_may("lab", m, k.vt_write()) for m in ("put", "query"))
+    # The robots' drivers: their ROS 2 topics, nothing of the runs.
+    assert not _may("robots", PUT, k.obs("*", "*")) and not _may("robots", PUT, k.cmd("*", 0))
+    assert not _may("robots", ("declare_subscriber",), k.run_announce("*"))
+    # A robot agent is told a run's brief, not its announcement (the source is in it).
+    assert _may(AGENT, ("declare_subscriber",), k.run_brief("*"))
+    assert not _may(AGENT, ("declare_subscriber",), k.run_announce("*"))
+    assert not _may(AGENT, ("query",), k.runs_active("*"))
 
 
 def _open_router(acl: dict[str, Any]) -> None:

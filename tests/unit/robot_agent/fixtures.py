@@ -21,9 +21,10 @@ def setup(method: Method = "vtf", n_robots: int = 2, params: dict | None = None)
         RobotSetup(robot=i, start=Point(x=6.0, y=1.0 + i), end=Point(x=6.5, y=0.5 + i))
         for i in range(n_robots)
     ]
-    return RunStarted(
+    announced = RunStarted(
         run="t1", sim="sim0", request=req, source=Point(x=SOURCE[0], y=SOURCE[1]), robots=robots
     )
+    return announced.briefing()  # what a robot is told: not the source
 
 
 def obs(
@@ -36,8 +37,10 @@ def obs(
     robot: int = 0,
     others: list[RobotPose] | None = None,
     seen: bool = True,
+    at_source: bool = False,
 ) -> Observation:
-    """An observation of robot ``robot``; ``wind`` is the relative reading (world frame)."""
+    """An observation of robot ``robot``; ``wind`` is the relative reading (world frame);
+    ``at_source``: the referee's call."""
     own = RobotPose(robot=robot, x=x, y=y, theta=theta) if seen else None
     return Observation(
         run="t1",
@@ -49,4 +52,5 @@ def obs(
         wind_rel_v=wind[1],
         own=own,
         others=others or [],
+        at_source=at_source,
     )

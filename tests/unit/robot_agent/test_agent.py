@@ -29,10 +29,18 @@ def make(method: str = "vtf", params: dict | None = None) -> Agent:
     )
 
 
-def feed(agent: Agent, gases: list[float], x: float = 6.0, y: float = 1.0, k0: int = 0, reads=None):
+def feed(
+    agent: Agent,
+    gases: list[float],
+    x: float = 6.0,
+    y: float = 1.0,
+    k0: int = 0,
+    reads=None,
+    at_source: bool = False,
+):
     outs = []
     for i, g in enumerate(gases):
-        o = obs(k0 + i, g, x, y)
+        o = obs(k0 + i, g, x, y, at_source=at_source)
         qs = agent.reads_for(o)
         outs.append((qs, agent.step(o, {q: (reads or {}).get(q, []) for q in qs})))
     return outs
@@ -66,7 +74,8 @@ def test_wait_track_in_track_out_success_stores_a_vt() -> None:
         True,
     )
     assert r.n_nearby == 0
-    assert r.source_dist_start_m == pytest.approx(math.hypot(6.0 - SOURCE[0], 1.0 - SOURCE[1]))
+    # The robot does not know the source: the distances are the tracker's to fill in.
+    assert (r.source_dist_start_m, r.source_dist_end_m) == (None, None)
     assert -math.pi / 2 <= r.bias_rad <= math.pi / 2
     w = more[0][1].writes
     assert w is not None
@@ -164,14 +173,19 @@ def test_step_refuses_missing_reads() -> None:
         agent.step(obs(5, 103.0, 6.0, 1.0), {})
 
 
-def test_home_at_the_source_then_done_at_the_end_point() -> None:
+def test_the_agent_is_not_told_the_source_and_goes_home_on_the_referees_word() -> None:
     agent = make("bus")
+    assert agent.setup.source is None
     feed(agent, RISE[:3])
-    near_source = feed(agent, [100.0], x=SOURCE[0] + 0.3, y=SOURCE[1], k0=3)
+    # Right at the source without the referee's call: the robot cannot know, and goes on.
+    feed(agent, [100.0], x=SOURCE[0], y=SOURCE[1], k0=3)
+    assert agent.behaviour != "home"
+    # Far from it, with the call: home.
+    near_source = feed(agent, [100.0], x=5.0, y=1.0, k0=4, at_source=True)
     assert agent.behaviour == "home"
     assert any(isinstance(e, BehaviourEvent) and e.new == "home" for e in events(near_source))
     end = agent.end
-    last = feed(agent, [100.0], x=end[0] + 0.05, y=end[1], k0=4)
+    last = feed(agent, [100.0], x=end[0] + 0.05, y=end[1], k0=5)
     assert agent.behaviour == "done"
     assert last[0][1].command.done
     assert last[0][1].command.v_m_s == 0.0

@@ -17,6 +17,7 @@ from services.robot_agent import Agent, AgentParams
 from services.robot_agent.apf import FieldConfig, Obstacle, reach_m, repulsion, total_force
 from services.robot_agent.tracks import Tracks
 from services.seeding import robot_rng
+from services.tracker.metrics import with_source_distances
 from services.world_sim.world import World
 
 CFG = FieldConfig()
@@ -96,7 +97,7 @@ def _shared_tracks_run(req: RunRequest) -> tuple[list[object], list[object]]:
     """The in-process order of cycles with one Tracks for the whole fleet, fed the frame once a
     cycle, and observations without others (what a batched agent process does)."""
     world = World(req, sim_id="inproc")
-    started = world.started
+    started = world.started.briefing()
     params = AgentParams.from_params(req.params, req.method)
     shared = Tracks(started.cycle_s, params.robot_radius_m)
     agents = {
@@ -121,7 +122,9 @@ def _shared_tracks_run(req: RunRequest) -> tuple[list[object], list[object]]:
     ended = world.ended
     for robot in sorted(agents):
         records.extend(agents[robot].finish(ended.k))
-    return records, events
+    # As a tracker records them: with their distances to the source, which no robot knows.
+    source = world.started.source
+    return [with_source_distances(r, source) for r in records], events  # type: ignore[arg-type]
 
 
 def test_agents_sharing_tracks_do_what_agents_keeping_their_own_do() -> None:
