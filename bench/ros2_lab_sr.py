@@ -25,6 +25,9 @@ import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from deploy.deployment import DEFAULT_FILE
 from protocol.messages import RunRequest
@@ -141,7 +144,22 @@ def main() -> None:
         "--lanes", type=int, default=1, help="real-time runs side by side, each with its own fleet"
     )
     p.add_argument("--json", type=Path, default=None, help="also write each run's outcomes here")
+    p.add_argument(
+        "--from-json",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="FILE",
+        help="no runs: summarise these --json files (a later file's units replace an earlier's)",
+    )
     args = p.parse_args()
+    if args.from_json:
+        merged: dict[tuple[str, int], dict[str, Any]] = {}
+        for path in args.from_json:
+            for row in json.loads(path.read_text()):
+                merged[(row["method"], row["seed"])] = row
+        summarise(list(merged.values()), args.time_limit_s)
+        return
     units = [(m, args.seed + i) for m in args.methods.split(",") for i in range(args.runs)]
     if args.only:
         units = [(m, int(s)) for m, s in (u.split(":") for u in args.only.split(","))]
@@ -179,27 +197,45 @@ def main() -> None:
             with ThreadPoolExecutor(args.lanes) as pool:
                 list(pool.map(one, units))
     lock = {u: lockstep_run(*u, args.time_limit_s) for u in units}
-    for method in args.methods.split(","):
-        mine = [u for u in units if u[0] == method]
-        lo = [o for u in mine for o in loop[u]]
-        ls = [o for u in mine for o in lock[u]]
+    rows = [
+        {
+            "method": m,
+            "seed": s,
+            "loop": loop[(m, s)],
+            "loop_end": ends[(m, s)],
+            "lockstep": lock[(m, s)],
+        }
+        for m, s in units
+    ]
+    summarise(rows, args.time_limit_s)
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows, indent=1))
+
+
+def summarise(rows: list[dict[str, Any]], limit_s: float) -> None:
+    """Per method: both sr's over the runs' Track-Outs, and the loop's minus the lock-step's
+    with a 95 % interval from resampling the seeds (paired: a seed's two runs stay together)."""
+    rng = np.random.default_rng(0)
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+        # per seed: (loop successes, loop decided, lock-step successes, lock-step decided)
+        per = np.array([[*sr_of(r["loop"]), *sr_of(r["lockstep"])] for r in mine], float)
+        per[:, 1] += per[:, 0]
+        per[:, 3] += per[:, 2]
+
+        def diff(t: np.ndarray) -> float:
+            return float(t[0] / max(t[1], 1) - t[2] / max(t[3], 1))
+
+        boot = [diff(per[rng.integers(0, len(per), len(per))].sum(0)) for _ in range(4000)]
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        lo_sr = [o for r in mine for o in r["loop"]]
+        ls_sr = [o for r in mine for o in r["lockstep"]]
         print(
-            f"S {method:5s} runs {args.runs} x {args.time_limit_s:.0f} s: "
-            f"loop sr {pct(lo)}, lock-step sr {pct(ls)}",
+            f"S {method:5s} runs {len(mine)} x {limit_s:.0f} s: loop sr {pct(lo_sr)}, "
+            f"lock-step sr {pct(ls_sr)}; loop - lock-step "
+            f"{100 * diff(per.sum(0)):+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}]",
             flush=True,
         )
-    if args.json is not None:
-        rows = [
-            {
-                "method": m,
-                "seed": s,
-                "loop": loop[(m, s)],
-                "loop_end": ends[(m, s)],
-                "lockstep": lock[(m, s)],
-            }
-            for m, s in units
-        ]
-        args.json.write_text(json.dumps(rows, indent=1))
 
 
 if __name__ == "__main__":
