@@ -73,11 +73,13 @@ def test_roles_keep_to_their_keys() -> None:
     assert _may("ros2", PUT, "*/tf/**")
     assert not _may("ros2", PUT, k.cmd("*", "*"))  # it never drives a robot
     # The lab bridge stands in for the world: run control and a run's channels, not the store.
-    assert _may("lab", ANSWER, k.run_start("*")) and _may("lab", PUT, k.obs("*", "*"))
+    assert _may("lab", ANSWER, k.run_start("*"))
+    assert _may("lab", PUT, k.obs("*", "*"))
     assert _may("lab", ("declare_subscriber",), "*/cpt/**")  # the robots' poses and readings
     assert not any(_may("lab", m, k.vt_write()) for m in ("put", "query"))
     # The robots' drivers: their ROS 2 topics, nothing of the runs.
-    assert not _may("robots", PUT, k.obs("*", "*")) and not _may("robots", PUT, k.cmd("*", 0))
+    assert not _may("robots", PUT, k.obs("*", "*"))
+    assert not _may("robots", PUT, k.cmd("*", 0))
     assert not _may("robots", ("declare_subscriber",), k.run_announce("*"))
     # A robot agent is told a run's brief, not its announcement (the source is in it).
     assert _may(AGENT, ("declare_subscriber",), k.run_brief("*"))
