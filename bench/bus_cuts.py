@@ -6,7 +6,10 @@
 A cut is an environment variable the services honour, set for the whole deployment (``cpt up``
 passes its environment to its children): ``loop`` is ``CPT_EVENT_LOOP`` (asyncio's own loop
 before, uvloop after; services/runtime/service.py); ``codec`` is ``CPT_FAST_CODEC`` (0 before:
-every hot message through pydantic; 1 after: the compiled path of protocol/fast.py). Each round
+every hot message through pydantic; 1 after: the compiled path of protocol/fast.py); ``tracker``
+is ``CPT_TRACKER_TRUTH`` (json before: each truth frame re-encoded to JSON into SQLite and parsed
+back by pydantic at the run's end; wire after: the bytes that arrived, read back by a msgspec
+Struct of the fields a trajectory keeps; services/tracker/storage.py). Each round
 runs the campaign through a fresh deployment once per side, the sides alternating (the machine
 is shared: the same load for both within a round), and prints the wall time, each process's CPU
 per cycle over the campaign (start excluded) and whether both sides gave identical cells.
@@ -34,6 +37,7 @@ from services.experiments.bus_runner import embedded_deployment
 CUTS: dict[str, tuple[str, str, str]] = {
     "loop": ("CPT_EVENT_LOOP", "asyncio", "uvloop"),
     "codec": ("CPT_FAST_CODEC", "0", "1"),
+    "tracker": ("CPT_TRACKER_TRUTH", "json", "wire"),
 }
 
 

@@ -1,9 +1,10 @@
 """The tracker service's core: runs assembled from bus messages, persisted, and queried.
 
-No bus, no bytes, no clock: the shell (``service.py``) decodes messages and hands them here, and
-decides *when* a run that has ended is finalised. A run's end message comes from the simulator
-while the robots' last records (a Track-Out cut by the end) may still be on their way, so the shell
-finalises a run ``grace_s`` after its end; records that arrive before that are part of it.
+No bus, no decoding, no clock: the shell (``service.py``) decodes messages and hands them here
+(a truth frame with the bytes it came in, which the store keeps), and decides *when* a run that
+has ended is finalised. A run's end message comes from the simulator while the robots' last
+records (a Track-Out cut by the end) may still be on their way, so the shell finalises a run
+``grace_s`` after its end; records that arrive before that are part of it.
 
 Queries (``protocol.keys.TrackerQuery``, parsed from ``<root>/v1/tracker/...``; replies are plain
 maps for msgpack):
@@ -53,10 +54,11 @@ class Collector:
         self.finished[started.run] = set()
         self.store.begin(started, transport="zenoh")
 
-    def on_truth(self, msg: TruthFrame | RobotDropped) -> None:
+    def on_truth(self, msg: TruthFrame | RobotDropped, wire: bytes | None = None) -> None:
+        """``wire``: the bytes ``msg`` was decoded from, kept as they are (storage.py)."""
         self.counts["truth"] += 1
         if isinstance(msg, TruthFrame):
-            self.store.add_truth(msg)
+            self.store.add_truth(msg, wire)
         else:
             self.store.add_record(msg)
 

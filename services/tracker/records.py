@@ -55,10 +55,17 @@ class TrajectoryBuilder:
         self.collisions: list[tuple[int, Collision]] = []
 
     def add(self, frame: TruthFrame) -> None:
-        if frame.k in self._frames:
+        self.add_points(frame.k, {r.robot: (r.x, r.y) for r in frame.robots}, frame.collisions)
+
+    def add_points(
+        self, k: int, points: dict[int, tuple[float, float]], collisions: Iterable[Collision]
+    ) -> None:
+        """A frame as what the trajectory keeps of it: each robot's (x, y) and the collisions
+        (the tracker reads these straight from a stored frame's bytes, storage.py)."""
+        if k in self._frames:
             return  # a duplicate delivery
-        self._frames[frame.k] = {r.robot: (r.x, r.y) for r in frame.robots}
-        self.collisions.extend((frame.k, c) for c in frame.collisions)
+        self._frames[k] = points
+        self.collisions.extend((k, c) for c in collisions)
 
     def build(self, max_frames: int = MAX_TRAJECTORY_FRAMES) -> Trajectory:
         ks = sorted(self._frames)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,16 @@ DEFAULT_COMMIT_S = 0.5
 DEFAULT_WORLD_GRACE_S = 5.0
 ASK_ATTEMPTS = 3  # asks of a simulator back after a leave, while its answer is unclear
 END_IN_FLIGHT_S = 0.5  # after a simulator's answer, for a run's end published just before it
+# How truth frames are stored: "wire", the bytes that arrived (the default), or "json", each
+# frame re-encoded as its JSON (the form before; bench/bus_cuts.py --cuts tracker measures both).
+TRUTH_STORAGE_ENV = "CPT_TRACKER_TRUTH"
+
+
+def truth_as_wire() -> bool:
+    choice = os.environ.get(TRUTH_STORAGE_ENV, "wire")
+    if choice not in ("wire", "json"):
+        raise ValueError(f"{TRUTH_STORAGE_ENV}={choice!r}: expected wire or json")
+    return choice == "wire"
 
 
 def pack(data: dict[str, Any]) -> bytes:
@@ -77,6 +88,7 @@ class TrackerService:
         self.commit_s = commit_s
         self._dirty = asyncio.Event()
         self._grace: dict[str, asyncio.Task[None]] = {}  # run -> its grace-period finaliser
+        self._keep_wire = truth_as_wire()
 
     async def run(self) -> None:
         ctx, keys = self.ctx, self.ctx.keys
@@ -122,7 +134,7 @@ class TrackerService:
     async def _serve(self, ann: Any, truth: Any, events: Any, ends: Any) -> None:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
-            tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
+            tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth, wire=True))
             tg.create_task(
                 self._consume(
                     events,
@@ -136,14 +148,18 @@ class TrackerService:
             tg.create_task(self._watch_worlds())
 
     async def _consume(
-        self, sub: Any, kinds: tuple[type, ...], handle: Any, check: Any = None
+        self, sub: Any, kinds: tuple[type, ...], handle: Any, check: Any = None, wire: bool = False
     ) -> None:
+        """Decode each sample and hand it on (with its bytes too when ``wire``)."""
         async for batch in sub.batches(limit=512):
             for sample in batch:
                 msg = self.ctx.decoded(sample, kinds)
                 if msg is None or (check is not None and not check(sample.key, msg)):
                     continue
-                handle(msg)
+                if wire:
+                    handle(msg, sample.payload)
+                else:
+                    handle(msg)
             self._dirty.set()
 
     def _on_its_own_key(
@@ -171,8 +187,8 @@ class TrackerService:
     def _announce(self, msg: RunStarted) -> None:
         self.collector.on_announce(msg)
 
-    def _truth(self, msg: TruthFrame | RobotDropped) -> None:
-        self.collector.on_truth(msg)
+    def _truth(self, msg: TruthFrame | RobotDropped, payload: bytes) -> None:
+        self.collector.on_truth(msg, payload if self._keep_wire else None)
 
     def _event(self, msg: BehaviourEvent | TrackOutRecord | RobotFinished) -> None:
         if isinstance(msg, RobotFinished):

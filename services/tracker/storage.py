@@ -7,6 +7,14 @@ Two uses, one file format:
   (``begin``, ``add_truth``, ``add_record``) and assembles the result at the run's end (``end``), so
   a tracker restart loses nothing already received.
 
+A truth frame is stored as the bytes that arrived (its wire msgpack, validated by ``decode`` on
+arrival; a BLOB), not re-encoded: the tracker's largest Python cost per cycle was turning every
+frame into JSON and, at the run's end, parsing each one back through pydantic
+(docs/performance.md section 8). The run's trajectory is then read from those bytes by
+``_StoredFrame``, a msgspec Struct holding only the fields a trajectory keeps. Frames stored as
+``TruthFrame`` JSON (TEXT: databases written before, or a frame handed over without its bytes)
+are read as before, so an old database's runs under way still end whole.
+
 WAL journal: readers (queries) never block the writer. The caller decides when to ``commit``.
 """
 
@@ -17,8 +25,12 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
+from protocol.codec import decode
 from protocol.messages import (
     BehaviourEvent,
+    Collision,
     RobotDropped,
     RunEnded,
     RunStarted,
@@ -40,7 +52,8 @@ CREATE TABLE IF NOT EXISTS runs (
     transport TEXT NOT NULL DEFAULT 'inproc'
 );
 CREATE TABLE IF NOT EXISTS truth (
-    run TEXT NOT NULL, k INTEGER NOT NULL, frame TEXT NOT NULL,
+    run TEXT NOT NULL, k INTEGER NOT NULL,
+    frame TEXT NOT NULL,             -- the wire msgpack (BLOB), or TruthFrame JSON (TEXT, before)
     PRIMARY KEY (run, k)
 );
 CREATE TABLE IF NOT EXISTS records (
@@ -166,12 +179,15 @@ class RunStore:
         row = self._db.execute(
             "SELECT frame FROM truth WHERE run = ? ORDER BY k DESC LIMIT 1", (run,)
         ).fetchone()
-        return TruthFrame.model_validate_json(row[0]) if row else None
+        return _frame(row[0]) if row else None
 
-    def add_truth(self, frame: TruthFrame) -> None:
+    def add_truth(self, frame: TruthFrame, wire: bytes | None = None) -> None:
+        """Keep a frame: ``wire``, the bytes it was decoded from, as they are; without them
+        (the frame was made here), its JSON."""
+        body: bytes | str = frame.model_dump_json() if wire is None else bytes(wire)
         self._db.execute(
             "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)",
-            (frame.run, frame.k, frame.model_dump_json()),
+            (frame.run, frame.k, body),
         )
 
     def add_record(self, rec: TrackOutRecord | BehaviourEvent | RobotDropped) -> None:
@@ -194,7 +210,7 @@ class RunStore:
         for (body,) in self._db.execute(
             "SELECT frame FROM truth WHERE run = ? ORDER BY k", (ended.run,)
         ):
-            traj.add(TruthFrame.model_validate_json(body))
+            _add_stored(traj, body)
         recs = self._db.execute(
             "SELECT kind, body FROM records WHERE run = ? ORDER BY kind, robot, seq", (ended.run,)
         ).fetchall()
@@ -220,6 +236,51 @@ class RunStore:
         ).sorted()
         self.put_result(result, campaign=str(row[1]))
         return result
+
+
+class _StoredPoint(msgspec.Struct):
+    """What a trajectory keeps of a ``RobotTruth`` (the other fields are skipped unread)."""
+
+    robot: int
+    x: float
+    y: float
+
+
+class _StoredFrame(msgspec.Struct):
+    """What a trajectory keeps of a ``TruthFrame``'s wire map. The bytes passed ``decode`` when
+    they arrived, so reading them back needs no second validation: only the types, which are the
+    models' own (an int where a float is declared becomes that float, as pydantic makes it;
+    tests/unit/tracker/test_records_store.py checks the fields against the models)."""
+
+    k: int
+    robots: list[_StoredPoint]
+    collisions: list[dict[str, Any]] = []  # msgspec copies an empty default per instance
+
+
+_READ_FRAME = msgspec.msgpack.Decoder(_StoredFrame)
+
+
+def _frame(body: bytes | str) -> TruthFrame:
+    """A stored frame as the message it was."""
+    if isinstance(body, str):
+        return TruthFrame.model_validate_json(body)
+    return decode(body, expect=(TruthFrame,))
+
+
+def _add_stored(traj: TrajectoryBuilder, body: bytes | str) -> None:
+    if isinstance(body, str):
+        traj.add(TruthFrame.model_validate_json(body))
+        return
+    try:
+        f = _READ_FRAME.decode(body)
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        traj.add(_frame(body))  # cannot happen for bytes that passed decode; its error if so
+        return
+    traj.add_points(
+        f.k,
+        {r.robot: (r.x, r.y) for r in f.robots},
+        [Collision.model_validate(c) for c in f.collisions],
+    )
 
 
 def _like_prefix(prefix: str) -> str:

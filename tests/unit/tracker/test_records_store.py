@@ -3,13 +3,25 @@
 from __future__ import annotations
 
 import json
+import sqlite3
+import typing
 from pathlib import Path
 
+import msgpack
+
+from protocol.codec import decode, to_wire
 from protocol.keys import TrackerMetrics
-from protocol.messages import RobotFinished, RobotTruth, RunEnded, RunRequest, TruthFrame
+from protocol.messages import (
+    Collision,
+    RobotFinished,
+    RobotTruth,
+    RunEnded,
+    RunRequest,
+    TruthFrame,
+)
 from services.tracker.collector import Collector
 from services.tracker.records import RunResult, TrajectoryBuilder
-from services.tracker.storage import RunStore
+from services.tracker.storage import RunStore, _StoredFrame, _StoredPoint
 
 from .synthetic import fake_run
 
@@ -158,3 +170,112 @@ def test_collector_is_complete_once_every_robot_not_dropped_has_finished(tmp_pat
     assert col.complete(res.run)  # the dropped robot is not waited for
     assert col.finalise(res.run) is not None
     assert not col.complete(res.run)  # closed: nothing left to close
+
+
+def _wire_frames(res: RunResult) -> list[bytes]:
+    """The run's truth frames as a simulator's bytes, with what ``decode`` lets through besides
+    our encoder's own form: an int where a float is declared, a field this build does not know
+    (a newer v1 sender's), ``collisions`` left out (its default)."""
+    out = []
+    for k in res.trajectory.k:
+        collisions = [c for kc, c in res.collisions if kc == k]
+        if k == res.trajectory.k[3]:
+            collisions.append(Collision(a=1, x=0.5, y=0.25))  # a wall
+        frame = TruthFrame(
+            run=res.run,
+            k=k,
+            t_s=k * 0.5,
+            robots=[
+                RobotTruth(
+                    robot=r,
+                    x=pts[i][0],
+                    y=pts[i][1],
+                    theta=0.0,
+                    conc=0.0,
+                    gas=0.0,
+                    wind_u=0.0,
+                    wind_v=0.0,
+                )
+                for r, pts in res.trajectory.xy.items()
+                for i in [res.trajectory.k.index(k)]
+            ],
+            collisions=collisions,
+        )
+        wire = to_wire(frame)
+        if k == res.trajectory.k[1]:
+            wire["robots"][0]["x"] = 2  # an int for a float
+            wire["robots"][1]["later_field"] = [1, 2]
+            wire["later_field"] = "x"
+        if k == res.trajectory.k[2]:
+            del wire["collisions"]
+        out.append(msgpack.packb(wire, use_bin_type=True))
+    return out
+
+
+def _ended(store: RunStore, res: RunResult, frames: list[bytes], as_wire: list[bool]) -> RunResult:
+    store.begin(res.started)
+    for body, keep in zip(frames, as_wire, strict=True):
+        frame = decode(body, expect=(TruthFrame,))  # what the service does on arrival
+        store.add_truth(frame, body if keep else None)
+        store.add_truth(frame, body if keep else None)  # a duplicate delivery changes nothing
+    for rec in res.trackouts:
+        store.add_record(rec)
+    store.commit()
+    got = store.end(res.ended)
+    assert got is not None
+    return got
+
+
+def test_frames_kept_as_their_wire_bytes_give_the_result_json_gives(tmp_path: Path) -> None:
+    res = fake_run(_request())  # seed 0: it has a collision between robots
+    frames = _wire_frames(res)
+    as_json = _ended(RunStore(tmp_path / "j.sqlite"), res, frames, [False] * len(frames))
+    as_wire = _ended(RunStore(tmp_path / "w.sqlite"), res, frames, [True] * len(frames))
+    # The same JSON text: an int read where a float is declared would print as 2, not 2.0.
+    assert json.dumps(as_wire.to_json()) == json.dumps(as_json.to_json())
+    assert as_wire.trajectory.xy[0][1] == (2.0, res.trajectory.xy[0][1][1])
+    assert as_wire.trajectory.xy[1] == res.trajectory.xy[1]
+    wall = (res.trajectory.k[3], Collision(a=1, x=0.5, y=0.25))
+    assert as_wire.collisions == tuple(sorted([*res.collisions, wall], key=lambda c: c[0]))
+
+
+def test_a_run_under_way_in_an_old_database_ends_whole(tmp_path: Path) -> None:
+    """A database whose frames are JSON (written before frames were kept as bytes) and a
+    tracker that goes on with bytes: the run ends as if every frame had been stored one way."""
+    res = fake_run(_request())
+    frames = _wire_frames(res)
+    half = len(frames) // 2
+    db = tmp_path / "t.sqlite"
+    store = RunStore(db)
+    store.begin(res.started)
+    for body in frames[:half]:
+        store.add_truth(decode(body, expect=(TruthFrame,)))  # JSON, as before
+    store.close()
+    store = RunStore(db)  # the upgraded tracker, restarted
+    for body in frames[half:]:
+        store.add_truth(decode(body, expect=(TruthFrame,)), body)
+    store.commit()
+    stored = sqlite3.connect(db).execute("SELECT frame FROM truth ORDER BY k").fetchall()
+    assert [type(b) for (b,) in stored] == [str] * half + [bytes] * (len(frames) - half)
+    assert store.last_truth(res.run) == decode(frames[-1], expect=(TruthFrame,))
+    for rec in res.trackouts:
+        store.add_record(rec)
+    got = store.end(res.ended)
+    assert got is not None
+    every_json = _ended(RunStore(tmp_path / "j.sqlite"), res, frames, [False] * len(frames))
+    assert json.dumps(got.to_json()) == json.dumps(every_json.to_json())
+
+
+def test_the_stored_frame_reader_reads_the_models_own_fields() -> None:
+    """``_StoredFrame`` names fields of ``TruthFrame`` and ``RobotTruth`` with their types: a
+    field renamed or retyped in the models must be renamed here too."""
+    for struct, model in ((_StoredFrame, TruthFrame), (_StoredPoint, RobotTruth)):
+        for name, hint in typing.get_type_hints(struct).items():
+            info = model.model_fields[name]
+            base = info.annotation
+            if name == "robots":
+                assert base == list[RobotTruth]
+            elif name == "collisions":
+                assert base == list[Collision]
+            else:
+                assert base is hint, (model.__name__, name, base, hint)
