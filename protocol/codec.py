@@ -29,6 +29,7 @@ from pydantic import BaseModel, ValidationError
 
 from protocol.base import PROTOCOL_VERSION, Message
 from protocol.errors import ErrorCode, ProtocolError
+from protocol.fast import try_check as _fast_check
 from protocol.fast import try_decode as _fast_decode
 
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # 4 MiB: a whole-database dump stays under this
@@ -145,6 +146,16 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[type[M]] | Non
     if mismatch is not None:
         raise ProtocolError(ErrorCode.INVALID, f"{kind}: {mismatch}")
     return message  # type: ignore[return-value]
+
+
+def check_fast(data: bytes | bytearray | memoryview, model: type[Message]) -> Any | None:
+    """The payload's fields, validated by ``model``'s compiled path (protocol/fast.py), without
+    the message built: a msgspec Struct with the model's field names. None when that path does
+    not take the bytes; ``decode`` then gives the answer (it accepts whatever this accepts, as
+    the same message). For a reader that keeps the bytes themselves (the tracker's truth frames)."""
+    if isinstance(data, bytes) and len(data) <= MAX_PAYLOAD_BYTES:
+        return _fast_check(data, model)
+    return None
 
 
 def decode_strict(data: bytes | bytearray | memoryview, expect: Iterable[type[M]]) -> M:

@@ -145,6 +145,7 @@ def _check_plain(model: type[BaseModel]) -> None:
 
 
 _DECODERS: dict[type[BaseModel], Callable[[bytes | bytearray | memoryview], BaseModel]] = {}
+_CHECKERS: dict[type[BaseModel], msgspec.msgpack.Decoder[Any]] = {}
 
 
 def register(*models: type[BaseModel]) -> None:
@@ -153,6 +154,7 @@ def register(*models: type[BaseModel]) -> None:
         _check_plain(model)
         plan = _Plan(model)
         dec = msgspec.msgpack.Decoder(plan.struct)
+        _CHECKERS[model] = dec
 
         def decode_one(
             data: bytes | bytearray | memoryview,
@@ -178,3 +180,19 @@ def try_decode(data: bytes | bytearray | memoryview, expect: typing.Iterable[typ
         except (msgspec.DecodeError, msgspec.ValidationError, TypeError):
             continue
     return None
+
+
+def try_check(data: bytes, model: type[BaseModel]) -> Any | None:
+    """The validated Struct (the model's fields as attributes, no pydantic message built) if the
+    compiled path of ``model`` takes these bytes; else None, and ``codec.decode`` decides. For a
+    reader that keeps the bytes and needs a field or two of them (the tracker's truth frames):
+    the same acceptance as ``try_decode``, without assembling the message."""
+    if not ENABLED:
+        return None
+    dec = _CHECKERS.get(model)
+    if dec is None:
+        return None
+    try:
+        return dec.decode(data)
+    except (msgspec.DecodeError, msgspec.ValidationError, TypeError):
+        return None

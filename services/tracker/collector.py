@@ -62,6 +62,11 @@ class Collector:
         else:
             self.store.add_record(msg)
 
+    def on_wire_truth(self, run: str, k: int, wire: bytes) -> None:
+        """A truth frame known by its bytes (validated by the shell) and its run and cycle."""
+        self.counts["truth"] += 1
+        self.store.add_wire_truth(run, k, wire)
+
     def on_event(self, msg: BehaviourEvent | TrackOutRecord) -> None:
         self.counts["event"] += 1
         self.store.add_record(msg)
@@ -132,15 +137,19 @@ class Collector:
         if isinstance(query, TrackerSummary):
             return summary_of(self.store.results(query.prefix))
         run = query.run
-        result = self.store.get_result(run)
+        if isinstance(query, TrackerRun):
+            data = self.store.result_json(run)
+            if data is not None:
+                return {"run": run, "status": "ended", "result": data}
+            result = None
+        else:
+            result = self.store.get_result(run)
         if result is None:
             status = self.store.status(run)
             return {
                 "run": run,
                 "status": "ending" if run in self.pending_end else status or "unknown",
             }
-        if isinstance(query, TrackerRun):
-            return {"run": run, "status": "ended", "result": result.to_json()}
         m = result.metrics()
         return {
             "run": run,

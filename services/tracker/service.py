@@ -25,7 +25,7 @@ from typing import Any
 
 import msgpack
 
-from protocol.codec import decode
+from protocol.codec import check_fast, decode
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import (
     BehaviourEvent,
@@ -134,7 +134,7 @@ class TrackerService:
     async def _serve(self, ann: Any, truth: Any, events: Any, ends: Any) -> None:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
-            tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth, wire=True))
+            tg.create_task(self._consume_truth(truth))
             tg.create_task(
                 self._consume(
                     events,
@@ -148,18 +148,31 @@ class TrackerService:
             tg.create_task(self._watch_worlds())
 
     async def _consume(
-        self, sub: Any, kinds: tuple[type, ...], handle: Any, check: Any = None, wire: bool = False
+        self, sub: Any, kinds: tuple[type, ...], handle: Any, check: Any = None
     ) -> None:
-        """Decode each sample and hand it on (with its bytes too when ``wire``)."""
         async for batch in sub.batches(limit=512):
             for sample in batch:
                 msg = self.ctx.decoded(sample, kinds)
                 if msg is None or (check is not None and not check(sample.key, msg)):
                     continue
-                if wire:
-                    handle(msg, sample.payload)
-                else:
-                    handle(msg)
+                handle(msg)
+            self._dirty.set()
+
+    async def _consume_truth(self, sub: Any) -> None:
+        """Truth frames, kept as the bytes that came (storage.py): validated by the compiled
+        path without the message built, of which the store needs the run and the cycle. What
+        that path does not take (a robot dropped, bytes from another encoder, a bad payload)
+        goes through ``decoded`` as any message does."""
+        async for batch in sub.batches(limit=512):
+            for sample in batch:
+                if self._keep_wire:
+                    fields = check_fast(sample.payload, TruthFrame)
+                    if fields is not None:
+                        self.collector.on_wire_truth(fields.run, fields.k, sample.payload)
+                        continue
+                msg = self.ctx.decoded(sample, (TruthFrame, RobotDropped))
+                if msg is not None:
+                    self.collector.on_truth(msg, sample.payload if self._keep_wire else None)
             self._dirty.set()
 
     def _on_its_own_key(
@@ -186,9 +199,6 @@ class TrackerService:
 
     def _announce(self, msg: RunStarted) -> None:
         self.collector.on_announce(msg)
-
-    def _truth(self, msg: TruthFrame | RobotDropped, payload: bytes) -> None:
-        self.collector.on_truth(msg, payload if self._keep_wire else None)
 
     def _event(self, msg: BehaviourEvent | TrackOutRecord | RobotFinished) -> None:
         if isinstance(msg, RobotFinished):

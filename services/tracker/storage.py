@@ -20,6 +20,7 @@ WAL journal: readers (queries) never block the writer. The caller decides when t
 
 from __future__ import annotations
 
+import collections
 import json
 import sqlite3
 from pathlib import Path
@@ -40,6 +41,8 @@ from protocol.messages import (
 from services.runtime.files import follow_umask
 from services.tracker.metrics import with_source_distances
 from services.tracker.records import RunResult, TrajectoryBuilder
+
+RECENT_RESULTS = 16  # results kept in memory as JSON for the queries that follow their end
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -77,6 +80,11 @@ class RunStore:
             follow_umask(Path(path))  # a secured deployment's file stays private
         self._db.executescript(_SCHEMA)
         self._db.commit()
+        # The JSON of the last results stored, as ``to_json`` gave it: the tracker is asked for
+        # a run's result (``tracker/run/<run>``) just after it finalised the run, and parsing
+        # the stored text back through the models to dump it again cost as much CPU as storing
+        # the run's frames (docs/performance.md section 8).
+        self._recent: collections.OrderedDict[str, dict[str, Any]] = collections.OrderedDict()
 
     def close(self) -> None:
         self._db.commit()
@@ -88,6 +96,7 @@ class RunStore:
     # -- finished results -------------------------------------------------------------------
     def put_result(self, result: RunResult, campaign: str = "") -> None:
         req = result.request
+        data = result.to_json()
         self._db.execute(
             "INSERT OR REPLACE INTO runs(run, campaign, status, field, method, seed, started, result,"
             " transport) VALUES (?, ?, 'ended', ?, ?, ?, ?, ?, ?)",
@@ -98,19 +107,32 @@ class RunStore:
                 req.method,
                 req.seed,
                 result.started.model_dump_json(),
-                json.dumps(result.to_json()),
+                json.dumps(data),
                 result.transport,
             ),
         )
         self._db.execute("DELETE FROM truth WHERE run = ?", (req.run,))
         self._db.execute("DELETE FROM records WHERE run = ?", (req.run,))
         self._db.commit()
+        self._recent[req.run] = data
+        self._recent.move_to_end(req.run)
+        while len(self._recent) > RECENT_RESULTS:
+            self._recent.popitem(last=False)
 
     def get_result(self, run: str) -> RunResult | None:
         row = self._db.execute(
             "SELECT result FROM runs WHERE run = ? AND status = 'ended'", (run,)
         ).fetchone()
         return RunResult.from_json(json.loads(row[0])) if row and row[0] else None
+
+    def result_json(self, run: str) -> dict[str, Any] | None:
+        """``get_result(run).to_json()``, from memory for the last results stored (the caller
+        must not change it: it is the one kept)."""
+        data = self._recent.get(run)
+        if data is not None:
+            return data
+        result = self.get_result(run)
+        return result.to_json() if result is not None else None
 
     def results(self, prefix: str = "", campaign: str | None = None) -> list[RunResult]:
         sql = "SELECT result FROM runs WHERE status = 'ended' AND run LIKE ? ESCAPE '\\'"
@@ -150,6 +172,7 @@ class RunStore:
         # new run's and stays; a run announced again while under way (its simulator restarted)
         # starts over.
         req = started.request
+        self._recent.pop(req.run, None)  # its result, if it had one, is no longer the run's
         if self.status(req.run) == "running":
             self._db.execute("DELETE FROM truth WHERE run = ?", (req.run,))
             self._db.execute("DELETE FROM records WHERE run = ?", (req.run,))
@@ -184,10 +207,19 @@ class RunStore:
     def add_truth(self, frame: TruthFrame, wire: bytes | None = None) -> None:
         """Keep a frame: ``wire``, the bytes it was decoded from, as they are; without them
         (the frame was made here), its JSON."""
-        body: bytes | str = frame.model_dump_json() if wire is None else bytes(wire)
+        if wire is not None:
+            self.add_wire_truth(frame.run, frame.k, wire)
+            return
         self._db.execute(
             "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)",
-            (frame.run, frame.k, body),
+            (frame.run, frame.k, frame.model_dump_json()),
+        )
+
+    def add_wire_truth(self, run: str, k: int, wire: bytes) -> None:
+        """Keep a frame as its wire bytes, which ``decode`` (or its compiled path) took as a
+        ``TruthFrame`` of ``run`` at cycle ``k``."""
+        self._db.execute(
+            "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)", (run, k, bytes(wire))
         )
 
     def add_record(self, rec: TrackOutRecord | BehaviourEvent | RobotDropped) -> None:

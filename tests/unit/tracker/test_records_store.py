@@ -10,7 +10,7 @@ from pathlib import Path
 import msgpack
 
 from protocol.codec import decode, to_wire
-from protocol.keys import TrackerMetrics
+from protocol.keys import TrackerMetrics, TrackerRun
 from protocol.messages import (
     Collision,
     RobotFinished,
@@ -279,3 +279,18 @@ def test_the_stored_frame_reader_reads_the_models_own_fields() -> None:
                 assert base == list[Collision]
             else:
                 assert base is hint, (model.__name__, name, base, hint)
+
+
+def test_the_result_json_kept_in_memory_is_the_stored_one(tmp_path: Path) -> None:
+    res = fake_run(_request())
+    db = tmp_path / "t.sqlite"
+    store = RunStore(db)
+    got = _ended(store, res, _wire_frames(res), [True] * len(res.trajectory.k))
+    kept = store.result_json(res.run)
+    again = RunStore(db).result_json(res.run)  # another process: read from the file
+    assert kept is not None
+    assert again is not None
+    assert json.dumps(kept) == json.dumps(again) == json.dumps(got.to_json())
+    store.begin(res.started)  # a rerun of that name: its old result is no longer its result
+    assert store.result_json(res.run) is None
+    assert Collector(store).answer(TrackerRun(res.run)) == {"run": res.run, "status": "running"}
