@@ -31,6 +31,7 @@ from protocol import (
     to_wire,
 )
 from protocol import fast as fast_codec
+from protocol.codec import check_fast
 
 FAST = [ObservationBatch, CommandBatch, TruthFrame, Observation, Command]
 GOLDEN = Path(__file__).resolve().parents[2] / "golden"
@@ -188,3 +189,28 @@ def test_models_it_cannot_mirror_are_refused() -> None:
 
     with pytest.raises(TypeError, match="validators"):
         fast_codec.register(Checked)
+
+
+@given(mutated())
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_the_check_without_the_message_takes_what_the_path_takes(
+    case: tuple[bytes, type[Message]],
+) -> None:
+    """``check_fast`` (the tracker's truth frames, kept as bytes) accepts exactly what the
+    compiled path decodes, and its fields are the message's that ``decode`` gives."""
+    data, model = case
+    fields = check_fast(data, model)
+    message = fast_codec.try_decode(data, [model])
+    assert (fields is None) == (message is None)
+    if fields is not None:
+        with fast(False):
+            before = decode(data, [model])
+        for name in model.model_fields:
+            got = getattr(fields, name)
+            want = getattr(before, name)
+            if isinstance(want, list):
+                assert len(got) == len(want)
+            else:
+                assert got == want, name
+    with fast(False):
+        assert check_fast(data, model) is None  # CPT_FAST_CODEC=0: decode decides everything
