@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import time
 from pathlib import Path
 from typing import Any
 
 import msgpack
 
-from protocol.codec import decode
+from protocol.codec import check_fast, decode
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import (
     BehaviourEvent,
@@ -52,6 +53,16 @@ DEFAULT_COMMIT_S = 0.5
 DEFAULT_WORLD_GRACE_S = 5.0
 ASK_ATTEMPTS = 3  # asks of a simulator back after a leave, while its answer is unclear
 END_IN_FLIGHT_S = 0.5  # after a simulator's answer, for a run's end published just before it
+# How truth frames are stored: "wire", the bytes that arrived (the default), or "json", each
+# frame re-encoded as its JSON (the form before; bench/bus_cuts.py --cuts tracker measures both).
+TRUTH_STORAGE_ENV = "CPT_TRACKER_TRUTH"
+
+
+def truth_as_wire() -> bool:
+    choice = os.environ.get(TRUTH_STORAGE_ENV, "wire")
+    if choice not in ("wire", "json"):
+        raise ValueError(f"{TRUTH_STORAGE_ENV}={choice!r}: expected wire or json")
+    return choice == "wire"
 
 
 def pack(data: dict[str, Any]) -> bytes:
@@ -77,6 +88,7 @@ class TrackerService:
         self.commit_s = commit_s
         self._dirty = asyncio.Event()
         self._grace: dict[str, asyncio.Task[None]] = {}  # run -> its grace-period finaliser
+        self._keep_wire = truth_as_wire()
 
     async def run(self) -> None:
         ctx, keys = self.ctx, self.ctx.keys
@@ -122,7 +134,7 @@ class TrackerService:
     async def _serve(self, ann: Any, truth: Any, events: Any, ends: Any) -> None:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
-            tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
+            tg.create_task(self._consume_truth(truth))
             tg.create_task(
                 self._consume(
                     events,
@@ -144,6 +156,23 @@ class TrackerService:
                 if msg is None or (check is not None and not check(sample.key, msg)):
                     continue
                 handle(msg)
+            self._dirty.set()
+
+    async def _consume_truth(self, sub: Any) -> None:
+        """Truth frames, kept as the bytes that came (storage.py): validated by the compiled
+        path without the message built, of which the store needs the run and the cycle. What
+        that path does not take (a robot dropped, bytes from another encoder, a bad payload)
+        goes through ``decoded`` as any message does."""
+        async for batch in sub.batches(limit=512):
+            for sample in batch:
+                if self._keep_wire:
+                    fields = check_fast(sample.payload, TruthFrame)
+                    if fields is not None:
+                        self.collector.on_wire_truth(fields.run, fields.k, sample.payload)
+                        continue
+                msg = self.ctx.decoded(sample, (TruthFrame, RobotDropped))
+                if msg is not None:
+                    self.collector.on_truth(msg, sample.payload if self._keep_wire else None)
             self._dirty.set()
 
     def _on_its_own_key(
@@ -170,9 +199,6 @@ class TrackerService:
 
     def _announce(self, msg: RunStarted) -> None:
         self.collector.on_announce(msg)
-
-    def _truth(self, msg: TruthFrame | RobotDropped) -> None:
-        self.collector.on_truth(msg)
 
     def _event(self, msg: BehaviourEvent | TrackOutRecord | RobotFinished) -> None:
         if isinstance(msg, RobotFinished):

@@ -7,18 +7,31 @@ Two uses, one file format:
   (``begin``, ``add_truth``, ``add_record``) and assembles the result at the run's end (``end``), so
   a tracker restart loses nothing already received.
 
+A truth frame is stored as the bytes that arrived (its wire msgpack, validated by ``decode`` on
+arrival; a BLOB), not re-encoded: the tracker's largest Python cost per cycle was turning every
+frame into JSON and, at the run's end, parsing each one back through pydantic
+(docs/performance.md section 8). The run's trajectory is then read from those bytes by
+``_StoredFrame``, a msgspec Struct holding only the fields a trajectory keeps. Frames stored as
+``TruthFrame`` JSON (TEXT: databases written before, or a frame handed over without its bytes)
+are read as before, so an old database's runs under way still end whole.
+
 WAL journal: readers (queries) never block the writer. The caller decides when to ``commit``.
 """
 
 from __future__ import annotations
 
+import collections
 import json
 import sqlite3
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
+from protocol.codec import decode
 from protocol.messages import (
     BehaviourEvent,
+    Collision,
     RobotDropped,
     RunEnded,
     RunStarted,
@@ -28,6 +41,8 @@ from protocol.messages import (
 from services.runtime.files import follow_umask
 from services.tracker.metrics import with_source_distances
 from services.tracker.records import RunResult, TrajectoryBuilder
+
+RECENT_RESULTS = 16  # results kept in memory as JSON for the queries that follow their end
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -40,7 +55,8 @@ CREATE TABLE IF NOT EXISTS runs (
     transport TEXT NOT NULL DEFAULT 'inproc'
 );
 CREATE TABLE IF NOT EXISTS truth (
-    run TEXT NOT NULL, k INTEGER NOT NULL, frame TEXT NOT NULL,
+    run TEXT NOT NULL, k INTEGER NOT NULL,
+    frame TEXT NOT NULL,             -- the wire msgpack (BLOB), or TruthFrame JSON (TEXT, before)
     PRIMARY KEY (run, k)
 );
 CREATE TABLE IF NOT EXISTS records (
@@ -64,6 +80,11 @@ class RunStore:
             follow_umask(Path(path))  # a secured deployment's file stays private
         self._db.executescript(_SCHEMA)
         self._db.commit()
+        # The JSON of the last results stored, as ``to_json`` gave it: the tracker is asked for
+        # a run's result (``tracker/run/<run>``) just after it finalised the run, and parsing
+        # the stored text back through the models to dump it again cost as much CPU as storing
+        # the run's frames (docs/performance.md section 8).
+        self._recent: collections.OrderedDict[str, dict[str, Any]] = collections.OrderedDict()
 
     def close(self) -> None:
         self._db.commit()
@@ -75,6 +96,7 @@ class RunStore:
     # -- finished results -------------------------------------------------------------------
     def put_result(self, result: RunResult, campaign: str = "") -> None:
         req = result.request
+        data = result.to_json()
         self._db.execute(
             "INSERT OR REPLACE INTO runs(run, campaign, status, field, method, seed, started, result,"
             " transport) VALUES (?, ?, 'ended', ?, ?, ?, ?, ?, ?)",
@@ -85,19 +107,32 @@ class RunStore:
                 req.method,
                 req.seed,
                 result.started.model_dump_json(),
-                json.dumps(result.to_json()),
+                json.dumps(data),
                 result.transport,
             ),
         )
         self._db.execute("DELETE FROM truth WHERE run = ?", (req.run,))
         self._db.execute("DELETE FROM records WHERE run = ?", (req.run,))
         self._db.commit()
+        self._recent[req.run] = data
+        self._recent.move_to_end(req.run)
+        while len(self._recent) > RECENT_RESULTS:
+            self._recent.popitem(last=False)
 
     def get_result(self, run: str) -> RunResult | None:
         row = self._db.execute(
             "SELECT result FROM runs WHERE run = ? AND status = 'ended'", (run,)
         ).fetchone()
         return RunResult.from_json(json.loads(row[0])) if row and row[0] else None
+
+    def result_json(self, run: str) -> dict[str, Any] | None:
+        """``get_result(run).to_json()``, from memory for the last results stored (the caller
+        must not change it: it is the one kept)."""
+        data = self._recent.get(run)
+        if data is not None:
+            return data
+        result = self.get_result(run)
+        return result.to_json() if result is not None else None
 
     def results(self, prefix: str = "", campaign: str | None = None) -> list[RunResult]:
         sql = "SELECT result FROM runs WHERE status = 'ended' AND run LIKE ? ESCAPE '\\'"
@@ -137,6 +172,7 @@ class RunStore:
         # new run's and stays; a run announced again while under way (its simulator restarted)
         # starts over.
         req = started.request
+        self._recent.pop(req.run, None)  # its result, if it had one, is no longer the run's
         if self.status(req.run) == "running":
             self._db.execute("DELETE FROM truth WHERE run = ?", (req.run,))
             self._db.execute("DELETE FROM records WHERE run = ?", (req.run,))
@@ -166,12 +202,24 @@ class RunStore:
         row = self._db.execute(
             "SELECT frame FROM truth WHERE run = ? ORDER BY k DESC LIMIT 1", (run,)
         ).fetchone()
-        return TruthFrame.model_validate_json(row[0]) if row else None
+        return _frame(row[0]) if row else None
 
-    def add_truth(self, frame: TruthFrame) -> None:
+    def add_truth(self, frame: TruthFrame, wire: bytes | None = None) -> None:
+        """Keep a frame: ``wire``, the bytes it was decoded from, as they are; without them
+        (the frame was made here), its JSON."""
+        if wire is not None:
+            self.add_wire_truth(frame.run, frame.k, wire)
+            return
         self._db.execute(
             "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)",
             (frame.run, frame.k, frame.model_dump_json()),
+        )
+
+    def add_wire_truth(self, run: str, k: int, wire: bytes) -> None:
+        """Keep a frame as its wire bytes, which ``decode`` (or its compiled path) took as a
+        ``TruthFrame`` of ``run`` at cycle ``k``."""
+        self._db.execute(
+            "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)", (run, k, bytes(wire))
         )
 
     def add_record(self, rec: TrackOutRecord | BehaviourEvent | RobotDropped) -> None:
@@ -194,7 +242,7 @@ class RunStore:
         for (body,) in self._db.execute(
             "SELECT frame FROM truth WHERE run = ? ORDER BY k", (ended.run,)
         ):
-            traj.add(TruthFrame.model_validate_json(body))
+            _add_stored(traj, body)
         recs = self._db.execute(
             "SELECT kind, body FROM records WHERE run = ? ORDER BY kind, robot, seq", (ended.run,)
         ).fetchall()
@@ -220,6 +268,51 @@ class RunStore:
         ).sorted()
         self.put_result(result, campaign=str(row[1]))
         return result
+
+
+class _StoredPoint(msgspec.Struct):
+    """What a trajectory keeps of a ``RobotTruth`` (the other fields are skipped unread)."""
+
+    robot: int
+    x: float
+    y: float
+
+
+class _StoredFrame(msgspec.Struct):
+    """What a trajectory keeps of a ``TruthFrame``'s wire map. The bytes passed ``decode`` when
+    they arrived, so reading them back needs no second validation: only the types, which are the
+    models' own (an int where a float is declared becomes that float, as pydantic makes it;
+    tests/unit/tracker/test_records_store.py checks the fields against the models)."""
+
+    k: int
+    robots: list[_StoredPoint]
+    collisions: list[dict[str, Any]] = []  # msgspec copies an empty default per instance
+
+
+_READ_FRAME = msgspec.msgpack.Decoder(_StoredFrame)
+
+
+def _frame(body: bytes | str) -> TruthFrame:
+    """A stored frame as the message it was."""
+    if isinstance(body, str):
+        return TruthFrame.model_validate_json(body)
+    return decode(body, expect=(TruthFrame,))
+
+
+def _add_stored(traj: TrajectoryBuilder, body: bytes | str) -> None:
+    if isinstance(body, str):
+        traj.add(TruthFrame.model_validate_json(body))
+        return
+    try:
+        f = _READ_FRAME.decode(body)
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        traj.add(_frame(body))  # cannot happen for bytes that passed decode; its error if so
+        return
+    traj.add_points(
+        f.k,
+        {r.robot: (r.x, r.y) for r in f.robots},
+        [Collision.model_validate(c) for c in f.collisions],
+    )
 
 
 def _like_prefix(prefix: str) -> str:
