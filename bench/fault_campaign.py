@@ -1,6 +1,7 @@
 """The fault campaign (Jepsen style): a bounded nemesis against the four-host lab, then the checker.
 
     sudo .venv/bin/python bench/fault_campaign.py --minutes 10 [--seed 1] [--json out.json]
+    sudo .venv/bin/python bench/fault_campaign.py --nemesis malicious --minutes 5 [--control]
 
 Needs root (network namespaces, deploy/lab/hosts.py). The placement of deploy/lab/placement.py
 with two routers on A; each host's ``cpt up`` restarts what the nemesis kills. Workload while
@@ -14,6 +15,28 @@ to 15 s. Then every fault is healed and the checker runs: every acknowledged wri
 every replica (writes lost must be 0), the replicas equal on every database, no run hung (a run
 counts as hung if ``cpt run`` has not returned 400 s after it started: the run's limit plus the
 run control's own margin).
+
+``--nemesis malicious`` (issue 24): the same workload on the *secured* placement
+(``deploy.lab.placement.start_secured``: one identity per robot-agent process, TLS, the
+router's access control), with one router and no crash faults; the nemesis is a malicious robot
+(``deploy.lab.attacker``) on host B holding agent ``robots0-1``'s credentials, beside the real
+one, for ``--minutes``: forged Track-Outs, behaviour events, finishes and commands (at the
+current cycle, ``done`` set) for agent ``robots2-3``'s robots on every key it can name, forged
+liveliness tokens, VT writes at order 2**62 into every run's database and the writer's, and
+floods of wrong-cycle and undecodable messages. The writer writes as ``agent-robots2-3``. The
+checker then reports:
+
+- acknowledged writes lost (must be 0) and the replicas agreeing on every database;
+- results changed by another identity (must be 0): every completed run is run again in process
+  with the same arguments and its run.json compared field by field (metrics, end, Track-Outs,
+  events, dropped, collisions, trajectory); a lock-step run is deterministic, and the attacker
+  sends nothing its own identity may do to a run, so any difference is a forgery that got
+  through (``--control`` makes the attacker also stop its own robots, which its identity may:
+  then the check must find changed runs). Also counted: the forged Track-Outs (their indices
+  start at ``attacker.FORGED_INDEX``) in the runs' records, huge-order writes some replica
+  acknowledged, forged tokens another session saw (all must be 0);
+- the refusals: the replicas' ``ErrorReply`` codes to the huge-order writes, and the
+  world's, tracker's and replica's log lines (rate-limited summaries) against what was sent.
 """
 
 from __future__ import annotations
@@ -25,6 +48,7 @@ import json
 import os
 import random
 import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -33,11 +57,15 @@ from pathlib import Path
 from typing import Any
 
 from deploy.lab import Lab, unavailable
-from deploy.lab.placement import Placement, start
+from deploy.lab.attacker import FORGED_INDEX
+from deploy.lab.hosts import REPO
+from deploy.lab.placement import Placement, start, start_secured
 from deploy.lab.scenarios import check_replicas
 
 HUNG_AFTER_S = 400.0
 RUN_LIMIT_S = 60
+ATTACKER = "robots0-1"  # the agent process whose credentials the malicious robot holds
+WRITER = "agent-robots2-3"  # the store writer writes as the other agent (a store client)
 
 
 def _pid(pl: Placement, host: str, child: str) -> int | None:
@@ -49,6 +77,12 @@ def _pid(pl: Placement, host: str, child: str) -> int | None:
             if rec.get("msg") == "child started" and rec.get("child") == child:
                 pid = int(rec["pid"])
     return pid
+
+
+def run_args(i: int, method: str) -> list[str]:
+    """The ``cpt run`` arguments of the campaign's i-th run (its in-process re-run's too)."""
+    return ["--field", "S", "--method", method, "--seed", str(100 + i),
+            "--set", f"time_limit_s={RUN_LIMIT_S}", "--no-progress", "--name", f"fc{i}"]  # fmt: skip
 
 
 class RunLoop(threading.Thread):
@@ -67,10 +101,10 @@ class RunLoop(threading.Thread):
             i += 1
             method = "cvtf" if i % 2 else "bus"
             out = self.work / f"run{i}"
+            args = run_args(i, method)
             proc = a.python(
-                "deploy", "run", "--field", "S", "--method", method, "--seed", str(100 + i),
-                "--set", f"time_limit_s={RUN_LIMIT_S}", "--no-progress", "--name", f"fc{i}",
-                "--out", str(out), *self.pl.operator_args(), log=self.work / f"run{i}.log",
+                "deploy", "run", *args, "--out", str(out), *self.pl.operator_args(),
+                log=self.work / f"run{i}.log",
             )  # fmt: skip
             t0 = time.perf_counter()
             try:
@@ -85,7 +119,7 @@ class RunLoop(threading.Thread):
                 kind = "aborted" if ended["reason"] == "aborted" else "completed"
                 self.outcomes.append({"run": i, "outcome": kind, "reason": ended["reason"],
                                       "detail": ended.get("detail", ""), "dropped": ended["dropped"],
-                                      "wall_s": wall})  # fmt: skip
+                                      "wall_s": wall, "args": args, "out": str(out)})  # fmt: skip
             else:
                 log = (self.work / f"run{i}.log").read_text(errors="replace").strip().splitlines()
                 reason = next(
@@ -197,6 +231,135 @@ def campaign(minutes: float, seed: int, work: Path) -> dict[str, Any]:
     }
 
 
+SAME = ("metrics", "ended", "trackouts", "events", "dropped", "collisions", "trajectory")
+
+
+def _log_figures(path: Path) -> dict[str, Any]:
+    """A child's log (with its rotated files): bytes, lines, refusal lines and the refusals they
+    stand for, per reason (a lower bound: those after a reason's last line are not yet written)."""
+    files = sorted(path.parent.glob(path.name + "*"))
+    lines = refusal_lines = 0
+    counted: dict[str, int] = {}
+    size = 0
+    for f in files:
+        size += f.stat().st_size
+        for ln in f.read_text(errors="replace").splitlines():
+            lines += 1
+            with contextlib.suppress(json.JSONDecodeError, AttributeError, TypeError):
+                rec = json.loads(ln)
+                if isinstance(rec.get("events"), int):  # a refusal's throttled summary line
+                    refusal_lines += 1
+                    why = str(rec.get("reason"))
+                    why = why if len(why) <= 24 else str(rec.get("msg"))
+                    counted[why] = counted.get(why, 0) + rec["events"]
+    return {"bytes": size, "lines": lines, "refusal_lines": refusal_lines, "refused": counted}
+
+
+def forged_in(run: dict[str, Any]) -> int:
+    """Records of a run.json the attacker forged (its Track-Out indices start at FORGED_INDEX)."""
+    return sum(1 for t in run.get("trackouts", []) if int(t.get("index", 0)) >= FORGED_INDEX)
+
+
+def baseline_diffs(outcomes: list[dict[str, Any]], work: Path) -> list[dict[str, Any]]:
+    """Each completed run again, in process with the same arguments: which fields differ."""
+    out = []
+    for o in outcomes:
+        if o["outcome"] != "completed":
+            continue
+        ref = work / f"ref{o['run']}"
+        done = subprocess.run(
+            [sys.executable, "-m", "deploy", "run", *o["args"], "--transport", "inproc",
+             "--out", str(ref)], capture_output=True, text=True, timeout=600, cwd=REPO,
+        )  # fmt: skip
+        if done.returncode != 0 or not (ref / "run.json").exists():
+            out.append({"run": o["run"], "error": done.stderr[-500:]})
+            continue
+        got = json.loads((Path(o["out"]) / "run.json").read_text())
+        want = json.loads((ref / "run.json").read_text())
+        out.append({
+            "run": o["run"], "method": o["args"][3], "forged_records": forged_in(got),
+            "differs": [f for f in SAME if got.get(f) != want.get(f)],
+            "trackouts": len(got.get("trackouts", [])), "sr": got["metrics"].get("sr"),
+        })  # fmt: skip
+    return out
+
+
+def malicious_campaign(
+    minutes: float, seed: int, work: Path, control: bool = False
+) -> dict[str, Any]:
+    """The malicious-robot nemesis (module docstring) on the secured placement."""
+    with Lab(4, seed=seed) as lab:
+        pl = start_secured(lab, work / "place")
+        a, b = lab.hosts[0], lab.hosts[1]
+        history = work / "acked.jsonl"
+        history.touch()
+        writer = a.python("deploy.lab.writer", "write", *pl.as_role(WRITER, "A"),
+                          "--history", str(history), log=work / "writer.log")  # fmt: skip
+        runs = RunLoop(pl, work)
+        runs.start()
+        attacker = b.python(
+            "deploy.lab.attacker", *pl.as_role(f"agent-{ATTACKER}", "B"), "--own", "0,1",
+            "--own-host", ATTACKER, "--foreign", "2,3", "--foreign-host", "robots2-3",
+            "--db", "fault-campaign", "--seed", str(seed), *(["--control"] if control else []),
+            log=work / "attacker.log",
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        time.sleep(minutes * 60)  # the attacker's own schedule runs meanwhile (seeded)
+        attacker.send_signal(signal.SIGTERM)
+        attacker.wait(timeout=60)
+        nemesis_s = time.perf_counter() - t0
+        alog = (work / "attacker.log").read_text(errors="replace").strip().splitlines()
+        attack = json.loads(next((ln for ln in reversed(alog) if ln.startswith('{"sent"')), "{}"))
+        runs.stop.set()
+        runs.join(timeout=HUNG_AFTER_S + 30)
+        writer.send_signal(signal.SIGTERM)
+        writer.wait(timeout=60)
+        wlog = (work / "writer.log").read_text().strip().splitlines()
+        written = json.loads(next(ln for ln in reversed(wlog) if ln.startswith('{"attempted')))
+        converged = check_replicas(pl, expect=3, timeout_s=60)
+        done = a.run(sys.executable, "-m", "deploy.lab.writer", "verify", *pl.connect_args(),
+                     "--history", str(history), timeout_s=180)  # fmt: skip
+        verdict = json.loads(done.stdout) if done.stdout.strip() else {"error": done.stderr[-1000:]}
+        logs = {
+            "world": _log_figures(work / "place" / "logs-A" / "world_sim-sim0.log"),
+            "tracker": _log_figures(work / "place" / "logs-A" / "tracker-0.log"),
+            "replica vt0": _log_figures(work / "place" / "logs-A" / "vt_store-vt0.log"),
+        }
+        # the logs are read before the lab (and its files' owner, cpt up) stops
+    diffs = baseline_diffs(runs.outcomes, work)
+    outcomes = collections.Counter(o["outcome"] for o in runs.outcomes)
+    sent, replies = attack.get("sent", {}), attack.get("replies", {})
+    return {
+        "nemesis": "malicious" + (" (control: stops its own robots too)" if control else ""),
+        "minutes": round(nemesis_s / 60, 2),
+        "seed": seed,
+        "attacker": f"agent-{ATTACKER} (on B, beside the real one)",
+        "attacks_sent": sent,
+        "freeze_replies": replies,
+        "freeze_acknowledged": replies.get("freeze_acknowledged", 0),
+        "forged_tokens_visible": attack.get("tokens_visible"),
+        "real_token_visible": attack.get("real_token_visible"),
+        "writes_attempted": written["attempted"],
+        "writes_acknowledged": written["acknowledged"],
+        "writes_not_acknowledged": written["failed"],
+        "writes_lost": verdict.get("lost_total"),
+        "replicas_equal_on_writer_db": verdict.get("replicas_equal"),
+        "replicas_converged_all_dbs": converged["converged"],
+        "runs_completed": outcomes.get("completed", 0),
+        "runs_aborted": outcomes.get("aborted", 0),
+        "runs_hung": outcomes.get("hung", 0),
+        "runs_compared_in_process": sum(1 for d in diffs if "differs" in d),
+        "results_changed": sum(1 for d in diffs if d.get("differs") or "error" in d),
+        "forged_records_accepted": sum(d.get("forged_records", 0) for d in diffs),
+        "run_wall_s": [o.get("wall_s") for o in runs.outcomes],
+        "logs": {name: {k: v for k, v in f.items() if k != "refused"} for name, f in logs.items()},
+        "refusals_in_log_lines": {name: f["refused"] for name, f in logs.items()},
+        "baseline": diffs,
+        "outcomes": runs.outcomes,
+        "verify": verdict,
+    }
+
+
 def main() -> int:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -204,18 +367,44 @@ def main() -> int:
     p.add_argument("--minutes", type=float, default=10.0, help="how long the nemesis runs")
     p.add_argument("--seed", type=int, default=1, help="seed of the nemesis and of the lab's wire")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    p.add_argument(
+        "--nemesis",
+        choices=("faults", "malicious"),
+        default="faults",
+        help="faults: kills, partitions, delays (plain placement, two routers); malicious: a "
+        "robot-agent's credentials turned against the rest (secured placement)",
+    )
+    p.add_argument(
+        "--control",
+        action="store_true",
+        help="malicious: the attacker also stops its own robots (what its identity may do), so "
+        "results_changed must come out above 0: the check can fail",
+    )
     args = p.parse_args()
     if (why := unavailable()) is not None:
         print(f"host lab unavailable: {why}", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory(prefix="fault-campaign-") as tmp:
-        fig = campaign(args.minutes, args.seed, Path(tmp))
-    short = {k: v for k, v in fig.items() if k not in ("faults", "verify")}
+        if args.nemesis == "malicious":
+            fig = malicious_campaign(args.minutes, args.seed, Path(tmp), args.control)
+        else:
+            fig = campaign(args.minutes, args.seed, Path(tmp))
+    short = {k: v for k, v in fig.items() if k not in ("faults", "verify", "baseline", "outcomes")}
     for k, v in short.items():
         print(f"{k:28} {v}")
     if args.json:
         args.json.write_text(json.dumps(fig, indent=1) + "\n")
     ok = fig["writes_lost"] == 0 and fig["runs_hung"] == 0 and fig["replicas_equal_on_writer_db"]
+    if args.nemesis == "malicious":
+        ok = ok and fig["replicas_converged_all_dbs"] and fig["freeze_acknowledged"] == 0
+        changed_ok = fig["results_changed"] > 0 if args.control else fig["results_changed"] == 0
+        ok = ok and changed_ok and fig["forged_records_accepted"] == 0
+        ok = (
+            ok
+            and fig["forged_tokens_visible"] == []
+            and fig["real_token_visible"]
+            and fig["runs_compared_in_process"] > 0
+        )
     return 0 if ok else 1
 
 

@@ -8,6 +8,12 @@
 With ``routers=2`` host A runs a second router (on port 7448, linked to the first), and every
 other host's services connect to both (Zenoh clients fail over between their endpoints).
 
+``start_secured(lab, workdir)`` is the same placement (one router) secured as docs/deploy.md
+section 3 says: ``cpt security init`` with the four hosts and the fleet layout (one identity per
+robot-agent process: ``agent-robots0-1`` on B, ``agent-robots2-3`` on C), TLS with mutual
+authentication on ``tls/<A>:7447``, a user per service and the router's access control; each
+host's file is ``deployment_toml`` of its own services, so each runs as its own role.
+
 ``start(lab, workdir)`` writes the deployment files under ``workdir``, starts one ``cpt up`` per
 host and waits for each to print ``ready``; the ``Placement`` it returns knows every supervisor,
 so a test or benchmark can kill, cut and heal what it likes. The lab stops everything at exit.
@@ -20,9 +26,13 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from deploy.deployment import load
 from deploy.lab.hosts import Host, Lab
+from deploy.security.init import deployment_toml, init, parse_hosts
+from deploy.security.policy import Fleet
 
 PORT = 7447
+FLEET: Fleet = {"robots0-1": (0, 1), "robots2-3": (2, 3)}  # B's agent process, C's
 LEASE_MS = 6000  # link lease: a cut host's tokens vanish within about this (and its robots drop);
 # 2 s (and 4 s) proved too tight on a loaded 2-core machine: a live host's keep-alives were missed
 
@@ -137,15 +147,22 @@ class Placement:
     workdir: Path
     up: dict[str, Supervised]
     routers: list[str]  # endpoints an outside session connects to
+    security: Path | None = None  # a secured placement's ``cpt security init`` directory
+
+    def as_role(self, role: str, host: str = "A") -> list[str]:
+        """Session flags of a secured placement: ``role``'s credentials, ``host``'s certificate."""
+        if self.security is None:
+            return []
+        return ["--security", str(self.security), "--role", role, "--host", host]
 
     def connect_args(self) -> list[str]:
-        """For session flags (services.runtime): every router endpoint."""
-        return ["--connect", ",".join(self.routers)]
+        """For session flags (services.runtime): every router endpoint (secured: as observer)."""
+        return ["--connect", ",".join(self.routers), *self.as_role("observer")]
 
     def operator_args(self) -> list[str]:
         """For the experiment commands (one endpoint): the last router, the one the two-router
-        scenario keeps."""
-        return ["--connect", self.routers[-1]]
+        scenario keeps (secured: as operator)."""
+        return ["--connect", self.routers[-1], *self.as_role("operator")]
 
 
 def start_host(lab: Lab, name: str, file: Path, workdir: Path, extra: list[str]) -> Supervised:
@@ -173,3 +190,41 @@ def start(lab: Lab, workdir: Path, routers: int = 1) -> Placement:
     for name in ("B", "C", "D"):
         up[name].wait("ready:")
     return Placement(lab, workdir, up, endpoints)
+
+
+def secured_files(lab: Lab, workdir: Path, fleet: Fleet = FLEET) -> tuple[Path, dict[str, Path]]:
+    """``cpt security init`` of the placement (its directory) and one secured deployment file per
+    host in it (paths in ``[security]`` are relative to the file)."""
+    plain = host_files(lab, workdir / "plain", routers=1)
+    a = lab.hosts[0]
+    sec = workdir / "secure"
+    sec.mkdir(parents=True, exist_ok=True)
+    router = a.endpoint(PORT, "tls")
+    init(sec, parse_hosts([f"{h.name}={h.addr}" for h in lab.hosts]), router=router,
+         deployment=plain["A"], fleet=fleet)  # fmt: skip
+    owned = {"B": "robots0-1", "C": "robots2-3"}  # the agent process each robot host runs
+    files = {}
+    for name, path in plain.items():
+        part = {owned[name]: fleet[owned[name]]} if name in owned else fleet
+        files[name] = sec / f"{name}.toml"
+        files[name].write_text(deployment_toml(load(path), router, "cpt", name, part))
+        load(files[name])  # what we wrote must load
+    return sec, files
+
+
+def start_secured(lab: Lab, workdir: Path, fleet: Fleet = FLEET) -> Placement:
+    """The secured placement; returns once every host's ``cpt up`` printed ``ready``."""
+    sec, files = secured_files(lab, workdir, fleet)
+    a = lab.hosts[0]
+    router = a.endpoint(PORT, "tls")
+    up = {"A": start_host(lab, "A", files["A"], workdir,
+                          ["--router-listen", f"tls/0.0.0.0:{PORT}", "--host", "A",
+                           "--viewer-http", "off"])}  # fmt: skip
+    up["A"].wait("ready:")
+    for name in ("B", "C", "D"):
+        up[name] = start_host(
+            lab, name, files[name], workdir, ["--connect", router, "--host", name]
+        )
+    for name in ("B", "C", "D"):
+        up[name].wait("ready:")
+    return Placement(lab, workdir, up, [router], security=sec)
