@@ -300,7 +300,8 @@ def malicious_campaign(
         attacker = b.python(
             "deploy.lab.attacker", *pl.as_role(f"agent-{ATTACKER}", "B"), "--own", "0,1",
             "--own-host", ATTACKER, "--foreign", "2,3", "--foreign-host", "robots2-3",
-            "--db", "fault-campaign", "--seed", str(seed), *(["--control"] if control else []),
+            "--db", "fault-campaign", "--seed", str(seed), "--flood-every-s", "10",
+            *(["--control"] if control else []),
             log=work / "attacker.log",
         )  # fmt: skip
         t0 = time.perf_counter()
