@@ -84,13 +84,29 @@ def _unpack_bytes(data: bytes | bytearray | memoryview) -> Any:
         raise ProtocolError(ErrorCode.BAD_BYTES, "payload is empty")
     try:
         obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
+    except UnicodeDecodeError as exc:
+        # msgpack decodes each string as UTF-8, and Python's message counts its position within
+        # that string, not the payload: "can't decode byte 0xbc in position 0" once passed for a
+        # sample starting with 0xbc (docs/deploy.md, "The 0xbc sample"). Say which it is.
+        bad = exc.object[exc.start : exc.start + 1].hex()
+        raise ProtocolError(
+            ErrorCode.BAD_BYTES,
+            f"a string in the payload is not UTF-8: byte 0x{bad} at offset {exc.start} of the "
+            f"{len(exc.object)}-byte string ({exc.reason}); {_head(data)}",
+        ) from None
     except (msgpack.ExtraData, ValueError, TypeError, msgpack.UnpackException) as exc:
         raise ProtocolError(
-            ErrorCode.BAD_BYTES, f"payload is not one msgpack value: {exc}"
+            ErrorCode.BAD_BYTES, f"payload is not one msgpack value: {exc}; {_head(data)}"
         ) from None
     except RecursionError:
         raise ProtocolError(ErrorCode.BAD_BYTES, "payload nests too deeply") from None
     return obj
+
+
+def _head(data: bytes | bytearray | memoryview) -> str:
+    """The size and first bytes of a payload refused as bytes, for the log line and the reply:
+    enough to tell a truncated, concatenated or foreign payload from a bad one of ours."""
+    return f"the payload is {len(data)} bytes, starting {bytes(data[:16]).hex()}"
 
 
 def unpack(data: bytes | bytearray | memoryview) -> Any:

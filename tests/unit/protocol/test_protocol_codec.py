@@ -234,6 +234,24 @@ def test_trailing_garbage() -> None:
         decode(msgpack.packb(POSE) + b"\x01")
 
 
+def test_bad_bytes_reasons_name_the_payload_and_where_a_bad_string_is() -> None:
+    """A refused payload's reason gives its size and first bytes; a string that is not UTF-8 is
+    named as a string, its offset counted within it (Python's own message says "position 0" of
+    the string, which once read as the sample's first byte: docs/deploy.md, The 0xbc sample)."""
+    good = msgpack.packb(POSE)
+    with pytest.raises(ProtocolError) as info:
+        decode(good + good)
+    assert f"{2 * len(good)} bytes, starting {good[:16].hex()}" in info.value.reason
+    bad = msgpack.packb(POSE | {"future": "ab"}).replace(b"\xa2ab", b"\xa2\xbcb")
+    with pytest.raises(ProtocolError) as info:
+        decode(bad)
+    assert info.value.code == "bad_bytes"
+    assert "a string in the payload is not UTF-8: byte 0xbc at offset 0 of the 2-byte" in (
+        info.value.reason
+    )
+    assert f"starting {bad[:16].hex()}" in info.value.reason
+
+
 def test_encode_refuses_oversize_message() -> None:
     from protocol import ErrorReply
 
