@@ -11,10 +11,10 @@ came back. What it tries (issue 24; docs/deploy.md, Threat model), every draw fr
   records (``index`` >= ``FORGED_INDEX``, so a checker can find them), behaviour events and
   ``robot_finished`` on their own event keys (the router's access control must drop them) and on
   its own robots' keys (the tracker must refuse a robot its key does not name);
-- **forged commands** for the other agent's robots at the run's current cycle (learnt from its
-  own robots' observations), ``done`` set and full speed: on their keys and their host batch
-  (the ACL), on its own robots' keys (the world's ``wrong_channel``) and in its own host batch
-  (the world's ``foreign_robot``); accepted, any of them would change the run;
+- **forged commands** for the other agent's robots at the run's current cycle (learnt from the
+  fleet's observations, which it may read), ``done`` set and full speed: on their keys and
+  their host batch (the ACL), on its own robots' keys (the world's ``wrong_channel``) and in its
+  own host batch (the world's ``foreign_robot``); accepted, any of them would change the run;
 - **forged liveliness tokens**: another agent's robot and process, a robot and a simulator that
   do not exist; a second session with the same credentials lists those of the last two the
   router shows (``tokens_visible``: must be empty; the first two keys are real ones' too) and,
@@ -138,22 +138,15 @@ class Attacker:
             await asyncio.gather(started(), ended())
 
     async def watch_cycles(self) -> None:
-        """The current cycle of each run, from what the world tells its own robots."""
-        k = self.k
-        async with (
-            self.bus.subscribe(k.obs("*", self.own[0]), policy="drop_oldest") as one,
-            self.bus.subscribe(k.fleet_obs("*"), policy="drop_oldest") as fleet,
-        ):
-
-            async def take(sub: Any) -> None:
-                async for s in sub:
-                    with contextlib.suppress(ProtocolError):
-                        m = unpack(s.payload)
-                        if isinstance(m, dict) and isinstance(m.get("k"), int):
-                            run = str(m.get("run"))
-                            self.cycle[run] = max(self.cycle.get(run, 0), m["k"])
-
-            await asyncio.gather(take(one), take(fleet))
+        """The current cycle of each run, from the fleet's observations (which its own robots
+        get too; a subscriber of one robot's key would make the world publish that one more)."""
+        async with self.bus.subscribe(self.k.fleet_obs("*"), policy="drop_oldest") as fleet:
+            async for s in fleet:
+                with contextlib.suppress(ProtocolError):
+                    m = unpack(s.payload)
+                    if isinstance(m, dict) and isinstance(m.get("k"), int):
+                        run = str(m.get("run"))
+                        self.cycle[run] = max(self.cycle.get(run, 0), m["k"])
 
     async def forge(self, run: str, i: int) -> None:
         """Results and commands of the other agent's robots (none may get through)."""
