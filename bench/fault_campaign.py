@@ -397,7 +397,9 @@ def main() -> int:
         args.json.write_text(json.dumps(fig, indent=1) + "\n")
     ok = fig["writes_lost"] == 0 and fig["runs_hung"] == 0 and fig["replicas_equal_on_writer_db"]
     if args.nemesis == "malicious":
-        ok = ok and fig["replicas_converged_all_dbs"] and fig["freeze_acknowledged"] == 0
+        # no fault but the attacker: a run that did not complete is one it changed, too
+        ok = ok and fig["runs_aborted"] == 0 and fig["replicas_converged_all_dbs"]
+        ok = ok and fig["freeze_acknowledged"] == 0
         changed_ok = fig["results_changed"] > 0 if args.control else fig["results_changed"] == 0
         ok = ok and changed_ok and fig["forged_records_accepted"] == 0
         ok = (

@@ -34,6 +34,8 @@ def test_malicious_robot_beside_real_runs_changes_nothing(tmp_path: Path) -> Non
     assert fig["replicas_equal_on_writer_db"]
     assert fig["replicas_converged_all_dbs"]
     assert fig["runs_compared_in_process"] >= 1
+    assert fig["runs_aborted"] == 0
+    assert fig["runs_hung"] == 0
     assert fig["results_changed"] == 0
     assert fig["forged_records_accepted"] == 0
     assert fig["forged_tokens_visible"] == []
