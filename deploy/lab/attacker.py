@@ -265,6 +265,7 @@ class Attacker:
             "sent": dict(self.sent),
             "replies": dict(self.replies),
             "tokens_visible": sorted(visible),
+            "real_token_visible": bool(real),
         }
 
 
