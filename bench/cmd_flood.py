@@ -166,6 +166,8 @@ def main() -> int:
             up.terminate()
             up.wait(60)
         for ln in (work / "logs" / "world_sim-sim0.log").read_text().splitlines():
+            if '"rejected"' not in ln:
+                continue  # not a refusal (or not a JSON line: a child's stray output)
             rec = json.loads(ln)
             if rec.get("msg") == "rejected":
                 print("world refused:", rec.get("reason"), "count", rec.get("count"),
