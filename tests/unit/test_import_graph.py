@@ -17,9 +17,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 TREES = ("protocol", "services", "deploy")
-# Benchmarks that measure bare zenoh-python as the baseline our adapter is compared with: the only
-# zenoh imports outside services/runtime (bench/ is no part of the system, nothing imports it).
-ZENOH_BASELINES = frozenset({"bench/bus_latency.py", "bench/cycle_breakdown.py"})
+# Benchmarks that measure bare zenoh-python as the baseline our adapter is compared with, and the
+# flood that attacks as a raw client would, checked by a raw subscriber outside our adapter
+# (docs/deploy.md, The 0xbc sample): the only zenoh imports outside services/runtime (bench/ is
+# no part of the system, nothing imports it).
+ZENOH_BASELINES = frozenset(
+    {"bench/bus_latency.py", "bench/cycle_breakdown.py", "bench/cmd_flood.py"}
+)
 
 
 def modules(root: Path = ROOT) -> dict[str, Path]:
