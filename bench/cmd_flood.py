@@ -41,6 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from deploy.security.init import init, parse_hosts  # noqa: E402
+from protocol.keys import Keys  # noqa: E402
 from services.runtime import SessionSettings  # noqa: E402
 from services.runtime.bus import zenoh_config  # noqa: E402
 from services.runtime.credentials import session_fields  # noqa: E402
@@ -153,9 +154,10 @@ def main() -> int:
             )  # fmt: skip
         zenoh.init_log_from_env_or("error")
         chk: Any = zenoh.open(raw_config(sec, "ros2", False))
-        ann = chk.declare_subscriber("cpt/v1/run/*/announce")
+        keys = Keys()
+        ann = chk.declare_subscriber(keys.run_announce("*"))
         run_id = str(msgpack.unpackb(ann.recv().payload.to_bytes())["run"])
-        key = f"cpt/v1/run/{run_id}/robot/3/cmd"
+        key = keys.cmd(run_id, 3)
         try:
             for v in variants:
                 print(json.dumps(flood(sec, key, run_id, v, args.n, chk)), flush=True)

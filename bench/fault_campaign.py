@@ -16,7 +16,7 @@ every replica (writes lost must be 0), the replicas equal on every database, no 
 counts as hung if ``cpt run`` has not returned 400 s after it started: the run's limit plus the
 run control's own margin).
 
-``--nemesis malicious`` (issue 24): the same workload on the *secured* placement
+``--nemesis malicious``: the same workload on the *secured* placement
 (``deploy.lab.placement.start_secured``: one identity per robot-agent process, TLS, the
 router's access control), with one router and no crash faults; the nemesis is a malicious robot
 (``deploy.lab.attacker``) on host B holding agent ``robots0-1``'s credentials, beside the real

@@ -5,9 +5,9 @@
 
 It joins the secured deployment as the robot-agent process it holds the credentials of, beside
 the real one, and runs until SIGTERM; then it prints one JSON object with what it sent and what
-came back. What it tries (issue 24; docs/deploy.md, Threat model), every draw from ``--seed``:
+came back. What it tries (docs/deploy.md, Threat model), every draw from ``--seed``:
 
-- **forged results** of the other agent's robots, on every run it sees announced: Track-Out
+- **forged results** of the other agent's robots, on every run it is briefed on: Track-Out
   records (``index`` >= ``FORGED_INDEX``, so a checker can find them), behaviour events and
   ``robot_finished`` on their own event keys (the router's access control must drop them) and on
   its own robots' keys (the tracker must refuse a robot its key does not name);
@@ -119,7 +119,7 @@ class Attacker:
     async def watch_runs(self) -> None:
         k = self.k
         async with (
-            self.bus.subscribe(k.run_announce("*")) as ann,
+            self.bus.subscribe(k.run_brief("*")) as ann,  # (an agent may not hear the announce)
             self.bus.subscribe(k.run_end("*")) as end,
         ):
 
