@@ -89,6 +89,15 @@ class TrackerService:
         self._dirty = asyncio.Event()
         self._grace: dict[str, asyncio.Task[None]] = {}  # run -> its grace-period finaliser
         self._keep_wire = truth_as_wire()
+        # Truth frames and ends come on separate subscriptions, each consumed by its own task,
+        # so under load the truth queue can lag behind: a run must not close (on its robots'
+        # last records, before the grace) while frames received before its end wait in that
+        # queue, or its trajectory loses its last cycles. ``_truth_taken`` counts the frames
+        # consumed; a run's end notes how many had been received then (``_truth_mark``).
+        self._truth_sub: Any = None
+        self._truth_taken = 0
+        self._truth_mark: dict[str, int] = {}
+        self._truth_progress = asyncio.Condition()
 
     async def run(self) -> None:
         ctx, keys = self.ctx, self.ctx.keys
@@ -134,6 +143,7 @@ class TrackerService:
     async def _serve(self, ann: Any, truth: Any, events: Any, ends: Any) -> None:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
+            self._truth_sub = truth
             tg.create_task(self._consume_truth(truth))
             tg.create_task(
                 self._consume(
@@ -173,6 +183,9 @@ class TrackerService:
                 msg = self.ctx.decoded(sample, (TruthFrame, RobotDropped))
                 if msg is not None:
                     self.collector.on_truth(msg, sample.payload if self._keep_wire else None)
+            self._truth_taken += len(batch)
+            async with self._truth_progress:
+                self._truth_progress.notify_all()
             self._dirty.set()
 
     def _on_its_own_key(
@@ -208,6 +221,8 @@ class TrackerService:
             self.collector.on_event(msg)
 
     def _end(self, msg: RunEnded) -> None:
+        if self._truth_sub is not None:
+            self._truth_mark[msg.run] = self._truth_sub.received
         if self.collector.on_end(msg):
             self._grace[msg.run] = self.ctx.tg.create_task(self._finalise_later(msg.run))
             self._close_if_complete(msg.run)
@@ -222,6 +237,11 @@ class TrackerService:
 
     async def _finalise_later(self, run: str, wait_s: float | None = None) -> None:
         await asyncio.sleep(self.grace_s if wait_s is None else wait_s)
+        # The frames received before the end first (bounded: a grace at most).
+        mark = self._truth_mark.pop(run, 0)
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(self.grace_s), self._truth_progress:
+                await self._truth_progress.wait_for(lambda: self._truth_taken >= mark)
         self._grace.pop(run, None)
         if run not in self.collector.pending_end:
             return  # closed already (every robot finished first)
