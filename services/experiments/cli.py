@@ -340,6 +340,26 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """``cpt calibrate``: services/experiments/calibration.py on development seeds."""
+    from services.experiments.calibration import calibrate
+
+    if args.seed + args.runs > 9000:
+        raise CommandError("cpt calibrate runs development seeds only: seed + runs <= 9000")
+    summary = calibrate(
+        args.out,
+        trials=args.trials,
+        runs=args.runs,
+        seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    best = summary["trials"][summary["near_best"]["best"]]
+    print(f"best trial {best['number']}: loss {best['loss']:.2f}, {best['params']}")
+    print(f"calibration in {summary['wall_s']:.1f} s -> {args.out}/summary.json")
+    return 0
+
+
 def _print_cells(summary: dict[str, Any]) -> None:
     console = Console()
     for c in summary["cells"]:
@@ -405,6 +425,21 @@ def register(sub: Any) -> None:
     )
     p.set_defaults(func=_guarded(cmd_reproduce))
     _register_study(sub)
+    _register_calibrate(sub)
+
+
+def _register_calibrate(sub: Any) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="fit the world settings the paper does not give to its printed numbers (Optuna)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="e.g. docs/results/calibration")
+    p.add_argument("--trials", type=int, default=20, help="Optuna trials (each a campaign)")
+    p.add_argument("--runs", type=int, default=3, help="runs per cell of each trial's campaign")
+    p.add_argument("--seed", type=int, default=7000, help="development seeds only (below 9000)")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_guarded(cmd_calibrate))
 
 
 def _register_study(sub: Any) -> None:

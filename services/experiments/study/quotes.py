@@ -39,7 +39,8 @@ from services.experiments.study.parts import Part
 from services.experiments.study.tables import load
 from services.experiments.text import MISSING, points
 
-LEARNING_PARTS = ("heldout", "heldout_paper")
+# campaigns outside the plan whose summaries the prose quotes (run by hand, once: held out)
+LEARNING_PARTS = ("heldout", "heldout_paper", "heldout_cfd", "heldout_calibrated")
 
 
 def _pct(x: float | None, digits: int = 1) -> str:

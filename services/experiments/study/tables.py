@@ -332,6 +332,12 @@ def render(out: Path, plan: Sequence[Part], workers: int = 2) -> dict[str, list[
         lines.append(f"![{part.name}](results/{part.name}/figures/lines.png)")
         blocks[f"part_{part.name}"] = lines
     blocks.update(learning_blocks(out))
+    # these modules import this one
+    from services.experiments.study.airs import blocks as air_blocks
+    from services.experiments.study.calibrated import blocks as calibration_blocks
+
+    blocks.update(air_blocks(out))
+    blocks.update(calibration_blocks(out, MAIN_HEAD, main_row))
     return blocks
 
 
@@ -344,7 +350,7 @@ def learning_blocks(out: Path) -> dict[str, list[str]]:
     )
 
     blocks: dict[str, list[str]] = {}
-    for name in ("heldout", "fleet_dev"):
+    for name in SEQUENCE_PARTS:
         summary = load(out / name / "summary.json")
         if summary is None:
             continue
@@ -352,21 +358,37 @@ def learning_blocks(out: Path) -> dict[str, list[str]]:
         cmd = (
             f"Command: `cpt campaign --fields {','.join(cfg['fields'])} --methods "
             f"{','.join(cfg['methods'])} --runs {cfg['runs']} --sequence {cfg['sequence']} "
-            f"--seed {cfg['seed']} --transport {cfg['transport']} --workers {cfg['workers']} "
-            f"--name {cfg['name']} --resume --out docs/results/{name}`."
+            f"--seed {cfg['seed']} --transport {cfg['transport']} --workers {cfg['workers']}"
+            f"{_sets_text(cfg['overrides'])} --name {cfg['name']} --resume "
+            f"--out docs/results/{name}`."
         )
         blocks[f"{name}_curves"] = [cmd, "", *curves_table(summary)]
         blocks[f"{name}_by_index"] = by_index_table(summary)
-        if name == "heldout":
-            blocks["heldout_verdict"] = verdict_table(summary)
+        if name in HELDOUT_FAMILIES:
+            blocks[f"{name}_verdict"] = verdict_table(summary)
     return blocks
+
+
+# The fleet-memory campaigns (``cpt campaign --sequence``, not parts of the plan: the held-out
+# ones run once, by hand, with the code frozen), and those judged by the held-out family.
+SEQUENCE_PARTS = ("heldout", "heldout_cfd", "fleet_dev")
+HELDOUT_FAMILIES = ("heldout", "heldout_cfd")
+
+
+def _sets_text(overrides: Mapping[str, Mapping[str, object]]) -> str:
+    """A campaign's overrides as the ``--set`` options that give them (summary.json's config)."""
+    return "".join(
+        f" --set {k}={v}"
+        for group in ("request", "params", "world")
+        for k, v in overrides.get(group, {}).items()
+    )
 
 
 def learning_figures(out: Path) -> None:
     """The learning curves of the fleet-memory campaigns (drawn beside the tables, not in them)."""
     from services.experiments.study.learning import curve_figure
 
-    for name in ("heldout", "fleet_dev"):
+    for name in SEQUENCE_PARTS:
         summary = load(out / name / "summary.json")
         if summary is not None:
             curve_figure(summary, out / name / "figures" / "learning_curve.png")
