@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "deploy.router_cmd": ("router",),
     "deploy.security.init": ("security",),  # cpt security init
     "services.vt_store.cli": ("store",),
-    "services.experiments.cli": ("run", "campaign", "sweep", "reproduce", "study"),
+    "services.experiments.cli": ("run", "campaign", "sweep", "reproduce", "study", "calibrate"),
     "services.viewer.cli": ("view", "export"),
 }
 

@@ -9,6 +9,7 @@ recorded in every output.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -278,7 +279,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from services.experiments.reproduction import write_reproduction
+    from services.experiments.reproduction import LEARNER_METHODS, write_reproduction
 
     out: Path = args.out
     t0 = time.perf_counter()
@@ -286,6 +287,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     sweep_ex = _execution(args, runs=args.sweep_runs or args.runs)
     sweeps: dict[str, dict[str, Any]] = {}
     # One deployment (or cluster) for the campaign and every sweep, decided before the first run.
+    learner: dict[str, Any] | None = None
     with transport(ex) as wiring:
         main, _ = run_campaign(
             ex,
@@ -295,6 +297,18 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             title="Campaign (the paper's Figs. 12 to 15, Table 1)",
             wiring=wiring,
         )
+        if not args.no_learner:
+            # The project's learner beside the paper's methods (docs/results.md section 9): one
+            # fleet-memory sequence of --runs runs per field, on the campaign's seeds (a single
+            # run has no memory to keep: then a plain campaign).
+            learner, _ = run_campaign(
+                dataclasses.replace(ex, sequence=ex.runs if ex.runs > 1 else 0),
+                REPRODUCE_FIELDS,
+                LEARNER_METHODS,
+                out / "learner",
+                title="The shared learner with fleet memory (docs/results.md section 9)",
+                wiring=wiring,
+            )
         if not args.no_sweeps:
             for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
                 sweeps[spec.param], _ = run_sweep(
@@ -307,7 +321,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                     title=f"Sweep of {spec.param} ({spec.figure})",
                     wiring=wiring,
                 )
-    write_reproduction(out, main, sweeps, time.perf_counter() - t0)
+    write_reproduction(out, main, sweeps, time.perf_counter() - t0, learner=learner)
     print(f"reproduction in {time.perf_counter() - t0:.1f} s -> {out}/report.md")
     return 0
 
@@ -417,6 +431,11 @@ def register(sub: Any) -> None:
         "--sweep-runs", type=int, default=None, help="runs per sweep cell (default --runs)"
     )
     p.add_argument("--no-sweeps", action="store_true", help="the campaign only")
+    p.add_argument(
+        "--no-learner",
+        action="store_true",
+        help="without the shared learner's fleet-memory campaign (cvtf-ctx and its frozen form)",
+    )
     p.add_argument(
         "--extra-sweeps",
         action="store_true",

@@ -11,12 +11,18 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
-from services.experiments.findings import findings
+from protocol.messages import Method
+from services.experiments.findings import findings, sr_diff
 from services.experiments.report import PAPER_RDO, PAPER_SR
 from services.experiments.sweep import ALL_SWEEPS
 from services.experiments.text import ci_text, fmt
+
+# The project's shared learner and its frozen ablation (docs/results.md section 9; plug-in
+# methods, design §6.3, so not in the built-in Method literal).
+LEARNER_METHODS = cast("tuple[Method, ...]", ("cvtf-ctx", "cvtf-ctx-frozen"))
+LEARNER_AGAINST = ("bus", "rbus", "cvtf", "stay")
 
 PAPER_CHOSEN = {"lambda": 18, "delta": 0.5, "epsilon": 0.01, "gamma": 0.9, "alpha": 0.5}
 
@@ -49,8 +55,57 @@ def _sweep_lines(param: str, summary: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def learner_lines(campaign: Mapping[str, Any], learner: Mapping[str, Any]) -> list[str]:
+    """The shared learner with fleet memory beside the paper's methods, on the same seeds: its
+    sr and its frozen form's, and its paired differences to BUS, rBUS, cVTF and stay."""
+    cells = [*campaign["cells"], *learner["cells"]]
+    seed = int(campaign["config"]["seed"])
+    by = {(c["field"], c["method"]): c for c in cells}
+    cfg = learner["config"]
+    lines = [
+        "## The shared learner with fleet memory (ours, not the paper's)",
+        "",
+        "The paper's VTF and cVTF never reach their greedy branch in runs this short (greedy "
+        "share above: a random bias), so they cannot show learning. The project's answer is "
+        "cvtf-ctx: a shared VT database kept from run to run (fleet memory), a state that sees "
+        "the plume's phase (psi_L and the wind's turn since the last detection), every Track-Out "
+        "stored with reward 0 or 1 (docs/results.md section 9). Here it ran one sequence of "
+        f"{cfg['sequence']} runs per field on the campaign's seeds, beside its frozen form "
+        "(the same method writing nothing: a random bias). At this size the differences are "
+        "rough; the verdict, on held-out seeds with a Holm correction, in kinematic and in CFD "
+        "air, is docs/results.md sections 9.5 and 10.4.",
+        "",
+        "| field | " + " | ".join(LEARNER_METHODS) + " | "
+        + " | ".join(f"cvtf-ctx − {b} (pt, 95 % CI)" for b in LEARNER_AGAINST) + " |",
+        "|---|" + "---|" * (len(LEARNER_METHODS) + len(LEARNER_AGAINST)),
+    ]  # fmt: skip
+    for f in [x for x in campaign["config"]["fields"] if (x, LEARNER_METHODS[0]) in by]:
+        srs = [
+            f"{fmt(by[(f, m)]['sr'], pct=True)} ({by[(f, m)]['successes']}/"
+            f"{by[(f, m)]['trackouts']})"
+            for m in LEARNER_METHODS
+        ]
+        diffs = []
+        for b in LEARNER_AGAINST:
+            if (f, b) not in by:
+                diffs.append("–")
+                continue
+            d = sr_diff(cells, f, LEARNER_METHODS[0], f, b, seed)
+            diffs.append(
+                "–"
+                if d.diff is None
+                else f"{100 * d.diff:+.1f} [{100 * (d.lo or 0.0):+.1f}, {100 * (d.hi or 0.0):+.1f}]"
+            )
+        lines.append(f"| {f} | " + " | ".join(srs + diffs) + " |")
+    return [*lines, "", "Its cells: [learner/report.md](learner/report.md).", ""]
+
+
 def write_reproduction(
-    out: Path, campaign: Mapping[str, Any], sweeps: Mapping[str, Mapping[str, Any]], wall_s: float
+    out: Path,
+    campaign: Mapping[str, Any],
+    sweeps: Mapping[str, Mapping[str, Any]],
+    wall_s: float,
+    learner: Mapping[str, Any] | None = None,
 ) -> None:
     cfg = campaign["config"]
     lines = [
@@ -118,6 +173,8 @@ def write_reproduction(
         "![cys](campaign/figures/cys.png)",
         "",
     ]
+    if learner is not None:
+        lines += learner_lines(campaign, learner)
     if sweeps:
         lines += ["## Parameter sweeps (Figs. 9 to 11, then what decides the outcome)", ""]
         for param, s in sweeps.items():
@@ -128,6 +185,7 @@ def write_reproduction(
             {
                 "campaign": "campaign/summary.json",
                 "sweeps": {p: f"sweep_{p}/summary.json" for p in sweeps},
+                **({"learner": "learner/summary.json"} if learner is not None else {}),
                 "findings": [
                     {"finding": a, "ours": b, "verdict": c} for a, b, c in finding_rows(campaign)
                 ],

@@ -101,6 +101,11 @@ def test_reproduce_keeps_its_embedded_deployment_when_another_appears_on_the_def
     assert sum(c["trackouts"] for c in summary["cells"]) > 0
     report = (out / "report.md").read_text()
     assert "cVTF has the highest sr in every field" in report
+    # the shared learner beside the paper's methods, over the same deployment
+    learner = json.loads((out / "learner/summary.json").read_text())
+    assert learner["config"]["transport"] == "zenoh"
+    assert {c["method"] for c in learner["cells"]} == {"cvtf-ctx", "cvtf-ctx-frozen"}
+    assert "## The shared learner with fleet memory" in report
     for p in ("lambda", "delta", "epsilon", "gamma", "alpha"):
         assert (out / f"sweep_{p}/summary.json").exists()
     # One embedded deployment served the campaign and every sweep: its router (whose log each
