@@ -69,8 +69,9 @@ class Setting:
 
 SPACE: tuple[Setting, ...] = (
     Setting("airflow", choices=("kinematic", "cfd"), why="the air (docs/world_sim.md)"),
-    # whole multiples of 6 s: a CFD flow is solved once per period and cached (docs/world_sim.md)
-    Setting("fan_period_s", 6.0, 48.0, 6.0, why="the fans' sweep period (section 4.1)"),
+    # steps of 12 s: a CFD flow is solved once per period and field (10-20 s) and cached
+    # (docs/world_sim.md); 6 s is left out, section 4.1 shows every method alike there
+    Setting("fan_period_s", 12.0, 48.0, 12.0, why="the fans' sweep period (section 4.1)"),
     Setting("detection_margin", 0.0, 4.0, 0.5, why="m of Eq. 8, ADC counts (section 4.4)"),
     Setting("room_flow_m_s", 0.0, 0.3, 0.05, why="room flow rms, kinematic air only"),
     Setting("release_rate_hz", 5.0, 40.0, 5.0, why="puffs per second"),
@@ -273,6 +274,9 @@ def calibrate(
         )
         return float(row["loss"])
 
+    # The two default worlds' wind share, so the main campaigns (kinematic and CFD air, 30 runs)
+    # can be scored by the same loss (docs/results.md section 11: which world is more faithful).
+    defaults = {air: wind_share({"airflow": air}, seed) for air in ("kinematic", "cfd")}
     study = optuna.create_study(
         direction="minimize", sampler=optuna.samplers.TPESampler(seed=sampler_seed)
     )
@@ -294,6 +298,7 @@ def calibrate(
         "targets": {"sr": TARGET_SR, "cys": TARGET_CYS, "wind_share_min": WIND_MAJORITY},
         "trials": done,
         "near_best": near_best(done),
+        "default_wind_share": defaults,
         "wall_s": time.perf_counter() - t0,
     }
     out.mkdir(parents=True, exist_ok=True)

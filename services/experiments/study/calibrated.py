@@ -8,6 +8,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from services.experiments.calibration import CYS_UNIT, SR_UNIT, loss_terms, target_stats
 from services.experiments.study.airs import findings_beside, load
 from services.experiments.text import fmt
 
@@ -127,6 +128,30 @@ def heldout_lines(
     ]
 
 
+def defaults_table(worlds: Mapping[str, tuple[Mapping[str, Any], float]]) -> list[str]:
+    """The calibration's loss of whole campaigns (``worlds``: label -> a summary with BUS, rBUS
+    and cVTF in M, S, N, and its world's wind share), each target's term beside."""
+    names = ("sr M", "sr S", "sr N", "cys bus", "cys rbus", "cys vtf", "cys cvtf", "wind")
+    lines = [
+        "| world | runs | " + " | ".join(names) + " | loss |",
+        "|---|---|" + "---|" * (len(names) + 1),
+    ]
+    for label, (s, wind) in worlds.items():
+        terms = loss_terms(target_stats(s), wind)
+        lines.append(
+            f"| {label} | {s['config']['runs']} | "
+            + " | ".join(f"{terms[n]:.2f}" for n in names)
+            + f" | **{sum(terms.values()):.2f}** |"
+        )
+    lines += [
+        "",
+        f"(Each term is the squared error in units of {100 * SR_UNIT:.0f} points of sr or "
+        f"{CYS_UNIT} cycles of cys; the wind term is zero when most wind speeds where the plume "
+        "is lie in 0.3-2.0 m/s.)",
+    ]
+    return lines
+
+
 def blocks(out: Path, head: str, row: Callable[[Mapping[str, Any]], str]) -> dict[str, list[str]]:
     got: dict[str, list[str]] = {}
     cal = load(out / CALIBRATION / "summary.json")
@@ -142,6 +167,27 @@ def blocks(out: Path, head: str, row: Callable[[Mapping[str, Any]], str]) -> dic
         ]
         got["calibration_spread"] = spread_table(cal)
         got["calibration_trials"] = trials_table(cal)
+        wind = cal["default_wind_share"]
+        best_wind = cal["trials"][cal["near_best"]["best"]]["wind_share"]
+        worlds = {
+            label: (w, ws)
+            for label, w, ws in (
+                (
+                    "kinematic air, defaults (main)",
+                    load(out / "main" / "summary.json"),
+                    wind["kinematic"],
+                ),
+                (
+                    "CFD air, defaults (main_cfd)",
+                    load(out / "main_cfd" / "summary.json"),
+                    wind["cfd"],
+                ),
+                ("calibrated world, held out", load(out / HELDOUT / "summary.json"), best_wind),
+            )
+            if w is not None
+        }
+        if worlds:
+            got["calibration_defaults"] = defaults_table(worlds)
     held = load(out / HELDOUT / "summary.json")
     if held is not None:
         got["calibration_heldout"] = heldout_lines(held, head, row)
