@@ -93,14 +93,17 @@ def target_stats(summary: Mapping[str, Any], idx: Sequence[int] | None = None) -
     by = {(c["field"], c["method"]): c for c in summary["cells"]}
     sr: dict[str, float | None] = {}
     for f in FIELDS:
-        c = by[(f, "cvtf")]
+        c = by.get((f, "cvtf"))
+        if c is None:  # a campaign without the cell: no statistic (the loss counts 3 units)
+            sr[f] = None
+            continue
         ii = range(len(c["successes_per_run"])) if idx is None else idx
         den = sum(c["trackouts_per_run"][i] for i in ii)
         sr[f] = sum(c["successes_per_run"][i] for i in ii) / den if den else None
     cys: dict[str, float | None] = {}
     for target, m in CYS_OF.items():
         vals = []
-        for f in FIELDS:
+        for f in [f for f in FIELDS if (f, m) in by]:
             per_run = by[(f, m)]["cys_per_run"]
             ii = range(len(per_run)) if idx is None else idx
             vals += [per_run[i] for i in ii if per_run[i] is not None]
