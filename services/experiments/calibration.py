@@ -280,9 +280,10 @@ def calibrate(
     # The two default worlds' wind share, so the main campaigns (kinematic and CFD air, 30 runs)
     # can be scored by the same loss (docs/results.md section 11: which world is more faithful).
     defaults = {air: wind_share({"airflow": air}, seed) for air in ("kinematic", "cfd")}
-    study = optuna.create_study(
-        direction="minimize", sampler=optuna.samplers.TPESampler(seed=sampler_seed)
-    )
+    # Few trials fit the budget: 6 random ones, then TPE's proposals (its default waits for 10).
+    startup = min(6, max(1, trials // 2))
+    sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=startup)
+    study = optuna.create_study(direction="minimize", sampler=sampler)
     study.optimize(objective, n_trials=trials)
     summary = {
         "config": {
@@ -293,7 +294,10 @@ def calibrate(
             "fields": list(FIELDS),
             "methods": list(METHODS),
             "workers": workers,
-            "sampler": f"optuna {optuna.__version__} TPESampler(seed={sampler_seed})",
+            "sampler": (
+                f"optuna {optuna.__version__} TPESampler(seed={sampler_seed}, "
+                f"n_startup_trials={startup})"
+            ),
             "space": [s.__dict__ | {"choices": list(s.choices)} for s in SPACE],
             "units": {"sr": SR_UNIT, "cys": CYS_UNIT, "wind": WIND_UNIT},
             "wind_seconds": WIND_SECONDS,
