@@ -52,7 +52,7 @@ WIND_MAJORITY = 0.5  # "the majority"
 SR_UNIT, CYS_UNIT, WIND_UNIT = 0.05, 0.5, 0.1
 NEAR_BEST_SD = 2.0
 BOOTSTRAP = 200
-WIND_SECONDS = 60.0  # simulated seconds of the wind-share measure, per field
+WIND_SECONDS = 30.0  # simulated seconds of the wind-share measure, per field
 
 
 @dataclass(frozen=True)
