@@ -284,30 +284,40 @@ def calibrate(
     startup = min(6, max(1, trials // 2))
     sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=startup)
     study = optuna.create_study(direction="minimize", sampler=sampler)
-    study.optimize(objective, n_trials=trials)
-    summary = {
-        "config": {
-            "trials": trials,
-            "runs": runs,
-            "seed": seed,
-            "seed_last": seed + runs - 1,
-            "fields": list(FIELDS),
-            "methods": list(METHODS),
-            "workers": workers,
-            "sampler": (
-                f"optuna {optuna.__version__} TPESampler(seed={sampler_seed}, "
-                f"n_startup_trials={startup})"
-            ),
-            "space": [s.__dict__ | {"choices": list(s.choices)} for s in SPACE],
-            "units": {"sr": SR_UNIT, "cys": CYS_UNIT, "wind": WIND_UNIT},
-            "wind_seconds": WIND_SECONDS,
-        },
-        "targets": {"sr": TARGET_SR, "cys": TARGET_CYS, "wind_share_min": WIND_MAJORITY},
-        "trials": done,
-        "near_best": near_best(done),
-        "default_wind_share": defaults,
-        "wall_s": time.perf_counter() - t0,
+    config = {
+        "trials": trials,
+        "runs": runs,
+        "seed": seed,
+        "seed_last": seed + runs - 1,
+        "fields": list(FIELDS),
+        "methods": list(METHODS),
+        "workers": workers,
+        "sampler": (
+            f"optuna {optuna.__version__} TPESampler(seed={sampler_seed}, "
+            f"n_startup_trials={startup})"
+        ),
+        "space": [s.__dict__ | {"choices": list(s.choices)} for s in SPACE],
+        "units": {"sr": SR_UNIT, "cys": CYS_UNIT, "wind": WIND_UNIT},
+        "wind_seconds": WIND_SECONDS,
     }
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
+
+    def write() -> dict[str, Any]:
+        """summary.json after every trial, so a search cut short keeps the trials it made."""
+        summary = {
+            "config": config | {"trials_done": len(done)},
+            "targets": {"sr": TARGET_SR, "cys": TARGET_CYS, "wind_share_min": WIND_MAJORITY},
+            "trials": done,
+            "near_best": near_best(done),
+            "default_wind_share": defaults,
+            "wall_s": time.perf_counter() - t0,
+        }
+        (out / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
+        return summary
+
+    def after_trial(_study: Any, _trial: Any) -> None:
+        write()
+
+    study.optimize(objective, n_trials=trials, callbacks=[after_trial])
+    summary = write()
     return summary
