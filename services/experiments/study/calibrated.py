@@ -159,7 +159,8 @@ def blocks(out: Path, head: str, row: Callable[[Mapping[str, Any]], str]) -> dic
         c = cal["config"]
         got["calibration_fit"] = [
             f"Command: `cpt calibrate --out docs/results/{CALIBRATION} --trials {c['trials']} "
-            f"--runs {c['runs']} --seed {c['seed']} --workers {c['workers']}` ({c['sampler']}; "
+            f"--runs {c['runs']} --seed {c['seed']} --workers {c['workers']}` "
+            f"({c.get('trials_done', c['trials'])} of {c['trials']} trials done; {c['sampler']}; "
             f"development seeds {c['seed']} to {c['seed_last']}, the same for every trial; "
             f"{cal['wall_s']:.0f} s wall).",
             "",
