@@ -308,7 +308,7 @@ def calibrate(
             "config": config | {"trials_done": len(done)},
             "targets": {"sr": TARGET_SR, "cys": TARGET_CYS, "wind_share_min": WIND_MAJORITY},
             "trials": done,
-            "near_best": near_best(done),
+            "near_best": near_best(done) if done else None,
             "default_wind_share": defaults,
             "wall_s": time.perf_counter() - t0,
         }
@@ -318,6 +318,7 @@ def calibrate(
     def after_trial(_study: Any, _trial: Any) -> None:
         write()
 
-    study.optimize(objective, n_trials=trials, callbacks=[after_trial])
+    if trials > 0:  # --trials 0: only the default worlds' wind share (the defaults table)
+        study.optimize(objective, n_trials=trials, callbacks=[after_trial])
     summary = write()
     return summary

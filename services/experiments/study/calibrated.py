@@ -133,13 +133,13 @@ def defaults_table(worlds: Mapping[str, tuple[Mapping[str, Any], float]]) -> lis
     and cVTF in M, S, N, and its world's wind share), each target's term beside."""
     names = ("sr M", "sr S", "sr N", "cys bus", "cys rbus", "cys vtf", "cys cvtf", "wind")
     lines = [
-        "| world | runs | " + " | ".join(names) + " | loss |",
-        "|---|---|" + "---|" * (len(names) + 1),
+        "| world | runs | wind share in 0.3-2.0 m/s | " + " | ".join(names) + " | loss |",
+        "|---|---|---|" + "---|" * (len(names) + 1),
     ]
     for label, (s, wind) in worlds.items():
         terms = loss_terms(target_stats(s), wind)
         lines.append(
-            f"| {label} | {s['config']['runs']} | "
+            f"| {label} | {s['config']['runs']} | {fmt(wind, pct=True)} | "
             + " | ".join(f"{terms[n]:.2f}" for n in names)
             + f" | **{sum(terms.values()):.2f}** |"
         )
@@ -155,7 +155,7 @@ def defaults_table(worlds: Mapping[str, tuple[Mapping[str, Any], float]]) -> lis
 def blocks(out: Path, head: str, row: Callable[[Mapping[str, Any]], str]) -> dict[str, list[str]]:
     got: dict[str, list[str]] = {}
     cal = load(out / CALIBRATION / "summary.json")
-    if cal is not None:
+    if cal is not None and cal["trials"]:
         c = cal["config"]
         got["calibration_fit"] = [
             f"Command: `cpt calibrate --out docs/results/{CALIBRATION} --trials {c['trials']} "
@@ -168,8 +168,10 @@ def blocks(out: Path, head: str, row: Callable[[Mapping[str, Any]], str]) -> dic
         ]
         got["calibration_spread"] = spread_table(cal)
         got["calibration_trials"] = trials_table(cal)
+    if cal is not None:
         wind = cal["default_wind_share"]
-        best_wind = cal["trials"][cal["near_best"]["best"]]["wind_share"]
+        best = cal["trials"][cal["near_best"]["best"]] if cal["trials"] else None
+        best_wind = None if best is None else best["wind_share"]
         worlds = {
             label: (w, ws)
             for label, w, ws in (
@@ -185,10 +187,17 @@ def blocks(out: Path, head: str, row: Callable[[Mapping[str, Any]], str]) -> dic
                 ),
                 ("calibrated world, held out", load(out / HELDOUT / "summary.json"), best_wind),
             )
-            if w is not None
+            if w is not None and ws is not None
         }
         if worlds:
-            got["calibration_defaults"] = defaults_table(worlds)
+            c = cal["config"]
+            got["calibration_defaults"] = [
+                f"Wind shares: `cpt calibrate --out docs/results/{CALIBRATION} --trials "
+                f"{c['trials']} --seed {c['seed']}` (seed {c['seed']}, {c['wind_seconds']:g} "
+                "simulated s per field, pooled over M, S and N).",
+                "",
+                *defaults_table(worlds),
+            ]
     held = load(out / HELDOUT / "summary.json")
     if held is not None:
         got["calibration_heldout"] = heldout_lines(held, head, row)
