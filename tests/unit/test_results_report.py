@@ -233,8 +233,8 @@ def _edit_number(text: str, start: int) -> str:
         "<!-- n:heldout_paper/S/vtf/counts -->",  # §9.6's prose
         "<!-- study:paper_gate -->",  # §5.1's second table
         "<!-- study:part_main_cfd -->",  # §10.1, the main campaign in CFD air
-        "<!-- study:heldout_cfd_verdict -->",  # §10.4, the held-out family in CFD air
-        "<!-- study:calibration_fit -->",  # §11, the fit
+        "<!-- study:cfd_sr -->",  # §10.2, both airs side by side
+        "<!-- study:calibration_defaults -->",  # §11, the two default worlds scored
     ],
 )
 def test_a_number_edited_by_hand_is_caught(

@@ -11,7 +11,8 @@ edited by hand, or left stale by a rerun, shows as a difference (the test of the
   ``greedy0`` (greedy share), ``tpr`` ``tpr0`` (Track-Outs per run), ``cys``; and from
   ``study.json``: ``stored`` ``stored0`` (VTs stored per run), ``nearby`` (mean nearby VTs),
   ``ge1`` ``ge4`` ``ge8`` (share with at least 1, 4, 8 nearby), ``flips`` (sign flips), ``start``
-  (source distance at the start, m), ``biasB`` (sr of the Track-Outs given |bias| B deg),
+  (source distance at the start, m), ``offup`` (median deg off upwind at the LDP), ``away``
+  (share ending farther from the source), ``travelled`` and ``gain`` (m), ``biasB`` (sr of the Track-Outs given |bias| B deg),
   ``vsref/diff|lo|hi`` (against the reference value);
 - ``PART/FIELD/A-B[@VALUE]/diff|lo|hi``: a paired difference (summary.json's ``paired`` and
   study.json's ``vs_controls``), signed percentage points; ``PART/WHERE/A-B/cys|rdo/diff|lo|hi``
@@ -136,6 +137,10 @@ def study_quotes(part: str, study: Mapping[str, Any]) -> dict[str, str]:
             f"{key}/ge8": _pct(m.get("nearby_ge8_share")),
             f"{key}/flips": _num(m.get("sign_flips_mean"), 2),
             f"{key}/start": _num(m.get("start_dist_mean_m"), 2),
+            f"{key}/offup": _num(m.get("off_upwind_l_median_deg"), 0),
+            f"{key}/away": _pct(m.get("away_share")),
+            f"{key}/travelled": _num(m.get("travelled_mean_m"), 2),
+            f"{key}/gain": _num(m.get("source_gain_mean_m"), 2),
         }
         for b, entry in (m.get("sr_by_abs_bias_deg") or {}).items():
             out[f"{key}/bias{b}"] = _pct(entry["sr"])
