@@ -368,8 +368,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         workers=args.workers,
         progress=not args.no_progress,
     )
-    best = summary["trials"][summary["near_best"]["best"]]
-    print(f"best trial {best['number']}: loss {best['loss']:.2f}, {best['params']}")
+    if summary["trials"]:
+        best = summary["trials"][summary["near_best"]["best"]]
+        print(f"best trial {best['number']}: loss {best['loss']:.2f}, {best['params']}")
+    print(f"default worlds' wind share in 0.3-2.0 m/s: {summary['default_wind_share']}")
     print(f"calibration in {summary['wall_s']:.1f} s -> {args.out}/summary.json")
     return 0
 
