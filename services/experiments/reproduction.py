@@ -69,8 +69,13 @@ def learner_lines(campaign: Mapping[str, Any], learner: Mapping[str, Any]) -> li
         "share above: a random bias), so they cannot show learning. The project's answer is "
         "cvtf-ctx: a shared VT database kept from run to run (fleet memory), a state that sees "
         "the plume's phase (psi_L and the wind's turn since the last detection), every Track-Out "
-        "stored with reward 0 or 1 (docs/results.md section 9). Here it ran one sequence of "
-        f"{cfg['sequence']} runs per field on the campaign's seeds, beside its frozen form "
+        "stored with reward 0 or 1 (docs/results.md section 9). Here it ran "
+        + (
+            f"one sequence of {cfg['sequence']} runs"
+            if cfg.get("sequence")
+            else "one run (no memory to carry over)"
+        )
+        + " per field on the campaign's seeds, beside its frozen form "
         "(the same method writing nothing: a random bias). At this size the differences are "
         "rough; the verdict, on held-out seeds with a Holm correction, in kinematic and in CFD "
         "air, is docs/results.md sections 9.5 and 10.4.",

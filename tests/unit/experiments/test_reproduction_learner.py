@@ -48,3 +48,11 @@ def test_a_different_learner_shows_a_difference() -> None:
     cols = [c.strip() for c in rows[0].strip("|").split("|")]
     assert cols[3] == "+0.0 [+0.0, +0.0]"  # against BUS: itself
     assert cols[5] != "+0.0 [+0.0, +0.0]"  # against cVTF: the S gap of section 3
+
+
+def test_a_single_run_has_no_sequence() -> None:
+    """``cpt reproduce --runs 1`` runs the learner as a plain campaign: no ``sequence`` key."""
+    main = json.loads(MAIN.read_text())
+    learner = _learner_from(main, "cvtf")
+    del learner["config"]["sequence"]
+    assert "one run (no memory to carry over)" in " ".join(learner_lines(main, learner))
