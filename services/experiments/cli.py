@@ -9,6 +9,7 @@ recorded in every output.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -278,7 +279,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from services.experiments.reproduction import write_reproduction
+    from services.experiments.reproduction import LEARNER_METHODS, write_reproduction
 
     out: Path = args.out
     t0 = time.perf_counter()
@@ -286,6 +287,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     sweep_ex = _execution(args, runs=args.sweep_runs or args.runs)
     sweeps: dict[str, dict[str, Any]] = {}
     # One deployment (or cluster) for the campaign and every sweep, decided before the first run.
+    learner: dict[str, Any] | None = None
     with transport(ex) as wiring:
         main, _ = run_campaign(
             ex,
@@ -295,6 +297,18 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             title="Campaign (the paper's Figs. 12 to 15, Table 1)",
             wiring=wiring,
         )
+        if not args.no_learner:
+            # The project's learner beside the paper's methods (docs/results.md section 9): one
+            # fleet-memory sequence of --runs runs per field, on the campaign's seeds (a single
+            # run has no memory to keep: then a plain campaign).
+            learner, _ = run_campaign(
+                dataclasses.replace(ex, sequence=ex.runs if ex.runs > 1 else 0),
+                REPRODUCE_FIELDS,
+                LEARNER_METHODS,
+                out / "learner",
+                title="The shared learner with fleet memory (docs/results.md section 9)",
+                wiring=wiring,
+            )
         if not args.no_sweeps:
             for spec in REPRODUCE_SWEEPS + (DECIDING_SWEEPS if args.extra_sweeps else ()):
                 sweeps[spec.param], _ = run_sweep(
@@ -307,7 +321,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                     title=f"Sweep of {spec.param} ({spec.figure})",
                     wiring=wiring,
                 )
-    write_reproduction(out, main, sweeps, time.perf_counter() - t0)
+    write_reproduction(out, main, sweeps, time.perf_counter() - t0, learner=learner)
     print(f"reproduction in {time.perf_counter() - t0:.1f} s -> {out}/report.md")
     return 0
 
@@ -337,6 +351,28 @@ def cmd_study(args: argparse.Namespace) -> int:
         )
     except StudyError as exc:
         raise CommandError(str(exc)) from None
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """``cpt calibrate``: services/experiments/calibration.py on development seeds."""
+    from services.experiments.calibration import calibrate
+
+    if args.seed + args.runs > 9000:
+        raise CommandError("cpt calibrate runs development seeds only: seed + runs <= 9000")
+    summary = calibrate(
+        args.out,
+        trials=args.trials,
+        runs=args.runs,
+        seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    if summary["trials"]:
+        best = summary["trials"][summary["near_best"]["best"]]
+        print(f"best trial {best['number']}: loss {best['loss']:.2f}, {best['params']}")
+    print(f"default worlds' wind share in 0.3-2.0 m/s: {summary['default_wind_share']}")
+    print(f"calibration in {summary['wall_s']:.1f} s -> {args.out}/summary.json")
     return 0
 
 
@@ -398,6 +434,11 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--no-sweeps", action="store_true", help="the campaign only")
     p.add_argument(
+        "--no-learner",
+        action="store_true",
+        help="without the shared learner's fleet-memory campaign (cvtf-ctx and its frozen form)",
+    )
+    p.add_argument(
         "--extra-sweeps",
         action="store_true",
         help="also sweep what decides the outcome (design §5): fan period, turn rate, "
@@ -405,6 +446,21 @@ def register(sub: Any) -> None:
     )
     p.set_defaults(func=_guarded(cmd_reproduce))
     _register_study(sub)
+    _register_calibrate(sub)
+
+
+def _register_calibrate(sub: Any) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="fit the world settings the paper does not give to its printed numbers (Optuna)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="e.g. docs/results/calibration")
+    p.add_argument("--trials", type=int, default=20, help="Optuna trials (each a campaign)")
+    p.add_argument("--runs", type=int, default=3, help="runs per cell of each trial's campaign")
+    p.add_argument("--seed", type=int, default=7000, help="development seeds only (below 9000)")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_guarded(cmd_calibrate))
 
 
 def _register_study(sub: Any) -> None:
