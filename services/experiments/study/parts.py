@@ -269,7 +269,7 @@ PLAN: tuple[Part, ...] = (
         4,
         runs="deciding",
     ),
-    # -- the study in computed air (docs/world_sim.md "Computed airflow"; issue 23 item 2) --
+    # -- the study in computed air (docs/world_sim.md "Computed airflow") --
     Part(
         "main_cfd",
         "the main campaign in CFD air (airflow = cfd): every method and control, the same seeds",
