@@ -16,7 +16,7 @@ from test_robot_agent_world_sim import run_over_bus
 
 from protocol import ProtocolError, decode
 from protocol.messages import RunRequest
-from protocol.vt import VtDigest
+from protocol.vt import VtStats
 from services.runtime import Bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
@@ -58,14 +58,16 @@ async def test_cvtf_run_is_the_same_whatever_the_replicas(
         killed = asyncio.Event()
 
         async def kill_when_used() -> None:
-            # Kill r0 once it holds a VT of this run (its digest says so): mid-run, mid-use.
-            async with bus.subscribe(bus.keys.vt_digest("*", "r0"), maxsize=1024) as sub:
-                async for s in sub:
+            # Kill r0 once it holds a VT of this run: mid-run, mid-use. Asked of r0 itself (a
+            # query is reliable; its digests are best effort, and under load none came in time).
+            while True:
+                for r in await bus.query(bus.keys.vt_stats(request.run, "r0"), timeout_s=1.0):
                     with contextlib.suppress(ProtocolError):
-                        if decode(s.payload, [VtDigest]).size >= 1:
+                        if r.ok and decode(r.payload, [VtStats]).size >= 1:
                             replicas["r0"].proc.kill()
                             killed.set()
                             return
+                await asyncio.sleep(0.05)
 
         async with asyncio.TaskGroup() as tg:
             killer = tg.create_task(kill_when_used()) if kill else None

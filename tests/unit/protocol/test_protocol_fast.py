@@ -11,12 +11,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 import msgpack
+import msgspec
 import pytest
 from golden_examples import examples
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from message_strategies import for_model
-from pydantic import field_validator
+from pydantic import BaseModel, field_validator
 
 from protocol import (
     Command,
@@ -210,6 +211,8 @@ def test_the_check_without_the_message_takes_what_the_path_takes(
             want = getattr(before, name)
             if isinstance(want, list):
                 assert len(got) == len(want)
+            elif isinstance(want, BaseModel):  # a nested message: its Struct, field by field
+                assert msgspec.to_builtins(got) == want.model_dump(), name
             else:
                 assert got == want, name
     with fast(False):
