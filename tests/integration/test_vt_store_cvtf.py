@@ -58,10 +58,11 @@ async def test_cvtf_run_is_the_same_whatever_the_replicas(
         killed = asyncio.Event()
 
         async def kill_when_used() -> None:
-            # Kill r0 once it holds a VT of this run: mid-run, mid-use. Asked of r0 itself (a
-            # query is reliable; its digests are best effort, and under load none came in time).
+            # Kill r0 once it holds a VT (of this run: the replicas are fresh), mid-run, mid-use.
+            # Asked of r0 itself: a query is reliable; its digests are best effort, and once
+            # under load none came in time.
             while True:
-                for r in await bus.query(bus.keys.vt_stats(request.run, "r0"), timeout_s=1.0):
+                for r in await bus.query(bus.keys.vt_stats("*", "r0"), timeout_s=1.0):
                     with contextlib.suppress(ProtocolError):
                         if r.ok and decode(r.payload, [VtStats]).size >= 1:
                             replicas["r0"].proc.kill()
