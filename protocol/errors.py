@@ -69,3 +69,8 @@ class ProtocolError(ValueError):
         super().__init__(f"{code}: {reason}")
         self.code = code
         self.reason = reason
+
+    def __reduce__(self) -> tuple[type[ProtocolError], tuple[ErrorCode, str]]:
+        # A run in a worker process that raises this must reach the parent as itself; the
+        # default pickling calls __init__ with the one formatted message and fails there.
+        return (type(self), (self.code, self.reason))

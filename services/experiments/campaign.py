@@ -39,6 +39,7 @@ from services.tracker import VERSION
 from services.tracker.metrics import RunMetrics, cell_summary
 from services.tracker.records import RunResult
 from services.tracker.storage import RunStore
+from services.vt_store.fleet_memory import MAX_SEQUENCE_RUNS
 
 RunOne = Callable[[RunRequest], RunResult]
 RunSequence = Callable[[list[RunRequest]], list[RunResult]]
@@ -129,6 +130,11 @@ def plan(
 ) -> list[Planned]:
     """Every run of every cell; run i of each cell uses seed base_seed + i (with ``sequence``
     K > 1, in fleet-memory sequences of K consecutive seeds)."""
+    if sequence > MAX_SEQUENCE_RUNS:
+        raise RunControlError(
+            f"--sequence {sequence}: a fleet-memory sequence holds at most {MAX_SEQUENCE_RUNS} "
+            "runs (docs/vt_store.md); use more sequences per cell instead"
+        )
     return [
         Planned(cell, make_request(name, cell, i, base_seed + i, base, sequence))
         for i in range(runs)

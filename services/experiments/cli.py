@@ -52,6 +52,7 @@ from services.experiments.sweep import (
 from services.experiments.text import fmt
 from services.runtime import SessionSettings
 from services.runtime.credentials import SecurityDirError, session_fields
+from services.vt_store.fleet_memory import MAX_SEQUENCE_RUNS
 
 FIELDS: tuple[str, ...] = get_args(Field_)
 METHODS: tuple[str, ...] = get_args(Method)
@@ -299,10 +300,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         )
         if not args.no_learner:
             # The project's learner beside the paper's methods (docs/results.md section 9): one
-            # fleet-memory sequence of --runs runs per field, on the campaign's seeds (a single
-            # run has no memory to keep: then a plain campaign).
+            # fleet-memory sequence of --runs runs per field (sequences of at most ten past
+            # that), on the campaign's seeds (a single run has no memory to keep: then a plain
+            # campaign).
+            sequence = min(ex.runs, MAX_SEQUENCE_RUNS) if ex.runs > 1 else 0
             learner, _ = run_campaign(
-                dataclasses.replace(ex, sequence=ex.runs if ex.runs > 1 else 0),
+                dataclasses.replace(ex, sequence=sequence),
                 REPRODUCE_FIELDS,
                 LEARNER_METHODS,
                 out / "learner",

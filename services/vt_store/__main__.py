@@ -44,7 +44,10 @@ def parser() -> argparse.ArgumentParser:
         "--max-lead-cycles",
         type=int,
         default=MAX_LEAD_CYCLES,
-        help="refuse a write whose cycle leads its database's clock by more (docs/vt_store.md)",
+        help=(
+            "refuse a write whose cycle leads both its database's clock and its epoch's start "
+            "by more (docs/vt_store.md)"
+        ),
     )
     p.add_argument(
         "--max-orphans",

@@ -7,11 +7,14 @@ for good. A replica therefore checks every write, before it applies anything of 
 database's own clock (``Database.clock``: the largest cycle of any record it accepted) and refuses
 it with a ``ProtocolError`` (an ``ErrorReply`` to the writer) when:
 
-- its cycle ``k`` leads the clock by more than ``max_lead_cycles`` (``out_of_window``). The
-  default is four fleet-memory epochs (``4 * EPOCH_CYCLES`` = 2**22 cycles, 24 days at 0.5 s):
-  run i of a ``--sequence`` writes at cycles ``i * EPOCH_CYCLES + k`` (services/vt_store/
-  fleet_memory.py), so the next run's first write leads the last one by up to one epoch, and a
-  shared database may go up to three runs of a sequence without a write. Robots on wall clocks
+- its cycle ``k`` leads ``max(clock, epoch start)`` by more than ``max_lead_cycles``
+  (``out_of_window``), the epoch start being ``k``'s own fleet-memory epoch,
+  ``k - k % EPOCH_CYCLES`` for the ``MAX_SEQUENCE_RUNS`` epochs a sequence may use
+  (services/vt_store/fleet_memory.py), else 0: run i of a ``--sequence`` writes
+  at cycles ``i * EPOCH_CYCLES + k``, and a database may see its first write in any run of it
+  (a robot's own database in the run of its first Track-Out), so a write may open a later
+  epoch, but not reach far into one. The default lead is half an epoch (2**19 cycles, three
+  days at 0.5 s), the longest run a sequence may hold (``check_run_length``). Robots on wall clocks
   skew by a few cycles, far inside it. A new database's clock is 0;
 - an insert's order is newer than its write's cycle, ``order // ORDER_STRIDE > k``, or a partial
   names such a VT (``out_of_window``): the agents write ``order = k * ORDER_STRIDE + robot`` in
@@ -36,10 +39,11 @@ from dataclasses import dataclass
 
 from protocol import ErrorCode, ProtocolError
 from services.vt_store.core import Database, InsertRec, SlotRec
-from services.vt_store.fleet_memory import EPOCH_CYCLES
+from services.vt_store.fleet_memory import EPOCH_CYCLES, MAX_SEQUENCE_RUNS, RUN_CYCLES_MAX
 from services.vt_store.types import ORDER_STRIDE
 
-MAX_LEAD_CYCLES = 4 * EPOCH_CYCLES  # a write's cycle may lead its database's clock by this much
+# A write's cycle may lead its database's clock, or its own epoch's start, by this much.
+MAX_LEAD_CYCLES = RUN_CYCLES_MAX
 MAX_ORPHANS = 4096  # orphan VT ids per database; a run's orphans are a handful (a reordered write)
 # Databases per replica: every one costs its digest publication every 2 s (docs/vt_store.md);
 # a campaign opens one per cVTF run (or per fleet-memory sequence).
@@ -63,11 +67,12 @@ def check_window(
 ) -> None:
     """Refuse a write whose cycle or ids lie outside the database's window (before any fold)."""
     clock = 0 if db is None else db.clock
-    if k > clock + limits.max_lead_cycles:
+    epoch = k - k % EPOCH_CYCLES if k < MAX_SEQUENCE_RUNS * EPOCH_CYCLES else 0
+    if k > max(clock, epoch) + limits.max_lead_cycles:
         raise ProtocolError(
             ErrorCode.OUT_OF_WINDOW,
-            f"database {name!r}: a write of cycle {k} leads the database's clock ({clock}) by "
-            f"more than {limits.max_lead_cycles} cycles",
+            f"database {name!r}: a write of cycle {k} leads the database's clock ({clock}) and "
+            f"its epoch's start ({epoch}) by more than {limits.max_lead_cycles} cycles",
         )
     for rec in inserts:
         if rec.id.order // ORDER_STRIDE > k:

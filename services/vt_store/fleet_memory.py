@@ -30,6 +30,11 @@ from services.vt_store.types import (
 )
 
 EPOCH_CYCLES = 1 << 20  # cycles reserved per run of a sequence (six days at 0.5 s cycles)
+# A run of a sequence fits in its epoch's first half: what the store admits past an epoch's start
+# (services/vt_store/admission.py), so no write of a run lands past the lead it allows.
+RUN_CYCLES_MAX = EPOCH_CYCLES // 2
+# The wire's cycles go up to 10**7 (protocol/base.py): epochs 0 to 9, so sequences of 10 runs.
+MAX_SEQUENCE_RUNS = 10
 
 
 def memory_db(memory: str, robot: int | None) -> str:
@@ -40,14 +45,20 @@ def memory_db(memory: str, robot: int | None) -> str:
 def offset_cycles(index: int) -> int:
     if index < 0:
         raise ValueError(f"a run's position in its sequence must be >= 0, got {index}")
+    if index >= MAX_SEQUENCE_RUNS:
+        raise ValueError(
+            f"a sequence holds at most {MAX_SEQUENCE_RUNS} runs (its cycles must stay within the "
+            f"wire's 10**7), got position {index}"
+        )
     return index * EPOCH_CYCLES
 
 
 def check_run_length(time_limit_s: float, cycle_s: float) -> None:
-    """A run must fit in its epoch, or its order keys would overlap the next run's."""
-    if time_limit_s / cycle_s >= EPOCH_CYCLES:
+    """A run must fit in its epoch's first half, or the store would refuse its late writes (and
+    past the epoch its order keys would overlap the next run's)."""
+    if time_limit_s / cycle_s >= RUN_CYCLES_MAX:
         raise ValueError(
-            f"a run of a sequence may last at most {EPOCH_CYCLES} cycles; "
+            f"a run of a sequence may last at most {RUN_CYCLES_MAX} cycles; "
             f"time_limit_s={time_limit_s} at {cycle_s} s per cycle is longer"
         )
 

@@ -190,13 +190,15 @@ def test_the_in_process_store_refuses_the_same_writes() -> None:
 
 
 def test_fleet_memory_sequences_fit_the_window() -> None:
-    """Run i of a sequence writes at i * EPOCH_CYCLES + k: a shared database that saw no write
-    in three runs in a row still takes the next run's writes."""
+    """Run i of a sequence writes at i * EPOCH_CYCLES + k: a database may see its first write in
+    any run (a robot's own, in the run of its first Track-Out) or none for many runs, and still
+    takes the writes; a write far into an epoch is refused."""
     store = InprocStore()
-    for index in (0, 1, 4, 5):
+    for index in (0, 1, 7, 9):
         view = SequenceView(store, index)
         for k in (0, 1199):
             view.write("mem", _valid(k, 0))
-    assert store.database("mem").clock == 5 * EPOCH_CYCLES + 1199
+    assert store.database("mem").clock == 9 * EPOCH_CYCLES + 1199
+    SequenceView(store, 9).write("late", _valid(5, 0))  # a fresh database in a sequence's last run
     with pytest.raises(ProtocolError, match="out_of_window"):
-        SequenceView(store, 10).write("mem", _valid(0, 0))
+        SequenceView(store, 3).write("far", _valid(MAX_LEAD_CYCLES + 1, 0))

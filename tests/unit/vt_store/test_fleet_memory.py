@@ -7,6 +7,7 @@ import pytest
 from services.vt_store import InprocStore
 from services.vt_store.fleet_memory import (
     EPOCH_CYCLES,
+    RUN_CYCLES_MAX,
     SequenceView,
     check_run_length,
     memory_db,
@@ -64,4 +65,4 @@ def test_writers_are_named_per_run_and_private_databases_per_robot() -> None:
 def test_a_run_too_long_for_its_epoch_is_refused() -> None:
     check_run_length(600.0, 0.5)
     with pytest.raises(ValueError, match="at most"):
-        check_run_length(EPOCH_CYCLES * 0.5, 0.5)
+        check_run_length(RUN_CYCLES_MAX * 0.5, 0.5)
