@@ -18,6 +18,8 @@ so every ratio is measured side by side within one script, never against an olde
 7. bench/cluster_throughput.py  the local pool against a local Dask cluster, workers 1, 2, 4
 8. bench/engine_overhead.py   Dask's own cost per task (Ray's: the same script run by hand with
                               an interpreter that has Ray, docs/performance.md section 7)
+9. bench/world_overhead.py    the world service's CPU per cycle outside its physics (aim 1 ms)
+10. bench/reproduce_wall.py   the README's main job, ``cpt reproduce`` over the bus (aim 5 min)
 """
 
 from __future__ import annotations
@@ -76,6 +78,11 @@ def items(quick: bool) -> dict[int, tuple[str, list[str]]]:
             "the cluster engine's cost per task",
             ["engine_overhead.py", "--engine", "dask", "--tasks", "500" if quick else "2000"],
         ),
+        9: (
+            "the world service's CPU outside its physics",
+            ["world_overhead.py", "--rounds", "1" if quick else "2"],
+        ),
+        10: ("the README's main job over the bus", ["reproduce_wall.py"]),
     }
 
 
@@ -102,7 +109,7 @@ def load() -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", default="1,2,3,4,5,6,7,8")
+    ap.add_argument("--only", default="1,2,3,4,5,6,7,8,9,10")
     args = ap.parse_args()
     print(machine())
     todo = items(args.quick)

@@ -1,0 +1,102 @@
+"""The world service's CPU per cycle outside its physics: the aim of at most 1 ms.
+
+    .venv/bin/python bench/world_overhead.py [--fields M,S --methods bus,cvtf --runs 3 --rounds 2]
+
+Each round runs the same campaign twice, back to back, one worker:
+
+- in process, with the world's physics timed where it runs: ``World.reset_sensed`` (the plume's
+  spin-up) and ``World.step_sensed`` (a cycle's sub-steps, sensing and the messages' values),
+  by this thread's CPU clock; the number of steps is the campaign's cycle count;
+- over the bus (a fresh default deployment, as bench/campaign_ratio.py starts it), with the world
+  service's CPU read from /proc before and after the campaign.
+
+The world service's CPU per cycle less the physics per cycle is what the service spends outside
+its physics: decoding command batches, encoding and publishing observations and truth frames,
+the barrier's timers, asyncio's wake-ups and zenoh's own threads. Both sides run the same
+requests, so their cells must be identical (checked), and the same cycles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import statistics
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from campaign_ratio import campaign, cells, deployment, processes_cpu
+
+from services.experiments.bus_runner import embedded_deployment
+from services.world_sim.world import World
+
+AIM_MS = 1.0
+
+
+@contextlib.contextmanager
+def timed_physics() -> Iterator[dict[str, float]]:
+    """Time World's reset and step by the calling thread's CPU clock while the block runs."""
+    acc = {"cpu_s": 0.0, "steps": 0.0}
+    originals = {name: getattr(World, name) for name in ("reset_sensed", "step_sensed")}
+
+    def wrap(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(self: World, *args: Any, **kwargs: Any) -> Any:
+            t0 = time.thread_time()
+            try:
+                return fn(self, *args, **kwargs)
+            finally:
+                acc["cpu_s"] += time.thread_time() - t0
+                acc["steps"] += name == "step_sensed"
+
+        return timed
+
+    for name, fn in originals.items():
+        setattr(World, name, wrap(name, fn))
+    try:
+        yield acc
+    finally:
+        for name, fn in originals.items():
+            setattr(World, name, fn)
+
+
+def world_cpu(cpu: dict[str, float]) -> float:
+    return sum(v for k, v in cpu.items() if k.startswith("world_sim/"))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--fields", default="M,S")
+    p.add_argument("--methods", default="bus,cvtf")
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--rounds", type=int, default=2)
+    args = p.parse_args()
+    args.sims, args.agents = 1, 1
+    print(f"campaign: fields {args.fields}, methods {args.methods}, {args.runs} runs each")
+    outside = []
+    for r in range(args.rounds):
+        base = Path(tempfile.mkdtemp(prefix="cpt-bench-world-"))
+        with timed_physics() as phys:
+            campaign(base / "inproc", "inproc", args, 1, None)
+        with embedded_deployment("cpt", base / "logs", deployment(base, 1, 1)) as endpoint:
+            before = world_cpu(processes_cpu(endpoint))
+            campaign(base / "zenoh", "zenoh", args, 1, endpoint)
+            after = world_cpu(processes_cpu(endpoint))
+        same = cells(base / "inproc") == cells(base / "zenoh")
+        steps = phys["steps"]
+        bus_ms = (after - before) / steps * 1e3
+        phys_ms = phys["cpu_s"] / steps * 1e3
+        outside.append(bus_ms - phys_ms)
+        print(
+            f"  round {r + 1}: {steps:.0f} cycles; world service {bus_ms:.2f} ms of CPU per cycle "
+            f"over the bus, its physics {phys_ms:.2f} ms (in process, same runs): outside "
+            f"physics {bus_ms - phys_ms:.2f} ms per cycle; cells identical: {same}"
+        )
+    med = statistics.median(outside)
+    verdict = "met" if med <= AIM_MS else "missed"
+    print(f"  median outside physics {med:.2f} ms per cycle (aim <= {AIM_MS:.0f} ms): {verdict}")
+
+
+if __name__ == "__main__":
+    main()
