@@ -80,10 +80,12 @@ class _Held:
     inserts: dict[VTId, InsertRec] = field(default_factory=dict)
     slots: dict[tuple[VTId, str], SlotRec] = field(default_factory=dict)
 
-    def add_insert(self, rec: InsertRec) -> None:
+    def add_insert(self, rec: InsertRec) -> bool:
+        """Join ``rec``; whether its id is new to this cycle."""
         old = self.inserts.get(rec.id)
         if old is None or rec < old:
             self.inserts[rec.id] = rec
+        return old is None
 
     def add_slot(self, rec: SlotRec) -> None:
         key = (rec.id, rec.actor)
@@ -124,6 +126,9 @@ class Database:
         self._orphans: dict[VTId, dict[str, Slot]] = {}
         self._heap: list[VTId] = []  # ids in the window, min first (lazy: may hold evicted ids)
         self._held: dict[int, _Held] = {}
+        # Inserts held, counted per cycle (an id held in two cycles counts twice): a bound that
+        # answers lowest_kept() at once while the window cannot fill.
+        self._held_inserts = 0
         self._grid: GridIndex[VTId, _Entry] | None = GridIndex(cell_m)
         self._evicted: list[VTId] = []
         self._superseded: list[tuple[VTId, str, int]] = []
@@ -137,7 +142,7 @@ class Database:
             if rec.k < self.visible_k:
                 self._merge_insert(rec)
             else:
-                self._hold(rec.k).add_insert(rec)
+                self._held_inserts += self._hold(rec.k).add_insert(rec)
         for srec in slots:
             if srec.k > self.clock:
                 self.clock = srec.k
@@ -165,6 +170,7 @@ class Database:
         if k > self.visible_k:
             for kk in sorted(c for c in self._held if c < k):
                 held = self._held.pop(kk)
+                self._held_inserts -= len(held.inserts)
                 for rec in held.inserts.values():
                     self._merge_insert(rec)
                 for srec in held.slots.values():
@@ -211,6 +217,8 @@ class Database:
     def lowest_kept(self) -> VTId | None:
         """The smallest id the window keeps once the held records are folded in, if it is full
         then (a new insert below it would be evicted at once); None while it is not full."""
+        if len(self._entries) + self._held_inserts < self.capacity:
+            return None  # cannot be full, even if every held insert is new to the window
         held = sorted({i for h in self._held.values() for i in h.inserts} - self._entries.keys())
         excess = len(self._entries) + len(held) - self.capacity
         if excess < 0:
@@ -240,6 +248,7 @@ class Database:
         twin._orphans = {i: dict(s) for i, s in self._orphans.items()}
         twin._heap = list(self._heap)
         twin._held = {c: h.copy() for c, h in self._held.items()}
+        twin._held_inserts = self._held_inserts
         if twin._held:
             twin.fold(max(twin._held) + 1)
         twin._evicted.clear()
