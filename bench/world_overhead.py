@@ -12,14 +12,19 @@ Each round runs the same campaign twice, back to back, one worker:
 
 The world service's CPU per cycle less the physics per cycle is what the service spends outside
 its physics: decoding command batches, encoding and publishing observations and truth frames,
-the barrier's timers, asyncio's wake-ups and zenoh's own threads. Both sides run the same
+the barrier's timers, asyncio's wake-ups and zenoh's own threads. The service's CPU is also
+split by thread (/proc/<pid>/task): the main thread runs the event loop and the physics; the
+others are zenoh's runtime (Rust, named by role) and the subscription bridge. Both sides run the same
 requests, so their cells must be identical (checked), and the same cycles.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
+import os
+import re
 import statistics
 import tempfile
 import time
@@ -65,6 +70,33 @@ def world_cpu(cpu: dict[str, float]) -> float:
     return sum(v for k, v in cpu.items() if k.startswith("world_sim/"))
 
 
+def world_threads(endpoint: str) -> dict[str, float]:
+    """CPU seconds so far of each thread of the deployment's world service, by thread name
+    (digits folded: zenoh's runtime threads are named by role and number); the main thread,
+    where the event loop and the physics run, is "main"."""
+    port = endpoint.rsplit(":", 1)[1]
+    tick = os.sysconf("SC_CLK_TCK")
+    out: dict[str, float] = collections.defaultdict(float)
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
+        except OSError:
+            continue
+        if not any(port in a for a in argv) or "services.world_sim" not in argv:
+            continue
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            try:
+                comm = (task / "comm").read_text().strip()
+                stat = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            name = "main" if task.name == pid else re.sub(r"[0-9]+", "N", comm)
+            out[name] += (int(stat[11]) + int(stat[12])) / tick
+    return dict(out)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--fields", default="M,S")
@@ -80,9 +112,9 @@ def main() -> None:
         with timed_physics() as phys:
             campaign(base / "inproc", "inproc", args, 1, None)
         with embedded_deployment("cpt", base / "logs", deployment(base, 1, 1)) as endpoint:
-            before = world_cpu(processes_cpu(endpoint))
+            before, threads0 = world_cpu(processes_cpu(endpoint)), world_threads(endpoint)
             campaign(base / "zenoh", "zenoh", args, 1, endpoint)
-            after = world_cpu(processes_cpu(endpoint))
+            after, threads1 = world_cpu(processes_cpu(endpoint)), world_threads(endpoint)
         same = cells(base / "inproc") == cells(base / "zenoh")
         steps = phys["steps"]
         bus_ms = (after - before) / steps * 1e3
@@ -92,6 +124,11 @@ def main() -> None:
             f"  round {r + 1}: {steps:.0f} cycles; world service {bus_ms:.2f} ms of CPU per cycle "
             f"over the bus, its physics {phys_ms:.2f} ms (in process, same runs): outside "
             f"physics {bus_ms - phys_ms:.2f} ms per cycle; cells identical: {same}"
+        )
+        per = {k: (v - threads0.get(k, 0.0)) / steps * 1e3 for k, v in threads1.items()}
+        print(
+            "    the world service's threads, ms of CPU per cycle: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in sorted(per.items(), key=lambda kv: -kv[1]))
         )
     med = statistics.median(outside)
     verdict = "met" if med <= AIM_MS else "missed"
