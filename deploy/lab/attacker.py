@@ -19,10 +19,11 @@ came back. What it tries (docs/deploy.md, Threat model), every draw from ``--see
   do not exist; a second session with the same credentials lists those of the last two the
   router shows (``tokens_visible``: must be empty; the first two keys are real ones' too) and,
   as a control, whether it sees the real agent's token (``real_token_visible``);
-- **huge orders**: writes of inserts at order 2**62 (and at cycle 10**7, far ahead of any
-  database's clock) into every run's database and the ``--db`` ones, as queries (each must come
-  back as an ``ErrorReply``: ``freeze_acknowledged`` counts replies that acknowledged one, which
-  must be 0) and on the replicas' operation log;
+- **huge orders**: writes of inserts at order 2**62 (and at cycle 10**7, further past both a
+  database's clock and its epoch's start than the store admits) into every run's database and
+  the ``--db`` ones, as queries (each must come back as an ``ErrorReply``:
+  ``freeze_acknowledged`` counts replies that acknowledged one, which must be 0) and on the
+  replicas' operation log;
 - **floods**, every ``--flood-every-s`` (seeded jitter): ``--flood`` wrong-cycle commands on its
   own robot's key, a quarter as many undecodable payloads there and on the operation log
   (refused input is logged once per reason per interval: services/runtime/throttle.py).

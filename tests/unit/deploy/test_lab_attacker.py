@@ -16,7 +16,7 @@ def test_freeze_writes_are_the_attacks_they_say() -> None:
     low, far = freeze_writes("db", 1)
     assert max(i.order for i in low.inserts) == HUGE_ORDER
     assert low.k == 0
-    assert far.k == FAR_K > MAX_LEAD_CYCLES  # ahead of a fresh database's clock
+    assert far.k == FAR_K > MAX_LEAD_CYCLES  # past a fresh clock, and half an epoch into epoch 9
     assert (low.seq, far.seq) == (1, 2)
 
 
