@@ -111,7 +111,7 @@ def leaf(frames: list[str]) -> str:
 
 def read_raw(path: Path) -> list[tuple[list[str], int]]:
     """py-spy's raw (collapsed) output: ``frame;frame;... count``, outermost frame first."""
-    stacks = []
+    stacks: list[tuple[list[str], int]] = []
     if not path.exists():
         return stacks
     for line in path.read_text(errors="replace").splitlines():

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from campaign_ratio import campaign, cells, deployment, processes_cpu
+from profile_bus import service_pids
 
 from services.experiments.bus_runner import embedded_deployment
 from services.world_sim.world import World
@@ -74,17 +75,10 @@ def world_threads(endpoint: str) -> dict[str, float]:
     """CPU seconds so far of each thread of the deployment's world service, by thread name
     (digits folded: zenoh's runtime threads are named by role and number); the main thread,
     where the event loop and the physics run, is "main"."""
-    port = endpoint.rsplit(":", 1)[1]
     tick = os.sysconf("SC_CLK_TCK")
     out: dict[str, float] = collections.defaultdict(float)
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        if not any(port in a for a in argv) or "services.world_sim" not in argv:
+    for module, pid in service_pids(endpoint).values():
+        if module != "world_sim":
             continue
         for task in Path(f"/proc/{pid}/task").iterdir():
             try:
@@ -92,7 +86,7 @@ def world_threads(endpoint: str) -> dict[str, float]:
                 stat = (task / "stat").read_text().rsplit(")", 1)[1].split()
             except OSError:
                 continue
-            name = "main" if task.name == pid else re.sub(r"[0-9]+", "N", comm)
+            name = "main" if task.name == str(pid) else re.sub(r"[0-9]+", "N", comm)
             out[name] += (int(stat[11]) + int(stat[12])) / tick
     return dict(out)
 
