@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing
+import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ from protocol.messages import Field_, Method, ParamValue, RunRequest
 from services.experiments.overrides import Overrides
 from services.experiments.paired import paired_difference
 from services.experiments.sequences import memory_name, sr_by_index, table_of, table_rows, units
+from services.runtime.lifeline import die_with
 from services.tracker import VERSION
 from services.tracker.metrics import RunMetrics, cell_summary
 from services.tracker.records import RunResult
@@ -272,8 +274,14 @@ def _run_all(
 def _executor(pool: str, workers: int) -> Executor:
     if pool == "thread":
         return ThreadPoolExecutor(max_workers=workers)
-    # spawn: workers start clean (no inherited threads, sessions or locks from the parent).
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    # spawn: workers start clean (no inherited threads, sessions or locks from the parent); each
+    # dies with the campaign, even one killed outright (services/runtime/lifeline.py).
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=die_with,
+        initargs=(os.getpid(),),
+    )
 
 
 # -- summary ------------------------------------------------------------------------------

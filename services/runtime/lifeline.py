@@ -23,12 +23,22 @@ PR_SET_PDEATHSIG = 1
 def die_with_parent() -> bool:
     """Arm the lifeline if the supervisor asked for one; True if armed."""
     expected = os.environ.get(PARENT_ENV)
-    if not expected or not expected.isdigit() or sys.platform != "linux":
+    if not expected or not expected.isdigit():
+        return False
+    return die_with(int(expected))
+
+
+def die_with(parent: int) -> bool:
+    """SIGTERM to this process when ``parent`` (the process that started it) dies; True if armed.
+
+    Also a campaign's pool workers' initializer (services/experiments/campaign.py): a campaign
+    killed outright must not leave its workers waiting on a queue nobody will fill."""
+    if sys.platform != "linux":
         return False
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
         return False
-    if os.getppid() != int(expected):  # the parent died before the lifeline was armed
+    if os.getppid() != parent:  # the parent died before the lifeline was armed
         os.kill(os.getpid(), signal.SIGTERM)
     return True
 
