@@ -221,11 +221,12 @@ class TrackerService:
             self.collector.on_event(msg)
 
     def _end(self, msg: RunEnded) -> None:
+        if not self.collector.on_end(msg):
+            return  # a repeated or unknown end: nothing to finalise, so no mark to take back
         if self._truth_sub is not None:
             self._truth_mark[msg.run] = self._truth_sub.received
-        if self.collector.on_end(msg):
-            self._grace[msg.run] = self.ctx.tg.create_task(self._finalise_later(msg.run))
-            self._close_if_complete(msg.run)
+        self._grace[msg.run] = self.ctx.tg.create_task(self._finalise_later(msg.run))
+        self._close_if_complete(msg.run)
 
     def _close_if_complete(self, run: str) -> None:
         """Every robot's last record is in: close the run now rather than after the grace."""
