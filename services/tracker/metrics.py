@@ -51,12 +51,18 @@ def with_source_distances(rec: TrackOutRecord, source: Point | None) -> TrackOut
     )
 
 
-def source_gain_m(rec: TrackOutRecord) -> float:
-    """How much closer to the source the Track-Out ended (ValueError if its distances are not
+def source_distances(rec: TrackOutRecord) -> tuple[float, float]:
+    """The Track-Out's distances to the source at its start and end (ValueError if they are not
     filled in: a record as the robot sent it, before ``with_source_distances``)."""
     if rec.source_dist_start_m is None or rec.source_dist_end_m is None:
         raise ValueError(f"Track-Out {rec.run}/{rec.robot}/{rec.index} has no source distances")
-    return rec.source_dist_start_m - rec.source_dist_end_m
+    return rec.source_dist_start_m, rec.source_dist_end_m
+
+
+def source_gain_m(rec: TrackOutRecord) -> float:
+    """How much closer to the source the Track-Out ended (ValueError as ``source_distances``)."""
+    start, end = source_distances(rec)
+    return start - end
 
 
 def trackout_rdo(rec: TrackOutRecord) -> float | None:

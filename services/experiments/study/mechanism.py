@@ -20,7 +20,7 @@ from protocol.methods import learns
 from services.experiments.paired import paired_difference
 from services.experiments.study.parts import Part
 from services.robot_agent.angles import wrap
-from services.tracker.metrics import source_gain_m
+from services.tracker.metrics import source_distances, source_gain_m
 from services.tracker.records import RunResult
 
 
@@ -84,8 +84,7 @@ def cell_mechanism(results: Sequence[RunResult]) -> dict[str, Any]:
         "stored_per_run": (sum(1 for r in recs if r.stored) / len(results)) if results else None,
         "travelled_mean_m": statistics.fmean(travelled) if travelled else None,
         "start_dist_mean_m": (
-            # (filled in: source_gain_m above refused any record without them)
-            statistics.fmean(r.source_dist_start_m or 0.0 for r in done) if done else None
+            statistics.fmean(source_distances(r)[0] for r in done) if done else None
         ),
         "source_gain_mean_m": statistics.fmean(gain) if gain else None,
         "away_share": _share(sum(1 for g in gain if g < -0.02), len(gain)),
