@@ -58,7 +58,7 @@ from typing import Any
 
 from deploy.lab import Lab, unavailable
 from deploy.lab.attacker import FORGED_INDEX
-from deploy.lab.hosts import REPO
+from deploy.lab.hosts import REPO, Host
 from deploy.lab.placement import Placement, start, start_secured
 from deploy.lab.scenarios import check_replicas
 
@@ -175,6 +175,30 @@ def nemesis(pl: Placement, minutes: float, rng: random.Random, log: list[dict[st
             )
 
 
+def _wind_down(
+    a: Host,
+    pl: Placement,
+    runs: RunLoop,
+    writer: subprocess.Popen[bytes],
+    work: Path,
+    history: Path,
+    connect: list[str],
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """After the nemesis: stop the runs and the writer, then the checker's three figures (the
+    writer's last count, whether the replicas converged, and its verdict on the history)."""
+    runs.stop.set()
+    runs.join(timeout=HUNG_AFTER_S + 30)
+    writer.send_signal(signal.SIGTERM)
+    writer.wait(timeout=60)
+    wlog = (work / "writer.log").read_text().strip().splitlines()
+    written = json.loads(next(ln for ln in reversed(wlog) if ln.startswith('{"attempted')))
+    converged = check_replicas(pl, expect=3, timeout_s=60)
+    done = a.run(sys.executable, "-m", "deploy.lab.writer", "verify", *connect,
+                 "--history", str(history), timeout_s=180)  # fmt: skip
+    verdict = json.loads(done.stdout) if done.stdout.strip() else {"error": done.stderr[-1000:]}
+    return written, converged, verdict
+
+
 def campaign(minutes: float, seed: int, work: Path) -> dict[str, Any]:
     rng = random.Random(seed)
     with Lab(4, seed=seed) as lab:
@@ -194,16 +218,9 @@ def campaign(minutes: float, seed: int, work: Path) -> dict[str, Any]:
         for h in lab.hosts:  # heal everything
             lab.heal(h)
             lab.unshape(h)
-        runs.stop.set()
-        runs.join(timeout=HUNG_AFTER_S + 30)
-        writer.send_signal(signal.SIGTERM)
-        writer.wait(timeout=60)
-        wlog = (work / "writer.log").read_text().strip().splitlines()
-        written = json.loads(next(ln for ln in reversed(wlog) if ln.startswith('{"attempted')))
-        converged = check_replicas(pl, expect=3, timeout_s=60)
-        done = a.run(sys.executable, "-m", "deploy.lab.writer", "verify", "--connect", endpoints,
-                     "--history", str(history), timeout_s=180)  # fmt: skip
-        verdict = json.loads(done.stdout) if done.stdout.strip() else {"error": done.stderr[-1000:]}
+        written, converged, verdict = _wind_down(
+            a, pl, runs, writer, work, history, ["--connect", endpoints]
+        )
     outcomes = collections.Counter(o["outcome"] for o in runs.outcomes)
     return {
         "minutes": round(nemesis_s / 60, 2),
@@ -311,16 +328,9 @@ def malicious_campaign(
         nemesis_s = time.perf_counter() - t0
         alog = (work / "attacker.log").read_text(errors="replace").strip().splitlines()
         attack = json.loads(next((ln for ln in reversed(alog) if ln.startswith('{"sent"')), "{}"))
-        runs.stop.set()
-        runs.join(timeout=HUNG_AFTER_S + 30)
-        writer.send_signal(signal.SIGTERM)
-        writer.wait(timeout=60)
-        wlog = (work / "writer.log").read_text().strip().splitlines()
-        written = json.loads(next(ln for ln in reversed(wlog) if ln.startswith('{"attempted')))
-        converged = check_replicas(pl, expect=3, timeout_s=60)
-        done = a.run(sys.executable, "-m", "deploy.lab.writer", "verify", *pl.connect_args(),
-                     "--history", str(history), timeout_s=180)  # fmt: skip
-        verdict = json.loads(done.stdout) if done.stdout.strip() else {"error": done.stderr[-1000:]}
+        written, converged, verdict = _wind_down(
+            a, pl, runs, writer, work, history, pl.connect_args()
+        )
         logs = {
             "world": _log_figures(work / "place" / "logs-A" / "world_sim-sim0.log"),
             "tracker": _log_figures(work / "place" / "logs-A" / "tracker-0.log"),

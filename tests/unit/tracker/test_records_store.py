@@ -32,6 +32,18 @@ def _request() -> RunRequest:
     )
 
 
+def _frame(res: RunResult, i: int, collisions: list[Collision] | None = None) -> TruthFrame:
+    """The truth frame of the run's ``i``-th trajectory point (its robots there, the rest 0)."""
+    k = res.trajectory.k[i]
+    robots = [
+        RobotTruth(
+            robot=r, x=pts[i][0], y=pts[i][1], theta=0.0, conc=0.0, gas=0.0, wind_u=0.0, wind_v=0.0
+        )
+        for r, pts in res.trajectory.xy.items()
+    ]
+    return TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots, collisions=collisions or [])
+
+
 def test_run_result_round_trips_through_json() -> None:
     res = fake_run(_request())
     again = RunResult.from_json(json.loads(json.dumps(res.to_json())))
@@ -43,21 +55,8 @@ def test_store_assembles_a_run_from_streamed_records(tmp_path: Path) -> None:
     res = fake_run(_request())
     store = RunStore(tmp_path / "t.sqlite")
     store.begin(res.started)
-    for k in res.trajectory.k:
-        robots = [
-            RobotTruth(
-                robot=r,
-                x=pts[k][0],
-                y=pts[k][1],
-                theta=0.0,
-                conc=0.0,
-                gas=0.0,
-                wind_u=0.0,
-                wind_v=0.0,
-            )
-            for r, pts in res.trajectory.xy.items()
-        ]
-        frame = TruthFrame(run=res.run, k=k, t_s=k * 0.5, robots=robots)
+    for i in range(len(res.trajectory.k)):
+        frame = _frame(res, i)
         store.add_truth(frame)
         store.add_truth(frame)  # a duplicate delivery changes nothing
     for rec in reversed(res.trackouts):
@@ -177,36 +176,16 @@ def _wire_frames(res: RunResult) -> list[bytes]:
     our encoder's own form: an int where a float is declared, a field this build does not know
     (a newer v1 sender's), ``collisions`` left out (its default)."""
     out = []
-    for k in res.trajectory.k:
+    for i, k in enumerate(res.trajectory.k):
         collisions = [c for kc, c in res.collisions if kc == k]
-        if k == res.trajectory.k[3]:
+        if i == 3:
             collisions.append(Collision(a=1, x=0.5, y=0.25))  # a wall
-        frame = TruthFrame(
-            run=res.run,
-            k=k,
-            t_s=k * 0.5,
-            robots=[
-                RobotTruth(
-                    robot=r,
-                    x=pts[i][0],
-                    y=pts[i][1],
-                    theta=0.0,
-                    conc=0.0,
-                    gas=0.0,
-                    wind_u=0.0,
-                    wind_v=0.0,
-                )
-                for r, pts in res.trajectory.xy.items()
-                for i in [res.trajectory.k.index(k)]
-            ],
-            collisions=collisions,
-        )
-        wire = to_wire(frame)
-        if k == res.trajectory.k[1]:
+        wire = to_wire(_frame(res, i, collisions))
+        if i == 1:
             wire["robots"][0]["x"] = 2  # an int for a float
             wire["robots"][1]["later_field"] = [1, 2]
             wire["later_field"] = "x"
-        if k == res.trajectory.k[2]:
+        if i == 2:
             del wire["collisions"]
         out.append(msgpack.packb(wire, use_bin_type=True))
     return out
