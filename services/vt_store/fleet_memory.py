@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from protocol.base import CYCLE_MAX
 from services.vt_store.types import (
     ORDER_STRIDE,
     VT,
@@ -33,8 +34,9 @@ EPOCH_CYCLES = 1 << 20  # cycles reserved per run of a sequence (six days at 0.5
 # A run of a sequence fits in its epoch's first half: what the store admits past an epoch's start
 # (services/vt_store/admission.py), so no write of a run lands past the lead it allows.
 RUN_CYCLES_MAX = EPOCH_CYCLES // 2
-# The wire's cycles go up to 10**7 (protocol/base.py): epochs 0 to 9, so sequences of 10 runs.
-MAX_SEQUENCE_RUNS = 10
+# The wire's cycles stop at CYCLE_MAX (10**7): the epochs whose whole first half fits below it,
+# 0 to 9, so sequences of 10 runs.
+MAX_SEQUENCE_RUNS = (CYCLE_MAX - RUN_CYCLES_MAX) // EPOCH_CYCLES + 1
 
 
 def memory_db(memory: str, robot: int | None) -> str:
