@@ -9,7 +9,9 @@ before, uvloop after; services/runtime/service.py); ``codec`` is ``CPT_FAST_CODE
 every hot message through pydantic; 1 after: the compiled path of protocol/fast.py); ``tracker``
 is ``CPT_TRACKER_TRUTH`` (json before: each truth frame re-encoded to JSON into SQLite and parsed
 back by pydantic at the run's end; wire after: the bytes that arrived, read back by a msgspec
-Struct of the fields a trajectory keeps; services/tracker/storage.py). Each round
+Struct of the fields a trajectory keeps; services/tracker/storage.py); ``code`` compares whole
+commits, ``--against REV`` (a detached worktree of REV on ``PYTHONPATH`` for the deployment
+before, this checkout after: for cuts that have no switch of their own). Each round
 runs the campaign through a fresh deployment once per side, the sides alternating (the machine
 is shared: the same load for both within a round), and prints the wall time, each process's CPU
 per cycle over the campaign (start excluded) and whether both sides gave identical cells.
@@ -21,9 +23,11 @@ import argparse
 import contextlib
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -39,6 +43,19 @@ CUTS: dict[str, tuple[str, str, str]] = {
     "codec": ("CPT_FAST_CODEC", "0", "1"),
     "tracker": ("CPT_TRACKER_TRUTH", "json", "wire"),
 }
+
+
+@contextlib.contextmanager
+def worktree(rev: str) -> Iterator[Path]:
+    """A detached checkout of ``rev`` beside this one, removed afterwards."""
+    root = Path(__file__).resolve().parent.parent
+    path = Path(tempfile.mkdtemp(prefix="cpt-bench-against-")) / "tree"
+    git = ["git", "-C", str(root)]
+    subprocess.run([*git, "worktree", "add", "--detach", "-q", str(path), rev], check=True)
+    try:
+        yield path
+    finally:
+        subprocess.run([*git, "worktree", "remove", "--force", str(path)], check=False)
 
 
 def one_side(
@@ -73,7 +90,18 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=2)
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--baseline", default="", help="VAR=value,... set on both sides")
+    p.add_argument("--against", default="", help="the commit the 'code' cut runs before")
     args = p.parse_args()
+    with contextlib.ExitStack() as stack:
+        if "code" in args.cuts.split(","):
+            if not args.against:
+                p.error("the code cut needs --against REV")
+            tree = stack.enter_context(worktree(args.against))
+            CUTS["code"] = ("PYTHONPATH", str(tree), "")
+        compare(args)
+
+
+def compare(args: argparse.Namespace) -> None:
     common = dict(kv.split("=", 1) for kv in args.baseline.split(",") if kv)
     print(
         f"load average {os.getloadavg()[0]:.1f}; campaign: fields {args.fields}, methods "
@@ -82,6 +110,7 @@ def main() -> None:
     for cut in args.cuts.split(","):
         var, before, after = CUTS[cut]
         totals: dict[str, list[float]] = {before: [], after: []}
+        walls: dict[str, list[float]] = {before: [], after: []}
         for r in range(args.rounds):
             out: dict[str, tuple[float, dict[str, float], int]] = {}
             dirs: dict[str, Path] = {}
@@ -90,24 +119,29 @@ def main() -> None:
                 out[value] = one_side(dirs[value], args, common | {var: value})
             same = cells(dirs[before] / "zenoh") == cells(dirs[after] / "zenoh")
             print(f"  {cut} round {r + 1} (load {os.getloadavg()[0]:.1f}), cells identical: {same}")
-            for value in (before, after):
+            for i, value in enumerate((before, after)):
                 wall, cpu, cycles = out[value]
                 total = sum(cpu.values())
                 totals[value].append(1000 * total / cycles)
+                walls[value].append(1000 * wall / cycles)
                 per = ", ".join(
                     f"{k} {1000 * v / cycles:.2f}"
                     for k, v in sorted(cpu.items(), key=lambda kv: -kv[1])
                     if v >= 0.05
                 )
+                name = f"{var}={value}" if var != "PYTHONPATH" else ("before", "after")[i]
                 print(
-                    f"    {var}={value}: {wall:5.1f} s, {cycles} cycles, CPU {total:.1f} s = "
+                    f"    {name}: {wall:5.1f} s = {1000 * wall / cycles:.2f} ms/cycle, "
+                    f"{cycles} cycles, CPU {total:.1f} s = "
                     f"{1000 * total / cycles:.2f} ms/cycle; ms/cycle: {per}"
                 )
         with contextlib.suppress(statistics.StatisticsError):
             b, a = statistics.median(totals[before]), statistics.median(totals[after])
+            wb, wa = statistics.median(walls[before]), statistics.median(walls[after])
             print(
-                f"  {cut}: median CPU per cycle, all processes: {before} {b:.2f} ms, "
-                f"{after} {a:.2f} ms ({100 * (a - b) / b:+.0f} %)"
+                f"  {cut}: median per cycle, before / after: CPU of all processes {b:.2f} / "
+                f"{a:.2f} ms ({100 * (a - b) / b:+.0f} %), wall {wb:.2f} / {wa:.2f} ms "
+                f"({100 * (wa - wb) / wb:+.0f} %)"
             )
 
 

@@ -36,9 +36,21 @@ from services.experiments.bus_runner import embedded_deployment
 
 
 def deployment(base: Path, sims: int, agents: int) -> Path:
-    """The default deployment with ``sims`` simulators and ``agents`` agent processes."""
+    """The default deployment with ``sims`` simulators and ``agents`` agent processes, its VT
+    replicas and its tracker on fresh databases under ``base``, as the in-process side starts
+    (the default files, runs/vt_store and .cpt/tracker.sqlite, keep every benchmark's runs, and
+    an idle replica re-sends each database's digest every 2 s)."""
     text = DEFAULT_FILE.read_text()
     head, _, _ = text.partition("[services.world_sim]")
+    replicas = 'ids = ["vt0", "vt1", "vt2"]\n'
+    if replicas not in head:
+        raise SystemExit(f"{DEFAULT_FILE} no longer lists the replicas as {replicas!r}")
+    data = ", ".join(f'{r} = ["--data", "{base / f"{r}.sqlite"}"]' for r in ("vt0", "vt1", "vt2"))
+    head = head.replace(replicas, f"{replicas}instance_args = {{ {data} }}\n")
+    tracker = '[services.tracker]\nmodule = "services.tracker"\nids = ["0"]\n'
+    if tracker not in head:
+        raise SystemExit(f"{DEFAULT_FILE} no longer lists the tracker as {tracker!r}")
+    head = head.replace(tracker, f'{tracker}args = ["--db", "{base / "tracker.sqlite"}"]\n')
     ids = ", ".join(f'"sim{i}"' for i in range(sims))
     text = head + f'[services.world_sim]\nmodule = "services.world_sim"\nids = [{ids}]\n'
     robots = [list(range(4))[i::agents] for i in range(agents)]

@@ -174,6 +174,7 @@ class Spy:
     def __init__(self) -> None:
         self.log: list[tuple[float, str, str, bytes]] = []
         self.t0 = self.t_end = 0.0  # the start query sent, the tracker's end notice heard
+        self.t_accepted = 0.0  # the simulator's reply to the start query
 
     async def listen(self, bus: Bus, kind: str, key: str, ready: asyncio.Event) -> None:
         async with bus.subscribe(key, policy="block", maxsize=65536) as sub:
@@ -196,6 +197,8 @@ async def bus_run(bus: Bus, keys: Keys, req: RunRequest, spy: Spy) -> float:
         "vt_write": keys.vt_write(),
         "vt_ops": keys.vt_ops(),
         "vt_ack": keys.vt_ack(),
+        "announce": keys.run_announce(run),
+        "brief": keys.run_brief(run),
     }
     tasks = []
     for kind, key in kinds.items():
@@ -210,6 +213,7 @@ async def bus_run(bus: Bus, keys: Keys, req: RunRequest, spy: Spy) -> float:
             replies = await bus.query(
                 keys.run_start(run), payload=req, timeout_s=15.0, target="best"
             )
+            spy.t_accepted = time.perf_counter()
             if not replies or not replies[0].ok:
                 raise SystemExit(f"the simulator did not accept the run: {replies}")
             await ended.get(timeout_s=req.time_limit_s + 120.0)
@@ -261,6 +265,14 @@ async def bus_part(endpoint: str, req: RunRequest, pings: int) -> dict[str, Any]
     obs = [t for t, kind, _, _ in spy.log if kind == "obs"]
     bd["to_first_obs_s"] = min(obs) - spy.t0 if obs else float("nan")
     bd["after_last_obs_s"] = spy.t_end - max(obs) if obs else float("nan")
+    first = {kind: t for t, kind, _, _ in reversed(spy.log)}
+    nan = float("nan")
+    bd["start_s"] = {
+        "accepted": spy.t_accepted - spy.t0,
+        "announced": first.get("announce", nan) - spy.t0,
+        "briefed": first.get("brief", nan) - spy.t0,
+        "first obs": min(obs) - spy.t0 if obs else nan,
+    }
     return {"wall_s": wall, "rt": rt, **bd}
 
 
@@ -317,6 +329,8 @@ def format_report(req: RunRequest, ip: dict[str, float], bp: dict[str, Any]) -> 
         f" subscribers), cycles {sum(rows['cycle']):.2f} s (mean "
         f"{1e3 * sum(rows['cycle']) / n:.2f} ms), last observation -> end notice "
         f"{bp['after_last_obs_s']:.2f} s",
+        "  the start, s after the start query: "
+        + ", ".join(f"{k} {v:.3f}" for k, v in bp["start_s"].items()),
         "  per cycle over the bus (median / p90, ms):",
     ]
     for part, what in (

@@ -43,9 +43,9 @@ AIM_MS = 1.0
 
 @contextlib.contextmanager
 def timed_physics() -> Iterator[dict[str, float]]:
-    """Time World's reset and step by the calling thread's CPU clock while the block runs."""
+    """Time World's reset, air and step by the calling thread's CPU clock while the block runs."""
     acc = {"cpu_s": 0.0, "steps": 0.0}
-    originals = {name: getattr(World, name) for name in ("reset_sensed", "step_sensed")}
+    originals = {name: getattr(World, name) for name in ("reset_sensed", "prepare", "step_sensed")}
 
     def wrap(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         def timed(self: World, *args: Any, **kwargs: Any) -> Any:

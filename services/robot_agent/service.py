@@ -54,7 +54,7 @@ from services.robot_agent.agent import Agent
 from services.robot_agent.events import Event
 from services.robot_agent.params import AgentParams, ParamError
 from services.robot_agent.tracks import Tracks
-from services.runtime import Bus, ServiceContext, Subscription
+from services.runtime import Bus, Publisher, ServiceContext, Subscription
 from services.seeding import robot_rng
 from services.vt_store import InprocStore
 from services.vt_store.fleet_memory import AsyncSequenceView, memory_db
@@ -134,6 +134,7 @@ class _Run:
     ended: bool = False
     tracks: Tracks | None = None  # batched cycle: the camera tracks the hosted robots share
     frame_k: int = -1  # the newest frame ``tracks`` has taken
+    cmd_pub: Publisher | None = None  # batched cycle: the run's host/<host>/cmd publisher
 
 
 @dataclass
@@ -373,11 +374,16 @@ class AgentHost:
     async def _batch_loop(self, run: _Run) -> None:
         started = run.started
         key = self.keys.fleet_obs(started.run)
-        async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
-            async for sample in sub:
-                batch = self._decode(sample.payload, ObservationBatch, sample.key)
-                if batch is not None and batch.run == started.run:
-                    await self.answer_batch(run, batch)
+        cmd_key = self.keys.host_cmd(started.run, self.host)
+        with contextlib.ExitStack() as pubs:
+            # Declared once per run (express, as the world's observations): a put on it skips
+            # the session's per-put key parsing.
+            run.cmd_pub = pubs.enter_context(self.bus.publisher(cmd_key, express=True))
+            async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
+                async for sample in sub:
+                    batch = self._decode(sample.payload, ObservationBatch, sample.key)
+                    if batch is not None and batch.run == started.run:
+                        await self.answer_batch(run, batch)
 
     async def answer_batch(self, run: _Run, batch: ObservationBatch) -> None:
         """One ObservationBatch -> each hosted robot's cycle -> one CommandBatch -> events."""
@@ -416,11 +422,18 @@ class AgentHost:
         ]
         if not mine:
             return
-        results = await asyncio.gather(*(one(robot, obs) for robot, obs in mine))
+        # One robot after the other, not a task each: a cycle of robots that need no store (all
+        # but a handful a run) then never suspends. Order does not matter to the results: a
+        # read of cycle k sees the writes before k only (docs/vt_store.md).
+        results = [await one(robot, obs) for robot, obs in mine]
         cmds = [c for c, _ in results if c is not None]
         if cmds:
             out = CommandBatch(run=started.run, k=batch.k, commands=cmds)
-            await self.bus.publish(self.keys.host_cmd(started.run, self.host), out, express=True)
+            if run.cmd_pub is not None:
+                run.cmd_pub.put(out)
+            else:
+                key = self.keys.host_cmd(started.run, self.host)
+                await self.bus.publish(key, out, express=True)
         for (robot, _), (_, events) in zip(mine, results, strict=True):
             for e in events:
                 await self.bus.publish(self.keys.event(started.run, robot), e)

@@ -2,7 +2,8 @@
 
 ``RunTask.run`` spins the plume up, waits (bounded) for the robots' liveliness tokens and their
 observation subscribers, announces the run, then loops: emit the cycle's observations and truth,
-wait for the barrier (services/world_sim/lockstep.py) to say ``Advance``, step the world. Every
+move the next cycle's air while the robots think, wait for the barrier
+(services/world_sim/lockstep.py) to say ``Advance``, step the world. Every
 decision (accept a command, re-send, drop, advance) is the barrier's; this module feeds it the
 commands, token losses and timer expiries with the loop's time, and executes what it returns.
 
@@ -107,6 +108,10 @@ class RunTask:
                     await self._execute(
                         run, st, st.barrier.cycle_started(w.k, w.awaiting, loop.time())
                     )
+                    if st.advance is None:
+                        # While the robots think: the next cycle's air, which does not wait
+                        # for their commands (World.prepare); the step then has less to do.
+                        w.prepare()
                     advance = await self._await_advance(run, st)
                     if advance is None or w.ended is not None:  # every robot dropped meanwhile
                         break

@@ -7,6 +7,9 @@ cycle's physics sub-steps and returns the observations and ground truth of cycle
 
 Inside a sub-step (dt = cycle_s / substeps): the plume moves in the wind of time t, the robots
 move, the clock advances, then each gas sensor's lag takes the concentration at its robot.
+The air (wind and plume) never depends on the robots, so a shell that waits for the commands
+may move the next cycle's air first, ``prepare()``; ``step`` then only moves the robots and
+senses. The draws are the same either way: the air's streams are its own.
 
 Random streams (services/seeding.py): the world's SeedSequence is split into five children --
 wind, plume, gas, anemometer, camera -- so, for instance, the plume of a seed does not depend on
@@ -108,6 +111,7 @@ class World:
         self.dropped: list[int] = []
         self.k = 0
         self._reset_done = False
+        self._air_ready = False  # the next cycle's air has moved (``prepare``)
         self._ended: RunEnded | None = None
         self.truth: TruthFrame | None = None  # the latest ground truth (cycle k)
         self.started = RunStarted(
@@ -190,6 +194,19 @@ class World:
             self._end("timeout")
         return sensed, truth
 
+    def prepare(self) -> None:
+        """Move the next cycle's air now, before its commands are known (idempotent).
+
+        The plume and the wind do not depend on the robots, so the world service does this
+        while the robots think (services/world_sim/run.py) and the cycle's step, once the
+        commands are in, has only the robots' motion and the sensing left. Results are
+        unchanged: ``step`` moves the same air itself when nothing was prepared.
+        """
+        if self._air_ready or not self._reset_done or self._ended is not None:
+            return
+        self._move_air(self.params.substeps)
+        self._air_ready = True
+
     def drop(self, robot: int, reason: str) -> RobotDropped:
         """Remove a robot from the run (its agent is gone); the run goes on without it."""
         if robot not in self.ids:
@@ -232,33 +249,40 @@ class World:
     def _physics(self, steps: int, move: bool) -> None:
         """``steps`` physics sub-steps: plume, robots, clock, then the gas sensors' lag.
 
-        Puffs that left the arena are removed once, before the first step.
+        The air's sub-steps come first (or were prepared): nothing in them reads the robots.
         The sensors' concentrations of all the steps are computed at the end in one batch, from
         the recorded puffs and the robots' positions of each step (same result, fewer calls).
         """
-        dt, b, plume = self.params.dt_s, self.bodies, self.plume
-        plume.prune()
-        plume.begin_record(steps)
-        free = not move or b.contact_free(steps * dt)
-        if free:
+        dt, b = self.params.dt_s, self.bodies
+        if not self._air_ready:
+            self._move_air(steps)
+        self._air_ready = False
+        if not move:
+            traj = np.broadcast_to(b.z, (steps, len(b)))
+        elif b.contact_free(steps * dt):
             # The common case: nothing can touch, so the motion of all steps is one array op.
-            traj = b.free_trajectory(dt, steps) if move else np.broadcast_to(b.z, (steps, len(b)))
-            for _ in range(steps):
-                plume.step(prune=False)
-                self.wind.advance()
-                plume.record()
+            traj = b.free_trajectory(dt, steps)
         else:
             rows = []
             for _ in range(steps):
-                plume.step(prune=False)
                 b.step(dt)
                 rows.append(b.z)
-                self.wind.advance()
-                plume.record()
             traj = np.array(rows)
-        conc = plume.recorded_concentration(traj)
+        conc = self.plume.recorded_concentration(traj)
         self.gas.update_many(conc)
         self._conc = conc[-1]
+
+    def _move_air(self, steps: int) -> None:
+        """The air's ``steps`` sub-steps: puffs that left the arena are removed once, before the
+        first; each sub-step the plume moves in the wind of its time, then the wind advances,
+        and the puffs are recorded for the sensors' concentrations."""
+        plume = self.plume
+        plume.prune()
+        plume.begin_record(steps)
+        for _ in range(steps):
+            plume.step(prune=False)
+            self.wind.advance()
+            plume.record()
 
     def _sense(self, contacts: Contacts) -> tuple[Sensed, TruthFrame]:
         """This cycle's sensing and truth. Built with ``model_construct`` (no validation:

@@ -196,3 +196,37 @@ def test_driving_the_world_out_of_order_is_misuse() -> None:
     w.abort("operator stop")
     with pytest.raises(Misuse, match="which has ended"):
         w.step(cmds(w, 1))
+
+
+@pytest.mark.parametrize("field", ["M", "S", "N"])
+def test_air_moved_before_the_commands_gives_the_same_run(field: str) -> None:
+    # The world service moves a cycle's air while the robots think (World.prepare); a crowd
+    # that collides (the stepwise path) and a drop in between must not change a single value.
+    def run(prepare: bool) -> list[dict[str, object]]:
+        w = World(req(field=field, n_robots=16, world={"spin_up_s": 10.0}))
+        out = [o.model_dump() for o in w.reset()]
+        collisions = 0
+        for k in range(40):
+            if prepare:
+                w.prepare()
+                w.prepare()  # idempotent: one cycle's air, however often asked
+            if k == 20:
+                out.append(w.drop(3, "token vanished").model_dump())
+            obs, truth = w.step(cmds(w, k, v=0.15, w=0.05))
+            out += [o.model_dump() for o in obs] + [truth.model_dump()]
+            collisions += len(truth.collisions)
+        assert collisions > 0
+        return out
+
+    assert run(prepare=True) == run(prepare=False)
+
+
+def test_prepare_before_reset_or_after_the_end_moves_nothing() -> None:
+    w = World(req(n_robots=1, world={"spin_up_s": 0.0}))
+    w.prepare()  # before the spin-up: nothing to move yet
+    reference = World(req(n_robots=1, world={"spin_up_s": 0.0}))
+    assert [o.model_dump() for o in w.reset()] == [o.model_dump() for o in reference.reset()]
+    w.abort("operator stop")
+    n = w.wind.n
+    w.prepare()
+    assert w.wind.n == n
