@@ -32,6 +32,8 @@ import sys
 import time
 from pathlib import Path
 
+from steal import Steal
+
 BENCH = Path(__file__).resolve().parent
 REPO = BENCH.parent
 
@@ -117,8 +119,13 @@ def main() -> None:
         title, argv = todo[n]
         print(f"\n== {n}. {title}: bench/{' '.join(argv)}   (load before: {load()})", flush=True)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, str(BENCH / argv[0]), *argv[1:]], cwd=REPO, check=False)
-        print(f"   ({time.perf_counter() - t0:.0f} s; load after: {load()})", flush=True)
+        with Steal() as stolen:
+            subprocess.run([sys.executable, str(BENCH / argv[0]), *argv[1:]], cwd=REPO, check=False)
+        print(
+            f"   ({time.perf_counter() - t0:.0f} s; load after: {load()}; the hypervisor took "
+            f"{stolen.percent:.1f} % of the CPU time)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

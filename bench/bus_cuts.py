@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from campaign_ratio import campaign, cells, deployment, processes_cpu
 from profile_bus import campaign_cycles
+from steal import Steal
 
 from services.experiments.bus_runner import embedded_deployment
 
@@ -114,11 +115,15 @@ def compare(args: argparse.Namespace) -> None:
         for r in range(args.rounds):
             out: dict[str, tuple[float, dict[str, float], int]] = {}
             dirs: dict[str, Path] = {}
-            for value in (before, after) if r % 2 == 0 else (after, before):
-                dirs[value] = Path(tempfile.mkdtemp(prefix=f"cpt-bench-cuts-{cut}-"))
-                out[value] = one_side(dirs[value], args, common | {var: value})
+            with Steal() as stolen:
+                for value in (before, after) if r % 2 == 0 else (after, before):
+                    dirs[value] = Path(tempfile.mkdtemp(prefix=f"cpt-bench-cuts-{cut}-"))
+                    out[value] = one_side(dirs[value], args, common | {var: value})
             same = cells(dirs[before] / "zenoh") == cells(dirs[after] / "zenoh")
-            print(f"  {cut} round {r + 1} (load {os.getloadavg()[0]:.1f}), cells identical: {same}")
+            print(
+                f"  {cut} round {r + 1} (load {os.getloadavg()[0]:.1f}, the hypervisor took "
+                f"{stolen.percent:.1f} % of the CPU time), cells identical: {same}"
+            )
             for i, value in enumerate((before, after)):
                 wall, cpu, cycles = out[value]
                 total = sum(cpu.values())

@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from steal import Steal
+
 from deploy.deployment import DEFAULT_FILE
 from services.experiments import cli
 from services.experiments.bus_runner import embedded_deployment
@@ -204,9 +206,11 @@ def main() -> None:
         for r in range(args.rounds):
             base = Path(tempfile.mkdtemp(prefix="cpt-bench-ratio-"))
             c0 = cpu_s()
-            inproc = campaign(base / "inproc", "inproc", args, workers, None)
+            with Steal() as stolen_inproc:
+                inproc = campaign(base / "inproc", "inproc", args, workers, None)
             c1, s1 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
-            bus, split = bus_campaign(base, args, workers)
+            with Steal() as stolen_bus:
+                bus, split = bus_campaign(base, args, workers)
             c2, s2 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
             same = cells(base / "inproc") == cells(base / "zenoh")
             ratios.append(bus / inproc)
@@ -217,7 +221,8 @@ def main() -> None:
                 f"bus / in process {bus / inproc:.2f}x, cells identical: {same}\n"
                 f"    CPU: in process {c1 - c0:.1f} s, bus {c2 - c1:.1f} s (this client "
                 f"{s2 - s1:.1f} s + every process of the deployment), CPU ratio "
-                f"{(c2 - c1) / (c1 - c0):.2f}x\n"
+                f"{(c2 - c1) / (c1 - c0):.2f}x; the hypervisor took {stolen_inproc.percent:.1f} % "
+                f"of the CPU time in process, {stolen_bus.percent:.1f} % over the bus\n"
                 f"    bus: {split}"
             )
         if args.rounds > 1:

@@ -27,7 +27,7 @@ from typing import assert_never
 from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch
 from protocol.keys import Keys
-from protocol.messages import Command, RunEnded, TruthFrame
+from protocol.messages import Command, RunEnded
 from services.runtime import Bus, Membership, Publisher, Subscription
 from services.world_sim.lockstep import Action, Advance, Barrier, Drop, Reject, Resend
 from services.world_sim.plume_frame import DEFAULT_EVERY, FrameGrid, frame_of
@@ -48,6 +48,7 @@ class RunState:
     last: Sensed | None = None  # the cycle's sensing, for re-sends
     pubs: dict[int, Publisher] = field(default_factory=dict)  # per-robot observations
     batch_pub: Publisher | None = None  # the fleet's ObservationBatch
+    plume_pub: Publisher | None = None  # PlumeFrames, built only while someone watches
     graces: set[asyncio.Task[None]] = field(default_factory=set)  # robots whose token vanished
 
 
@@ -75,9 +76,12 @@ class RunTask:
         try:
             obs = await asyncio.to_thread(w.reset_sensed)
             async with (
-                self.bus.subscribe(self.keys.cmd(run, "*"), policy="block", maxsize=4096) as cmds,
+                # direct: the cycle waits on these (one thread wake-up less per command).
                 self.bus.subscribe(
-                    self.keys.host_cmd(run, "*"), policy="block", maxsize=1024
+                    self.keys.cmd(run, "*"), policy="block", maxsize=4096, direct=True
+                ) as cmds,
+                self.bus.subscribe(
+                    self.keys.host_cmd(run, "*"), policy="block", maxsize=1024, direct=True
                 ) as batches,
                 contextlib.AsyncExitStack() as pubs,
                 asyncio.TaskGroup() as tg,
@@ -89,6 +93,7 @@ class RunTask:
                 st.batch_pub = pubs.enter_context(
                     self.bus.publisher(self.keys.fleet_obs(run), express=True)
                 )
+                st.plume_pub = pubs.enter_context(self.bus.publisher(self.keys.plume(run)))
                 tg.create_task(self._take_commands(run, st, cmds))
                 tg.create_task(self._take_batches(run, st, batches))
                 tg.create_task(self._watch_robots(run, st))
@@ -100,9 +105,8 @@ class RunTask:
                 st.announced = True
                 self.log.info("run announced", extra={"run": run, "robots": list(w.ids)})
                 await self._await_subscribers(run, w.awaiting)
-                truth = w.truth
                 while True:
-                    await self._emit(run, st, obs, truth)
+                    await self._emit(run, st, obs)
                     if w.ended is not None:
                         break
                     await self._execute(
@@ -118,9 +122,7 @@ class RunTask:
                     # A robot dropped after the barrier's Advance (its token vanished while the
                     # cycle loop was waking) is gone from the world: its last command goes too.
                     live = set(w.ids)
-                    obs, truth = w.step_sensed(
-                        {r: c for r, c in advance.commands.items() if r in live}
-                    )
+                    obs = w.step_observed({r: c for r, c in advance.commands.items() if r in live})
                 raise _RunOver  # stops the helper tasks
         except* _RunOver:
             pass
@@ -172,19 +174,22 @@ class RunTask:
                 case _:
                     assert_never(a)
 
-    async def _emit(self, run: str, st: RunState, obs: Sensed, truth: TruthFrame | None) -> None:
+    async def _emit(self, run: str, st: RunState, obs: Sensed) -> None:
         """Publish a cycle's observations for the robots still live (none once the run has
-        ended: nobody must answer them, as in the in-process wiring) and its truth frame."""
+        ended: nobody must answer them, as in the in-process wiring), then build and publish
+        its truth frame (the robots need not wait for it)."""
         st.last = obs
         if st.world.ended is None:
             await self._send(st, set(st.world.awaiting))
+        truth = st.world.truth
         if truth is not None:
             await self.bus.publish(self.keys.truth(run), truth)
-            if self.plume_every and truth.k % self.plume_every == 0:
-                # For watchers only (docs/viewer.md): well under a millisecond, nobody waits for it.
+            pub = st.plume_pub
+            if self.plume_every and truth.k % self.plume_every == 0 and pub and pub.matching:
+                # For watchers only (docs/viewer.md), so not built when none listens: a third
+                # of a millisecond, in the time the world has while the robots think.
                 w = st.world
-                frame = frame_of(run, truth.k, truth.t_s, w.plume, w.wind, _FRAME_GRID)
-                await self.bus.publish(self.keys.plume(run), frame)
+                pub.put(frame_of(run, truth.k, truth.t_s, w.plume, w.wind, _FRAME_GRID))
 
     async def _send(self, st: RunState, robots: set[int]) -> None:
         """The last cycle's observations of ``robots`` (those still live: the observations of

@@ -23,6 +23,7 @@ the arena altogether: it is no longer an obstacle, observed or in the truth.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -113,7 +114,8 @@ class World:
         self._reset_done = False
         self._air_ready = False  # the next cycle's air has moved (``prepare``)
         self._ended: RunEnded | None = None
-        self.truth: TruthFrame | None = None  # the latest ground truth (cycle k)
+        self._truth: TruthFrame | None = None  # the latest ground truth (cycle k), once built
+        self._truth_of: _TruthValues | None = None  # what it is built from
         self.started = RunStarted(
             run=request.run,
             sim=sim_id,
@@ -131,6 +133,14 @@ class World:
     @property
     def ended(self) -> RunEnded | None:
         return self._ended
+
+    @property
+    def truth(self) -> TruthFrame | None:
+        """The ground truth of the latest cycle (None before ``reset``), built on first use:
+        the world service sends a cycle's observations before it builds this."""
+        if self._truth is None and self._truth_of is not None:
+            self._truth = self._truth_of.frame()
+        return self._truth
 
     @property
     def t_s(self) -> float:
@@ -155,8 +165,7 @@ class World:
             self._physics(min(chunk, steps - start), move=False)
         self._reset_done = True
         self.k = 0
-        sensed, self.truth = self._sense(Contacts())
-        return sensed
+        return self._sense(Contacts())
 
     def step(self, commands: dict[int, Command]) -> tuple[list[Observation], TruthFrame]:
         """Apply cycle k's commands (a missing one keeps the previous); return cycle k + 1."""
@@ -165,6 +174,13 @@ class World:
 
     def step_sensed(self, commands: dict[int, Command]) -> tuple[Sensed, TruthFrame]:
         """``step``, returning cycle k + 1's sensing (services/world_sim/sensed.py)."""
+        sensed = self.step_observed(commands)
+        truth = self.truth
+        assert truth is not None
+        return sensed, truth
+
+    def step_observed(self, commands: dict[int, Command]) -> Sensed:
+        """``step_sensed`` without building the truth frame yet (``truth`` builds it)."""
         if not self._reset_done:
             raise Misuse("step() before reset()")
         if self._ended is not None:
@@ -186,13 +202,12 @@ class World:
                 self.bodies.command(i, cmd.v_m_s, cmd.omega_rad_s)
         self._physics(self.params.substeps, move=True)
         self.k += 1
-        sensed, truth = self._sense(self.bodies.take_contacts())
-        self.truth = truth
+        sensed = self._sense(self.bodies.take_contacts())
         if self._home.all():
             self._end("all_home")
         elif self.t_s >= self.request.time_limit_s - 1e-9:
             self._end("timeout")
-        return sensed, truth
+        return sensed
 
     def prepare(self) -> None:
         """Move the next cycle's air now, before its commands are known (idempotent).
@@ -284,11 +299,12 @@ class World:
             self.wind.advance()
             plume.record()
 
-    def _sense(self, contacts: Contacts) -> tuple[Sensed, TruthFrame]:
-        """This cycle's sensing and truth. Built with ``model_construct`` (no validation:
-        a quarter of a 4-robot run's time otherwise): every value is bounded by construction
-        (clipped winds and camera fixes, ADC range, wrapped angles, bodies inside the walls),
-        and tests/unit/world_sim/test_world.py validates every message of whole runs."""
+    def _sense(self, contacts: Contacts) -> Sensed:
+        """This cycle's sensing, and what its truth frame is built from. Built with
+        ``model_construct`` (no validation: a quarter of a 4-robot run's time otherwise): every
+        value is bounded by construction (clipped winds and camera fixes, ADC range, wrapped
+        angles, bodies inside the walls), and tests/unit/world_sim/test_world.py validates every
+        message of whole runs."""
         run, k, t = self.request.run, self.k, self.t_s
         b = self.bodies
         wind = self.wind.velocity(b.z)
@@ -315,40 +331,76 @@ class World:
             wind_rel_v=rel_v,
             at_source=[self.referee.judge(r, q) for r, q in zip(self.ids, poses, strict=True)],
         )
-        wu = np.clip(wind.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
-        wv = np.clip(wind.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
-        truth = TruthFrame.model_construct(
+        self._truth = None
+        self._truth_of = _TruthValues(
             run=run,
             k=k,
             t_s=t,
+            ids=list(self.ids),
+            z=b.z.copy(),
+            theta=b.theta.copy(),
+            conc=self._conc.copy(),
+            gas=gas,
+            wind=wind,
+            home=self._home.copy(),
+            contacts=contacts,
+            n_puffs=self.plume.n,
+        )
+        return sensed
+
+
+@dataclass(frozen=True, slots=True)
+class _TruthValues:
+    """A cycle's ground truth as the world had it, before it is made a ``TruthFrame``."""
+
+    run: str
+    k: int
+    t_s: float
+    ids: list[int]
+    z: np.ndarray  # complex positions, aligned with ids
+    theta: np.ndarray
+    conc: np.ndarray
+    gas: list[int]
+    wind: np.ndarray  # complex wind at each robot
+    home: np.ndarray
+    contacts: Contacts
+    n_puffs: int
+
+    def frame(self) -> TruthFrame:
+        ids, z, contacts = self.ids, self.z, self.contacts
+        wu = np.clip(self.wind.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
+        wv = np.clip(self.wind.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
+        return TruthFrame.model_construct(
+            run=self.run,
+            k=self.k,
+            t_s=self.t_s,
             robots=[
                 RobotTruth.model_construct(
                     robot=r,
-                    x=float(b.z[i].real),
-                    y=float(b.z[i].imag),
-                    theta=float(b.theta[i]),
-                    conc=max(float(self._conc[i]), 0.0),
-                    gas=gas[i],
+                    x=float(z[i].real),
+                    y=float(z[i].imag),
+                    theta=float(self.theta[i]),
+                    conc=max(float(self.conc[i]), 0.0),
+                    gas=self.gas[i],
                     wind_u=wu[i],
                     wind_v=wv[i],
-                    home=bool(self._home[i]),
+                    home=bool(self.home[i]),
                 )
-                for i, r in enumerate(self.ids)
+                for i, r in enumerate(ids)
             ],
             # The wire holds 1024 contacts a cycle; more happen only in crowds of hundreds.
             collisions=(
                 [
-                    Collision.model_construct(a=self.ids[i], b=self.ids[j], x=z.real, y=z.imag)
-                    for (i, j), z in sorted(contacts.pairs.items())
+                    Collision.model_construct(a=ids[i], b=ids[j], x=p.real, y=p.imag)
+                    for (i, j), p in sorted(contacts.pairs.items())
                 ]
                 + [
-                    Collision.model_construct(a=self.ids[i], b=None, x=z.real, y=z.imag)
-                    for i, z in sorted(contacts.walls.items())
+                    Collision.model_construct(a=ids[i], b=None, x=p.real, y=p.imag)
+                    for i, p in sorted(contacts.walls.items())
                 ]
             )[:1024],
-            n_puffs=min(self.plume.n, 10_000_000),
+            n_puffs=min(self.n_puffs, 10_000_000),
         )
-        return sensed, truth
 
 
 def heading_error(a: float, b: float) -> float:
