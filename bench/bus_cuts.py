@@ -9,7 +9,9 @@ before, uvloop after; services/runtime/service.py); ``codec`` is ``CPT_FAST_CODE
 every hot message through pydantic; 1 after: the compiled path of protocol/fast.py); ``tracker``
 is ``CPT_TRACKER_TRUTH`` (json before: each truth frame re-encoded to JSON into SQLite and parsed
 back by pydantic at the run's end; wire after: the bytes that arrived, read back by a msgspec
-Struct of the fields a trajectory keeps; services/tracker/storage.py); ``code`` compares whole
+Struct of the fields a trajectory keeps; services/tracker/storage.py); ``air`` is
+``CPT_WORLD_AIR`` (in_step before: the world moves a cycle's air after the commands are in;
+ahead after: while the robots think, services/world_sim/run.py); ``code`` compares whole
 commits, ``--against REV`` (a detached worktree of REV on ``PYTHONPATH`` for the deployment
 before, this checkout after: for cuts that have no switch of their own). Each round
 runs the campaign through a fresh deployment once per side, the sides alternating (the machine
@@ -43,6 +45,7 @@ CUTS: dict[str, tuple[str, str, str]] = {
     "loop": ("CPT_EVENT_LOOP", "asyncio", "uvloop"),
     "codec": ("CPT_FAST_CODEC", "0", "1"),
     "tracker": ("CPT_TRACKER_TRUTH", "json", "wire"),
+    "air": ("CPT_WORLD_AIR", "in_step", "ahead"),
 }
 
 

@@ -379,8 +379,7 @@ class AgentHost:
             # Declared once per run (express, as the world's observations): a put on it skips
             # the session's per-put key parsing.
             run.cmd_pub = pubs.enter_context(self.bus.publisher(cmd_key, express=True))
-            # direct: the world waits for the answer (one thread wake-up less per cycle).
-            async with self.bus.subscribe(key, policy="block", maxsize=256, direct=True) as sub:
+            async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
                 async for sample in sub:
                     batch = self._decode(sample.payload, ObservationBatch, sample.key)
                     if batch is not None and batch.run == started.run:
@@ -441,7 +440,7 @@ class AgentHost:
 
     async def _robot_loop(self, started: RunStarted, robot: int, rr: RobotRun) -> None:
         key = self.keys.obs(started.run, robot)
-        async with self.bus.subscribe(key, policy="block", maxsize=256, direct=True) as sub:
+        async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
             async for sample in sub:
                 obs = self._decode(sample.payload, Observation, sample.key)
                 if obs is None or obs.robot != robot:

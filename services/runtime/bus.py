@@ -225,7 +225,6 @@ class Bus:
         policy: Policy = "block",
         maxsize: int = 1024,
         attachments: bool = False,
-        direct: bool = False,
     ) -> AsyncIterator[Subscription]:
         """Subscribe to ``key`` (may contain ``*``/``**``) with a bounded queue and a policy.
 
@@ -233,22 +232,17 @@ class Bus:
         GIL hand-over and one loop wake-up per batch, not per sample); a full queue holds
         Zenoh's receive path. ``drop_oldest``: a callback into a deque that drops the oldest.
         ``attachments``: fill ``Sample.attachment`` (off by default: it costs per sample).
-        ``direct``: Zenoh's own thread puts each sample into the queue (no thread between it
-        and the loop: one thread wake-up less per message), for the few messages a cycle that
-        a lock-step cycle waits on; with ``block`` a full queue holds Zenoh's thread, as a full
-        channel does.
+        (Zenoh's own thread putting each sample into the queue, no drain thread, was measured
+        and dropped: +7 % wall time on the lock-step keys, docs/performance.md section 8.)
         """
         bridge: Bridge[Sample] = Bridge(self._running_loop(), policy=policy, maxsize=maxsize)
         convert = to_sample_with_attachment if attachments else to_sample
-        if direct or policy == "drop_oldest":
+        if policy == "drop_oldest":
 
             def on_sample(s: zenoh.Sample) -> None:
                 bridge.put(convert(s))
 
-            handler: Any = (
-                zenoh.handlers.Callback(on_sample, indirect=False) if direct else on_sample
-            )
-            sub: Any = self.session.declare_subscriber(key, handler)
+            sub: Any = self.session.declare_subscriber(key, on_sample)
             drainer = None
         else:
             sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(maxsize))

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import assert_never
@@ -35,6 +36,9 @@ from services.world_sim.sensed import Sensed
 from services.world_sim.world import World
 
 _FRAME_GRID = FrameGrid()
+# The air moved while the robots think (default); ``CPT_WORLD_AIR=in_step`` moves it in the
+# step, as before, for bench/bus_cuts.py's side by side (docs/performance.md section 8).
+AIR_AHEAD = os.environ.get("CPT_WORLD_AIR", "ahead") != "in_step"
 
 
 @dataclass
@@ -76,12 +80,9 @@ class RunTask:
         try:
             obs = await asyncio.to_thread(w.reset_sensed)
             async with (
-                # direct: the cycle waits on these (one thread wake-up less per command).
+                self.bus.subscribe(self.keys.cmd(run, "*"), policy="block", maxsize=4096) as cmds,
                 self.bus.subscribe(
-                    self.keys.cmd(run, "*"), policy="block", maxsize=4096, direct=True
-                ) as cmds,
-                self.bus.subscribe(
-                    self.keys.host_cmd(run, "*"), policy="block", maxsize=1024, direct=True
+                    self.keys.host_cmd(run, "*"), policy="block", maxsize=1024
                 ) as batches,
                 contextlib.AsyncExitStack() as pubs,
                 asyncio.TaskGroup() as tg,
@@ -112,7 +113,7 @@ class RunTask:
                     await self._execute(
                         run, st, st.barrier.cycle_started(w.k, w.awaiting, loop.time())
                     )
-                    if st.advance is None:
+                    if st.advance is None and AIR_AHEAD:
                         # While the robots think: the next cycle's air, which does not wait
                         # for their commands (World.prepare); the step then has less to do.
                         w.prepare()

@@ -27,11 +27,10 @@ async def pair() -> AsyncIterator[tuple[Bus, Bus]]:
         yield a, b
 
 
-@pytest.mark.parametrize("direct", [False, True], ids=["drain thread", "direct"])
-async def test_publish_subscribe_messages_in_order(pair: tuple[Bus, Bus], direct: bool) -> None:
+async def test_publish_subscribe_messages_in_order(pair: tuple[Bus, Bus]) -> None:
     a, b = pair
     key = a.keys.cmd("r1", 2)
-    async with a.subscribe(a.keys.cmd("r1", "*"), policy="block", maxsize=16, direct=direct) as sub:
+    async with a.subscribe(a.keys.cmd("r1", "*"), policy="block", maxsize=16) as sub:
         await b.wait_subscribers(key, timeout_s=5)
         sent = [Command(run="r1", robot=2, k=k, v_m_s=0.1, omega_rad_s=0.0) for k in range(500)]
         for m in sent:
@@ -43,15 +42,11 @@ async def test_publish_subscribe_messages_in_order(pair: tuple[Bus, Bus], direct
         assert sub.dropped == 0
 
 
-@pytest.mark.parametrize("direct", [False, True], ids=["drain thread", "direct"])
-async def test_block_policy_never_drops_with_a_slow_consumer(
-    pair: tuple[Bus, Bus], direct: bool
-) -> None:
-    # direct: Zenoh's own thread waits for room in the queue, as it does on a full channel.
+async def test_block_policy_never_drops_with_a_slow_consumer(pair: tuple[Bus, Bus]) -> None:
     a, b = pair
     key = a.keys.diag("flood")
     n = 5000
-    async with a.subscribe(key, policy="block", maxsize=4, direct=direct) as sub:
+    async with a.subscribe(key, policy="block", maxsize=4) as sub:
         await b.wait_subscribers(key, timeout_s=5)
 
         async def produce() -> None:
