@@ -4,7 +4,9 @@
 
 Runs the main job exactly as the README's first line does after its install (``cpt reproduce
 --out DIR``: the embedded default deployment, every run over the bus, the command's defaults),
-in a fresh directory, and prints its wall time, split into the deployment's start and the
+in a fresh directory that is also its working directory (a fresh clone's: the VT replicas'
+runs/vt_store and the tracker's .cpt/ start empty; this checkout's hold every earlier bench's
+databases, which idle replicas keep re-announcing), and prints its wall time, split into the deployment's start and the
 campaign, the learner's sequences and each sweep (their ``wall_s`` from each part's
 ``summary.json``), with the number of runs and the runs per second of each part, and the load
 before and after. The install is not counted (it is pip's, not ours). Takes 5-15 minutes.
@@ -19,6 +21,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from steal import Steal
 
 AIM_S = 300.0
 
@@ -42,12 +46,14 @@ def main() -> int:
     p.add_argument("--keep", type=Path, default=None, help="write here instead of a temp dir")
     p.add_argument("extra", nargs="*", help="more cpt reproduce flags, after --")
     args = p.parse_args()
-    out = args.keep or Path(tempfile.mkdtemp(prefix="cpt-bench-reproduce-")) / "reproduce"
+    work = Path(tempfile.mkdtemp(prefix="cpt-bench-reproduce-"))
+    out = (args.keep or work / "reproduce").resolve()
     cmd = [sys.executable, "-m", "deploy.cli", "reproduce", "--out", str(out), "--no-progress"]
     cmd += args.extra
     print(f"$ {' '.join(cmd[2:])}   (load {load()})", flush=True)
     t0 = time.perf_counter()
-    code = subprocess.run(cmd, stdout=subprocess.DEVNULL, check=False).returncode
+    with Steal() as stolen:
+        code = subprocess.run(cmd, stdout=subprocess.DEVNULL, cwd=work, check=False).returncode
     wall = time.perf_counter() - t0
     if code:
         print(f"cpt reproduce exited {code}")
@@ -61,7 +67,8 @@ def main() -> int:
     verdict = "met" if wall <= AIM_S else "missed"
     print(
         f"  cpt reproduce: {wall:.1f} s wall, {sum(r for *_, r in rows)} runs over the bus "
-        f"(aim <= {AIM_S:.0f} s): {verdict}; load {load()} at the end"
+        f"(aim <= {AIM_S:.0f} s): {verdict}; load {load()} at the end; the hypervisor took "
+        f"{stolen.percent:.1f} % of the CPU time"
     )
     return 0
 
