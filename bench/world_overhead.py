@@ -5,8 +5,9 @@
 Each round runs the same campaign twice, back to back, one worker:
 
 - in process, with the world's physics timed where it runs: ``World.reset_sensed`` (the plume's
-  spin-up) and ``World.step_sensed`` (a cycle's sub-steps, sensing and the messages' values),
-  by this thread's CPU clock; the number of steps is the campaign's cycle count;
+  spin-up) and ``World.step_sensed`` (a cycle's sub-steps, its air included, sensing and the
+  messages' values; ``World.prepare`` too, where it moves the air ahead), by this thread's CPU
+  clock; the number of steps is the campaign's cycle count;
 - over the bus (a fresh default deployment, as bench/campaign_ratio.py starts it), with the world
   service's CPU read from /proc before and after the campaign.
 
