@@ -44,10 +44,11 @@ def deployment(base: Path, sims: int, agents: int) -> Path:
     an idle replica re-sends each database's digest every 2 s)."""
     text = DEFAULT_FILE.read_text()
     head, _, _ = text.partition("[services.world_sim]")
-    replicas = 'ids = ["vt0", "vt1", "vt2"]\n'
+    replica_ids = ("vt0", "vt1", "vt2")
+    replicas = "ids = [" + ", ".join(f'"{r}"' for r in replica_ids) + "]\n"
     if replicas not in head:
         raise SystemExit(f"{DEFAULT_FILE} no longer lists the replicas as {replicas!r}")
-    data = ", ".join(f'{r} = ["--data", "{base / f"{r}.sqlite"}"]' for r in ("vt0", "vt1", "vt2"))
+    data = ", ".join(f'{r} = ["--data", "{base / f"{r}.sqlite"}"]' for r in replica_ids)
     head = head.replace(replicas, f"{replicas}instance_args = {{ {data} }}\n")
     tracker = '[services.tracker]\nmodule = "services.tracker"\nids = ["0"]\n'
     if tracker not in head:

@@ -271,7 +271,6 @@ async def bus_part(endpoint: str, req: RunRequest, pings: int) -> dict[str, Any]
         "accepted": spy.t_accepted - spy.t0,
         "announced": first.get("announce", nan) - spy.t0,
         "briefed": first.get("brief", nan) - spy.t0,
-        "first obs": min(obs) - spy.t0 if obs else nan,
     }
     return {"wall_s": wall, "rt": rt, **bd}
 

@@ -6,8 +6,8 @@ Runs the main job exactly as the README's first line does after its install (``c
 --out DIR``: the embedded default deployment, every run over the bus, the command's defaults),
 in a fresh directory that is also its working directory (a fresh clone's: the VT replicas'
 runs/vt_store and the tracker's .cpt/ start empty; this checkout's hold every earlier bench's
-databases, which idle replicas keep re-announcing), and prints its wall time, split into the deployment's start and the
-campaign, the learner's sequences and each sweep (their ``wall_s`` from each part's
+databases, which idle replicas keep re-announcing), and prints its wall time, split into the
+deployment's start and the campaign, the learner's sequences and each sweep (their ``wall_s`` from each part's
 ``summary.json``), with the number of runs and the runs per second of each part, and the load
 before and after. The install is not counted (it is pip's, not ours). Takes 5-15 minutes.
 """

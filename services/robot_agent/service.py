@@ -134,7 +134,6 @@ class _Run:
     ended: bool = False
     tracks: Tracks | None = None  # batched cycle: the camera tracks the hosted robots share
     frame_k: int = -1  # the newest frame ``tracks`` has taken
-    cmd_pub: Publisher | None = None  # batched cycle: the run's host/<host>/cmd publisher
 
 
 @dataclass
@@ -374,18 +373,16 @@ class AgentHost:
     async def _batch_loop(self, run: _Run) -> None:
         started = run.started
         key = self.keys.fleet_obs(started.run)
-        cmd_key = self.keys.host_cmd(started.run, self.host)
-        with contextlib.ExitStack() as pubs:
-            # Declared once per run (express, as the world's observations): a put on it skips
-            # the session's per-put key parsing.
-            run.cmd_pub = pubs.enter_context(self.bus.publisher(cmd_key, express=True))
+        # Declared once per run (express, as the world's observations): a put on it skips the
+        # session's per-put key parsing.
+        with self.bus.publisher(self.keys.host_cmd(started.run, self.host), express=True) as cmds:
             async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
                 async for sample in sub:
                     batch = self._decode(sample.payload, ObservationBatch, sample.key)
                     if batch is not None and batch.run == started.run:
-                        await self.answer_batch(run, batch)
+                        await self.answer_batch(run, batch, cmds)
 
-    async def answer_batch(self, run: _Run, batch: ObservationBatch) -> None:
+    async def answer_batch(self, run: _Run, batch: ObservationBatch, cmds_pub: Publisher) -> None:
         """One ObservationBatch -> each hosted robot's cycle -> one CommandBatch -> events."""
         tracks, started = run.tracks, run.started
         assert tracks is not None
@@ -428,12 +425,7 @@ class AgentHost:
         results = [await one(robot, obs) for robot, obs in mine]
         cmds = [c for c, _ in results if c is not None]
         if cmds:
-            out = CommandBatch(run=started.run, k=batch.k, commands=cmds)
-            if run.cmd_pub is not None:
-                run.cmd_pub.put(out)
-            else:
-                key = self.keys.host_cmd(started.run, self.host)
-                await self.bus.publish(key, out, express=True)
+            cmds_pub.put(CommandBatch(run=started.run, k=batch.k, commands=cmds))
         for (robot, _), (_, events) in zip(mine, results, strict=True):
             for e in events:
                 await self.bus.publish(self.keys.event(started.run, robot), e)
