@@ -62,26 +62,43 @@ def worktree(rev: str) -> Iterator[Path]:
         subprocess.run([*git, "worktree", "remove", "--force", str(path)], check=False)
 
 
-def one_side(
-    base: Path, args: argparse.Namespace, env: dict[str, str]
-) -> tuple[float, dict[str, float], int]:
-    """A fresh deployment under ``env``, the campaign, its stop: campaign wall time, each
-    process's campaign CPU, the cycles run."""
+@contextlib.contextmanager
+def side(env: dict[str, str], cwd: Path) -> Iterator[None]:
+    """``env`` set and ``cwd`` the working directory while a side's deployment runs.
+
+    The directory matters for the ``code`` cut: ``python -m`` puts the working directory first
+    on a child's ``sys.path``, before ``PYTHONPATH``, so a deployment started from this checkout
+    runs this checkout's code whatever ``PYTHONPATH`` says. Each side starts from its own fresh
+    directory (as a fresh clone's deployment would: no stores of earlier benches either)."""
     saved = {k: os.environ.get(k) for k in env}
+    here = Path.cwd()
     os.environ.update(env)
+    os.chdir(cwd)
     try:
-        with embedded_deployment("cpt", base / "logs", deployment(base, 1, 1)) as endpoint:
-            started = processes_cpu(endpoint)
-            t0 = time.perf_counter()
-            campaign(base / "zenoh", "zenoh", args, 1, endpoint)
-            wall = time.perf_counter() - t0
-            ended = processes_cpu(endpoint)
+        yield
     finally:
+        os.chdir(here)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def one_side(
+    base: Path, args: argparse.Namespace, env: dict[str, str]
+) -> tuple[float, dict[str, float], int]:
+    """A fresh deployment under ``env``, the campaign, its stop: campaign wall time, each
+    process's campaign CPU, the cycles run."""
+    with (
+        side(env, base),
+        embedded_deployment("cpt", base / "logs", deployment(base, 1, 1)) as endpoint,
+    ):
+        started = processes_cpu(endpoint)
+        t0 = time.perf_counter()
+        campaign(base / "zenoh", "zenoh", args, 1, endpoint)
+        wall = time.perf_counter() - t0
+        ended = processes_cpu(endpoint)
     cpu = {k: v - started.get(k, 0.0) for k, v in ended.items()}
     return wall, cpu, campaign_cycles(base / "logs")
 

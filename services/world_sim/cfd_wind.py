@@ -13,16 +13,22 @@ the cost of the kinematic lookup.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 
 from protocol.messages import ParamValue
-from services.world_sim.airflow_cache import frames as cached_frames
-from services.world_sim.airflow_cfd import FlowSpec, flow_spec
 from services.world_sim.layout import Layout, layout_for_field
 from services.world_sim.params import WorldParams
 from services.world_sim.wind import WindField, build_wind
+
+if TYPE_CHECKING:
+    from services.world_sim.airflow_cfd import FlowSpec
+
+# The solver and its cache are imported where a computed flow is asked for, not here: scipy's
+# sparse and ndimage packages are 0.5 s of a simulator's start that the kinematic air never uses
+# (docs/performance.md section 8.3).
 
 
 @njit(cache=True)
@@ -113,6 +119,9 @@ class CfdWind:
 
 def build_cfd_wind(field: str, layout: Layout, p: WorldParams, rng: np.random.Generator) -> CfdWind:
     """Field M, S or N's computed wind (cached on disk), its start time drawn from ``rng``."""
+    from services.world_sim.airflow_cache import frames as cached_frames
+    from services.world_sim.airflow_cfd import flow_spec
+
     spec = flow_spec(field, layout, p)
     frames = cached_frames(spec)
     record_s = spec.record_frames * spec.frame_s
@@ -137,4 +146,7 @@ def prepare_air(field: str, world: Mapping[str, ParamValue]) -> None:
     """
     p = WorldParams.from_params(world)
     if p.airflow == "cfd":
+        from services.world_sim.airflow_cache import frames as cached_frames
+        from services.world_sim.airflow_cfd import flow_spec
+
         cached_frames(flow_spec(field, layout_for_field(field), p))

@@ -22,8 +22,8 @@ diffuse out of a sweeping jet would pile up in still air). Everywhere there is t
 ``room_flow_m_s``), added everywhere. Several jets (N) add up.
 
 Emission direction phi = axis + (scope/2) sin(2 pi t / T + phase) + OU noise (+ a shared OU
-meander for N). The OU processes are exact discretisations (AR(1)), generated ahead in blocks with
-``scipy.signal.lfilter``; lookups only ever read the past. Positions and velocities are complex
+meander for N). The OU processes are exact discretisations (AR(1)), generated ahead in blocks by
+the recursion ``_ou`` runs; lookups only ever read the past. Positions and velocities are complex
 numbers x + iy (m, m/s): one numpy op moves both axes.
 """
 
@@ -33,7 +33,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from services.world_sim.layout import Jet, Layout
 from services.world_sim.params import WorldParams
@@ -84,8 +83,17 @@ def _ou(
         return np.zeros(n)
     a = math.exp(-dt_s / tau_s)
     b = sigma * math.sqrt(1.0 - a * a)
-    out, _ = lfilter([b], [1.0, -a], rng.standard_normal(n), zi=[a * x0])
-    return np.asarray(out)
+    # x_k = a x_(k-1) + b e_k, each product and sum rounded in the order of scipy's lfilter (its
+    # transposed direct form: y = z + b e, then z = a y), which generated these streams before:
+    # the same bits. A plain loop, so that a simulator's start does not import scipy.signal
+    # (0.7-0.9 s of its start, docs/performance.md section 8.3); 512 steps take about 0.1 ms.
+    out = np.empty(n)
+    z = a * x0
+    for k, e in enumerate(rng.standard_normal(n).tolist()):
+        y = z + b * e
+        out[k] = y
+        z = a * y
+    return out
 
 
 class WindField:

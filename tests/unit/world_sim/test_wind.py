@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from services.world_sim.layout import layout_for_field
 from services.world_sim.params import WorldParams
-from services.world_sim.wind import JetSpec, WindField, build_wind
+from services.world_sim.wind import JetSpec, WindField, _ou, build_wind
 
 
 def fan(decay_length_m: float) -> JetSpec:
@@ -133,3 +135,26 @@ def test_same_seed_same_wind_different_seed_different() -> None:
 def test_field_name_must_be_known() -> None:
     with pytest.raises(ValueError, match="unknown field"):
         build_wind("X", layout_for_field("M"), WorldParams(), np.random.default_rng(0))
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 600),
+    sigma=st.floats(1e-4, 10.0),
+    tau_s=st.floats(0.01, 100.0),
+    dt_s=st.floats(0.001, 1.0),
+    x0=st.floats(-10.0, 10.0),
+)
+@settings(max_examples=200, deadline=None)
+def test_the_ou_streams_are_scipys_lfilter_bit_for_bit(
+    seed: int, n: int, sigma: float, tau_s: float, dt_s: float, x0: float
+) -> None:
+    # The recursion replaced scipy.signal.lfilter (kept out of a simulator's start): every
+    # seeded wind must stay the one the fingerprinted runs drew.
+    from scipy.signal import lfilter
+
+    a = math.exp(-dt_s / tau_s)
+    b = sigma * math.sqrt(1.0 - a * a)
+    want, _ = lfilter([b], [1.0, -a], np.random.default_rng(seed).standard_normal(n), zi=[a * x0])
+    got = _ou(np.random.default_rng(seed), n, sigma, tau_s, dt_s, x0)
+    assert got.tobytes() == np.asarray(want).tobytes()
