@@ -11,7 +11,9 @@ is ``CPT_TRACKER_TRUTH`` (json before: each truth frame re-encoded to JSON into 
 back by pydantic at the run's end; wire after: the bytes that arrived, read back by a msgspec
 Struct of the fields a trajectory keeps; services/tracker/storage.py); ``air`` is
 ``CPT_WORLD_AIR`` (in_step before: the world moves a cycle's air after the commands are in;
-ahead after: while the robots think, services/world_sim/run.py); ``code`` compares whole
+ahead after: while the robots think, services/world_sim/run.py); ``truth`` is ``CPT_WORLD_TRUTH``
+(each before: a TruthFrame published every cycle; batched after: a lock-step run's frames in
+TruthBatches, services/world_sim/truth_batch.py); ``code`` compares whole
 commits, ``--against REV`` (a detached worktree of REV on ``PYTHONPATH`` for the deployment
 before, this checkout after: for cuts that have no switch of their own). Each round
 runs the campaign through a fresh deployment once per side, the sides alternating (the machine
@@ -46,6 +48,7 @@ CUTS: dict[str, tuple[str, str, str]] = {
     "codec": ("CPT_FAST_CODEC", "0", "1"),
     "tracker": ("CPT_TRACKER_TRUTH", "json", "wire"),
     "air": ("CPT_WORLD_AIR", "in_step", "ahead"),
+    "truth": ("CPT_WORLD_TRUTH", "each", "batched"),
 }
 
 

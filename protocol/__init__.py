@@ -3,7 +3,7 @@
 from protocol import messages as _messages
 from protocol import vt as vt  # the VT store's messages: importing registers them
 from protocol.base import PROTOCOL_VERSION, Message, Point
-from protocol.batch import CommandBatch, ObservationBatch, RobotReading
+from protocol.batch import CommandBatch, ObservationBatch, RobotReading, TruthBatch
 from protocol.codec import decode, encode, register, registered_kinds, to_wire, unpack
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.fast import register as _fast_register
@@ -51,6 +51,7 @@ register(
     RobotReading,
     ObservationBatch,
     CommandBatch,
+    TruthBatch,
 )
 _fast_register(ObservationBatch, CommandBatch, TruthFrame, Observation, Command)
 del _messages, _fast_register
@@ -83,6 +84,7 @@ __all__ = [
     "RunRequest",
     "RunStarted",
     "TrackOutRecord",
+    "TruthBatch",
     "TruthFrame",
     "check_id",
     "decode",

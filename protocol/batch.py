@@ -13,6 +13,11 @@ each listing every other robot's camera fix (a cycle's wire content grows as n^2
 
 The per-robot ``obs`` and ``cmd`` messages stay: a simulator sends each robot's ``Observation``
 only while a subscriber on its per-robot key exists, and takes commands from both channels.
+
+- ``run/<run>/truth`` (pub, simulator): besides a single ``TruthFrame``, a ``TruthBatch`` -- the
+  encoded frames of consecutive cycles of a lock-step run that steps faster than its watchers
+  need, in cycle order (docs/contracts.md, "Truth in batches"). One publication and one wake-up
+  of each watcher for many cycles, off the cycles' critical path.
 """
 
 from __future__ import annotations
@@ -22,7 +27,16 @@ from typing import Annotated, Literal
 from pydantic import Field
 
 from protocol.base import Cycle, Finite, Message, Name, NonNeg, RobotId, WindComponent
-from protocol.messages import MAX_FLEET, Command, Observation, RobotPose
+from protocol.codec import decode
+from protocol.errors import ErrorCode, ProtocolError
+from protocol.messages import (
+    MAX_FLEET,
+    Command,
+    Observation,
+    RobotDropped,
+    RobotPose,
+    TruthFrame,
+)
 
 
 class RobotReading(Message):
@@ -81,3 +95,41 @@ class CommandBatch(Message):
     run: Name
     k: Cycle
     commands: Annotated[list[Command], Field(max_length=MAX_FLEET)]
+
+
+# Frames in one TruthBatch: the simulator sends at most 16 (services/world_sim/truth_batch.py);
+# the bound leaves room for another sender, and with the payload cap keeps a batch small.
+MAX_BATCH_FRAMES = 64
+
+
+class TruthBatch(Message):
+    """Consecutive ``TruthFrame``s of ``run``, each as its own encoded bytes, in cycle order.
+
+    The frames stay encoded so that a receiver that keeps them as they came (the tracker,
+    docs/tracker.md) takes each one's bytes without re-encoding; each is checked as a
+    ``TruthFrame`` of ``run`` when it is read, as if it had come alone."""
+
+    kind: Literal["truth_batch"] = "truth_batch"
+    run: Name
+    frames: Annotated[list[bytes], Field(min_length=1, max_length=MAX_BATCH_FRAMES)]
+
+
+# What one publication on ``run/<run>/truth`` may be.
+TRUTH_KINDS = (TruthFrame, RobotDropped, TruthBatch)
+
+
+def truth_frames(msg: TruthFrame | RobotDropped | TruthBatch) -> list[TruthFrame | RobotDropped]:
+    """What one publication on ``run/<run>/truth`` carries, in order: a ``TruthFrame`` or a
+    ``RobotDropped`` alone, or a ``TruthBatch``'s frames, each decoded and checked as a
+    TruthFrame of the batch's run (``ProtocolError`` for anything else, as ``decode``)."""
+    if not isinstance(msg, TruthBatch):
+        return [msg]
+    out: list[TruthFrame | RobotDropped] = []
+    for raw in msg.frames:
+        frame = decode(raw, [TruthFrame])
+        if frame.run != msg.run:
+            raise ProtocolError(
+                ErrorCode.WRONG_CHANNEL, f"a frame of {frame.run} in a batch of {msg.run}"
+            )
+        out.append(frame)
+    return out

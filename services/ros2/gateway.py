@@ -19,7 +19,7 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any, Protocol
 
-from protocol.batch import CommandBatch, ObservationBatch
+from protocol.batch import CommandBatch, ObservationBatch, TruthBatch, truth_frames
 from protocol.codec import decode
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
@@ -175,6 +175,10 @@ class Gateway:
     def on_message(self, msg: Any) -> None:
         if isinstance(msg, TruthFrame):
             self.on_truth(msg)
+        elif isinstance(msg, TruthBatch):  # a lock-step run's frames, each in turn
+            for frame in truth_frames(msg):
+                if isinstance(frame, TruthFrame):
+                    self.on_truth(frame)
         elif isinstance(msg, ObservationBatch):
             for r in msg.readings:
                 self.on_reading(r.robot, r.wind_rel_u, r.wind_rel_v)

@@ -65,20 +65,24 @@ class ServiceContext:
         try:
             return decode(sample.payload, expect=kinds)
         except ProtocolError as exc:
-            self.bad_messages += 1
-            events = self.throttle.admit(("bad message", exc.code), time.monotonic())
-            if events is not None:  # one line per code per interval (services/runtime/throttle.py)
-                self.log.warning(
-                    "bad message",
-                    extra={
-                        "key": sample.key,
-                        "code": exc.code,
-                        "reason": exc.reason,
-                        "bad": self.bad_messages,
-                        "events": events,
-                    },
-                )
+            self.bad(sample.key, exc)
             return None
+
+    def bad(self, key: str, exc: ProtocolError) -> None:
+        """A payload refused on ``key``: counted, logged once per code per interval."""
+        self.bad_messages += 1
+        events = self.throttle.admit(("bad message", exc.code), time.monotonic())
+        if events is not None:  # one line per code per interval (services/runtime/throttle.py)
+            self.log.warning(
+                "bad message",
+                extra={
+                    "key": key,
+                    "code": exc.code,
+                    "reason": exc.reason,
+                    "bad": self.bad_messages,
+                    "events": events,
+                },
+            )
 
     def ready(self) -> None:
         """Declare this instance's liveliness token (idempotent). ``run_service(ready="auto")``

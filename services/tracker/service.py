@@ -25,6 +25,7 @@ from typing import Any
 
 import msgpack
 
+from protocol.batch import TruthBatch
 from protocol.codec import check_fast, decode
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import (
@@ -36,7 +37,7 @@ from protocol.messages import (
     TrackOutRecord,
     TruthFrame,
 )
-from services.runtime import IncomingQuery, Membership, ServiceContext
+from services.runtime import IncomingQuery, Membership, Sample, ServiceContext
 from services.tracker.collector import Collector
 from services.tracker.storage import RunStore
 
@@ -171,22 +172,43 @@ class TrackerService:
     async def _consume_truth(self, sub: Any) -> None:
         """Truth frames, kept as the bytes that came (storage.py): validated by the compiled
         path without the message built, of which the store needs the run and the cycle. What
-        that path does not take (a robot dropped, bytes from another encoder, a bad payload)
-        goes through ``decoded`` as any message does."""
+        that path does not take (a robot dropped, a batch of frames, bytes from another
+        encoder, a bad payload) goes through ``decoded`` as any message does; a batch's frames
+        are then taken one by one, each as if it had come alone."""
         async for batch in sub.batches(limit=512):
             for sample in batch:
-                if self._keep_wire:
-                    fields = check_fast(sample.payload, TruthFrame)
-                    if fields is not None:
-                        self.collector.on_wire_truth(fields.run, fields.k, sample.payload)
-                        continue
-                msg = self.ctx.decoded(sample, (TruthFrame, RobotDropped))
-                if msg is not None:
+                if self._keep_wire and self._wire_truth(sample.payload):
+                    continue
+                msg = self.ctx.decoded(sample, (TruthFrame, RobotDropped, TruthBatch))
+                if isinstance(msg, TruthBatch):
+                    for frame in msg.frames:
+                        self._batched_truth(msg.run, frame, sample.key)
+                elif msg is not None:
                     self.collector.on_truth(msg, sample.payload if self._keep_wire else None)
             self._truth_taken += len(batch)
             async with self._truth_progress:
                 self._truth_progress.notify_all()
             self._dirty.set()
+
+    def _wire_truth(self, payload: bytes, run: str | None = None) -> bool:
+        """A TruthFrame the compiled path takes (of ``run``, if given) is stored: True."""
+        fields = check_fast(payload, TruthFrame)
+        if fields is None or (run is not None and fields.run != run):
+            return False
+        self.collector.on_wire_truth(fields.run, fields.k, payload)
+        return True
+
+    def _batched_truth(self, run: str, frame: bytes, key: str) -> None:
+        """One frame of a ``TruthBatch`` of ``run``: a TruthFrame of that run, or refused."""
+        if self._keep_wire and self._wire_truth(frame, run):
+            return
+        msg = self.ctx.decoded(Sample(key, frame), (TruthFrame,))
+        if msg is None:
+            return
+        if msg.run != run:
+            self._refuse(ErrorCode.WRONG_CHANNEL, f"a frame of {msg.run} in a batch of {run}")
+            return
+        self.collector.on_truth(msg, frame if self._keep_wire else None)
 
     def _on_its_own_key(
         self, key: str, msg: BehaviourEvent | TrackOutRecord | RobotFinished
@@ -196,19 +218,19 @@ class TrackerService:
         ``run/<run>/robot/<i>/event``), the payload is whatever the sender wrote."""
         if key == self.ctx.keys.event(msg.run, msg.robot):
             return True
+        self._refuse(ErrorCode.WRONG_CHANNEL, f"a record of {msg.run}/robot {msg.robot} on {key}")
+        return False
+
+    def _refuse(self, reason: ErrorCode, detail: str) -> None:
+        """A message that names another run or robot than where it came: counted, logged
+        once per interval (services/runtime/throttle.py), otherwise ignored."""
         self.foreign += 1
-        events = self.ctx.throttle.admit(("rejected", "wrong_channel"), time.monotonic())
-        if events is not None:  # one line per interval (services/runtime/throttle.py)
+        events = self.ctx.throttle.admit(("rejected", reason), time.monotonic())
+        if events is not None:
             self.ctx.log.warning(
                 "rejected",
-                extra={
-                    "reason": ErrorCode.WRONG_CHANNEL,
-                    "detail": f"a record of {msg.run}/robot {msg.robot} on {key}",
-                    "count": self.foreign,
-                    "events": events,
-                },
+                extra={"reason": reason, "detail": detail, "count": self.foreign, "events": events},
             )
-        return False
 
     def _announce(self, msg: RunStarted) -> None:
         self.collector.on_announce(msg)

@@ -24,6 +24,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from protocol import ProtocolError, decode, unpack
+from protocol.batch import TRUTH_KINDS, truth_frames
 from protocol.messages import (
     BehaviourEvent,
     RobotDropped,
@@ -74,7 +75,7 @@ class Viewer:
         ):
             ready()
             tg.create_task(self._consume(ann, (RunStarted,), self._announce))
-            tg.create_task(self._consume(truth, (TruthFrame, RobotDropped), self._truth))
+            tg.create_task(self._consume_truth(truth))
             tg.create_task(
                 self._consume(events, (BehaviourEvent, TrackOutRecord, RobotFinished), self._event)
             )
@@ -100,6 +101,21 @@ class Viewer:
         self._replays.pop(msg.run, None)
         self._metrics.pop(msg.run, None)
         self._resync(msg.run)  # a new run under a watched name: resend the whole picture
+
+    async def _consume_truth(self, sub: Subscription) -> None:
+        """Frames alone or in a lock-step run's batches (protocol/batch.py), each in turn."""
+        async for batch in sub.batches(limit=256):
+            for sample in batch:
+                msg = self.ctx.decoded(sample, TRUTH_KINDS)
+                if msg is None:
+                    continue
+                try:
+                    frames = truth_frames(msg)
+                except ProtocolError as exc:
+                    self.ctx.bad(sample.key, exc)
+                    continue
+                for msg in frames:
+                    await self._truth(msg)
 
     async def _truth(self, msg: TruthFrame | RobotDropped) -> None:
         scene = self.scenes.get(msg.run)

@@ -25,20 +25,28 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import assert_never
 
-from protocol import ErrorCode, ProtocolError, decode
-from protocol.batch import CommandBatch
+from protocol import ErrorCode, ProtocolError, decode, encode
+from protocol.batch import CommandBatch, TruthBatch
 from protocol.keys import Keys
 from protocol.messages import Command, RunEnded
 from services.runtime import Bus, Membership, Publisher, Subscription
 from services.world_sim.lockstep import Action, Advance, Barrier, Drop, Reject, Resend
 from services.world_sim.plume_frame import DEFAULT_EVERY, FrameGrid, frame_of
 from services.world_sim.sensed import Sensed
+from services.world_sim.truth_batch import TruthBatcher
 from services.world_sim.world import World
 
 _FRAME_GRID = FrameGrid()
 # The air moved while the robots think (default); ``CPT_WORLD_AIR=in_step`` moves it in the
 # step, as before, for bench/bus_cuts.py's side by side (docs/performance.md section 8).
 AIR_AHEAD = os.environ.get("CPT_WORLD_AIR", "ahead") != "in_step"
+# Truth frames in batches while they come fast (services/world_sim/truth_batch.py);
+# ``CPT_WORLD_TRUTH=each`` sends every frame alone, as before, for the side by side.
+TRUTH_BATCHED = os.environ.get("CPT_WORLD_TRUTH", "batched") != "each"
+
+
+def _truth_batcher() -> TruthBatcher:
+    return TruthBatcher() if TRUTH_BATCHED else TruthBatcher(max_frames=1)
 
 
 @dataclass
@@ -53,6 +61,9 @@ class RunState:
     pubs: dict[int, Publisher] = field(default_factory=dict)  # per-robot observations
     batch_pub: Publisher | None = None  # the fleet's ObservationBatch
     plume_pub: Publisher | None = None  # PlumeFrames, built only while someone watches
+    truth_pub: Publisher | None = None  # TruthFrames and TruthBatches
+    truth: TruthBatcher = field(default_factory=_truth_batcher)
+    truth_timer: asyncio.TimerHandle | None = None  # sends held frames nothing else sends
     graces: set[asyncio.Task[None]] = field(default_factory=set)  # robots whose token vanished
 
 
@@ -95,6 +106,7 @@ class RunTask:
                     self.bus.publisher(self.keys.fleet_obs(run), express=True)
                 )
                 st.plume_pub = pubs.enter_context(self.bus.publisher(self.keys.plume(run)))
+                st.truth_pub = pubs.enter_context(self.bus.publisher(self.keys.truth(run)))
                 tg.create_task(self._take_commands(run, st, cmds))
                 tg.create_task(self._take_batches(run, st, batches))
                 tg.create_task(self._watch_robots(run, st))
@@ -106,24 +118,28 @@ class RunTask:
                 st.announced = True
                 self.log.info("run announced", extra={"run": run, "robots": list(w.ids)})
                 await self._await_subscribers(run, w.awaiting)
-                while True:
-                    await self._emit(run, st, obs)
-                    if w.ended is not None:
-                        break
-                    await self._execute(
-                        run, st, st.barrier.cycle_started(w.k, w.awaiting, loop.time())
-                    )
-                    if st.advance is None and AIR_AHEAD:
-                        # While the robots think: the next cycle's air, which does not wait
-                        # for their commands (World.prepare); the step then has less to do.
-                        w.prepare()
-                    advance = await self._await_advance(run, st)
-                    if advance is None or w.ended is not None:  # every robot dropped meanwhile
-                        break
-                    # A robot dropped after the barrier's Advance (its token vanished while the
-                    # cycle loop was waking) is gone from the world: its last command goes too.
-                    live = set(w.ids)
-                    obs = w.step_observed({r: c for r, c in advance.commands.items() if r in live})
+                try:
+                    while True:
+                        await self._emit(run, st, obs)
+                        if w.ended is not None:
+                            break
+                        await self._execute(
+                            run, st, st.barrier.cycle_started(w.k, w.awaiting, loop.time())
+                        )
+                        if st.advance is None and AIR_AHEAD:
+                            # While the robots think: the next cycle's air, which does not wait
+                            # for their commands (World.prepare); the step then has less to do.
+                            w.prepare()
+                        advance = await self._await_advance(run, st)
+                        if advance is None or w.ended is not None:  # every robot dropped
+                            break
+                        # A robot dropped after the barrier's Advance (its token vanished while
+                        # the cycle loop was waking) is gone from the world: its command too.
+                        live = set(w.ids)
+                        commands = {r: c for r, c in advance.commands.items() if r in live}
+                        obs = w.step_observed(commands)
+                finally:
+                    self._truth_out(run, st)  # the held frames go before the run's end
                 raise _RunOver  # stops the helper tasks
         except* _RunOver:
             pass
@@ -168,6 +184,7 @@ class RunTask:
                     self.log.warning(
                         "robot dropped", extra={"run": run, "robot": robot, "reason": why}
                     )
+                    self._truth_out(run, st)  # the frames before the drop go first
                     await self.bus.publish(self.keys.truth(run), dropped)
                 case Advance():
                     st.advance = a
@@ -184,13 +201,38 @@ class RunTask:
             await self._send(st, set(st.world.awaiting))
         truth = st.world.truth
         if truth is not None:
-            await self.bus.publish(self.keys.truth(run), truth)
+            self._truth_out(run, st, encode(truth))
             pub = st.plume_pub
             if self.plume_every and truth.k % self.plume_every == 0 and pub and pub.matching:
                 # For watchers only (docs/viewer.md), so not built when none listens: a third
                 # of a millisecond, in the time the world has while the robots think.
                 w = st.world
                 pub.put(frame_of(run, truth.k, truth.t_s, w.plume, w.wind, _FRAME_GRID))
+
+    def _truth_out(self, run: str, st: RunState, frame: bytes | None = None) -> None:
+        """Hand ``frame`` (an encoded TruthFrame) to the run's batcher, or with None send what
+        it holds; publish what is due, alone or as one TruthBatch, and keep the timer that
+        sends held frames when no later frame comes."""
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        frames = st.truth.take(now) if frame is None else st.truth.add(frame, now)
+        if frames and st.truth_pub is not None:
+            st.truth_pub.put(
+                frames[0]
+                if len(frames) == 1
+                else encode(TruthBatch.model_construct(run=run, frames=frames))
+            )
+        due = st.truth.due_s()
+        if due is None:
+            if st.truth_timer is not None:
+                st.truth_timer.cancel()
+                st.truth_timer = None
+        elif st.truth_timer is None:
+            st.truth_timer = loop.call_later(max(due - now, 0.0), self._truth_due, run, st)
+
+    def _truth_due(self, run: str, st: RunState) -> None:
+        st.truth_timer = None
+        self._truth_out(run, st)
 
     async def _send(self, st: RunState, robots: set[int]) -> None:
         """The last cycle's observations of ``robots`` (those still live: the observations of

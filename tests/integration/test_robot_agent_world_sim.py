@@ -19,6 +19,7 @@ from agent_runs import behaviour_key, inproc, record_key, robots_alive
 from conftest import Router, ServiceProcess, bus_settings
 
 from protocol import decode
+from protocol.batch import TRUTH_KINDS, truth_frames
 from protocol.messages import (
     BehaviourEvent,
     ErrorReply,
@@ -75,9 +76,9 @@ async def run_over_bus(
         async def take_truth() -> None:
             nonlocal touches
             async for s in truth:
-                frame = decode(s.payload)
-                if isinstance(frame, TruthFrame):
-                    touches += sum(1 for c in frame.collisions if c.b is not None)
+                for frame in truth_frames(decode(s.payload, TRUTH_KINDS)):
+                    if isinstance(frame, TruthFrame):
+                        touches += sum(1 for c in frame.collisions if c.b is not None)
 
         async def take_end() -> None:
             s = await end.get()

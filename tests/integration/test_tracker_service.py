@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 from conftest import Router, ServiceProcess, bus_settings
 
-from protocol.codec import unpack
+from protocol.batch import TruthBatch
+from protocol.codec import encode, unpack
 from protocol.messages import RobotTruth, RunRequest, TruthFrame
 from services.experiments import inproc
 from services.runtime import Bus
@@ -199,3 +200,32 @@ async def test_a_record_on_another_robots_key_is_refused(
         assert result.metrics() == res.metrics()
     rejected = tracker.wait_log("rejected", reason="wrong_channel")
     assert rejected["count"] >= 1
+
+
+async def test_a_run_streamed_in_truth_batches_is_stored_whole(
+    router: Router, spawn: Callable[..., ServiceProcess], tmp_path: Path
+) -> None:
+    """A lock-step simulator sends its frames in TruthBatches (docs/contracts.md): the run comes
+    back the same as frame by frame; a frame of another run inside a batch is refused."""
+    res = inproc.run(RunRequest(run="svc-b", field="S", method="cvtf", seed=4, time_limit_s=60.0))
+    tracker = _tracker(spawn, router, tmp_path / "tracker.sqlite")
+    async with Bus(bus_settings(router.endpoint, mode="client")) as bus:
+        k = bus.keys
+        await _wait_ready(bus, res.run)
+        await bus.publish(k.run_announce(res.run), res.started)
+        frames = [encode(f) for f in _frames(res)]
+        alien = encode(TruthFrame(run="svc-other", k=3, t_s=1.5, robots=[]))
+        await bus.publish(k.truth(res.run), TruthBatch(run=res.run, frames=[alien]))
+        for i in range(0, len(frames), 7):  # batches of 7, the last one shorter
+            await bus.publish(k.truth(res.run), TruthBatch(run=res.run, frames=frames[i : i + 7]))
+        await _stream(bus, res, [])
+        await bus.publish(k.run_end(res.run), res.ended)
+        got = await _until(bus, lambda d: "result" in d, k.tracker_run(res.run))
+        result = RunResult.from_json(got["result"])
+        assert result.trajectory == res.trajectory
+        assert result.collisions == res.collisions
+        assert result.metrics() == res.metrics()
+        listed = await _ask(bus, k.tracker_runs("svc-other"))
+        assert listed["runs"] == []  # the alien frame opened no run of its own
+    rejected = tracker.wait_log("rejected", reason="wrong_channel")
+    assert "svc-other" in rejected["detail"]

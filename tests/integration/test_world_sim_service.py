@@ -16,6 +16,7 @@ import pytest
 from conftest import Router, ServiceProcess, bus_settings
 
 from protocol import decode
+from protocol.batch import TRUTH_KINDS, truth_frames
 from protocol.messages import (
     AbortRun,
     Command,
@@ -108,8 +109,7 @@ async def play(
 
         async def collect() -> None:
             async for sample in truth_sub:
-                kinds: list[type[TruthFrame | RobotDropped]] = [TruthFrame, RobotDropped]
-                truth.append(decode(sample.payload, kinds))
+                truth.extend(truth_frames(decode(sample.payload, TRUTH_KINDS)))
 
         async with asyncio.TaskGroup() as tg:
             tasks = [tg.create_task(answer()), tg.create_task(collect())]

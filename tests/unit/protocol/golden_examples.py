@@ -29,7 +29,9 @@ from protocol import (
     RunRequest,
     RunStarted,
     TrackOutRecord,
+    TruthBatch,
     TruthFrame,
+    encode,
 )
 from protocol.scene import PlumeFrame
 from protocol.vt import (
@@ -143,6 +145,13 @@ def examples() -> dict[str, Message]:
             ],
             collisions=[Collision(a=0, b=1, x=5.0, y=1.1)],
             n_puffs=900,
+        ),
+        TruthBatch(
+            run="run-7",
+            frames=[
+                encode(TruthFrame(run="run-7", k=k, t_s=k / 2, robots=[], n_puffs=900))
+                for k in (18, 19)
+            ],
         ),
         RobotDropped(run="run-7", robot=3, k=40, reason="liveliness token lost"),
         RobotFinished(run="run-7", robot=1, k=42),

@@ -14,14 +14,19 @@ from message_strategies import for_model
 
 from protocol import (
     Command,
+    ErrorCode,
     Message,
     ProtocolError,
+    RobotDropped,
     RobotPose,
+    TruthBatch,
+    TruthFrame,
     decode,
     encode,
     registered_kinds,
     to_wire,
 )
+from protocol.batch import TRUTH_KINDS, truth_frames
 from protocol.codec import MAX_DEPTH, MAX_PAYLOAD_BYTES, decode_strict
 
 KINDS = registered_kinds()
@@ -316,3 +321,20 @@ def test_strict_decoder_limits() -> None:
     assert decode_strict(msgpack.packb(POSE | {"future": {"a": [1]}}), kinds) == decode(
         msgpack.packb(POSE)
     )
+
+
+def test_a_truth_batch_unfolds_into_its_frames_each_checked() -> None:
+    frames = [TruthFrame(run="r1", k=k, t_s=k / 2, robots=[]) for k in (4, 5)]
+    batch = TruthBatch(run="r1", frames=[encode(f) for f in frames])
+    assert truth_frames(decode(encode(batch), TRUTH_KINDS)) == frames
+    alone = RobotDropped(run="r1", robot=1, k=6, reason="gone")
+    assert truth_frames(alone) == [alone]
+    alien = TruthBatch(run="r1", frames=[encode(TruthFrame(run="r2", k=4, t_s=2.0, robots=[]))])
+    with pytest.raises(ProtocolError, match="a frame of r2 in a batch of r1"):
+        truth_frames(alien)
+    dropped_inside = TruthBatch(run="r1", frames=[encode(alone)])
+    with pytest.raises(ProtocolError) as err:
+        truth_frames(dropped_inside)  # a batch holds frames only
+    assert err.value.code == ErrorCode.UNKNOWN_KIND
+    with pytest.raises(ProtocolError):
+        decode(encode(TruthBatch.model_construct(run="r1", frames=[])), TRUTH_KINDS)  # empty
