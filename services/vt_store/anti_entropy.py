@@ -10,7 +10,13 @@ database; one written to since the previous tick is busy (its digest would be st
 arrived) and is published only every ``busy_digest_s``. A quiet database whose digest every
 peer heard from has already sent back equal is published only every ``quiet_digest_s``: idle
 replicas re-sent every agreed digest four times a second (a replica's CPU grew with the databases
-it holds), while any difference is still published, compared and repaired every tick. A pull of (database, peer) is due when the
+it holds), while any difference is still published, compared and repaired every tick. Once every
+peer this replica knows of (it has heard from on any database) has sent back an equal digest,
+that heartbeat backs off, doubling up to ``quiet_digest_max_s``: a replica holding hundreds of
+databases sent hundreds of agreed digests a second (docs/performance.md section 8.3). Any change,
+a disagreement, a pull or a peer not yet heard on the database puts it back at the base rate;
+nothing else depends on the heartbeat, because the side that changed keeps publishing its
+differing digest every tick until its peers agree. A pull of (database, peer) is due when the
 peer's latest digest differs from ours and neither changed since the previous tick (settled), or
 after ``unsettled_before_sync`` differing ticks (both keep changing), or when only the peer holds
 the database. Due pulls run at most once per ``sync_gap_s`` per (database, peer): under a steady
@@ -61,6 +67,7 @@ class ScheduleSettings:
     unsettled_before_sync: int = 12
     sync_gap_s: float = 1.0
     quiet_digest_s: float = 2.0  # a quiet database every heard peer agrees on
+    quiet_digest_max_s: float = 32.0  # the same, once every known peer agrees, backed off
 
 
 NEVER = -1e18
@@ -77,11 +84,14 @@ class AntiEntropy:
     last_version: dict[str, int] = field(default_factory=dict)
     last_sent_s: dict[str, float] = field(default_factory=dict)
     last_seen: dict[tuple[str, str], tuple[str, str]] = field(default_factory=dict)
+    quiet_gap_s: dict[str, float] = field(default_factory=dict)  # the backed-off heartbeats
+    peers: set[str] = field(default_factory=set)  # every peer heard from, on any database
 
     def peer_digest(self, name: str, peer: str, digest: str) -> None:
         """A digest arrived (late, duplicated, reordered: only the latest heard counts)."""
         if peer != self.replica_id:
             self.peer_digests[(name, peer)] = digest
+            self.peers.add(peer)
 
     def tick(
         self, now_s: float, versions: Mapping[str, int], digest: Callable[[str], str]
@@ -97,8 +107,15 @@ class AntiEntropy:
             if not quiet and since_s < s.busy_digest_s:
                 continue
             mine = digest(name)
-            if quiet and since_s < s.quiet_digest_s and self._agreed(name, mine):
+            agreed = quiet and self._agreed(name, mine)
+            everyone = agreed and self._agreed_by_all(name, mine)
+            gap = self.quiet_gap_s.get(name, s.quiet_digest_s) if everyone else s.quiet_digest_s
+            if agreed and since_s < gap:
                 continue  # nothing to compare, nothing a peer lacks: the slow heartbeat only
+            if everyone:
+                self.quiet_gap_s[name] = min(2.0 * gap, s.quiet_digest_max_s)
+            else:
+                self.quiet_gap_s.pop(name, None)
             self.last_sent_s[name] = now_s
             out.append(PublishDigest(name, mine))
             for (pname, peer), theirs in list(self.peer_digests.items()):
@@ -125,6 +142,10 @@ class AntiEntropy:
             self.last_pull_s[key] = now_s
             out.append(Pull(*key))
         return out
+
+    def _agreed_by_all(self, name: str, mine: str) -> bool:
+        """Every peer known has sent ``mine`` for ``name`` (a pull forgets the peer's digest)."""
+        return all(self.peer_digests.get((name, peer)) == mine for peer in self.peers)
 
     def _agreed(self, name: str, mine: str) -> bool:
         """Every peer digest heard for ``name`` equals ours (none heard: vacuously)."""

@@ -4,6 +4,7 @@ and digests flow, every replica holds every database's union; and no step breaks
 
 from __future__ import annotations
 
+import itertools
 from random import Random
 
 import pytest
@@ -27,7 +28,11 @@ IDS = ("a", "b", "c")
 DBS = ("d1", "d2")
 TICK_S = 0.25
 S = ScheduleSettings(
-    busy_digest_s=2.0, quiet_digest_s=2.0, unsettled_before_sync=12, sync_gap_s=1.0
+    busy_digest_s=2.0,
+    quiet_digest_s=2.0,
+    quiet_digest_max_s=8.0,
+    unsettled_before_sync=12,
+    sync_gap_s=1.0,
 )
 
 
@@ -137,7 +142,7 @@ class AntiEntropyVsModel(RuleBasedStateMachine):
             return
         saved = self.snapshot()
         self.net = []
-        slowest_s = max(S.busy_digest_s, S.quiet_digest_s)
+        slowest_s = max(S.busy_digest_s, S.quiet_digest_max_s)
         rounds = int((slowest_s + S.sync_gap_s) / TICK_S) * 3 + S.unsettled_before_sync
         for _ in range(rounds):
             self.now += TICK_S
@@ -237,3 +242,45 @@ def test_starting_a_catch_up_twice_is_misuse_but_late_replies_are_not() -> None:
     assert plan.pulled("db-a", "r1") == []  # reported twice
     assert plan.unreachable("r1") == []  # the peer vanished after the catch-up
     assert plan.serving
+
+
+def _idle_publications(core: AntiEntropy, names: list[str], until_s: float) -> list[float]:
+    """Times ``core`` published ``names[0]``'s digest while its peers b and c agree on all."""
+    times = []
+    now = 0.0
+    versions = dict.fromkeys(names, 1)
+    while now < until_s:
+        actions = core.tick(now, versions, lambda n: "same")
+        times += [now for a in actions if isinstance(a, PublishDigest) and a.name == names[0]]
+        for name in names:
+            for peer in ("b", "c"):
+                core.peer_digest(name, peer, "same")
+        now += TICK_S
+    return times
+
+
+def test_an_agreed_idle_databases_heartbeat_backs_off_to_the_maximum() -> None:
+    """An idle replica's digests no longer grow with the databases it holds: once every known
+    peer agrees, each heartbeat comes twice as late as the one before, up to the maximum."""
+    s = ScheduleSettings(quiet_digest_s=2.0, quiet_digest_max_s=32.0)
+    times = _idle_publications(AntiEntropy("a", s), [f"d{i}" for i in range(200)], 200.0)
+    gaps = [b - a for a, b in itertools.pairwise(times)]
+    assert gaps[:4] == [2.0, 4.0, 8.0, 16.0]
+    assert set(gaps[4:]) == {32.0}
+
+
+def test_a_change_a_pull_or_an_unheard_peer_brings_the_heartbeat_back() -> None:
+    s = ScheduleSettings(quiet_digest_s=2.0, quiet_digest_max_s=32.0, busy_digest_s=2.0)
+    core = AntiEntropy("a", s)
+    _idle_publications(core, ["d1"], 100.0)
+    assert core.quiet_gap_s["d1"] == 32.0
+    # a peer d (heard on another database) has not sent its digest of d1: base rate again
+    core.peer_digest("d2", "d", "x")
+    core.tick(100.0, {"d1": 1, "d2": 1}, lambda n: "same")
+    assert "d1" not in core.quiet_gap_s
+    core.peer_digest("d1", "d", "same")
+    core.tick(102.0, {"d1": 1, "d2": 1}, lambda n: "same")
+    assert core.quiet_gap_s["d1"] == 4.0
+    # a write: busy, then quiet again from the base rate
+    core.tick(104.0, {"d1": 2, "d2": 1}, lambda n: "same")
+    assert "d1" not in core.quiet_gap_s
