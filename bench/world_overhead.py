@@ -35,6 +35,7 @@ from typing import Any
 
 from campaign_ratio import campaign, cells, deployment, processes_cpu
 from profile_bus import service_pids
+from steal import Steal
 
 from services.experiments.bus_runner import embedded_deployment
 from services.world_sim.world import World
@@ -106,7 +107,10 @@ def main() -> None:
         base = Path(tempfile.mkdtemp(prefix="cpt-bench-world-"))
         with timed_physics() as phys:
             campaign(base / "inproc", "inproc", args, 1, None)
-        with embedded_deployment("cpt", base / "logs", deployment(base, 1, 1)) as endpoint:
+        with (
+            Steal() as stolen,
+            embedded_deployment("cpt", base / "logs", deployment(base, 1, 1)) as endpoint,
+        ):
             before, threads0 = world_cpu(processes_cpu(endpoint)), world_threads(endpoint)
             campaign(base / "zenoh", "zenoh", args, 1, endpoint)
             after, threads1 = world_cpu(processes_cpu(endpoint)), world_threads(endpoint)
@@ -118,7 +122,8 @@ def main() -> None:
         print(
             f"  round {r + 1}: {steps:.0f} cycles; world service {bus_ms:.2f} ms of CPU per cycle "
             f"over the bus, its physics {phys_ms:.2f} ms (in process, same runs): outside "
-            f"physics {bus_ms - phys_ms:.2f} ms per cycle; cells identical: {same}"
+            f"physics {bus_ms - phys_ms:.2f} ms per cycle; cells identical: {same}; the "
+            f"hypervisor took {stolen.percent:.1f} % of the CPU time over the bus"
         )
         per = {k: (v - threads0.get(k, 0.0)) / steps * 1e3 for k, v in threads1.items()}
         print(
