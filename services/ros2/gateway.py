@@ -176,7 +176,11 @@ class Gateway:
         if isinstance(msg, TruthFrame):
             self.on_truth(msg)
         elif isinstance(msg, TruthBatch):  # a lock-step run's frames, each in turn
-            for frame in truth_frames(msg):
+            try:
+                frames = truth_frames(msg)
+            except ProtocolError:  # a bad frame inside: ignored, as a bad message is
+                return
+            for frame in frames:
                 if isinstance(frame, TruthFrame):
                     self.on_truth(frame)
         elif isinstance(msg, ObservationBatch):

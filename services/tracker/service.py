@@ -25,12 +25,11 @@ from typing import Any
 
 import msgpack
 
-from protocol.batch import TruthBatch
+from protocol.batch import TRUTH_KINDS, TruthBatch
 from protocol.codec import check_fast, decode
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import (
     BehaviourEvent,
-    RobotDropped,
     RobotFinished,
     RunEnded,
     RunStarted,
@@ -179,7 +178,7 @@ class TrackerService:
             for sample in batch:
                 if self._keep_wire and self._wire_truth(sample.payload):
                     continue
-                msg = self.ctx.decoded(sample, (TruthFrame, RobotDropped, TruthBatch))
+                msg = self.ctx.decoded(sample, TRUTH_KINDS)
                 if isinstance(msg, TruthBatch):
                     for frame in msg.frames:
                         self._batched_truth(msg.run, frame, sample.key)

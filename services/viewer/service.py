@@ -114,8 +114,8 @@ class Viewer:
                 except ProtocolError as exc:
                     self.ctx.bad(sample.key, exc)
                     continue
-                for msg in frames:
-                    await self._truth(msg)
+                for frame in frames:
+                    await self._truth(frame)
 
     async def _truth(self, msg: TruthFrame | RobotDropped) -> None:
         scene = self.scenes.get(msg.run)
