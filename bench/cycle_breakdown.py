@@ -243,6 +243,7 @@ def breakdown(log: list[tuple[float, str, str, bytes]]) -> dict[str, Any]:
             cmd_t[b.k].extend(t for _ in b.commands)
     cycles = sorted(k for k in obs_t if k + 1 in obs_t and k in cmd_t)
     rows: dict[str, list[float]] = defaultdict(list)
+    rows["k"] = [float(k) for k in cycles]
     for k in cycles:
         o0, o1, c1, n0 = min(obs_t[k]), max(obs_t[k]), max(cmd_t[k]), min(obs_t[k + 1])
         rows["cycle"].append(n0 - o0)
@@ -302,6 +303,32 @@ def report(req: RunRequest, pings: int, connect: str | None) -> str:
     return format_report(req, ip, bp)
 
 
+def tail(rows: dict[str, list[float]], slowest: int = 6) -> list[str]:
+    """The cycles over twice the median: how much of the run's time they hold, which part of the
+    cycle grew, and the slowest few (a mean well over the median is a tail, not a slow path)."""
+    cycle = rows["cycle"]
+    if not cycle:
+        return []
+    limit = 2 * statistics.median(cycle)
+    slow = [i for i, c in enumerate(cycle) if c > limit]
+    extra = {p: sum(rows[p][i] for i in slow) for p in ("agents", "world")}
+    lines = [
+        f"  the tail: {len(slow)} of {len(cycle)} cycles over {1e3 * limit:.2f} ms hold "
+        f"{sum(cycle[i] for i in slow):.2f} s of {sum(cycle):.2f} s (agents "
+        f"{extra['agents']:.2f} s, world {extra['world']:.2f} s)"
+    ]
+    worst = sorted(slow, key=lambda i: -cycle[i])[:slowest]
+    lines.append(
+        "    slowest (k: cycle = agents + world, ms): "
+        + ", ".join(
+            f"{int(rows['k'][i])}: {1e3 * cycle[i]:.1f} = {1e3 * rows['agents'][i]:.1f} + "
+            f"{1e3 * rows['world'][i]:.1f}"
+            for i in sorted(worst)
+        )
+    )
+    return lines
+
+
 def format_report(req: RunRequest, ip: dict[str, float], bp: dict[str, Any]) -> str:
     rows, n = bp["rows"], max(bp["cycles"], 1)
 
@@ -339,6 +366,7 @@ def format_report(req: RunRequest, ip: dict[str, float], bp: dict[str, Any]) -> 
         ("cycle", "first observation of k -> of k+1"),
     ):
         lines.append(f"    {part:8s} {med(part):7.2f} / {p90(part):7.2f}   {what}")
+    lines += tail(rows)
     compute = ip["world_ms"] + ip["agents_ms"]
     lines.append(
         f"  computation (in process) explains {compute:.2f} ms of the {med('cycle'):.2f} ms median "

@@ -156,6 +156,10 @@ class AgentHost:
     host: str = "agent"
     _shared: AsyncStoreClient | None = None
     _stack: contextlib.AsyncExitStack = field(default_factory=contextlib.AsyncExitStack)
+    # The simulators whose token this host has seen (``_watch_sims``), and an event set at the
+    # first: ``_active_runs`` waits on it instead of a timeout when none is up yet.
+    _sims: set[str] = field(default_factory=set)
+    _sim_seen: asyncio.Event = field(default_factory=asyncio.Event)
 
     async def serve(self) -> None:
         tokens = [self.bus.token(self.keys.alive("robot", str(i))) for i in self.robots]
@@ -190,12 +194,36 @@ class AgentHost:
             return None
 
     async def _active_runs(self) -> list[RunStarted]:
+        """The runs the simulators already up say they run (an agent started, or restarted, while
+        they run); the runs announced later arrive on ``run_brief`` meanwhile."""
         # A query sent right after the session opens can miss queryables whose declarations
-        # have not reached it yet: wait (bounded) for a simulator's; none may be running.
+        # have not reached it yet, so wait (bounded; none may be running) for each simulator's
+        # own key. Not for the wildcard runs_brief/*: zenoh 1.10.2's matching status counts
+        # only queryables whose key includes the querier's, so sim/sim0/briefs never matches
+        # sim/*/briefs and the wait always ran to its timeout, which held the first run of every
+        # deployment by up to 2 s (docs/performance.md, section 8.4). A simulator declares its
+        # token after its queryables, so a token seen means a route to them is on its way.
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + ACTIVE_QUERY_TIMEOUT_S
+
+        async def reachable(sim: str) -> None:
+            with contextlib.suppress(TimeoutError):
+                await self.bus.wait_queryables(
+                    self.keys.runs_brief(sim), timeout_s=max(0.0, deadline - loop.time())
+                )
+
         with contextlib.suppress(TimeoutError):
-            await self.bus.wait_queryables(
-                self.keys.runs_brief("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S
+            snapshot = await self.bus.alive(
+                self.keys.alive_all("world_sim"), timeout_s=ACTIVE_QUERY_TIMEOUT_S
             )
+            if sims := self.keys.alive_ids(snapshot, "world_sim"):
+                self._sims.update(sims)
+                self._sim_seen.set()
+            async with asyncio.timeout_at(deadline):
+                await self._sim_seen.wait()
+                async with asyncio.TaskGroup() as tg:
+                    for sim in sorted(self._sims):
+                        tg.create_task(reachable(sim))
         replies = await self.bus.query(self.keys.runs_brief("*"), timeout_s=ACTIVE_QUERY_TIMEOUT_S)
         out = []
         for r in replies:
@@ -340,9 +368,12 @@ class AgentHost:
         async for sample in sims:
             for sim in self.keys.alive_ids([sample.key]):  # a foreign token names no simulator
                 if sample.kind != "delete":
+                    self._sims.add(sim)
+                    self._sim_seen.set()
                     if sim in back:
                         back.pop(sim).set()
                     continue
+                self._sims.discard(sim)
                 if self.sim_grace_s > 0:
                     back[sim] = asyncio.Event()
                     self.tg.create_task(self._leave_unless_back(sim, back[sim]))

@@ -10,6 +10,7 @@ The agents' results must equal the in-process wiring's for the same seed (docs/c
 from __future__ import annotations
 
 import asyncio
+import logging
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from protocol.messages import (
     RunStarted,
     TrackOutRecord,
 )
+from services.robot_agent import service as agent_service
 from services.runtime import Bus, IncomingQuery
 from services.world_sim.world import World
 
@@ -249,3 +251,50 @@ async def test_late_join_abort_and_next_run(
     assert nxt.ended.reason == "all_home"
     assert sorted(nxt.records, key=record_key) == sorted(rec2, key=record_key)
     assert nxt.errors == []
+
+
+async def test_an_agent_started_before_its_simulator_joins_the_first_run_at_once(
+    router: Router, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The host's look for runs already going must not hold the announcement of the first one.
+
+    It waits for each simulator's own runs_brief key: a querier on the wildcard key never
+    matched a simulator's queryable (zenoh 1.10.2), so the wait always ran to its timeout and
+    the first run of a deployment waited for it. The timeout is made longer than the test's
+    bound here, so the old wait cannot pass."""
+    monkeypatch.setattr(agent_service, "ACTIVE_QUERY_TIMEOUT_S", 60.0)
+    request = RunRequest(run="it-first", field="S", method="bus", seed=3)
+    started = World(request, sim_id="simt").started
+
+    class Joined(Exception):
+        """Leaves the task group, which cancels the host's tasks."""
+
+    async def no_runs(q: IncomingQuery) -> None:
+        return  # none going: no reply
+
+    async def scenario(agents_bus: Bus, sim_bus: Bus, tg: asyncio.TaskGroup) -> None:
+        keys = sim_bus.keys
+        log = logging.getLogger("test.agent")
+        host = agent_service.AgentHost(agents_bus, agents_bus.keys, [0, 1, 2, 3], log, tg)
+        tg.create_task(host.serve())
+        await asyncio.sleep(0.3)  # the host is looking for runs; no simulator is up yet
+        async with sim_bus.queryable(keys.runs_brief("simt"), no_runs):
+            token = sim_bus.token(keys.alive("world_sim", "simt"))  # after its queryables
+            try:
+                await sim_bus.wait_subscribers(keys.run_brief(request.run), timeout_s=10.0)
+                await sim_bus.publish(keys.run_brief(request.run), started.briefing())
+                # Joined: its robots listen for their observations.
+                await sim_bus.wait_subscribers(keys.obs(request.run, 0), timeout_s=15.0)
+            finally:
+                token.close()
+        raise Joined
+
+    async with (
+        Bus(bus_settings(router.endpoint)) as agents_bus,
+        Bus(bus_settings(router.endpoint)) as sim_bus,
+    ):
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(scenario(agents_bus, sim_bus, tg))
+        except* Joined:
+            pass
