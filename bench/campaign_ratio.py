@@ -13,6 +13,15 @@ Each round prints the wall ratio and the CPU ratio (every process of the deploym
 this client included), the split of the bus time (start, campaign, stop), when each child of the
 deployment logged its first line and declared its token, and each process's CPU.
 
+Each round takes the ratio twice, and the two differ in what the in-process side pays:
+
+- *campaigns run by this process*: ``cli.main`` here, as before. The bus side pays its services'
+  start, imports and first use of the world's compiled kernels in every round; the in-process
+  side pays its imports in round 1 only and, from round 2 on, runs on warm modules.
+- *campaigns as the commands a user types*: ``python -m deploy campaign ...`` in a fresh
+  process on both sides (beside the deployment's start and stop over the bus), so each pays its
+  own interpreter, imports and kernels. ``--no-commands`` leaves this form out.
+
 With ``--workers 1,2,3,4`` (and several sims/agents) it measures campaign throughput: runs per
 second per worker count, over the bus, beside in process at the same worker count.
 """
@@ -26,6 +35,8 @@ import json
 import os
 import resource
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -71,8 +82,16 @@ def deployment(base: Path, sims: int, agents: int) -> Path:
 
 
 def campaign(
-    out: Path, transport: str, args: argparse.Namespace, workers: int, connect: str | None
+    out: Path,
+    transport: str,
+    args: argparse.Namespace,
+    workers: int,
+    connect: str | None,
+    command: bool = False,
 ) -> float:
+    """The campaign's wall time: run by this process (``command`` false: its imports, and from
+    the second round on the world's compiled kernels, are already loaded), or as the command a
+    user types, ``cpt campaign ...``, in a fresh process that pays its start and imports."""
     argv = [
         "campaign",
         "--fields",
@@ -96,7 +115,10 @@ def campaign(
     if connect:
         argv += ["--connect", connect]
     t0 = time.perf_counter()
-    code = cli.main(argv)
+    if command:
+        code = subprocess.run([sys.executable, "-m", "deploy", *argv], check=False).returncode
+    else:
+        code = cli.main(argv)
     if code:
         raise SystemExit(code)
     return time.perf_counter() - t0
@@ -145,9 +167,12 @@ def ready_times(logs: Path, t0_unix: float) -> str:
     return ", ".join(parts)
 
 
-def bus_campaign(base: Path, args: argparse.Namespace, workers: int) -> tuple[float, str]:
-    """Deployment start, campaign, deployment stop: the wall time of all three, the split, the
-    time each child took to start, and the CPU of each process of the deployment."""
+def bus_campaign(
+    base: Path, args: argparse.Namespace, workers: int, command: bool = False
+) -> tuple[float, str]:
+    """Deployment start, campaign (``command``: as ``campaign`` says), deployment stop: the wall
+    time of all three, the split, the time each child took to start, and the CPU of each process
+    of the deployment."""
     t0, t0_unix = time.perf_counter(), time.time()
     with contextlib.ExitStack() as stack:
         endpoint = stack.enter_context(
@@ -155,7 +180,7 @@ def bus_campaign(base: Path, args: argparse.Namespace, workers: int) -> tuple[fl
         )
         t1 = time.perf_counter()
         started = processes_cpu(endpoint)
-        campaign(base / "zenoh", "zenoh", args, workers, endpoint)
+        campaign(base / "zenoh", "zenoh", args, workers, endpoint, command)
         t2 = time.perf_counter()
         ended = processes_cpu(endpoint)
     t3 = time.perf_counter()
@@ -195,6 +220,11 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--sims", type=int, default=1)
     p.add_argument("--agents", type=int, default=1)
+    p.add_argument(
+        "--no-commands",
+        action="store_true",
+        help="only the campaigns run by this process (not also as fresh `cpt campaign` commands)",
+    )
     args = p.parse_args()
     n = len(args.fields.split(",")) * len(args.methods.split(",")) * args.runs
     print(
@@ -202,35 +232,56 @@ def main() -> None:
         f"runs; bus deployment: {args.sims} simulator(s), {args.agents} agent process(es), "
         "start and stop included"
     )
+    forms = [False] if args.no_commands else [False, True]
     for workers in [int(w) for w in args.workers.split(",")]:
-        ratios, cpu_ratios = [], []
+        ratios: dict[bool, list[float]] = {f: [] for f in forms}
+        cpu_ratios: dict[bool, list[float]] = {f: [] for f in forms}
         for r in range(args.rounds):
-            base = Path(tempfile.mkdtemp(prefix="cpt-bench-ratio-"))
-            c0 = cpu_s()
-            with Steal() as stolen_inproc:
-                inproc = campaign(base / "inproc", "inproc", args, workers, None)
-            c1, s1 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
-            with Steal() as stolen_bus:
-                bus, split = bus_campaign(base, args, workers)
-            c2, s2 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
-            same = cells(base / "inproc") == cells(base / "zenoh")
-            ratios.append(bus / inproc)
-            cpu_ratios.append((c2 - c1) / (c1 - c0))
-            print(
-                f"  workers {workers} round {r + 1}: in process {inproc:6.1f} s "
-                f"({n / inproc:.2f} runs/s), bus {bus:6.1f} s ({n / bus:.2f} runs/s), "
-                f"bus / in process {bus / inproc:.2f}x, cells identical: {same}\n"
-                f"    CPU: in process {c1 - c0:.1f} s, bus {c2 - c1:.1f} s (this client "
-                f"{s2 - s1:.1f} s + every process of the deployment), CPU ratio "
-                f"{(c2 - c1) / (c1 - c0):.2f}x; the hypervisor took {stolen_inproc.percent:.1f} % "
-                f"of the CPU time in process, {stolen_bus.percent:.1f} % over the bus\n"
-                f"    bus: {split}"
-            )
+            for command in forms:
+                wall, cpu = one_round(args, workers, n, r, command)
+                ratios[command].append(wall)
+                cpu_ratios[command].append(cpu)
         if args.rounds > 1:
-            print(
-                f"  workers {workers}: median ratio {statistics.median(ratios):.2f}x in wall time, "
-                f"{statistics.median(cpu_ratios):.2f}x in CPU"
-            )
+            for command in forms:
+                print(
+                    f"  workers {workers}, {FORMS[command]}: median ratio "
+                    f"{statistics.median(ratios[command]):.2f}x in wall time, "
+                    f"{statistics.median(cpu_ratios[command]):.2f}x in CPU"
+                )
+
+
+FORMS = {
+    False: "campaigns run by this process",
+    True: "campaigns as the commands a user types",
+}
+
+
+def one_round(
+    args: argparse.Namespace, workers: int, n: int, r: int, command: bool
+) -> tuple[float, float]:
+    """One round of one form: the campaign in process, then over the bus; the wall and CPU
+    ratios."""
+    base = Path(tempfile.mkdtemp(prefix="cpt-bench-ratio-"))
+    c0 = cpu_s()
+    with Steal() as stolen_inproc:
+        inproc = campaign(base / "inproc", "inproc", args, workers, None, command)
+    c1, s1 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
+    with Steal() as stolen_bus:
+        bus, split = bus_campaign(base, args, workers, command)
+    c2, s2 = cpu_s(), cpu_s(resource.RUSAGE_SELF)
+    same = cells(base / "inproc") == cells(base / "zenoh")
+    client = "this client" if not command else "the bench itself; the client is a child"
+    print(
+        f"  workers {workers} round {r + 1}, {FORMS[command]}: in process {inproc:6.1f} s "
+        f"({n / inproc:.2f} runs/s), bus {bus:6.1f} s ({n / bus:.2f} runs/s), "
+        f"bus / in process {bus / inproc:.2f}x, cells identical: {same}\n"
+        f"    CPU: in process {c1 - c0:.1f} s, bus {c2 - c1:.1f} s ({client} "
+        f"{s2 - s1:.1f} s + every process of the deployment), CPU ratio "
+        f"{(c2 - c1) / (c1 - c0):.2f}x; the hypervisor took {stolen_inproc.percent:.1f} % "
+        f"of the CPU time in process, {stolen_bus.percent:.1f} % over the bus\n"
+        f"    bus: {split}"
+    )
+    return bus / inproc, (c2 - c1) / (c1 - c0)
 
 
 if __name__ == "__main__":
