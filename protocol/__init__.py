@@ -53,7 +53,7 @@ register(
     CommandBatch,
     TruthBatch,
 )
-_fast_register(ObservationBatch, CommandBatch, TruthFrame, Observation, Command)
+_fast_register(ObservationBatch, CommandBatch, TruthFrame, TruthBatch, Observation, Command)
 del _messages, _fast_register
 
 __all__ = [

@@ -36,6 +36,9 @@ M = TypeVar("M", bound=BaseModel)
 ENABLED = os.environ.get("CPT_FAST_CODEC", "1") != "0"
 
 _SET = object.__setattr__
+# Field types msgspec checks as pydantic's strict wire does (protocol/codec.py): bytes only from
+# msgpack's bin, never from a string.
+_PLAIN = (int, float, str, bool, bytes)
 
 
 def _bounds(metadata: list[Any]) -> dict[str, Any]:
@@ -48,6 +51,8 @@ def _bounds(metadata: list[Any]) -> dict[str, Any]:
             meta["le"] = m.le
         elif isinstance(m, annotated_types.MaxLen):
             meta["max_length"] = m.max_length
+        elif isinstance(m, annotated_types.MinLen):
+            meta["min_length"] = m.min_length
         elif type(m).__name__ == "_PydanticGeneralMetadata" and set(vars(m)) == {"pattern"}:
             pattern: str = m.pattern
             # pydantic's (Rust) regex: $ is the end of the text; Python's re also matches $
@@ -82,10 +87,12 @@ class _Plan:
     def _type(self, name: str, annotation: Any, metadata: list[Any]) -> Any:
         origin = get_origin(annotation)
         meta = _bounds(metadata)
-        if annotation in (int, float, str, bool):
+        if annotation in _PLAIN:
             base: Any = annotation
         elif origin is Literal:
             base = annotation
+        elif origin is list and get_args(annotation)[0] in _PLAIN:
+            base = annotation  # e.g. a TruthBatch's frames, list[bytes]: plain values
         elif origin is list:
             (item,) = get_args(annotation)
             if not (isinstance(item, type) and issubclass(item, BaseModel)):

@@ -26,6 +26,7 @@ from protocol import (
     Observation,
     ObservationBatch,
     ProtocolError,
+    TruthBatch,
     TruthFrame,
     decode,
     encode,
@@ -34,7 +35,7 @@ from protocol import (
 from protocol import fast as fast_codec
 from protocol.codec import check_fast
 
-FAST = [ObservationBatch, CommandBatch, TruthFrame, Observation, Command]
+FAST = [ObservationBatch, CommandBatch, TruthFrame, TruthBatch, Observation, Command]
 GOLDEN = Path(__file__).resolve().parents[2] / "golden"
 EXAMPLES = examples()
 
