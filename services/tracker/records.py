@@ -54,6 +54,10 @@ class TrajectoryBuilder:
         self._frames: dict[int, dict[int, tuple[float, float]]] = {}
         self.collisions: list[tuple[int, Collision]] = []
 
+    def __len__(self) -> int:
+        """The frames taken (each cycle once)."""
+        return len(self._frames)
+
     def add(self, frame: TruthFrame) -> None:
         self.add_points(frame.k, {r.robot: (r.x, r.y) for r in frame.robots}, frame.collisions)
 

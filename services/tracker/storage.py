@@ -85,6 +85,12 @@ class RunStore:
         # the stored text back through the models to dump it again cost as much CPU as storing
         # the run's frames (docs/performance.md section 8).
         self._recent: collections.OrderedDict[str, dict[str, Any]] = collections.OrderedDict()
+        # The paths of the runs begun by this process, built as their frames are stored: the
+        # end then reads no frame back. Reading 1,200 frames back was most of the 40-60 ms a
+        # run's end took in a live tracker, between one run and the next of a campaign
+        # (docs/performance.md, section 8.4). A run begun before a restart, or with frames
+        # stored before its announcement, is read back as before (``end`` counts the rows).
+        self._paths: dict[str, TrajectoryBuilder] = {}
 
     def close(self) -> None:
         self._db.commit()
@@ -176,6 +182,7 @@ class RunStore:
         if self.status(req.run) == "running":
             self._db.execute("DELETE FROM truth WHERE run = ?", (req.run,))
             self._db.execute("DELETE FROM records WHERE run = ?", (req.run,))
+        self._paths[req.run] = TrajectoryBuilder()
         self._db.execute(
             "INSERT OR REPLACE INTO runs(run, campaign, status, field, method, seed, started, transport)"
             " VALUES (?, ?, 'running', ?, ?, ?, ?, ?)",
@@ -210,17 +217,23 @@ class RunStore:
         if wire is not None:
             self.add_wire_truth(frame.run, frame.k, wire)
             return
+        body = frame.model_dump_json()
         self._db.execute(
             "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)",
-            (frame.run, frame.k, frame.model_dump_json()),
+            (frame.run, frame.k, body),
         )
+        if (path := self._paths.get(frame.run)) is not None:
+            _add_stored(path, body)  # as ``end`` would read it back; the first of a k is kept
 
     def add_wire_truth(self, run: str, k: int, wire: bytes) -> None:
         """Keep a frame as its wire bytes, which ``decode`` (or its compiled path) took as a
         ``TruthFrame`` of ``run`` at cycle ``k``."""
+        body = bytes(wire)
         self._db.execute(
-            "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)", (run, k, bytes(wire))
+            "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)", (run, k, body)
         )
+        if (path := self._paths.get(run)) is not None:
+            _add_stored(path, body)
 
     def add_record(self, rec: TrackOutRecord | BehaviourEvent | RobotDropped) -> None:
         # seq makes a duplicate delivery idempotent: a Track-Out by its index, an event by its cycle.
@@ -238,11 +251,16 @@ class RunStore:
         if row is None or row[0] is None:
             return None
         started = RunStarted.model_validate_json(row[0])
-        traj = TrajectoryBuilder()
-        for (body,) in self._db.execute(
-            "SELECT frame FROM truth WHERE run = ? ORDER BY k", (ended.run,)
-        ):
-            _add_stored(traj, body)
+        traj = self._paths.pop(ended.run, None)
+        (stored,) = self._db.execute(
+            "SELECT COUNT(*) FROM truth WHERE run = ?", (ended.run,)
+        ).fetchone()
+        if traj is None or len(traj) != stored:
+            traj = TrajectoryBuilder()
+            for (body,) in self._db.execute(
+                "SELECT frame FROM truth WHERE run = ? ORDER BY k", (ended.run,)
+            ):
+                _add_stored(traj, body)
         recs = self._db.execute(
             "SELECT kind, body FROM records WHERE run = ? ORDER BY kind, robot, seq", (ended.run,)
         ).fetchall()

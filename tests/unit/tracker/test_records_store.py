@@ -273,3 +273,38 @@ def test_the_result_json_kept_in_memory_is_the_stored_one(tmp_path: Path) -> Non
     store.begin(res.started)  # a rerun of that name: its old result is no longer its result
     assert store.result_json(res.run) is None
     assert Collector(store).answer(TrackerRun(res.run)) == {"run": res.run, "status": "running"}
+
+
+def test_a_path_built_on_arrival_is_the_path_read_back(tmp_path: Path) -> None:
+    """The store builds the trajectory of a run it began as the frames come, so that the end
+    reads nothing back; a run it did not see whole (begun before a restart, or with frames
+    before its announcement) is read back. Each way gives the same result, with the frames out
+    of order and delivered twice."""
+    res = fake_run(_request())
+    frames = _wire_frames(res)
+    order = frames[1::2] + frames[::2]  # out of order
+    got: dict[str, str] = {}
+    for how in ("arrival", "restart", "early"):
+        db = tmp_path / f"{how}.sqlite"
+        store = RunStore(db)
+        early = order[:3] if how == "early" else []
+        for body in early:  # frames before the announcement: kept, not in the path
+            store.add_truth(decode(body, expect=(TruthFrame,)), body)
+        store.begin(res.started)
+        for i, body in enumerate(order[len(early) :]):
+            if how == "restart" and i == len(order) // 2:
+                store.close()
+                store = RunStore(db)
+            store.add_truth(decode(body, expect=(TruthFrame,)), body)
+            store.add_truth(decode(body, expect=(TruthFrame,)), body)  # a duplicate
+        for rec in res.trackouts:
+            store.add_record(rec)
+        path = store._paths.get(res.run)
+        # The path built on arrival holds every frame only when the store saw the run whole.
+        assert (path is not None and len(path) == len(frames)) == (how == "arrival")
+        ended = store.end(res.ended)
+        assert ended is not None
+        got[how] = json.dumps(ended.to_json())
+    assert got["arrival"] == got["restart"] == got["early"]
+    every_json = _ended(RunStore(tmp_path / "j.sqlite"), res, frames, [False] * len(frames))
+    assert got["arrival"] == json.dumps(every_json.to_json())
