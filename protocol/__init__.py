@@ -53,7 +53,19 @@ register(
     CommandBatch,
     TruthBatch,
 )
-_fast_register(ObservationBatch, CommandBatch, TruthFrame, TruthBatch, Observation, Command)
+_fast_register(
+    ObservationBatch,
+    CommandBatch,
+    TruthFrame,
+    TruthBatch,
+    Observation,
+    Command,
+    # the robots' records and a drop, a few a cycle on the tracker's, viewer's and gateway's way
+    BehaviourEvent,
+    TrackOutRecord,
+    RobotFinished,
+    RobotDropped,
+)
 del _messages, _fast_register
 
 __all__ = [

@@ -20,12 +20,16 @@ from message_strategies import for_model
 from pydantic import BaseModel, field_validator
 
 from protocol import (
+    BehaviourEvent,
     Command,
     CommandBatch,
     Message,
     Observation,
     ObservationBatch,
     ProtocolError,
+    RobotDropped,
+    RobotFinished,
+    TrackOutRecord,
     TruthBatch,
     TruthFrame,
     decode,
@@ -35,7 +39,18 @@ from protocol import (
 from protocol import fast as fast_codec
 from protocol.codec import check_fast
 
-FAST = [ObservationBatch, CommandBatch, TruthFrame, TruthBatch, Observation, Command]
+FAST = [
+    ObservationBatch,
+    CommandBatch,
+    TruthFrame,
+    TruthBatch,
+    Observation,
+    Command,
+    BehaviourEvent,
+    TrackOutRecord,
+    RobotFinished,
+    RobotDropped,
+]
 GOLDEN = Path(__file__).resolve().parents[2] / "golden"
 EXAMPLES = examples()
 
