@@ -217,22 +217,20 @@ class RunStore:
         if wire is not None:
             self.add_wire_truth(frame.run, frame.k, wire)
             return
-        body = frame.model_dump_json()
-        self._db.execute(
-            "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)",
-            (frame.run, frame.k, body),
-        )
-        if (path := self._paths.get(frame.run)) is not None:
-            _add_stored(path, body)  # as ``end`` would read it back; the first of a k is kept
+        self._keep_truth(frame.run, frame.k, frame.model_dump_json())
 
     def add_wire_truth(self, run: str, k: int, wire: bytes) -> None:
         """Keep a frame as its wire bytes, which ``decode`` (or its compiled path) took as a
         ``TruthFrame`` of ``run`` at cycle ``k``."""
-        body = bytes(wire)
-        self._db.execute(
+        self._keep_truth(run, k, bytes(wire))
+
+    def _keep_truth(self, run: str, k: int, body: bytes | str) -> None:
+        """The frame's row, and its points in the run's path as ``end`` would read them back:
+        only a row that was new (the first delivery of a cycle is the one kept)."""
+        cur = self._db.execute(
             "INSERT OR IGNORE INTO truth(run, k, frame) VALUES (?, ?, ?)", (run, k, body)
         )
-        if (path := self._paths.get(run)) is not None:
+        if cur.rowcount and (path := self._paths.get(run)) is not None:
             _add_stored(path, body)
 
     def add_record(self, rec: TrackOutRecord | BehaviourEvent | RobotDropped) -> None:
