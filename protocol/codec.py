@@ -29,6 +29,7 @@ from pydantic import BaseModel, ValidationError
 
 from protocol.base import PROTOCOL_VERSION, Message
 from protocol.errors import ErrorCode, ProtocolError
+from protocol.fast import encode_wire as _fast_encode
 from protocol.fast import try_check as _fast_check
 from protocol.fast import try_decode as _fast_decode
 
@@ -290,3 +291,15 @@ def _depth(obj: Any, level: int = 0) -> int:
             if deepest > MAX_DEPTH:
                 break
     return deepest
+
+
+def encode_wire(message: Any) -> bytes:
+    """``encode`` of a message built as the Structs of ``protocol.fast.wire`` (a sender that
+    skips the pydantic models): the same bytes, the same size limit."""
+    payload = _fast_encode(message)
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        kind = getattr(message, "kind", type(message).__name__)
+        raise ProtocolError(
+            ErrorCode.OVERSIZE, f"{kind} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
+        )
+    return payload

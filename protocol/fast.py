@@ -203,3 +203,58 @@ def try_check(data: bytes, model: type[BaseModel]) -> Any | None:
         return dec.decode(data)
     except (msgspec.DecodeError, msgspec.ValidationError, TypeError):
         return None
+
+
+# -- the compiled encoder ---------------------------------------------------------------------
+# A sender that has a cycle's values (the world: its sensing and its truth) can skip the pydantic
+# models altogether: build the message as Structs whose msgpack is ``codec.encode``'s bytes, and
+# encode them in one compiled call. Building the models with ``model_construct`` and dumping them
+# cost about 40 us of the world's cycle for 4 robots and 2.8 ms for 256 (bench/codec_paths.py);
+# the bytes are the same (tests/unit/protocol/test_protocol_fast.py compares them on random and
+# golden messages). Nothing is validated on the way, as with ``model_construct``: the sender's
+# values are bounded by construction.
+
+_WIRE: dict[tuple[type[BaseModel], bool], type[msgspec.Struct]] = {}
+_ENCODER = msgspec.msgpack.Encoder()
+
+
+def wire(model: type[BaseModel], *, nested: bool = False) -> type[msgspec.Struct]:
+    """The Struct that encodes as ``model`` does on the wire: its fields as keywords, those with a
+    default (``kind`` and ``v`` among them) optional, in the order of ``codec.to_wire`` (``kind``
+    and ``v`` first in a message, the model's order in a ``nested`` one, as ``model_dump`` gives
+    it). Nested values must be the nested models' wire Structs."""
+    key = (model, nested)
+    found = _WIRE.get(key)
+    if found is not None:
+        return found
+    deco = model.__pydantic_decorators__
+    if deco.field_serializers or deco.model_serializers or deco.computed_fields:
+        raise TypeError(f"{model.__name__} dumps itself its own way: encode it with codec.encode")
+    names = list(model.model_fields)
+    if any(model.model_fields[n].exclude for n in names):
+        raise TypeError(f"{model.__name__} excludes a field: encode it with codec.encode")
+    if not nested:
+        head = [n for n in ("kind", "v") if n in names]
+        names = head + [n for n in names if n not in head]
+    fields: list[tuple[str, Any] | tuple[str, Any, Any]] = []
+    for name in names:
+        info = model.model_fields[name]
+        if info.alias not in (None, name):
+            raise TypeError(f"{model.__name__}.{name}: aliases are not supported")
+        if info.default_factory is not None:
+            factory: Any = info.default_factory
+            fields.append((name, Any, msgspec.field(default_factory=factory)))
+        elif info.is_required():
+            fields.append((name, Any))
+        else:
+            fields.append((name, Any, info.default))
+    struct = msgspec.defstruct(
+        f"Wire{model.__name__}{'Nested' if nested else ''}", fields, kw_only=True, gc=False
+    )
+    _WIRE[key] = struct
+    return struct
+
+
+def encode_wire(message: msgspec.Struct) -> bytes:
+    """The msgpack bytes of a ``wire`` Struct (``codec.encode_wire`` adds the size limit)."""
+    return _ENCODER.encode(message)

@@ -41,6 +41,7 @@ from typing import TypeVar
 
 from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch, ObservationBatch
+from protocol.codec import check_fast
 from protocol.keys import Keys
 from protocol.messages import (
     Command,
@@ -409,12 +410,19 @@ class AgentHost:
         with self.bus.publisher(self.keys.host_cmd(started.run, self.host), express=True) as cmds:
             async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
                 async for sample in sub:
-                    batch = self._decode(sample.payload, ObservationBatch, sample.key)
+                    # The compiled check's Struct (the batch's fields, validated as ``decode``
+                    # would, no model built: protocol/fast.py), else ``decode``'s answer. The
+                    # host reads only fields of the batch, so either does.
+                    batch = check_fast(sample.payload, ObservationBatch) or self._decode(
+                        sample.payload, ObservationBatch, sample.key
+                    )
                     if batch is not None and batch.run == started.run:
                         await self.answer_batch(run, batch, cmds)
 
     async def answer_batch(self, run: _Run, batch: ObservationBatch, cmds_pub: Publisher) -> None:
-        """One ObservationBatch -> each hosted robot's cycle -> one CommandBatch -> events."""
+        """One ObservationBatch -> each hosted robot's cycle -> one CommandBatch -> events.
+        ``batch`` may be the compiled check's Struct of one: the same fields, its poses the
+        Structs of ``RobotPose`` (what the robots read of a fix: robot, x, y, theta)."""
         tracks, started = run.tracks, run.started
         assert tracks is not None
         if batch.k < run.frame_k:

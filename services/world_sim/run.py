@@ -25,7 +25,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import assert_never
 
-from protocol import ErrorCode, ProtocolError, decode, encode
+from protocol import ErrorCode, ProtocolError, decode, encode, fast
 from protocol.batch import CommandBatch, TruthBatch
 from protocol.keys import Keys
 from protocol.messages import Command, RunEnded
@@ -199,15 +199,15 @@ class RunTask:
         st.last = obs
         if st.world.ended is None:
             await self._send(st, set(st.world.awaiting))
-        truth = st.world.truth
+        w = st.world
+        truth = w.truth_bytes() if fast.ENABLED else (None if w.truth is None else encode(w.truth))
         if truth is not None:
-            self._truth_out(run, st, encode(truth))
+            self._truth_out(run, st, truth)
             pub = st.plume_pub
-            if self.plume_every and truth.k % self.plume_every == 0 and pub and pub.matching:
+            if self.plume_every and obs.k % self.plume_every == 0 and pub and pub.matching:
                 # For watchers only (docs/viewer.md), so not built when none listens: a third
                 # of a millisecond, in the time the world has while the robots think.
-                w = st.world
-                pub.put(frame_of(run, truth.k, truth.t_s, w.plume, w.wind, _FRAME_GRID))
+                pub.put(frame_of(run, obs.k, obs.t_s, w.plume, w.wind, _FRAME_GRID))
 
     def _truth_out(self, run: str, st: RunState, frame: bytes | None = None) -> None:
         """Hand ``frame`` (an encoded TruthFrame) to the run's batcher, or with None send what
@@ -245,7 +245,9 @@ class RunTask:
         if not mine:
             return
         if st.batch_pub is not None and st.batch_pub.matching:
-            await st.batch_pub.publish(sensed.batch(set(mine)))
+            # The compiled encoder's bytes (protocol/fast.py), unless CPT_FAST_CODEC=0.
+            batch = sensed.batch_bytes(set(mine)) if fast.ENABLED else sensed.batch(set(mine))
+            await st.batch_pub.publish(batch)
         for r in mine:
             pub = st.pubs.get(r)
             if pub is not None and pub.matching:

@@ -9,15 +9,26 @@ fix (O(n) each, O(n^2) for the fleet), built only for robots that listen per rob
 
 Built with ``model_construct`` (no validation): every value is bounded by construction (clipped
 winds and camera fixes, ADC range, wrapped angles), and tests/unit/world_sim/test_world.py
-validates every message of whole runs.
+validates every message of whole runs. ``batch_bytes`` is ``encode(batch(...))`` for the bus,
+built as protocol/fast.py's wire Structs without the models: the same bytes, a fraction of the
+Python (docs/performance.md, section 8.5).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
+from protocol import fast
 from protocol.batch import ObservationBatch, RobotReading
+from protocol.codec import encode_wire
 from protocol.messages import Observation, RobotPose
+
+_BATCH = fast.wire(ObservationBatch)
+_POSE = fast.wire(RobotPose, nested=True)
+_READING = fast.wire(RobotReading, nested=True)
+B = TypeVar("B")
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,13 +88,30 @@ class Sensed:
     def batch(self, robots: set[int] | None = None) -> ObservationBatch:
         """The whole cycle in one message: the frame once, the readings of the awaited robots
         (of those in ``robots`` only, if given)."""
-        return ObservationBatch.model_construct(
+        return self._batch(
+            ObservationBatch.model_construct, lambda q: q, RobotReading.model_construct, robots
+        )
+
+    def batch_bytes(self, robots: set[int] | None = None) -> bytes:
+        """``encode(self.batch(robots))``, without building the models."""
+        return encode_wire(self._batch(_BATCH, _wire_pose, _READING, robots))
+
+    def _batch(
+        self,
+        batch: Callable[..., B],
+        pose: Callable[[RobotPose], Any],
+        reading: Callable[..., Any],
+        robots: set[int] | None,
+    ) -> B:
+        """The batch made by ``batch`` from each fix through ``pose`` and readings made by
+        ``reading`` (the models, or the wire Structs: the same keywords)."""
+        return batch(
             run=self.run,
             k=self.k,
             t_s=self.t_s,
-            poses=self._seen(),
+            poses=[pose(q) for q in self._seen()],
             readings=[
-                RobotReading.model_construct(
+                reading(
                     robot=r,
                     gas=self.gas[i],
                     wind_rel_u=self.wind_rel_u[i],
@@ -94,3 +122,7 @@ class Sensed:
                 if a and (robots is None or r in robots)
             ],
         )
+
+
+def _wire_pose(q: RobotPose) -> Any:
+    return _POSE(robot=q.robot, x=q.x, y=q.y, theta=q.theta)

@@ -23,11 +23,15 @@ the arena altogether: it is no longer an obstacle, observed or in the truth.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 
+from protocol import fast
 from protocol.base import Point
+from protocol.codec import encode, encode_wire
 from protocol.messages import (
     Collision,
     Command,
@@ -56,6 +60,10 @@ from services.world_sim.sensors import Anemometers, GasSensors, robot_streams
 from services.world_sim.wind import WindField
 
 _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
+_WIRE_TRUTH = fast.wire(TruthFrame)
+_WIRE_ROBOT_TRUTH = fast.wire(RobotTruth, nested=True)
+_WIRE_COLLISION = fast.wire(Collision, nested=True)
+F = TypeVar("F")
 
 
 class World:
@@ -141,6 +149,13 @@ class World:
         if self._truth is None and self._truth_of is not None:
             self._truth = self._truth_of.frame()
         return self._truth
+
+    def truth_bytes(self) -> bytes | None:
+        """``encode(self.truth)`` for the bus, built without the models (None before
+        ``reset``); the world service sends it after the cycle's observations."""
+        if self._truth is None and self._truth_of is not None:
+            return self._truth_of.frame_bytes()
+        return None if self._truth is None else encode(self._truth)
 
     @property
     def t_s(self) -> float:
@@ -367,15 +382,28 @@ class _TruthValues:
     n_puffs: int
 
     def frame(self) -> TruthFrame:
+        return self._built(
+            TruthFrame.model_construct, RobotTruth.model_construct, Collision.model_construct
+        )
+
+    def frame_bytes(self) -> bytes:
+        """``encode(self.frame())``, built as protocol/fast.py's wire Structs, no model made."""
+        return encode_wire(self._built(_WIRE_TRUTH, _WIRE_ROBOT_TRUTH, _WIRE_COLLISION))
+
+    def _built(
+        self, frame: Callable[..., F], robot: Callable[..., Any], collision: Callable[..., Any]
+    ) -> F:
+        """The frame made by ``frame`` from parts made by ``robot`` and ``collision`` (the
+        models' ``model_construct``, or the wire Structs: the same keywords)."""
         ids, z, contacts = self.ids, self.z, self.contacts
         wu = np.clip(self.wind.real, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
         wv = np.clip(self.wind.imag, -_WIND_CLIP_M_S, _WIND_CLIP_M_S).tolist()
-        return TruthFrame.model_construct(
+        return frame(
             run=self.run,
             k=self.k,
             t_s=self.t_s,
             robots=[
-                RobotTruth.model_construct(
+                robot(
                     robot=r,
                     x=float(z[i].real),
                     y=float(z[i].imag),
@@ -391,11 +419,11 @@ class _TruthValues:
             # The wire holds 1024 contacts a cycle; more happen only in crowds of hundreds.
             collisions=(
                 [
-                    Collision.model_construct(a=ids[i], b=ids[j], x=p.real, y=p.imag)
+                    collision(a=ids[i], b=ids[j], x=float(p.real), y=float(p.imag))
                     for (i, j), p in sorted(contacts.pairs.items())
                 ]
                 + [
-                    Collision.model_construct(a=ids[i], b=None, x=p.real, y=p.imag)
+                    collision(a=ids[i], b=None, x=float(p.real), y=float(p.imag))
                     for i, p in sorted(contacts.walls.items())
                 ]
             )[:1024],

@@ -37,7 +37,7 @@ from protocol import (
     to_wire,
 )
 from protocol import fast as fast_codec
-from protocol.codec import check_fast
+from protocol.codec import check_fast, encode_wire, registered_kinds
 
 FAST = [
     ObservationBatch,
@@ -233,3 +233,49 @@ def test_the_check_without_the_message_takes_what_the_path_takes(
                 assert got == want, name
     with fast(False):
         assert check_fast(data, model) is None  # CPT_FAST_CODEC=0: decode decides everything
+
+
+def as_wire(value: Any, nested: bool = False) -> Any:
+    """A message rebuilt as protocol/fast.py's wire Structs, field by field."""
+    if isinstance(value, BaseModel):
+        struct = fast_codec.wire(type(value), nested=nested)
+        return struct(**{n: as_wire(getattr(value, n), True) for n in type(value).model_fields})
+    if isinstance(value, list):
+        return [as_wire(v, True) for v in value]
+    return value
+
+
+def test_the_wire_structs_encode_to_the_golden_bytes() -> None:
+    """The compiled encoder (a sender that skips the models) writes what ``encode`` writes, for
+    every kind of the wire; a kind whose model dumps itself its own way is refused, never
+    written otherwise."""
+    refused = {"vt_write", "vt_near_reply", "vt_dump", "vt_state", "vt_write_batch"}
+    for kind in registered_kinds():
+        golden = (GOLDEN / f"{kind}.msgpack").read_bytes()
+        if kind in refused:
+            with pytest.raises(TypeError, match=r"encode it with codec\.encode"):
+                as_wire(EXAMPLES[kind])
+        else:
+            assert encode_wire(as_wire(EXAMPLES[kind])) == golden, kind
+
+
+@given(st.one_of(*(for_model(m) for m in FAST)))
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_the_wire_structs_encode_as_the_models(message: Message) -> None:
+    assert encode_wire(as_wire(message)) == encode(message)
+
+
+def test_a_wire_struct_takes_the_models_defaults_and_no_unknown_field() -> None:
+    frame = fast_codec.wire(TruthFrame)(run="r", k=0, t_s=0.0, robots=[])
+    assert encode_wire(frame) == encode(TruthFrame(run="r", k=0, t_s=0.0, robots=[]))
+    with pytest.raises(TypeError, match="Missing required argument 'k'"):
+        fast_codec.wire(TruthFrame)(run="r", t_s=0.0, robots=[])
+    with pytest.raises(TypeError, match="Unexpected keyword argument 'speed'"):
+        fast_codec.wire(Command)(run="r", robot=0, k=0, v_m_s=0.0, omega_rad_s=0.0, speed=1)
+
+
+def test_the_wire_encoder_keeps_the_size_limit() -> None:
+    frames = [b"\x00" * 100_000] * 50  # 5 MB, over the 4 MiB limit
+    with pytest.raises(ProtocolError) as err:
+        encode_wire(fast_codec.wire(TruthBatch)(run="r", frames=frames))
+    assert err.value.code == "oversize"

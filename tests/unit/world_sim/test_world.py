@@ -185,6 +185,36 @@ def test_every_message_of_a_crowded_run_is_valid_on_the_wire(field: str) -> None
         assert decode(encode(m), [type(m)]) == m
 
 
+@pytest.mark.parametrize("field", ["M", "S", "N"])
+def test_the_bus_bytes_built_without_models_are_the_models_bytes(field: str) -> None:
+    # The world service encodes its observation batches and truth frames straight from the
+    # cycle's values (protocol/fast.py's wire Structs); every cycle of a crowd that collides,
+    # with camera misses, a robot parked and one dropped, must give the bytes of the models.
+    from protocol.codec import encode
+
+    w = World(req(field=field, n_robots=16, world={"spin_up_s": 10.0, "cam_miss_prob": 0.2}))
+    sensed = w.reset_sensed()
+    collisions = 0
+    for k in range(50):
+        for robots in (None, set(sensed.robots[::2])):
+            assert sensed.batch_bytes(robots) == encode(sensed.batch(robots))
+        truth = w.truth
+        assert truth is not None
+        wire = w.truth_bytes()
+        w._truth = None  # the frame not yet built: its bytes come from the values
+        assert wire == w.truth_bytes() == encode(truth)
+        collisions += len(truth.collisions)
+        if k == 20:
+            w.drop(3, "token vanished")
+        commands = cmds(w, k, v=0.15, w=0.05)
+        if k == 30:
+            commands[5] = commands[5].model_copy(update={"done": True})
+        sensed = w.step_observed(commands)
+    assert collisions > 0
+    assert 5 not in sensed.robots
+    assert 3 not in sensed.ids
+
+
 def test_driving_the_world_out_of_order_is_misuse() -> None:
     w = World(req(n_robots=1, world={"spin_up_s": 0.0}))
     with pytest.raises(Misuse, match=r"step\(\) before reset"):
