@@ -255,20 +255,6 @@ def wire(model: type[BaseModel], *, nested: bool = False) -> type[msgspec.Struct
     return struct
 
 
-def wire_of(message: BaseModel, *, nested: bool = False) -> msgspec.Struct:
-    """``message`` as its ``wire`` Struct, its nested models (alone or in lists) as theirs: for
-    a sender that holds models already (the agents' commands), one Struct per model instead of
-    ``model_dump``'s dict and msgpack's walk over it."""
-    values: dict[str, Any] = {}
-    for name, value in message.__dict__.items():
-        if isinstance(value, BaseModel):
-            value = wire_of(value, nested=True)
-        elif type(value) is list and value and isinstance(value[0], BaseModel):
-            value = [wire_of(v, nested=True) for v in value]
-        values[name] = value
-    return wire(type(message), nested=nested)(**values)
-
-
 def encode_wire(message: msgspec.Struct) -> bytes:
     """The msgpack bytes of a ``wire`` Struct (``codec.encode_wire`` adds the size limit)."""
     return _ENCODER.encode(message)

@@ -39,9 +39,9 @@ import logging
 from dataclasses import dataclass, field
 from typing import TypeVar
 
-from protocol import ErrorCode, ProtocolError, decode, fast
+from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch, ObservationBatch
-from protocol.codec import check_fast, encode_wire
+from protocol.codec import check_fast
 from protocol.keys import Keys
 from protocol.messages import (
     Command,
@@ -62,7 +62,6 @@ from services.vt_store.fleet_memory import AsyncSequenceView, memory_db
 from services.vt_store.types import VT, AsyncStoreClient, NearQuery, WriteBatch
 
 ACTIVE_QUERY_TIMEOUT_S = 2.0
-_WIRE_BATCH = fast.wire(CommandBatch)
 SHARED_STORE_ATTEMPTS = 4
 SHARED_STORE_WAIT_S = 3.0  # per attempt at opening the store: a live replica
 # A read's or a write's deadline. A replica cut from the network stays in the live set until the
@@ -465,18 +464,7 @@ class AgentHost:
         results = [await one(robot, obs) for robot, obs in mine]
         cmds = [c for c, _ in results if c is not None]
         if cmds:
-            if fast.ENABLED:  # the compiled encoder: the same bytes (protocol/fast.py)
-                cmds_pub.put(
-                    encode_wire(
-                        _WIRE_BATCH(
-                            run=started.run,
-                            k=batch.k,
-                            commands=[fast.wire_of(c, nested=True) for c in cmds],
-                        )
-                    )
-                )
-            else:
-                cmds_pub.put(CommandBatch(run=started.run, k=batch.k, commands=cmds))
+            cmds_pub.put(CommandBatch(run=started.run, k=batch.k, commands=cmds))
         for (robot, _), (_, events) in zip(mine, results, strict=True):
             for e in events:
                 await self.bus.publish(self.keys.event(started.run, robot), e)

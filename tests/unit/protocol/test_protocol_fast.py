@@ -236,8 +236,7 @@ def test_the_check_without_the_message_takes_what_the_path_takes(
 
 
 def as_wire(value: Any, nested: bool = False) -> Any:
-    """A message rebuilt as protocol/fast.py's wire Structs, field by field, by name (not
-    through ``fast.wire_of``, which the tests check against this and ``encode``)."""
+    """A message rebuilt as protocol/fast.py's wire Structs, field by field."""
     if isinstance(value, BaseModel):
         struct = fast_codec.wire(type(value), nested=nested)
         return struct(**{n: as_wire(getattr(value, n), True) for n in type(value).model_fields})
@@ -264,7 +263,6 @@ def test_the_wire_structs_encode_to_the_golden_bytes() -> None:
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_the_wire_structs_encode_as_the_models(message: Message) -> None:
     assert encode_wire(as_wire(message)) == encode(message)
-    assert encode_wire(fast_codec.wire_of(message)) == encode(message)
 
 
 def test_a_wire_struct_takes_the_models_defaults_and_no_unknown_field() -> None:
