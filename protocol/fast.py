@@ -209,7 +209,7 @@ def try_check(data: bytes, model: type[BaseModel]) -> Any | None:
 # A sender that has a cycle's values (the world: its sensing and its truth) can skip the pydantic
 # models altogether: build the message as Structs whose msgpack is ``codec.encode``'s bytes, and
 # encode them in one compiled call. Building the models with ``model_construct`` and dumping them
-# cost about 40 us of the world's cycle for 4 robots and 2.8 ms for 256 (bench/codec_paths.py);
+# cost about 50 us of the world's cycle for 4 robots and 3.3 ms for 256 (bench/codec_paths.py);
 # the bytes are the same (tests/unit/protocol/test_protocol_fast.py compares them on random and
 # golden messages). Nothing is validated on the way, as with ``model_construct``: the sender's
 # values are bounded by construction.
