@@ -215,7 +215,17 @@ def try_check(data: bytes, model: type[BaseModel]) -> Any | None:
 # values are bounded by construction.
 
 _WIRE: dict[tuple[type[BaseModel], bool], type[msgspec.Struct]] = {}
-_ENCODER = msgspec.msgpack.Encoder()
+
+
+def _as_msgpack_does(obj: Any) -> Any:
+    """What msgspec does not encode but msgpack does, the same way: a float subclass (numpy's
+    float64) as its float. Anything else stays refused, as msgpack refuses it."""
+    if isinstance(obj, float):
+        return float(obj)
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+_ENCODER = msgspec.msgpack.Encoder(enc_hook=_as_msgpack_does)
 
 
 def wire(model: type[BaseModel], *, nested: bool = False) -> type[msgspec.Struct]:

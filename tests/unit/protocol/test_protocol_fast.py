@@ -279,3 +279,14 @@ def test_the_wire_encoder_keeps_the_size_limit() -> None:
     with pytest.raises(ProtocolError) as err:
         encode_wire(fast_codec.wire(TruthBatch)(run="r", frames=frames))
     assert err.value.code == "oversize"
+
+
+def test_the_wire_encoder_takes_numpy_floats_as_msgpack_does() -> None:
+    import numpy as np
+
+    frame = TruthFrame.model_construct(
+        run="r", k=np.int64(3).item(), t_s=np.float64(1.5), robots=[], collisions=[], n_puffs=0
+    )
+    assert encode_wire(as_wire(frame)) == encode(frame)
+    with pytest.raises(TypeError, match="cannot encode int64"):
+        encode_wire(as_wire(frame.model_copy(update={"n_puffs": np.int64(2)})))
