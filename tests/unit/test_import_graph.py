@@ -22,7 +22,12 @@ TREES = ("protocol", "services", "deploy")
 # (docs/deploy.md, The 0xbc sample): the only zenoh imports outside services/runtime (bench/ is
 # no part of the system, nothing imports it).
 ZENOH_BASELINES = frozenset(
-    {"bench/bus_latency.py", "bench/cycle_breakdown.py", "bench/cmd_flood.py"}
+    {
+        "bench/bus_latency.py",
+        "bench/cycle_breakdown.py",
+        "bench/handover_floor.py",
+        "bench/cmd_flood.py",
+    }
 )
 
 
