@@ -27,7 +27,6 @@ import asyncio
 import json
 import os
 import queue
-import socket
 import statistics
 import subprocess
 import sys
@@ -35,18 +34,13 @@ import time
 from pathlib import Path
 
 import zenoh
+from bus_latency import free_port
 from steal import Steal
 
 from services.runtime import Bus, SessionSettings
 
 PAYLOAD = b"x" * 600
 WARMUP = 50
-
-
-def _endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def _spin(us: float) -> None:
@@ -123,7 +117,7 @@ async def adapter(role: str, endpoint: str, cycles: int, work_us: float) -> None
 
 def one(way: str, cycles: int, work_us: float, pin: bool) -> dict[str, float]:
     """One ping-pong of ``way`` between two fresh processes: its round trip p50 and p90, us."""
-    endpoint = _endpoint()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     prefix = ["taskset", "-c", "0"] if pin else []
     me = [sys.executable, __file__, "--side", way, "--endpoint", endpoint]
     common = ["--cycles", str(cycles), "--work-us", str(work_us)]

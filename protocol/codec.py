@@ -64,7 +64,11 @@ def to_wire(message: BaseModel) -> dict[str, Any]:
 
 
 def encode(message: Message) -> bytes:
-    payload: bytes = msgpack.packb(to_wire(message), use_bin_type=True)
+    return _within_limit(msgpack.packb(to_wire(message), use_bin_type=True), message)
+
+
+def _within_limit(payload: bytes, message: Any) -> bytes:
+    """``payload``, or OVERSIZE if it is over the wire's limit."""
     if len(payload) > MAX_PAYLOAD_BYTES:
         kind = getattr(message, "kind", type(message).__name__)
         raise ProtocolError(
@@ -296,10 +300,4 @@ def _depth(obj: Any, level: int = 0) -> int:
 def encode_wire(message: Any) -> bytes:
     """``encode`` of a message built as the Structs of ``protocol.fast.wire`` (a sender that
     skips the pydantic models): the same bytes, the same size limit."""
-    payload = _fast_encode(message)
-    if len(payload) > MAX_PAYLOAD_BYTES:
-        kind = getattr(message, "kind", type(message).__name__)
-        raise ProtocolError(
-            ErrorCode.OVERSIZE, f"{kind} encodes to {len(payload)} bytes > {MAX_PAYLOAD_BYTES}"
-        )
-    return payload
+    return _within_limit(_fast_encode(message), message)
