@@ -77,8 +77,11 @@ def test_a_local_cluster_gives_the_cells_and_runs_of_inproc(tmp_path: Path, sequ
         assert {r.request.memory_index for r in results} == {0, 1}
 
 
+# Runs long enough (about a third of a second each in process) that Ctrl-C, sent as soon as the
+# first is stored, lands while others are still under way: with 30 s runs a fast host finished
+# all six between two looks at the database.
 CAMPAIGN = ["campaign", "--fields", "S", "--methods", "bus,cvtf", "--runs", "3", "--seed", "11",
-            "--name", "ci", *(a for s in SETS for a in ("--set", s))]  # fmt: skip
+            "--name", "ci", "--set", "time_limit_s=120"]  # fmt: skip
 
 
 def _rows(db: Path) -> list[tuple[str, str, str | None]]:
@@ -108,7 +111,7 @@ def test_ctrl_c_cancels_the_tasks_and_resume_completes_the_campaign(tmp_path: Pa
     while not (db.exists() and _rows(db)):
         assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
         assert time.monotonic() < deadline, "no run finished in 400 s"
-        time.sleep(0.5)  # another process's database: polled
+        time.sleep(0.05)  # another process's database: polled
     children = psutil.Process(proc.pid).children(recursive=True)
     assert children, "the local cluster's workers are this command's children"
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground group
