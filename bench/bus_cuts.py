@@ -13,7 +13,9 @@ Struct of the fields a trajectory keeps; services/tracker/storage.py); ``air`` i
 ``CPT_WORLD_AIR`` (in_step before: the world moves a cycle's air after the commands are in;
 ahead after: while the robots think, services/world_sim/run.py); ``truth`` is ``CPT_WORLD_TRUTH``
 (each before: a TruthFrame published every cycle; batched after: a lock-step run's frames in
-TruthBatches, services/world_sim/truth_batch.py); ``code`` compares whole
+TruthBatches, services/world_sim/truth_batch.py); ``fork`` is ``CPT_FORKSERVER`` (0 before:
+every service started by exec; 1 after: forked from ``cpt up``'s fork server,
+deploy/forkserver.py); ``code`` compares whole
 commits, ``--against REV`` (a detached worktree of REV on ``PYTHONPATH`` for the deployment
 before, this checkout after: for cuts that have no switch of their own). Each round
 runs the campaign through a fresh deployment once per side, the sides alternating (the machine
@@ -49,6 +51,7 @@ CUTS: dict[str, tuple[str, str, str]] = {
     "tracker": ("CPT_TRACKER_TRUTH", "json", "wire"),
     "air": ("CPT_WORLD_AIR", "in_step", "ahead"),
     "truth": ("CPT_WORLD_TRUTH", "each", "batched"),
+    "fork": ("CPT_FORKSERVER", "0", "1"),
 }
 
 

@@ -32,7 +32,6 @@ import argparse
 import contextlib
 import datetime
 import json
-import os
 import resource
 import statistics
 import subprocess
@@ -41,6 +40,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from procs import deployment_processes, process_cpu_s
 from steal import Steal
 
 from deploy.deployment import DEFAULT_FILE
@@ -126,25 +126,9 @@ def campaign(
 
 def processes_cpu(endpoint: str) -> dict[str, float]:
     """CPU seconds so far of every process of the deployment at ``endpoint`` (its port is on
-    each command line), by ``module/id``: where the bus's extra CPU goes."""
-    port = endpoint.rsplit(":", 1)[1]
-    tick = os.sysconf("SC_CLK_TCK")
-    out: dict[str, float] = {}
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
-            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if not any(port in a for a in argv) or "-m" not in argv:
-            continue
-        module = argv[argv.index("-m") + 1].removeprefix("services.").removeprefix("runtime.")
-        ident = argv[argv.index("--id") + 1] if "--id" in argv else pid
-        label = "cpt up" if module == "deploy" else f"{module}/{ident}"
-        out[label] = (int(stat[11]) + int(stat[12])) / tick  # utime + stime, in ticks
-    return out
+    each command line; its fork server is the child of ``cpt up``), by ``module/id``: where the
+    bus's extra CPU goes."""
+    return {label: process_cpu_s(p.pid) for label, p in deployment_processes(endpoint).items()}
 
 
 def ready_times(logs: Path, t0_unix: float) -> str:

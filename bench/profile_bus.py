@@ -41,6 +41,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from campaign_ratio import campaign, deployment, processes_cpu
+from procs import deployment_processes
 
 from services.experiments.bus_runner import embedded_deployment
 
@@ -126,24 +127,12 @@ def read_raw(path: Path) -> list[tuple[list[str], int]]:
 
 def service_pids(endpoint: str) -> dict[str, tuple[str, int]]:
     """``module/id`` -> (module, pid) of every service process of the deployment (not
-    ``cpt up``)."""
-    port = endpoint.rsplit(":", 1)[1]
-    out: dict[str, tuple[str, int]] = {}
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        if not any(port in a for a in argv) or "-m" not in argv:
-            continue
-        module = argv[argv.index("-m") + 1].removeprefix("services.").removeprefix("runtime.")
-        if module == "deploy":
-            continue
-        ident = argv[argv.index("--id") + 1] if "--id" in argv else pid
-        out[f"{module}/{ident}"] = (module, int(pid))
-    return out
+    ``cpt up`` nor its fork server)."""
+    return {
+        label: (p.module, p.pid)
+        for label, p in deployment_processes(endpoint).items()
+        if not p.module.startswith("deploy")
+    }
 
 
 def campaign_cycles(logs: Path) -> int:

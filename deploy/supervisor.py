@@ -28,7 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from deploy import forkserver
 from deploy.deployment import ROUTER, Deployment, Instance
+from deploy.forkserver import Forked, ForkServer
 from services.runtime import Membership, ServiceContext
 from services.runtime.lifeline import parent_env
 
@@ -51,7 +53,7 @@ class Child:
     argv: list[str]
     log_path: Path
     key: str
-    proc: asyncio.subprocess.Process | None = None
+    proc: asyncio.subprocess.Process | Forked | None = None
     started_at: float = 0.0
     starts: int = 0
     failures: int = 0
@@ -74,6 +76,7 @@ class Supervisor:
         self.log_dir = log_dir
         self.say = say
         self.stopping = False
+        self._forks: asyncio.Future[ForkServer | None] | None = None
         self.children = [
             Child(
                 inst,
@@ -88,6 +91,12 @@ class Supervisor:
     async def run(self, ready: Callable[[list[Child]], None]) -> None:
         """Start everything, call ``ready`` once all are alive, keep them running until cancelled."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        modules = sorted({c.inst.spec.module for c in self.children if c.inst.service != ROUTER})
+        if modules and forkserver.enabled():
+            # Beside the router's start: the services' imports, once (deploy/forkserver.py).
+            self._forks = asyncio.ensure_future(
+                ForkServer.start(modules, self._env(), self.log_dir / "forkserver.log")
+            )
         try:
             async with self.ctx.bus.membership() as view, asyncio.TaskGroup() as tg:
                 routers = [c for c in self.children if c.inst.service == ROUTER]
@@ -168,32 +177,51 @@ class Supervisor:
             await asyncio.sleep(backoff)  # the backoff itself: a deliberate wait, not a poll
             backoff = min(backoff * 2, BACKOFF_MAX_S)
 
-    async def _start(self, c: Child) -> None:
+    @staticmethod
+    def _env(extra: dict[str, str] | None = None) -> dict[str, str]:
         # parent_env: the child dies with this supervisor, even if it is SIGKILLed (lifeline).
-        env = {**os.environ, **c.inst.spec.env, "PYTHONUNBUFFERED": "1", **parent_env()}
+        return {**os.environ, **(extra or {}), "PYTHONUNBUFFERED": "1", **parent_env()}
+
+    async def _fork_server(self, c: Child) -> ForkServer | None:
+        """The fork server, if this child is to be forked: not the router (started before
+        it), not a child with an environment of its own (a module may read it on import)."""
+        if self._forks is None or c.inst.service == ROUTER or c.inst.spec.env:
+            return None
+        forks = await self._forks
+        return forks if forks is not None and forks.holds(c.inst.spec.module) else None
+
+    async def _start(self, c: Child) -> None:
+        env = self._env(c.inst.spec.env)
         if c.log is None:
             c.log = RotatingLog(c.log_path)
+        forks = await self._fork_server(c)
+        how = "forked" if forks is not None else "exec"
         c.log.write(
-            f"\n=== cpt up: start {c.starts + 1} of {c.inst.label}: python -m {' '.join(c.argv)}\n"
+            f"\n=== cpt up: start {c.starts + 1} of {c.inst.label} ({how}): "
+            f"python -m {' '.join(c.argv)}\n"
         )
-        c.proc = await asyncio.create_subprocess_exec(
-            sys.executable,
-            "-m",
-            *c.argv,
-            stdin=asyncio.subprocess.DEVNULL,
-            stdout=asyncio.subprocess.PIPE,
-            stderr=asyncio.subprocess.STDOUT,
-            env=env,
-            # Own session: a Ctrl-C in the terminal reaches only the supervisor, which then
-            # stops the services before the router, each exactly once.
-            start_new_session=True,
-        )
+        if forks is not None:
+            c.proc = await forks.spawn(c.argv, env)
+        else:
+            c.proc = await asyncio.create_subprocess_exec(
+                sys.executable,
+                "-m",
+                *c.argv,
+                stdin=asyncio.subprocess.DEVNULL,
+                stdout=asyncio.subprocess.PIPE,
+                stderr=asyncio.subprocess.STDOUT,
+                env=env,
+                # Own session: a Ctrl-C in the terminal reaches only the supervisor, which
+                # then stops the services before the router, each exactly once.
+                start_new_session=True,
+            )
         assert c.proc.stdout is not None
         c.pump = asyncio.ensure_future(_pump(c.proc.stdout, c.log))
         c.starts += 1
         c.started_at = time.monotonic()
         self.ctx.log.info(
-            "child started", extra={"child": c.inst.label, "pid": c.proc.pid, "start": c.starts}
+            "child started",
+            extra={"child": c.inst.label, "pid": c.proc.pid, "start": c.starts, "how": how},
         )
 
     async def _await_alive(self, c: Child, view: Membership) -> bool:
@@ -214,7 +242,7 @@ class Supervisor:
         return ok and self._proc(c).returncode is None
 
     @staticmethod
-    def _proc(c: Child) -> asyncio.subprocess.Process:
+    def _proc(c: Child) -> asyncio.subprocess.Process | Forked:
         assert c.proc is not None
         return c.proc
 
@@ -249,6 +277,13 @@ class Supervisor:
             await _drain(c)
             if c.log is not None:
                 c.log.close()
+        forks, self._forks = self._forks, None
+        if forks is not None:  # last: it reports the exits of the children it forked
+            if not forks.done():  # stopped before it was ready
+                forks.cancel()
+            (server,) = await asyncio.gather(forks, return_exceptions=True)
+            if isinstance(server, ForkServer):
+                await server.close()
 
 
 class RotatingLog:

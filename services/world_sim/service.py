@@ -55,10 +55,23 @@ from protocol.messages import (
 )
 from services.runtime import Bus, IncomingQuery, Membership, ServiceContext
 from services.runtime.throttle import Throttle
+from services.world_sim import physics_kernels
 from services.world_sim.lockstep import Barrier, BarrierSettings, make_barrier
 from services.world_sim.plume_frame import DEFAULT_EVERY
 from services.world_sim.run import RunState, RunTask
 from services.world_sim.world import World
+
+
+def warm_kernels() -> None:
+    """Load the world's compiled kernels from numba's cache: about 0.4 s of a service's first
+    run otherwise, in its spin-up (docs/performance.md, section 8.6). A throwaway world of one
+    robot in field S is reset and stepped once, which uses every kernel with the types a run
+    uses. It draws only from its own generators, seeded from its own request, so no run's
+    results depend on it."""
+    world = World(RunRequest(run="warm-up", field="S", method="bus", n_robots=1))
+    world.reset_sensed()
+    world.prepare()
+    world.step_observed({})
 
 
 def fresh_db_name(run: str) -> str:
@@ -118,11 +131,25 @@ class Simulator:
             self.robots = robots
             self.ready()  # the liveliness token says "serving": queryables are declared
             self.log.info("serving", extra={"sim": self.sim_id})
+            if physics_kernels.COMPILED:
+                self.tg.create_task(self._warm())
             try:
                 await asyncio.Event().wait()
             finally:
                 for name, st in list(self.runs.items()):
                     await self._finish(name, st.world.abort("the simulator is stopping"))
+
+    async def _warm(self) -> None:
+        """The compiled kernels loaded while nothing runs yet (``warm_kernels``), in a thread:
+        a run that starts meanwhile waits for numba's compiler lock where it would have loaded
+        them itself."""
+        t0 = time.perf_counter()
+        try:
+            await asyncio.to_thread(warm_kernels)
+        except Exception as exc:  # a run still loads them when it needs them
+            self.log.warning("warm-up failed", extra={"error": repr(exc)})
+            return
+        self.log.info("kernels loaded", extra={"s": round(time.perf_counter() - t0, 3)})
 
     def reject(self, reason: ErrorCode, detail: str, key: str) -> None:
         self.rejected[reason] += 1

@@ -71,7 +71,16 @@ async def test_default_deployment_starts_heals_and_stops_cleanly(
     again = up.wait_log("child alive", child=label, count=2, timeout_s=60)
     assert again["pid"] != pid
 
-    pids = [int(str(rec["pid"])) for rec in up.lines if rec.get("msg") == "child started"]
+    started = [rec for rec in up.lines if rec.get("msg") == "child started"]
+    # Every service, the restarted one too, forked from the fork server (deploy/forkserver.py)
+    # with its command line as its title; the router by exec, before it.
+    assert {(rec["child"] == "router/0", rec["how"]) for rec in started} == {
+        (True, "exec"),
+        (False, "forked"),
+    }, started
+    title = Path(f"/proc/{again['pid']}/cmdline").read_bytes().decode()
+    assert f"-m services.{victim[0]} --id {victim[1]}" in title
+    pids = [int(str(rec["pid"])) for rec in started]
     up.proc.send_signal(signal.SIGTERM)
     assert up.proc.wait(timeout=60) == 0
     stopped = [rec for rec in up.lines if rec.get("msg") == "child stopped"]
@@ -79,6 +88,7 @@ async def test_default_deployment_starts_heals_and_stops_cleanly(
     assert all(rec["code"] == 0 for rec in stopped), stopped
     assert stopped[-1]["child"] == "router/0"  # the router goes last
     assert all(_gone(p) for p in pids)
+    assert "fork server" not in (tmp_path / "logs" / "forkserver.log").read_text()
     assert (tmp_path / "logs" / "router-0.log").exists()
 
 

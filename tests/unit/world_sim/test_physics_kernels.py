@@ -10,6 +10,8 @@ puffs are born part way.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ from hypothesis import strategies as st
 from protocol.messages import Command, RunRequest
 from services.world_sim.layout import layout_for_field
 from services.world_sim.params import WorldParams
+from services.world_sim.physics_kernels import COMPILED
 from services.world_sim.plume import Plume
 from services.world_sim.wind import JetSpec, WindField, build_wind
 from services.world_sim.world import World
@@ -178,3 +181,32 @@ def test_whole_runs_are_those_of_the_plain_formulas(
     monkeypatch.setattr(WindField, "velocity", WindField.velocity_reference)
     monkeypatch.setattr(Plume, "recorded_concentration", Plume.recorded_concentration_reference)
     assert _run_messages(field, robots, seed=4) == fast
+
+
+WARM_THEN_RUN = """
+from protocol.messages import Command, RunRequest
+from services.world_sim import physics_kernels as pk
+from services.world_sim.service import warm_kernels
+from services.world_sim.world import World
+
+kernels = (pk.jet_lookup, pk.jet_sum, pk.sensor_exponents)
+warm_kernels()
+warmed = [list(k.signatures) for k in kernels]
+for field in ("M", "S"):
+    w = World(RunRequest(run="r", field=field, method="bus", seed=3))
+    w.reset_sensed()
+    for k in range(3):
+        w.prepare()
+        w.step_observed({i: Command(run="r", robot=i, k=k, v_m_s=0.1, omega_rad_s=0.2) for i in w.ids})
+print(warmed == [list(k.signatures) for k in kernels], all(warmed))
+"""
+
+
+@pytest.mark.skipif(not COMPILED, reason="numba is not installed: nothing to load")
+def test_the_simulators_warm_up_loads_every_kernel_a_run_uses() -> None:
+    """A fresh process: after ``warm_kernels`` every kernel has its signature, and runs of both
+    fields compile nothing more (so a first run no longer pays numba's cache load)."""
+    out = subprocess.run(
+        [sys.executable, "-c", WARM_THEN_RUN], capture_output=True, text=True, check=True
+    ).stdout
+    assert out.split() == ["True", "True"], out

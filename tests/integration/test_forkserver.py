@@ -1,0 +1,131 @@
+"""``cpt up``'s fork server as real processes: what a forked child is, how its end is reported,
+and that nothing outlives the server (deploy/forkserver.py).
+
+The children here run a small module written into the test's directory (on the server's
+``PYTHONPATH``), so each property is seen from inside the child: its arguments, environment,
+session, parent and output. The services forked by a whole deployment are in
+tests/integration/test_deploy_up.py.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import sys
+from pathlib import Path
+
+import pytest
+
+from deploy.forkserver import Forked, ForkServer
+
+pytestmark = pytest.mark.integration
+
+FORKEE = """
+import os, sys, time
+if __name__ == "__main__":
+    print("argv", sys.argv[1:], "mark", os.environ.get("MARK"), flush=True)
+    print("own session", os.getsid(0) == os.getpid(), "parent", os.getppid(), flush=True)
+    print("stdin", os.read(0, 10) == b"", flush=True)
+    what = sys.argv[1]
+    if what == "exit":
+        sys.exit(int(sys.argv[2]))
+    if what == "raise":
+        raise RuntimeError("boom in the child")
+    if what == "sleep":
+        time.sleep(120)
+"""
+
+
+@pytest.fixture
+def forkee(tmp_path: Path) -> dict[str, str]:
+    """The server's environment: the module ``forkee`` importable, ``MARK`` unset."""
+    (tmp_path / "forkee.py").write_text(FORKEE)
+    env = {k: v for k, v in os.environ.items() if k != "MARK"}
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), *sys.path])
+    return env
+
+
+async def _output(child: Forked) -> str:
+    assert child.stdout is not None
+    async with asyncio.timeout(30):
+        return (await child.stdout.read()).decode()
+
+
+async def _server(env: dict[str, str], tmp_path: Path, *modules: str) -> ForkServer:
+    server = await ForkServer.start(list(modules), env, tmp_path / "forkserver.log")
+    assert server is not None, (tmp_path / "forkserver.log").read_text()
+    return server
+
+
+async def test_a_forked_child_is_the_command_it_stands_for(
+    forkee: dict[str, str], tmp_path: Path
+) -> None:
+    server = await _server(forkee, tmp_path, "forkee", "no_such_module_here")
+    try:
+        # A module that does not import is not held: its children are started by exec.
+        assert server.holds("forkee") and not server.holds("no_such_module_here")
+        assert "No module named 'no_such_module_here'" in (tmp_path / "forkserver.log").read_text()
+
+        child = await server.spawn(["forkee", "exit", "3"], {**forkee, "MARK": "m1"})
+        out = await _output(child)
+        async with asyncio.timeout(30):
+            assert await child.wait() == 3
+        assert child.returncode == 3
+        assert "argv ['exit', '3'] mark m1" in out  # its own arguments and environment
+        assert f"own session True parent {server.proc.pid}" in out  # the lifeline's parent
+        assert "stdin True" in out  # /dev/null
+
+        failing = await server.spawn(["forkee", "raise"], forkee)
+        out = await _output(failing)
+        async with asyncio.timeout(30):
+            assert await failing.wait() == 1
+        assert "RuntimeError: boom in the child" in out and "mark None" in out
+    finally:
+        await server.close()
+    async with asyncio.timeout(10):
+        assert await server.proc.wait() == 0
+
+
+async def test_a_signal_ends_a_child_and_its_title_names_it(
+    forkee: dict[str, str], tmp_path: Path
+) -> None:
+    server = await _server(forkee, tmp_path, "forkee")
+    try:
+        child = await server.spawn(["forkee", "sleep"], forkee)
+        assert child.stdout is not None
+        async with asyncio.timeout(30):
+            await child.stdout.readline()  # it runs
+        cmdline = Path(f"/proc/{child.pid}/cmdline").read_bytes().decode()
+        assert f"{sys.executable} -m forkee sleep" in cmdline
+        child.send_signal(signal.SIGTERM)
+        async with asyncio.timeout(30):
+            assert await child.wait() == -signal.SIGTERM
+        with pytest.raises(ProcessLookupError):  # never a later process that took its pid
+            child.send_signal(signal.SIGTERM)
+    finally:
+        await server.close()
+
+
+async def test_children_do_not_outlive_their_fork_server(
+    forkee: dict[str, str], tmp_path: Path
+) -> None:
+    server = await _server(forkee, tmp_path, "forkee")
+    child = await server.spawn(["forkee", "sleep"], forkee)
+    assert child.stdout is not None
+    async with asyncio.timeout(30):
+        await child.stdout.readline()
+    server.proc.kill()  # as when its supervisor is SIGKILLed: the kernel ends it
+    async with asyncio.timeout(30):
+        await child.wait()  # said to whoever waits, though nobody reaped it for us
+        while Path(f"/proc/{child.pid}").exists() and _state(child.pid) != "Z":
+            await asyncio.sleep(0.05)  # its lifeline's SIGTERM
+    assert not server.holds("forkee")  # later starts go by exec
+    await server.close()
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "gone"
