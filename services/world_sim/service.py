@@ -37,6 +37,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import threading
 import time
 import uuid
 from collections import Counter
@@ -142,12 +143,25 @@ class Simulator:
     async def _warm(self) -> None:
         """The compiled kernels loaded while nothing runs yet (``warm_kernels``), in a thread:
         a run that starts meanwhile waits for numba's compiler lock where it would have loaded
-        them itself."""
+        them itself. A daemon thread, not the loop's executor, so that a simulator stopped
+        during its warm-up does not wait for it (the executor is joined at the loop's end)."""
+        loop = asyncio.get_running_loop()
+        done: asyncio.Future[BaseException | None] = loop.create_future()
         t0 = time.perf_counter()
-        try:
-            await asyncio.to_thread(warm_kernels)
-        except Exception as exc:  # a run still loads them when it needs them
-            self.log.warning("warm-up failed", extra={"error": repr(exc)})
+
+        def work() -> None:
+            error: BaseException | None = None
+            try:
+                warm_kernels()
+            except Exception as exc:  # a run still loads them when it needs them
+                error = exc
+            with contextlib.suppress(RuntimeError):  # the loop has closed: stopping
+                loop.call_soon_threadsafe(done.set_result, error)
+
+        threading.Thread(target=work, name="warm-up", daemon=True).start()
+        error = await done
+        if error is not None:
+            self.log.warning("warm-up failed", extra={"error": repr(error)})
             return
         self.log.info("kernels loaded", extra={"s": round(time.perf_counter() - t0, 3)})
 
