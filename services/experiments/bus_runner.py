@@ -22,8 +22,10 @@ the local default's port later never changes which one a running command uses (d
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import os
 import signal
@@ -32,7 +34,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, wait
 from pathlib import Path
 from typing import Any
@@ -163,16 +165,72 @@ class BusRunner:
             fut.cancel()
         wait(runs, timeout=timeout_s)
 
-    async def _run(self, req: RunRequest, named: str | None = None) -> RunResult:
+    def run_stream(self, requests: Sequence[RunRequest]) -> Iterator[RunResult]:
+        """The runs one after the other, their results in order, each run started as soon as
+        the world has ended the one before: its record is assembled by the tracker and fetched
+        while the next run spins up. Still one run at a time on the simulators (what one
+        worker means); it only leaves out the run boundary's wait for the record, about 40 ms
+        a run (docs/performance.md, section 8.6). A failed run cancels the one started after
+        it (which aborts it on the bus) and raises."""
+        inflight: collections.deque[Future[RunResult]] = collections.deque()
+        try:
+            for req in requests:
+                released = threading.Event()  # its world ended, or it is over
+                fut = asyncio.run_coroutine_threadsafe(
+                    self._run(req, released=released), self._loop
+                )
+                fut.add_done_callback(functools.partial(_set, released))
+                with self._lock:
+                    self._runs.add(fut)
+                inflight.append(fut)
+                released.wait()
+                while inflight and inflight[0].done():
+                    yield self._take(inflight.popleft())
+            while inflight:
+                yield self._take(inflight.popleft())
+        finally:
+            for fut in inflight:
+                fut.cancel()
+            wait(inflight, timeout=10.0)
+            with self._lock:
+                self._runs.difference_update(inflight)
+
+    def _take(self, fut: Future[RunResult]) -> RunResult:
+        try:
+            return fut.result()
+        finally:
+            with self._lock:
+                self._runs.discard(fut)
+
+    async def _run(
+        self, req: RunRequest, named: str | None = None, released: threading.Event | None = None
+    ) -> RunResult:
+        """One run; ``released``, if given, is set once the world has ended it (its
+        ``RunEnded``), before the tracker's record is complete."""
         bus, keys = self.bus, self.keys
         t0 = time.perf_counter()
         if named is None:
             sims = keys.alive_ids(await bus.alive(keys.alive_all("world_sim")), "world_sim")
         else:
             sims = [named]
-        sim = self._placement.take(sims)
+        sim: str | None = self._placement.take(sims)
+
+        def release() -> None:  # once: the simulator takes the next run of this runner
+            nonlocal sim
+            self._placement.release(sim)
+            sim = None
+
+        def world_ended() -> None:
+            release()
+            if released is not None:  # not on any other way out: the caller sees the error
+                released.set()
+
         try:
-            async with bus.subscribe(keys.tracker_ended(req.run), maxsize=4) as ended:
+            async with (
+                bus.subscribe(keys.tracker_ended(req.run), maxsize=4) as ended,
+                bus.subscribe(keys.run_end(req.run), maxsize=4) as world_end,
+            ):
+                watch = asyncio.create_task(_first(world_end, world_ended))
                 await self._start(req, sim)
                 try:
                     await self._until_ended(req, ended)
@@ -185,8 +243,12 @@ class BusRunner:
                             "the robot agents and the tracker running?"
                         ) from None
                     raise
+                finally:
+                    watch.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await watch
         finally:
-            self._placement.release(sim)
+            release()
         data = await self._ask(self.keys.tracker_run(req.run))
         if data.get("status") != "ended" or "result" not in data:
             raise RunControlError(f"tracker has no result for run {req.run}: {data}")
@@ -265,6 +327,17 @@ class BusRunner:
             raise RunControlError(f"no tracker answered {key}")
         data: dict[str, Any] = unpack(ok[0].payload)
         return data
+
+
+def _set(event: threading.Event, _: object) -> None:
+    event.set()
+
+
+async def _first(sub: Subscription, then: Callable[[], None]) -> None:
+    """``then()`` once ``sub`` has delivered its first sample."""
+    with contextlib.suppress(EOFError):
+        await sub.get()
+        then()
 
 
 @contextlib.contextmanager

@@ -13,7 +13,7 @@ import hashlib
 import json
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from dataclasses import field as dc_field
@@ -48,6 +48,9 @@ RunSequence = Callable[[list[RunRequest]], list[RunResult]]
 # Runs every unit (one run, or one fleet-memory sequence) and hands each result to the callback
 # as it comes: a cluster's tasks (services/experiments/cluster.py) instead of a local pool.
 RunUnits = Callable[[Sequence[list[RunRequest]], Callable[[RunResult], None]], None]
+# One run after the other, results in order; a wiring may overlap one run's end with the next
+# run's start (over the bus: services/experiments/bus_runner.py, ``BusRunner.run_stream``).
+RunStream = Callable[[Sequence[RunRequest]], Iterator[RunResult]]
 
 
 class RunControlError(RuntimeError):
@@ -182,6 +185,7 @@ def execute(
     on_interrupt: Callable[[], None] | None = None,
     run_sequence: RunSequence | None = None,
     run_units: RunUnits | None = None,
+    run_stream: RunStream | None = None,
 ) -> list[RunResult]:
     """Run every request; results in request order. Each result goes into ``store`` as it comes;
     with ``resume``, requests whose result is already there (same request) are not run again.
@@ -193,6 +197,7 @@ def execute(
     ``pool="process"`` needs a picklable ``run_one`` (a module-level function); runs over the bus
     spend their time waiting, so they use ``pool="thread"``. ``run_units``, if given, runs the
     units instead of the pool (a cluster's tasks; ``workers`` and ``pool`` are then unused).
+    ``run_stream``, if given, runs them one after the other when one worker runs single runs.
     """
     done: dict[str, RunResult] = {}
     todo: list[list[RunRequest]] = []
@@ -221,7 +226,7 @@ def execute(
         if run_units is not None:
             run_units(todo, finished)
         else:
-            _run_all(todo, run_one, run_sequence, workers, pool, finished, on_interrupt)
+            _run_all(todo, run_one, run_sequence, workers, pool, finished, on_interrupt, run_stream)
     finally:
         if bar is not None:
             bar.stop()
@@ -236,6 +241,7 @@ def _run_all(
     pool: str,
     finished: Callable[[RunResult], None],
     on_interrupt: Callable[[], None] | None,
+    run_stream: RunStream | None = None,
 ) -> None:
     # On Ctrl-C (or a failed run) ``on_interrupt`` runs before the pool is left, since leaving
     # it waits for the runs under way: over the bus it aborts them, so the wait is short.
@@ -251,6 +257,10 @@ def _run_all(
 
     if workers <= 1 or len(todo) <= 1:
         try:
+            if run_stream is not None and all(u[0].memory is None for u in todo):
+                for result in run_stream([u[0] for u in todo]):
+                    finished(result)
+                return
             for unit in todo:
                 take(submit(None, unit))
         except KeyboardInterrupt:

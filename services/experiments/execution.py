@@ -25,7 +25,14 @@ from typing import Any, Literal
 from protocol.messages import Field_, Method, RunRequest
 from services.experiments import campaign as camp
 from services.experiments import report
-from services.experiments.campaign import Cell, Planned, RunOne, RunSequence, RunUnits
+from services.experiments.campaign import (
+    Cell,
+    Planned,
+    RunOne,
+    RunSequence,
+    RunStream,
+    RunUnits,
+)
 from services.experiments.overrides import OverrideError, Overrides
 from services.experiments.sweep import sweep_cells
 from services.runtime import SessionSettings
@@ -72,6 +79,7 @@ class Wiring:
     pool: str
     on_interrupt: Callable[[], None] | None
     run_units: RunUnits | None = None
+    run_stream: RunStream | None = None
 
 
 @contextmanager
@@ -96,7 +104,13 @@ def transport(ex: Execution) -> Iterator[Wiring]:
     from services.experiments.bus_runner import bus_transport
 
     with bus_transport(root=ex.root, connect=ex.connect, settings=ex.security) as runner:
-        yield Wiring(runner.run_one, runner.run_sequence, "thread", runner.cancel_all)
+        yield Wiring(
+            runner.run_one,
+            runner.run_sequence,
+            "thread",
+            runner.cancel_all,
+            run_stream=runner.run_stream,
+        )
 
 
 def validate(requests: Sequence[RunRequest]) -> None:
@@ -160,6 +174,7 @@ def _execute(
                 on_interrupt=w.on_interrupt,
                 run_sequence=w.run_sequence,
                 run_units=w.run_units,
+                run_stream=w.run_stream,
             )
         finally:
             store.close()

@@ -26,15 +26,18 @@ def start_services(
     *,
     replica: bool = True,
     sims: int = 1,
+    tracker: bool = True,
 ) -> list[ServiceProcess]:
-    """The system's processes; returns the world simulators (``sim0`` ...)."""
+    """The system's processes (the tracker unless the test starts its own); returns the world
+    simulators (``sim0`` ...)."""
     bus = ["--mode", "client", "--connect", router.endpoint]
     if replica:
         spawn("services.vt_store", *bus, "--id", "r0", "--data", str(tmp / "vt.sqlite"))
     worlds = [spawn("services.world_sim", *bus, "--id", f"sim{i}") for i in range(sims)]
     spawn("services.robot_agent", *bus, "--id", "a0", "--robots", "0-3")
-    db = str(tmp / "tracker.sqlite")
-    spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "10")
+    if tracker:
+        db = str(tmp / "tracker.sqlite")
+        spawn("services.tracker", *bus, "--id", "t0", "--db", db, "--grace-s", "10")
     return worlds
 
 
