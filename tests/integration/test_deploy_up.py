@@ -78,8 +78,8 @@ async def test_default_deployment_starts_heals_and_stops_cleanly(
         (True, "exec"),
         (False, "forked"),
     }, started
-    title = Path(f"/proc/{again['pid']}/cmdline").read_bytes().decode()
-    assert f"-m services.{victim[0]} --id {victim[1]}" in title
+    title = await asyncio.to_thread(Path(f"/proc/{again['pid']}/cmdline").read_bytes)
+    assert f"-m services.{victim[0]} --id {victim[1]}".encode() in title
     pids = [int(str(rec["pid"])) for rec in started]
     up.proc.send_signal(signal.SIGTERM)
     assert up.proc.wait(timeout=60) == 0

@@ -13,6 +13,7 @@ import asyncio
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -64,7 +65,8 @@ async def test_a_forked_child_is_the_command_it_stands_for(
     server = await _server(forkee, tmp_path, "forkee", "no_such_module_here")
     try:
         # A module that does not import is not held: its children are started by exec.
-        assert server.holds("forkee") and not server.holds("no_such_module_here")
+        assert server.holds("forkee")
+        assert not server.holds("no_such_module_here")
         assert "No module named 'no_such_module_here'" in (tmp_path / "forkserver.log").read_text()
 
         child = await server.spawn(["forkee", "exit", "3"], {**forkee, "MARK": "m1"})
@@ -80,7 +82,8 @@ async def test_a_forked_child_is_the_command_it_stands_for(
         out = await _output(failing)
         async with asyncio.timeout(30):
             assert await failing.wait() == 1
-        assert "RuntimeError: boom in the child" in out and "mark None" in out
+        assert "RuntimeError: boom in the child" in out
+        assert "mark None" in out
     finally:
         await server.close()
     async with asyncio.timeout(10):
@@ -96,7 +99,7 @@ async def test_a_signal_ends_a_child_and_its_title_names_it(
         assert child.stdout is not None
         async with asyncio.timeout(30):
             await child.stdout.readline()  # it runs
-        cmdline = Path(f"/proc/{child.pid}/cmdline").read_bytes().decode()
+        cmdline = _cmdline(child.pid)
         assert f"{sys.executable} -m forkee sleep" in cmdline
         child.send_signal(signal.SIGTERM)
         async with asyncio.timeout(30):
@@ -118,10 +121,21 @@ async def test_children_do_not_outlive_their_fork_server(
     server.proc.kill()  # as when its supervisor is SIGKILLed: the kernel ends it
     async with asyncio.timeout(30):
         await child.wait()  # said to whoever waits, though nobody reaped it for us
-        while Path(f"/proc/{child.pid}").exists() and _state(child.pid) != "Z":
-            await asyncio.sleep(0.05)  # its lifeline's SIGTERM
+    await asyncio.to_thread(_until_gone, child.pid)  # its lifeline's SIGTERM
     assert not server.holds("forkee")  # later starts go by exec
     await server.close()
+
+
+def _cmdline(pid: int) -> str:
+    return Path(f"/proc/{pid}/cmdline").read_bytes().decode()
+
+
+def _until_gone(pid: int, timeout_s: float = 30.0) -> None:
+    """Until ``pid`` has exited (gone, or a zombie its new parent has not reaped yet)."""
+    deadline = time.monotonic() + timeout_s
+    while Path(f"/proc/{pid}").exists() and _state(pid) != "Z":
+        assert time.monotonic() < deadline, f"{pid} still runs"
+        time.sleep(0.05)
 
 
 def _state(pid: int) -> str:
