@@ -16,11 +16,17 @@ every child is started as before).
 
 The two halves speak over a Unix SOCK_SEQPACKET pair, one JSON message per packet:
 
-- server -> supervisor: ``{"ready": [modules it holds]}`` once, then ``{"started": pid}`` per
-  request and ``{"exited": pid, "code": c}`` when it reaps a child (``c`` as asyncio gives it:
-  the exit status, or minus the signal that ended it);
-- supervisor -> server: ``{"argv": [module, args...], "env": {...}}`` with the write end of the
-  child's output pipe passed alongside (SCM_RIGHTS).
+- supervisor -> server: ``{"id": n, "argv": [module, args...], "env": {...}}`` with the write
+  end of the child's output pipe passed alongside (SCM_RIGHTS);
+- server -> supervisor: ``{"started": pid, "id": n}`` once the request's module is imported
+  and the child forked, or ``{"refused": n, "why": ...}`` (the module did not import, or a
+  thread appeared: the supervisor then starts that child by exec), and ``{"exited": pid,
+  "code": c}`` when it reaps a child (``c`` as asyncio gives it: the exit status, or minus the
+  signal that ended it).
+
+The server imports the modules one after the other in the deployment's order and forks each
+child as soon as its module is in, so the VT replicas (the lightest imports, and the slowest to
+be ready: they catch up with each other) start while the world's modules are still loading.
 
 A child's lifeline (services/runtime/lifeline.py) is armed right after the fork and names the
 fork server, its real parent (so does ``CPT_PARENT_PID`` in its environment); the fork
@@ -40,6 +46,7 @@ import gc
 import importlib
 import importlib.util
 import io
+import itertools
 import json
 import os
 import runpy
@@ -55,7 +62,7 @@ from typing import Any, NoReturn
 from services.runtime.lifeline import PARENT_ENV, die_with, die_with_parent
 
 ENV = "CPT_FORKSERVER"  # "0": every child by exec
-READY_TIMEOUT_S = 60.0  # the imports of a slow machine; beyond it, children start by exec
+READY_TIMEOUT_S = 60.0  # a child's imports on a slow machine; beyond it the server is ended
 _PACKET = 1 << 20  # a request's JSON (its environment included) fits well inside
 
 
@@ -75,21 +82,18 @@ def title(argv: Sequence[str]) -> str:
 
 
 # -- the server (``python -m deploy.forkserver --fd N MODULE...``) -------------------------------
-def preload(modules: Sequence[str]) -> list[str]:
-    """Import what ``python -m`` would run of each module, a package's ``__main__`` (guarded by
-    ``if __name__ == "__main__"``, so nothing runs); the ones that import are the ones this
-    server forks."""
-    held = []
-    for module in modules:
-        try:
-            spec = importlib.util.find_spec(module)
-            package = spec is not None and spec.submodule_search_locations is not None
-            importlib.import_module(f"{module}.__main__" if package else module)
-        except Exception:  # its children start by exec and say why in their own logs
-            traceback.print_exc()
-            continue
-        held.append(module)
-    return held
+def preload(module: str) -> bool:
+    """Import what ``python -m`` would run of ``module``, a package's ``__main__`` (guarded by
+    ``if __name__ == "__main__"``, so nothing runs); True if it imported (then its children
+    are forked)."""
+    try:
+        spec = importlib.util.find_spec(module)
+        package = spec is not None and spec.submodule_search_locations is not None
+        importlib.import_module(f"{module}.__main__" if package else module)
+    except Exception:  # its children start by exec and say why in their own logs
+        traceback.print_exc()
+        return False
+    return True
 
 
 def threads() -> int:
@@ -98,51 +102,75 @@ def threads() -> int:
 
 
 def serve(sock: socket.socket, modules: Sequence[str]) -> None:
-    """Preload, say ready, then fork on each request and report each exit, until the
-    supervisor closes its end and every child has been reaped."""
+    """Import the modules one after the other, in the deployment's order, forking each request
+    as soon as its module is in (a replica need not wait for the world's imports); report each
+    exit; until the supervisor closes its end and every child has been reaped."""
     # numpy's OpenBLAS starts its worker pool on import. That pool is fork-safe: OpenBLAS stops
     # it before a fork (pthread_atfork) and starts it again in a child that needs it.
     import numpy  # noqa: F401
 
     pool = threads()
-    held = preload(modules)
-    if threads() > pool:  # something else started a thread: a fork could copy a held lock
-        print(f"fork server: {threads() - pool} threads started by the imports; forking nothing")
-        held = []
-    gc.freeze()  # the imported objects stay out of the children's collections (fewer copies)
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
     signal.set_wakeup_fd(wake_w)
     signal.signal(signal.SIGCHLD, lambda *_: None)  # only to wake the selector
-    sock.send(json.dumps({"ready": held}).encode())
+    sock.setblocking(False)
     sel = selectors.EpollSelector()
     sel.register(sock, selectors.EVENT_READ)
     sel.register(wake_r, selectors.EVENT_READ)
+    todo, held, failed = list(modules), set[str](), set[str]()
+    waiting: list[tuple[dict[str, Any], int]] = []  # requests whose module is still to import
     children: set[int] = set()
     open_ = True
+
+    def send(msg: dict[str, Any]) -> None:
+        with contextlib.suppress(OSError):  # the supervisor is gone: nothing to tell
+            sock.send(json.dumps(msg).encode())
+
+    def fork(req: dict[str, Any], out: int) -> None:
+        module = req["argv"][0]
+        why = (
+            f"{module} did not import (this server's log says why)"
+            if module not in held
+            else f"{threads() - pool} threads started by the imports: forking is unsafe"
+            if threads() > pool
+            else None
+        )
+        if why is not None:
+            os.close(out)
+            send({"refused": req["id"], "why": why})
+            return
+        server = os.getpid()
+        pid = os.fork()
+        if pid == 0:
+            die_with(server)  # whatever the module does: the kernel's SIGTERM
+            _child(req["argv"], req["env"], out, (sock.fileno(), wake_r, wake_w, sel.fileno()))
+        os.close(out)
+        children.add(pid)
+        send({"started": pid, "id": req["id"]})
+
     while open_ or children:
-        for key, _ in sel.select():
-            if key.fileobj is sock:
-                msg, fds, _, _ = socket.recv_fds(sock, _PACKET, 1)
+        for key, _ in sel.select(0 if todo and open_ else None):
+            if key.fileobj is not sock:
+                with contextlib.suppress(BlockingIOError):
+                    os.read(wake_r, 512)
+                continue
+            while open_:  # every request queued on the socket
+                try:
+                    msg, fds, _, _ = socket.recv_fds(sock, _PACKET, 1)
+                except BlockingIOError:
+                    break
                 if not msg:  # the supervisor is done with us
                     sel.unregister(sock)
                     open_ = False
                     for fd in fds:
                         os.close(fd)
-                    continue
+                    break
                 req = json.loads(msg)
-                server = os.getpid()
-                pid = os.fork()
-                if pid == 0:
-                    die_with(server)  # whatever the module does: the kernel's SIGTERM
-                    mine = (sock.fileno(), wake_r, wake_w, sel.fileno())
-                    _child(req["argv"], req["env"], fds[0], mine)
-                os.close(fds[0])
-                children.add(pid)
-                sock.send(json.dumps({"started": pid}).encode())
-            else:
-                with contextlib.suppress(BlockingIOError):
-                    os.read(wake_r, 512)
+                if req["argv"][0] in todo:
+                    waiting.append((req, fds[0]))
+                else:
+                    fork(req, fds[0])
         while children:
             try:
                 pid, status = os.waitpid(-1, os.WNOHANG)
@@ -152,8 +180,14 @@ def serve(sock: socket.socket, modules: Sequence[str]) -> None:
                 break
             children.discard(pid)
             if open_:
-                with contextlib.suppress(OSError):
-                    sock.send(json.dumps({"exited": pid, "code": exit_code(status)}).encode())
+                send({"exited": pid, "code": exit_code(status)})
+        if todo and open_:
+            module = todo.pop(0)
+            (held if preload(module) else failed).add(module)
+            gc.freeze()  # the imported objects stay out of the children's collections
+            for req, out in [w for w in waiting if w[0]["argv"][0] == module]:
+                waiting.remove((req, out))
+                fork(req, out)
 
 
 def _child(argv: list[str], env: dict[str, str], out: int, close: Sequence[int]) -> NoReturn:
@@ -258,23 +292,20 @@ class Forked:
 class ForkServer:
     """The supervisor's handle on a running fork server (``start``, then ``spawn``, ``close``)."""
 
-    def __init__(self, proc: asyncio.subprocess.Process, sock: socket.socket, held: list[str]):
+    def __init__(self, proc: asyncio.subprocess.Process, sock: socket.socket, modules: list[str]):
         self.proc = proc
-        self.held = frozenset(held)
+        self.modules = frozenset(modules)
         self._sock = sock
-        self._lock = asyncio.Lock()
-        self._started: asyncio.Future[Forked] | None = None
+        self._ids = itertools.count()
+        self._asked: dict[int, asyncio.Future[Forked | None]] = {}
         self._children: dict[int, Forked] = {}
         self._reader = asyncio.ensure_future(self._read())
 
     @classmethod
-    async def start(
-        cls, modules: Sequence[str], env: Mapping[str, str], log: Path
-    ) -> ForkServer | None:
-        """A fork server holding ``modules`` (imported with ``env``), or None if it cannot
-        start or say ready within ``READY_TIMEOUT_S`` (then children start by exec)."""
+    async def start(cls, modules: Sequence[str], env: Mapping[str, str], log: Path) -> ForkServer:
+        """A fork server importing ``modules`` in this order (with ``env``), its output in
+        ``log``. It forks a child once the child's module is in."""
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        loop = asyncio.get_running_loop()
         out = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
         try:
             proc = await asyncio.create_subprocess_exec(
@@ -291,47 +322,53 @@ class ForkServer:
                 env=dict(env),
                 start_new_session=True,
             )
+        except BaseException:
+            ours.close()
+            raise
         finally:
             os.close(out)
             theirs.close()
         ours.setblocking(False)
-        held: list[str] | None = None
-        try:
-            async with asyncio.timeout(READY_TIMEOUT_S):
-                msg = await loop.sock_recv(ours, _PACKET)
-            held = list(json.loads(msg)["ready"]) if msg else None
-        except (TimeoutError, ValueError, KeyError, TypeError):
-            pass
-        except BaseException:  # cancelled (the deployment stops before it is ready)
-            ours.close()
-            with contextlib.suppress(ProcessLookupError):
-                proc.kill()
-            raise
-        if held is None:
-            ours.close()
-            await _end(proc)
-            return None
-        return cls(proc, ours, held)
+        return cls(proc, ours, list(modules))
 
     def holds(self, module: str) -> bool:
-        return module in self.held and not self._reader.done()
+        """Whether a child of ``module`` can be asked of this server (it may still refuse)."""
+        return module in self.modules and not self._reader.done()
 
-    async def spawn(self, argv: Sequence[str], env: Mapping[str, str]) -> Forked:
-        """Fork ``python -m argv[0] argv[1:]`` with ``env``; its output on ``stdout``."""
+    async def spawn(self, argv: Sequence[str], env: Mapping[str, str]) -> Forked | None:
+        """Fork ``python -m argv[0] argv[1:]`` with ``env``, its output on ``stdout``; None if
+        the server refuses (the module did not import, a thread appeared) or is gone: then the
+        child is to be started by exec. A server that does not answer within
+        ``READY_TIMEOUT_S`` is ended, so that it can never fork a child started otherwise."""
         loop = asyncio.get_running_loop()
+        ident = next(self._ids)
+        asked: asyncio.Future[Forked | None] = loop.create_future()
+        self._asked[ident] = asked
         r, w = os.pipe()
-        async with self._lock:
-            self._started = loop.create_future()
+        child: Forked | None
+        try:
+            req = json.dumps({"id": ident, "argv": list(argv), "env": dict(env)}).encode()
             try:
-                req = json.dumps({"argv": list(argv), "env": dict(env)}).encode()
                 socket.send_fds(self._sock, [req], [w])
+            except OSError:  # the server is gone
+                asked.set_result(None)
             finally:
                 os.close(w)
             try:
-                child = await self._started
-            except BaseException:
-                os.close(r)
-                raise
+                async with asyncio.timeout(READY_TIMEOUT_S):
+                    child = await asyncio.shield(asked)
+            except TimeoutError:
+                with contextlib.suppress(ProcessLookupError):
+                    self.proc.kill()
+                child = None
+        except BaseException:
+            os.close(r)
+            raise
+        finally:
+            self._asked.pop(ident, None)
+        if child is None:
+            os.close(r)
+            return None
         reader = asyncio.StreamReader(loop=loop)
         await loop.connect_read_pipe(
             lambda: asyncio.StreamReaderProtocol(reader, loop=loop), os.fdopen(r, "rb", 0)
@@ -347,8 +384,9 @@ class ForkServer:
                 if "started" in m:
                     child = Forked(int(m["started"]))
                     self._children[child.pid] = child
-                    if self._started is not None and not self._started.done():
-                        self._started.set_result(child)
+                    self._answer(int(m["id"]), child)
+                elif "refused" in m:
+                    self._answer(int(m["refused"]), None)
                 elif "exited" in m:
                     gone = self._children.pop(int(m["exited"]), None)
                     if gone is not None:
@@ -357,12 +395,17 @@ class ForkServer:
             pass
         finally:
             # The server is gone: its children got SIGTERM from their lifelines. Say so to
-            # whoever waits on them, and to a spawn under way.
+            # whoever waits on them; a spawn under way starts its child by exec.
             for child in self._children.values():
                 child.exited(-signal.SIGTERM)
             self._children.clear()
-            if self._started is not None and not self._started.done():
-                self._started.set_exception(RuntimeError("the fork server exited"))
+            for ident in list(self._asked):
+                self._answer(ident, None)
+
+    def _answer(self, ident: int, child: Forked | None) -> None:
+        asked = self._asked.get(ident)
+        if asked is not None and not asked.done():
+            asked.set_result(child)
 
     async def close(self) -> None:
         """After every child has stopped: the server exits once it has reaped them."""

@@ -76,7 +76,7 @@ class Supervisor:
         self.log_dir = log_dir
         self.say = say
         self.stopping = False
-        self._forks: asyncio.Future[ForkServer | None] | None = None
+        self._forks: asyncio.Future[ForkServer] | None = None
         self.children = [
             Child(
                 inst,
@@ -91,7 +91,10 @@ class Supervisor:
     async def run(self, ready: Callable[[list[Child]], None]) -> None:
         """Start everything, call ``ready`` once all are alive, keep them running until cancelled."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        modules = sorted({c.inst.spec.module for c in self.children if c.inst.service != ROUTER})
+        # In the deployment's order: the first services' children are forked first.
+        modules = list(
+            dict.fromkeys(c.inst.spec.module for c in self.children if c.inst.service != ROUTER)
+        )
         if modules and forkserver.enabled():
             # Beside the router's start: the services' imports, once (deploy/forkserver.py).
             self._forks = asyncio.ensure_future(
@@ -182,27 +185,33 @@ class Supervisor:
         # parent_env: the child dies with this supervisor, even if it is SIGKILLed (lifeline).
         return {**os.environ, **(extra or {}), "PYTHONUNBUFFERED": "1", **parent_env()}
 
-    async def _fork_server(self, c: Child) -> ForkServer | None:
-        """The fork server, if this child is to be forked: not the router (started before
-        it), not a child with an environment of its own (a module may read it on import)."""
+    async def _forked(self, c: Child, env: dict[str, str]) -> Forked | None:
+        """The child forked by the fork server; None if it is to be started by exec: the
+        router (started before the server), a child with an environment of its own (a module
+        may read it on import), a module the server refused or a server that is gone."""
         if self._forks is None or c.inst.service == ROUTER or c.inst.spec.env:
             return None
-        forks = await self._forks
-        return forks if forks is not None and forks.holds(c.inst.spec.module) else None
+        try:
+            forks = await asyncio.shield(self._forks)
+        except (OSError, asyncio.CancelledError):
+            if not self._forks.done():
+                raise  # we are the ones cancelled
+            return None
+        if not forks.holds(c.inst.spec.module):
+            return None
+        return await forks.spawn(c.argv, env)
 
     async def _start(self, c: Child) -> None:
         env = self._env(c.inst.spec.env)
         if c.log is None:
             c.log = RotatingLog(c.log_path)
-        forks = await self._fork_server(c)
-        how = "forked" if forks is not None else "exec"
+        c.proc = await self._forked(c, env)
+        how = "forked" if c.proc is not None else "exec"
         c.log.write(
             f"\n=== cpt up: start {c.starts + 1} of {c.inst.label} ({how}): "
             f"python -m {' '.join(c.argv)}\n"
         )
-        if forks is not None:
-            c.proc = await forks.spawn(c.argv, env)
-        else:
+        if c.proc is None:
             c.proc = await asyncio.create_subprocess_exec(
                 sys.executable,
                 "-m",

@@ -54,22 +54,27 @@ async def _output(child: Forked) -> str:
 
 
 async def _server(env: dict[str, str], tmp_path: Path, *modules: str) -> ForkServer:
-    server = await ForkServer.start(list(modules), env, tmp_path / "forkserver.log")
-    assert server is not None, (tmp_path / "forkserver.log").read_text()
-    return server
+    return await ForkServer.start(list(modules), env, tmp_path / "forkserver.log")
+
+
+async def _spawn(server: ForkServer, argv: list[str], env: dict[str, str]) -> Forked:
+    child = await server.spawn(argv, env)
+    assert child is not None
+    return child
 
 
 async def test_a_forked_child_is_the_command_it_stands_for(
     forkee: dict[str, str], tmp_path: Path
 ) -> None:
-    server = await _server(forkee, tmp_path, "forkee", "no_such_module_here")
+    server = await _server(forkee, tmp_path, "no_such_module_here", "forkee")
     try:
-        # A module that does not import is not held: its children are started by exec.
-        assert server.holds("forkee")
-        assert not server.holds("no_such_module_here")
+        # A module that does not import is refused: its children are started by exec. The
+        # modules after it are still imported.
+        assert await server.spawn(["no_such_module_here"], forkee) is None
         assert "No module named 'no_such_module_here'" in (tmp_path / "forkserver.log").read_text()
+        assert not server.holds("a_module_it_was_not_given")
 
-        child = await server.spawn(["forkee", "exit", "3"], {**forkee, "MARK": "m1"})
+        child = await _spawn(server, ["forkee", "exit", "3"], {**forkee, "MARK": "m1"})
         out = await _output(child)
         async with asyncio.timeout(30):
             assert await child.wait() == 3
@@ -78,7 +83,7 @@ async def test_a_forked_child_is_the_command_it_stands_for(
         assert f"own session True parent {server.proc.pid}" in out  # the lifeline's parent
         assert "stdin True" in out  # /dev/null
 
-        failing = await server.spawn(["forkee", "raise"], forkee)
+        failing = await _spawn(server, ["forkee", "raise"], forkee)
         out = await _output(failing)
         async with asyncio.timeout(30):
             assert await failing.wait() == 1
@@ -95,7 +100,7 @@ async def test_a_signal_ends_a_child_and_its_title_names_it(
 ) -> None:
     server = await _server(forkee, tmp_path, "forkee")
     try:
-        child = await server.spawn(["forkee", "sleep"], forkee)
+        child = await _spawn(server, ["forkee", "sleep"], forkee)
         assert child.stdout is not None
         async with asyncio.timeout(30):
             await child.stdout.readline()  # it runs
@@ -114,7 +119,7 @@ async def test_children_do_not_outlive_their_fork_server(
     forkee: dict[str, str], tmp_path: Path
 ) -> None:
     server = await _server(forkee, tmp_path, "forkee")
-    child = await server.spawn(["forkee", "sleep"], forkee)
+    child = await _spawn(server, ["forkee", "sleep"], forkee)
     assert child.stdout is not None
     async with asyncio.timeout(30):
         await child.stdout.readline()
@@ -123,6 +128,7 @@ async def test_children_do_not_outlive_their_fork_server(
         await child.wait()  # said to whoever waits, though nobody reaped it for us
     await asyncio.to_thread(_until_gone, child.pid)  # its lifeline's SIGTERM
     assert not server.holds("forkee")  # later starts go by exec
+    assert await server.spawn(["forkee", "sleep"], forkee) is None
     await server.close()
 
 
@@ -143,3 +149,18 @@ def _state(pid: int) -> str:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except OSError:
         return "gone"
+
+
+async def test_no_child_is_forked_once_an_import_has_started_a_thread(
+    forkee: dict[str, str], tmp_path: Path
+) -> None:
+    (tmp_path / "threader.py").write_text(
+        "import threading, time\nthreading.Thread(target=time.sleep, args=(60,), daemon=True).start()\n"
+    )
+    server = await _server(forkee, tmp_path, "forkee", "threader")
+    try:
+        # forkee imported fine, but the check is made at each fork: refused once a thread runs.
+        assert await server.spawn(["threader"], forkee) is None
+        assert await server.spawn(["forkee", "exit", "0"], forkee) is None
+    finally:
+        await server.close()
