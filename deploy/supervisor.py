@@ -1,7 +1,8 @@
 """The supervisor behind ``cpt up``: child processes, readiness by liveliness, restarts, stop.
 
 Each instance of the deployment is one ``python -m <module>`` child whose stdout and stderr go to
-``<log_dir>/<service>-<id>.log``. A child counts as running once its liveliness token
+``<log_dir>/<service>-<id>.log``: the router started by exec, the services forked from the fork
+server that has imported them once (deploy/forkserver.py; by exec with ``CPT_FORKSERVER=0``). A child counts as running once its liveliness token
 ``<root>/v1/alive/<service>/<id>`` is seen on the bus (not when the process exists). A child that
 exits is restarted after an exponential backoff (0.5 s doubling to 30 s, reset once it has run
 for a minute); after five failures in a row the whole deployment stops with an error rather
