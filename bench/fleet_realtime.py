@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import os
 import statistics
 import sys
 import tempfile
@@ -40,6 +39,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from procs import deployment_processes, process_cpu_s  # noqa: E402
 from pydantic import ValidationError  # noqa: E402
 
 from deploy.deployment import DEFAULT_FILE  # noqa: E402
@@ -77,30 +77,10 @@ def deployment(base: Path, n: int, agents: int, messages: str) -> Path:
 
 def cpu_by_role(endpoint: str) -> dict[str, float]:
     """CPU seconds (user + system) of every process started with this router endpoint, by role."""
-    port = endpoint.rsplit(":", 1)[-1]
-    tick = os.sysconf("SC_CLK_TCK")
     out: dict[str, float] = defaultdict(float)
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        text = b" ".join(cmd).decode(errors="replace")
-        if port not in text or "deploy" in text.split(" -m ", 1)[-1][:7]:
-            continue
-        role = next(
-            (
-                r
-                for r in ("world_sim", "robot_agent", "router", "tracker")
-                if f"services.{r}" in text or f"services.runtime.{r}" in text
-            ),
-            None,
-        )
-        if role is not None:
-            out[role] += (int(stat[11]) + int(stat[12])) / tick
+    for p in deployment_processes(endpoint).values():
+        if p.module in ("world_sim", "robot_agent", "router", "tracker"):
+            out[p.module] += process_cpu_s(p.pid)
     return out
 
 

@@ -10,9 +10,9 @@ be: its own session (``setsid``), /dev/null for stdin, stdout and stderr into th
 supervisor sent with the request, the environment it was given, ``sys.argv`` as ``-m`` sets
 it and the title ``python -m <module> <args>`` (what ``ps`` and /proc/<pid>/cmdline show), then
 ``runpy`` runs the module as ``__main__``. Nothing is opened before the fork: no zenoh session
-(its runtime's threads would not survive it), no event loop, no other thread (checked after
-the imports, numpy's fork-safe OpenBLAS pool aside; with one, the server forks nothing and
-every child is started as before).
+(its runtime's threads would not survive it), no event loop, no other thread (checked at each
+fork, numpy's fork-safe OpenBLAS pool aside; once an import has started one, the server refuses
+every later child, which is then started by exec).
 
 The two halves speak over a Unix SOCK_SEQPACKET pair, one JSON message per packet:
 
@@ -71,11 +71,6 @@ def enabled(env: Mapping[str, str] = os.environ) -> bool:
     return sys.platform == "linux" and env.get(ENV, "1") != "0"
 
 
-def exit_code(status: int) -> int:
-    """A wait status as asyncio reports a child's: its exit code, or minus its signal."""
-    return os.waitstatus_to_exitcode(status)
-
-
 def title(argv: Sequence[str]) -> str:
     """The command line a forked child shows: the one it would have been started with."""
     return " ".join([sys.executable, "-m", *argv])
@@ -118,7 +113,7 @@ def serve(sock: socket.socket, modules: Sequence[str]) -> None:
     sel = selectors.EpollSelector()
     sel.register(sock, selectors.EVENT_READ)
     sel.register(wake_r, selectors.EVENT_READ)
-    todo, held, failed = list(modules), set[str](), set[str]()
+    todo, held = list(modules), set[str]()
     waiting: list[tuple[dict[str, Any], int]] = []  # requests whose module is still to import
     children: set[int] = set()
     open_ = True
@@ -180,10 +175,12 @@ def serve(sock: socket.socket, modules: Sequence[str]) -> None:
                 break
             children.discard(pid)
             if open_:
-                send({"exited": pid, "code": exit_code(status)})
+                # As asyncio reports a child's end: its exit code, or minus its signal.
+                send({"exited": pid, "code": os.waitstatus_to_exitcode(status)})
         if todo and open_:
             module = todo.pop(0)
-            (held if preload(module) else failed).add(module)
+            if preload(module):
+                held.add(module)
             gc.freeze()  # the imported objects stay out of the children's collections
             for req, out in [w for w in waiting if w[0]["argv"][0] == module]:
                 waiting.remove((req, out))

@@ -34,7 +34,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Coroutine, Iterator, Sequence
 from concurrent.futures import Future, wait
 from pathlib import Path
 from typing import Any
@@ -129,16 +129,7 @@ class BusRunner:
     def run_one(self, request: RunRequest, sim: str | None = None) -> RunResult:
         """One run, on simulator ``sim`` if named (a lab bridge whose robots the run needs),
         else on the least busy live simulator."""
-        fut: Future[RunResult] = asyncio.run_coroutine_threadsafe(
-            self._run(request, sim), self._loop
-        )
-        with self._lock:
-            self._runs.add(fut)
-        try:
-            return fut.result()
-        finally:
-            with self._lock:
-                self._runs.discard(fut)
+        return self._take(self._submit(self._run(request, sim)))
 
     def run_sequence(self, requests: list[RunRequest]) -> list[RunResult]:
         """The runs of one fleet-memory sequence (design §6.2), in order, one after the other.
@@ -176,12 +167,8 @@ class BusRunner:
         try:
             for req in requests:
                 released = threading.Event()  # its world ended, or it is over
-                fut = asyncio.run_coroutine_threadsafe(
-                    self._run(req, released=released), self._loop
-                )
+                fut = self._submit(self._run(req, released=released))
                 fut.add_done_callback(functools.partial(_set, released))
-                with self._lock:
-                    self._runs.add(fut)
                 inflight.append(fut)
                 released.wait()
                 while inflight and inflight[0].done():
@@ -195,7 +182,15 @@ class BusRunner:
             with self._lock:
                 self._runs.difference_update(inflight)
 
+    def _submit(self, run: Coroutine[Any, Any, RunResult]) -> Future[RunResult]:
+        """``run`` on the runner's loop, known to ``cancel_all`` until ``_take`` has it."""
+        fut = asyncio.run_coroutine_threadsafe(run, self._loop)
+        with self._lock:
+            self._runs.add(fut)
+        return fut
+
     def _take(self, fut: Future[RunResult]) -> RunResult:
+        """The run's result (or its error), waited for; ``cancel_all`` forgets it."""
         try:
             return fut.result()
         finally:
