@@ -3,6 +3,12 @@
 The full comparison (630 runs, minutes) is bench/reproduce_main.py; this checks the first seed
 of two cells (a baseline and a learner sharing one database), through the same planning as
 ``cpt study --only main``, against the per-run lists of docs/results/main/summary.json.
+
+The counts must be equal; the means within a billionth. numpy picks its SIMD kernels by the CPU
+at import (AVX-512 or AVX2 here), and their results can differ in the last bits, so a run on
+another host can end a few units in the last place away: measured on an AVX2 host (AMD EPYC, 2026-12-21),
+this S cvtf run's rdo was 1.291984260655319 against the committed 1.2919842606553182 (computed
+on an AVX-512 host), with every count equal.
 """
 
 from __future__ import annotations
@@ -34,5 +40,5 @@ def test_first_run_of_a_main_cell_matches_the_committed_summary(field: str, meth
         cell["successes_per_run"][0],
         cell["trackouts_per_run"][0],
     )
-    assert m.cys == cell["cys_per_run"][0]
-    assert m.rdo == cell["rdo_per_run"][0]
+    assert m.cys == pytest.approx(cell["cys_per_run"][0], rel=1e-9)
+    assert m.rdo == pytest.approx(cell["rdo_per_run"][0], rel=1e-9)
