@@ -20,7 +20,7 @@ import contextlib
 import json
 import logging
 import threading
-from collections.abc import AsyncIterator, Mapping
+from collections.abc import AsyncIterator, Callable, Iterator, Mapping
 from types import TracebackType
 from typing import Any, Literal
 
@@ -143,6 +143,18 @@ class Bus:
         need. ``reliable=False`` drops under congestion (poses). ``express`` skips batching: lower
         latency, far lower throughput (38k vs 300k msg/s measured).
         """
+        self.put(key, payload, reliable=reliable, express=express, priority=priority)
+
+    def put(
+        self,
+        key: str,
+        payload: Payload,
+        *,
+        reliable: bool = True,
+        express: bool = False,
+        priority: PriorityName | None = None,
+    ) -> None:
+        """``publish`` without the coroutine, from any thread (a cycle thread's events)."""
         self.session.put(
             key,
             as_bytes(payload),
@@ -261,6 +273,26 @@ class Bus:
                 sub.undeclare()  # closes the channel: the drainer's recv() returns at once
             if drainer is not None:
                 await asyncio.to_thread(drainer.join, 5.0)
+
+    @contextlib.contextmanager
+    def feed(self, key: str, put: Callable[[Sample], None]) -> Iterator[None]:
+        """Subscribe to ``key`` with Zenoh's own thread handing each sample to ``put``: for a
+        consumer that is a thread, not the loop (``Inbox.put``, services/runtime/inbox.py). No
+        drain thread and no loop wake-up on the way. ``put`` may wait (a full inbox); Zenoh's
+        receive path then waits with it, as a full ``block`` subscription's channel makes it."""
+
+        def on_sample(s: zenoh.Sample) -> None:
+            try:
+                put(to_sample(s))
+            except Exception:  # a Zenoh thread must not raise; say what was lost
+                log.exception("a fed sample was lost", extra={"key": key})
+
+        sub: Any = self.session.declare_subscriber(key, on_sample)
+        try:
+            yield
+        finally:
+            with contextlib.suppress(Exception):
+                sub.undeclare()
 
     # -- query --------------------------------------------------------------------------------
     async def query(

@@ -1,11 +1,18 @@
 """One run of the world service on the bus: the shell that moves bytes and time for the barrier.
 
 ``RunTask.run`` spins the plume up, waits (bounded) for the robots' liveliness tokens and their
-observation subscribers, announces the run, then loops: emit the cycle's observations and truth,
-move the next cycle's air while the robots think, wait for the barrier
-(services/world_sim/lockstep.py) to say ``Advance``, step the world. Every
+observation subscribers, announces the run, then hands the run to its cycle thread, which loops:
+emit the cycle's observations and truth, move the next cycle's air while the robots think, wait
+for the barrier (services/world_sim/lockstep.py) to say ``Advance``, step the world. Every
 decision (accept a command, re-send, drop, advance) is the barrier's; this module feeds it the
-commands, token losses and timer expiries with the loop's time, and executes what it returns.
+commands, token losses and timer expiries with a monotonic clock, and executes what it returns.
+
+The cycle is a plain thread, not a task (docs/performance.md, section 8.7): Zenoh's own thread
+puts each command into the run's ``Inbox`` (services/runtime/inbox.py) and the cycle thread,
+blocked in it without the GIL, takes it at once, with no drain thread and no event loop between.
+From the announcement on, the thread alone touches the barrier, and the world but for
+``RunState.abort`` (the loop's, under the run's lock). The loop's watchers hand it what they see
+(a robot's token lost) through the same inbox; rejects are counted and logged on the loop.
 
 Observations go out the ways the agents listen (protocol/batch.py): the fleet's
 ``ObservationBatch`` while some subscriber takes it, and a robot's own ``Observation`` while some
@@ -21,15 +28,18 @@ import asyncio
 import contextlib
 import logging
 import os
+import threading
+import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import assert_never
+from typing import Literal, NamedTuple, assert_never
 
 from protocol import ErrorCode, ProtocolError, decode, encode, fast
 from protocol.batch import CommandBatch, TruthBatch
 from protocol.keys import Keys
 from protocol.messages import Command, RunEnded
-from services.runtime import Bus, Membership, Publisher, Subscription
+from services.runtime import Bus, Membership, Publisher, Sample
+from services.runtime.inbox import Inbox
 from services.world_sim.lockstep import Action, Advance, Barrier, Drop, Reject, Resend
 from services.world_sim.plume_frame import DEFAULT_EVERY, FrameGrid, frame_of
 from services.world_sim.sensed import Sensed
@@ -45,8 +55,37 @@ AIR_AHEAD = os.environ.get("CPT_WORLD_AIR", "ahead") != "in_step"
 TRUTH_BATCHED = os.environ.get("CPT_WORLD_TRUTH", "batched") != "each"
 
 
+# Commands queued for the cycle thread before their producers wait (as the subscriptions'
+# queues held them before: 4096 single commands and 1024 batches).
+INBOX_MAX = 5120
+# How long a cancelled run's task waits for its cycle thread to stop (it stops after at most
+# the step under way), s.
+STOP_WAIT_S = 2.0
+
+
 def _truth_batcher() -> TruthBatcher:
     return TruthBatcher() if TRUTH_BATCHED else TruthBatcher(max_frames=1)
+
+
+class Arrived(NamedTuple):
+    """A publication for the cycle thread: one ``Command`` or a host's ``CommandBatch``."""
+
+    kind: Literal["cmd", "batch"]
+    sample: Sample
+
+
+class Lost(NamedTuple):
+    """The loop saw a robot's liveliness token go (after its grace, if any)."""
+
+    robot: int
+    reason: str
+
+
+class Stop(NamedTuple):
+    """The run's task was cancelled: the cycle thread ends after the step under way."""
+
+
+Item = Arrived | Lost | Stop
 
 
 @dataclass
@@ -54,7 +93,6 @@ class RunState:
     world: World
     barrier: Barrier[Command]
     announced: bool = False
-    arrived: asyncio.Event = field(default_factory=asyncio.Event)
     advance: Advance[Command] | None = None  # the barrier's verdict, taken by the cycle loop
     task: asyncio.Task[None] | None = None
     last: Sensed | None = None  # the cycle's sensing, for re-sends
@@ -63,8 +101,17 @@ class RunState:
     plume_pub: Publisher | None = None  # PlumeFrames, built only while someone watches
     truth_pub: Publisher | None = None  # TruthFrames and TruthBatches
     truth: TruthBatcher = field(default_factory=_truth_batcher)
-    truth_timer: asyncio.TimerHandle | None = None  # sends held frames nothing else sends
     graces: set[asyncio.Task[None]] = field(default_factory=set)  # robots whose token vanished
+    # Set once the cycle thread owns the run: what the loop sees goes to it through here.
+    inbox: Inbox[Item] | None = None
+    # Held by the cycle thread while it changes the world (a step, the air, a drop), and by
+    # ``abort``: the loop's abort never lands inside a step.
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def abort(self, detail: str, reason: str = "aborted") -> RunEnded:
+        """``World.abort`` from the loop, between two of the cycle thread's changes."""
+        with self.lock:
+            return self.world.abort(detail, reason)
 
 
 class _RunOver(Exception):
@@ -79,25 +126,31 @@ class RunTask:
     robots: Membership
     join_timeout_s: float
     subscriber_timeout_s: float
-    reject: Callable[[ErrorCode, str, str], None]  # (reason, detail, key)
+    reject: Callable[[ErrorCode, str, str], None]  # (reason, detail, key); called on the loop
     finish: Callable[[str, RunEnded], Awaitable[None]]
     drop_grace_s: float = 0.0  # a vanished token may come back this long (router fail-over)
     plume_every: int = DEFAULT_EVERY  # cycles between PlumeFrames for watchers (0: none)
     fleet: dict[str, frozenset[int]] | None = None  # host -> its robots (secured deployments)
+    _loop: asyncio.AbstractEventLoop | None = field(default=None, init=False, repr=False)
 
     async def run(self, run: str, st: RunState) -> None:
         w = st.world
-        loop = asyncio.get_running_loop()
+        self._loop = asyncio.get_running_loop()
+        inbox: Inbox[Item] = Inbox(INBOX_MAX)
         try:
             obs = await asyncio.to_thread(w.reset_sensed)
-            async with (
-                self.bus.subscribe(self.keys.cmd(run, "*"), policy="block", maxsize=4096) as cmds,
-                self.bus.subscribe(
-                    self.keys.host_cmd(run, "*"), policy="block", maxsize=1024
-                ) as batches,
-                contextlib.AsyncExitStack() as pubs,
-                asyncio.TaskGroup() as tg,
-            ):
+            async with contextlib.AsyncExitStack() as pubs, asyncio.TaskGroup() as tg:
+                # Declared before the robots are told of the run, so that no command is missed;
+                # what comes early waits in the inbox for the cycle thread.
+                pubs.enter_context(
+                    self.bus.feed(self.keys.cmd(run, "*"), lambda s: inbox.put(Arrived("cmd", s)))
+                )
+                pubs.enter_context(
+                    self.bus.feed(
+                        self.keys.host_cmd(run, "*"), lambda s: inbox.put(Arrived("batch", s))
+                    )
+                )
+                pubs.callback(inbox.close)  # first on the way out: a waiting feed lets go
                 st.pubs = {
                     r: pubs.enter_context(self.bus.publisher(self.keys.obs(run, r), express=True))
                     for r in w.ids
@@ -107,8 +160,6 @@ class RunTask:
                 )
                 st.plume_pub = pubs.enter_context(self.bus.publisher(self.keys.plume(run)))
                 st.truth_pub = pubs.enter_context(self.bus.publisher(self.keys.truth(run)))
-                tg.create_task(self._take_commands(run, st, cmds))
-                tg.create_task(self._take_batches(run, st, batches))
                 tg.create_task(self._watch_robots(run, st))
                 await self._await_robots(run, st)
                 # The announcement (the source included) for the tracker and the watchers,
@@ -118,54 +169,156 @@ class RunTask:
                 st.announced = True
                 self.log.info("run announced", extra={"run": run, "robots": list(w.ids)})
                 await self._await_subscribers(run, w.awaiting)
-                try:
-                    while True:
-                        await self._emit(run, st, obs)
-                        if w.ended is not None:
-                            break
-                        await self._execute(
-                            run, st, st.barrier.cycle_started(w.k, w.awaiting, loop.time())
-                        )
-                        if st.advance is None and AIR_AHEAD:
-                            # While the robots think: the next cycle's air, which does not wait
-                            # for their commands (World.prepare); the step then has less to do.
-                            w.prepare()
-                        advance = await self._await_advance(run, st)
-                        if advance is None or w.ended is not None:  # every robot dropped
-                            break
-                        # A robot dropped after the barrier's Advance (its token vanished while
-                        # the cycle loop was waking) is gone from the world: its command too.
-                        live = set(w.ids)
-                        commands = {r: c for r, c in advance.commands.items() if r in live}
-                        obs = w.step_observed(commands)
-                finally:
-                    self._truth_out(run, st)  # the held frames go before the run's end
+                st.inbox = inbox  # from here on the cycle thread owns the barrier
+                await self._in_thread(run, st, obs, inbox)
                 raise _RunOver  # stops the helper tasks
         except* _RunOver:
             pass
         except* Exception as group:
             self.log.error("run failed", extra={"run": run, "error": repr(group.exceptions[0])})
-            w.abort(f"simulator error: {group.exceptions[0]!r}", reason="error")
+            st.abort(f"simulator error: {group.exceptions[0]!r}", reason="error")
         ended = w.ended
         if ended is not None:
             await self.finish(run, ended)
 
-    async def _await_advance(self, run: str, st: RunState) -> Advance[Command] | None:
-        """Sleep until an event or the barrier's next deadline; feed it timer expiries."""
+    async def _in_thread(self, run: str, st: RunState, obs: Sensed, inbox: Inbox[Item]) -> None:
+        """Run the cycles (``_cycles``) in a thread of their own until the run ends; its error
+        is raised here. Cancelled (an abort, the service's stop), the thread is told to stop
+        and awaited for a moment: it ends after the step under way."""
         loop = asyncio.get_running_loop()
-        while st.advance is None and st.world.ended is None:
-            st.arrived.clear()
-            deadline = st.barrier.deadline_s()
-            wait = None if deadline is None else max(deadline - loop.time(), 0.001)
+        done: asyncio.Future[BaseException | None] = loop.create_future()
+
+        def settle(outcome: BaseException | None) -> None:
+            if not done.done():
+                done.set_result(outcome)
+
+        def body() -> None:
+            outcome: BaseException | None = None
+            try:
+                self._cycles(run, st, obs, inbox)
+            except BaseException as exc:  # handed to the task, which raises it
+                outcome = exc
+            with contextlib.suppress(RuntimeError):  # the loop has closed: stopping
+                loop.call_soon_threadsafe(settle, outcome)
+
+        threading.Thread(target=body, name=f"cycles {run}", daemon=True).start()
+        try:
+            outcome = await asyncio.shield(done)
+        except asyncio.CancelledError:
+            inbox.put(Stop(), force=True)
             with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(wait):
-                    await st.arrived.wait()
+                await asyncio.wait_for(asyncio.shield(done), STOP_WAIT_S)
+            raise
+        if outcome is not None:
+            raise outcome
+
+    # -- the cycle thread ----------------------------------------------------------------------
+    def _cycles(self, run: str, st: RunState, obs: Sensed, inbox: Inbox[Item]) -> None:
+        """The cycle thread's loop: emit, start the cycle, move the next air while the robots
+        think, wait for the barrier's Advance, step; until the run ends or the task stops it."""
+        w = st.world
+        try:
+            while True:
+                self._emit(run, st, obs)
+                if w.ended is not None:
+                    return
+                self._execute(run, st, st.barrier.cycle_started(w.k, w.awaiting, time.monotonic()))
+                if st.advance is None and AIR_AHEAD:
+                    # While the robots think: the next cycle's air, which does not wait for
+                    # their commands (World.prepare); the step then has less to do.
+                    with st.lock:
+                        w.prepare()
+                advance = self._await_advance(run, st, inbox)
+                if advance is None or w.ended is not None:  # every robot dropped, or stopped
+                    return
+                with st.lock:
+                    if w.ended is not None:  # aborted by the loop meanwhile
+                        return
+                    # Robots dropped since the barrier's Advance are gone from the world: their
+                    # commands too.
+                    live = set(w.ids)
+                    commands = {r: c for r, c in advance.commands.items() if r in live}
+                    obs = w.step_observed(commands)
+        finally:
+            self._truth_out(run, st)  # the held frames go before the run's end
+
+    def _await_advance(self, run: str, st: RunState, inbox: Inbox[Item]) -> Advance[Command] | None:
+        """Take what arrives until the barrier says Advance (None: the run ended, or the task
+        stopped the thread); the wait ends at the barrier's next deadline or when held truth
+        frames fall due, whichever is first."""
+        w = st.world
+        while st.advance is None and w.ended is None:
+            deadline = st.barrier.deadline_s()
+            due = st.truth.due_s()
+            if due is not None and (deadline is None or due < deadline):
+                deadline = due
+            item = inbox.get(None if deadline is None else max(deadline - time.monotonic(), 0.0))
+            if item is not None and not self._take(run, st, item):
+                return None
+            if due is not None and time.monotonic() >= due:
+                self._truth_out(run, st)
             if st.advance is None:
-                await self._execute(run, st, st.barrier.timer(loop.time()))
+                self._execute(run, st, st.barrier.timer(time.monotonic()))
         advance, st.advance = st.advance, None
         return advance
 
-    async def _execute(
+    def _take(self, run: str, st: RunState, item: Item) -> bool:
+        """Feed one item to the barrier and execute its verdicts; False on ``Stop``."""
+        match item:
+            case Arrived(kind="batch", sample=sample):
+                self._take_batch(run, st, sample)
+            case Arrived(sample=sample):
+                try:
+                    cmd = decode(sample.payload, [Command])
+                    key_robot = self.keys.parse_cmd(sample.key).robot
+                except ProtocolError as exc:
+                    self._reject(exc.code, exc.reason, sample.key)
+                    return True
+                actions = st.barrier.command(cmd, key_robot, time.monotonic())
+                self._execute(run, st, actions, sample.key)
+            case Lost(robot=robot, reason=reason):
+                self._execute(run, st, st.barrier.robot_lost(robot, reason, time.monotonic()))
+            case Stop():
+                return False
+            case _:
+                assert_never(item)
+        return True
+
+    def _take_batch(self, run: str, st: RunState, sample: Sample) -> None:
+        """A host's CommandBatch: each command goes to the barrier as if it had come alone."""
+        try:
+            batch = decode(sample.payload, [CommandBatch])
+            where = self.keys.parse_host_cmd(sample.key)
+            if where.run != batch.run:
+                raise ProtocolError(
+                    ErrorCode.WRONG_CHANNEL, f"batch of {batch.run} on {sample.key}"
+                )
+        except ProtocolError as exc:
+            self._reject(exc.code, exc.reason, sample.key)
+            return
+        # The key names its sender (the router's ACL lets only agent <host> publish on
+        # host/<host>/cmd): in a secured deployment it may speak for its own robots only.
+        own = None if self.fleet is None else self.fleet.get(where.host, frozenset())
+        for cmd in batch.commands:
+            if own is not None and cmd.robot not in own:
+                self._reject(
+                    ErrorCode.FOREIGN_ROBOT,
+                    f"host {where.host} sent a command of robot {cmd.robot}, not its own",
+                    sample.key,
+                )
+                continue
+            actions = st.barrier.command(cmd, str(cmd.robot), time.monotonic())
+            self._execute(run, st, actions, sample.key)
+
+    # -- either thread: the loop's before the cycle thread starts, the cycle thread's after ----
+    def _reject(self, reason: ErrorCode, detail: str, key: str) -> None:
+        """Count and log a refused command on the loop (the simulator's counters are its)."""
+        loop = self._loop
+        assert loop is not None
+        with contextlib.suppress(RuntimeError):  # the loop has closed: stopping
+            loop.call_soon_threadsafe(self.reject, reason, detail, key)
+
+    def _execute(
         self, run: str, st: RunState, actions: list[Action[Command]], key: str | None = None
     ) -> None:
         """Execute the barrier's actions in order; ``key``: where the command it judged came
@@ -173,32 +326,32 @@ class RunTask:
         for a in actions:
             match a:
                 case Reject(reason=reason, detail=detail):
-                    self.reject(reason, detail, key or self.keys.cmd(run, "*"))
+                    self._reject(reason, detail, key or self.keys.cmd(run, "*"))
                 case Resend(robots=robots):
-                    await self._send(st, set(robots))
+                    self._send(st, set(robots))
                 case Drop(robot=robot, reason=why):
-                    if robot not in st.world.ids:
-                        continue
-                    dropped = st.world.drop(robot, why)
-                    st.arrived.set()
+                    with st.lock:
+                        if robot not in st.world.ids:
+                            continue
+                        dropped = st.world.drop(robot, why)
                     self.log.warning(
                         "robot dropped", extra={"run": run, "robot": robot, "reason": why}
                     )
                     self._truth_out(run, st)  # the frames before the drop go first
-                    await self.bus.publish(self.keys.truth(run), dropped)
+                    if st.truth_pub is not None:
+                        st.truth_pub.put(dropped)
                 case Advance():
                     st.advance = a
-                    st.arrived.set()
                 case _:
                     assert_never(a)
 
-    async def _emit(self, run: str, st: RunState, obs: Sensed) -> None:
+    def _emit(self, run: str, st: RunState, obs: Sensed) -> None:
         """Publish a cycle's observations for the robots still live (none once the run has
         ended: nobody must answer them, as in the in-process wiring), then build and publish
         its truth frame (the robots need not wait for it)."""
         st.last = obs
         if st.world.ended is None:
-            await self._send(st, set(st.world.awaiting))
+            self._send(st, set(st.world.awaiting))
         w = st.world
         truth = w.truth_bytes() if fast.ENABLED else (None if w.truth is None else encode(w.truth))
         if truth is not None:
@@ -211,10 +364,9 @@ class RunTask:
 
     def _truth_out(self, run: str, st: RunState, frame: bytes | None = None) -> None:
         """Hand ``frame`` (an encoded TruthFrame) to the run's batcher, or with None send what
-        it holds; publish what is due, alone or as one TruthBatch, and keep the timer that
-        sends held frames when no later frame comes."""
-        loop = asyncio.get_running_loop()
-        now = loop.time()
+        it holds; publish what is due, alone or as one TruthBatch. Held frames that no later
+        frame sends fall due in ``_await_advance``'s wait."""
+        now = time.monotonic()
         frames = st.truth.take(now) if frame is None else st.truth.add(frame, now)
         if frames and st.truth_pub is not None:
             st.truth_pub.put(
@@ -222,19 +374,8 @@ class RunTask:
                 if len(frames) == 1
                 else encode(TruthBatch.model_construct(run=run, frames=frames))
             )
-        due = st.truth.due_s()
-        if due is None:
-            if st.truth_timer is not None:
-                st.truth_timer.cancel()
-                st.truth_timer = None
-        elif st.truth_timer is None:
-            st.truth_timer = loop.call_later(max(due - now, 0.0), self._truth_due, run, st)
 
-    def _truth_due(self, run: str, st: RunState) -> None:
-        st.truth_timer = None
-        self._truth_out(run, st)
-
-    async def _send(self, st: RunState, robots: set[int]) -> None:
+    def _send(self, st: RunState, robots: set[int]) -> None:
         """The last cycle's observations of ``robots`` (those still live: the observations of
         cycle 0 predate the join wait), each way that some subscriber listens."""
         sensed = st.last
@@ -247,12 +388,13 @@ class RunTask:
         if st.batch_pub is not None and st.batch_pub.matching:
             # The compiled encoder's bytes (protocol/fast.py), unless CPT_FAST_CODEC=0.
             batch = sensed.batch_bytes(set(mine)) if fast.ENABLED else sensed.batch(set(mine))
-            await st.batch_pub.publish(batch)
+            st.batch_pub.put(batch)
         for r in mine:
             pub = st.pubs.get(r)
             if pub is not None and pub.matching:
-                await pub.publish(sensed.observation(r))
+                pub.put(sensed.observation(r))
 
+    # -- the loop's part ------------------------------------------------------------------------
     async def _await_robots(self, run: str, st: RunState) -> None:
         """Wait (bounded) until every robot's token is alive; drop the missing ones.
 
@@ -280,8 +422,7 @@ class RunTask:
                 view.alive.update(snap - view.alive)
         for r in list(w.ids):
             if self.keys.alive("robot", str(r)) not in view.alive:
-                reason = f"no liveliness token alive/robot/{r} at the start"
-                await self._execute(run, st, st.barrier.robot_lost(r, reason, loop.time()))
+                self._lost(run, st, r, f"no liveliness token alive/robot/{r} at the start")
 
     async def _await_subscribers(self, run: str, robots: list[int]) -> None:
         """Wait, all at once and bounded, for each robot's observation subscriber or the
@@ -314,19 +455,16 @@ class RunTask:
                 t.cancel()
 
     async def _watch_robots(self, run: str, st: RunState) -> None:
-        loop = asyncio.get_running_loop()
         async for ev in self.robots.events():
             if ev.kind == "leave":
                 for chunk in self.keys.alive_ids([ev.key]):  # a foreign token names no robot
                     if self.drop_grace_s > 0:
+                        loop = asyncio.get_running_loop()
                         t = loop.create_task(self._drop_unless_back(run, st, int(chunk), ev.key))
                         st.graces.add(t)
                         t.add_done_callback(st.graces.discard)
                         continue
-                    actions = st.barrier.robot_lost(
-                        int(chunk), "liveliness token vanished", loop.time()
-                    )
-                    await self._execute(run, st, actions)
+                    self._lost(run, st, int(chunk), "liveliness token vanished")
 
     async def _drop_unless_back(self, run: str, st: RunState, robot: int, key: str) -> None:
         """Drop ``robot`` unless its token is back within the grace (a router fail-over)."""
@@ -334,53 +472,14 @@ class RunTask:
             await self.robots.wait_alive(key, timeout_s=self.drop_grace_s)
         except TimeoutError:
             if st.world.ended is None:
-                now = asyncio.get_running_loop().time()
-                actions = st.barrier.robot_lost(robot, "liveliness token vanished", now)
-                await self._execute(run, st, actions)
+                self._lost(run, st, robot, "liveliness token vanished")
         else:
             self.log.info("robot back", extra={"run": run, "robot": robot})
 
-    async def _take_commands(self, run: str, st: RunState, sub: Subscription) -> None:
-        loop = asyncio.get_running_loop()
-        async for sample in sub:
-            try:
-                cmd = decode(sample.payload, [Command])
-                key_robot = self.keys.parse_cmd(sample.key).robot
-            except ProtocolError as exc:
-                self.reject(exc.code, exc.reason, sample.key)
-                continue
-            await self._execute(
-                run, st, st.barrier.command(cmd, key_robot, loop.time()), sample.key
-            )
-            # Wake the cycle loop even without an Advance: the barrier's next deadline may have
-            # moved (the last command is in, a paced cycle now waits for its pace, not a resend).
-            st.arrived.set()
-
-    async def _take_batches(self, run: str, st: RunState, sub: Subscription) -> None:
-        """A host's CommandBatch: each command goes to the barrier as if it had come alone."""
-        loop = asyncio.get_running_loop()
-        async for sample in sub:
-            try:
-                batch = decode(sample.payload, [CommandBatch])
-                where = self.keys.parse_host_cmd(sample.key)
-                if where.run != batch.run:
-                    raise ProtocolError(
-                        ErrorCode.WRONG_CHANNEL, f"batch of {batch.run} on {sample.key}"
-                    )
-            except ProtocolError as exc:
-                self.reject(exc.code, exc.reason, sample.key)
-                continue
-            # The key names its sender (the router's ACL lets only agent <host> publish on
-            # host/<host>/cmd): in a secured deployment it may speak for its own robots only.
-            own = None if self.fleet is None else self.fleet.get(where.host, frozenset())
-            for cmd in batch.commands:
-                if own is not None and cmd.robot not in own:
-                    self.reject(
-                        ErrorCode.FOREIGN_ROBOT,
-                        f"host {where.host} sent a command of robot {cmd.robot}, not its own",
-                        sample.key,
-                    )
-                    continue
-                actions = st.barrier.command(cmd, str(cmd.robot), loop.time())
-                await self._execute(run, st, actions, sample.key)
-            st.arrived.set()
+    def _lost(self, run: str, st: RunState, robot: int, reason: str) -> None:
+        """(The loop.) A robot's token is gone: to the barrier now if the loop still owns the
+        run, else through the cycle thread's inbox."""
+        if st.inbox is not None:
+            st.inbox.put(Lost(robot, reason), force=True)
+        else:
+            self._execute(run, st, st.barrier.robot_lost(robot, reason, time.monotonic()))

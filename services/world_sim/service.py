@@ -138,7 +138,7 @@ class Simulator:
                 await asyncio.Event().wait()
             finally:
                 for name, st in list(self.runs.items()):
-                    await self._finish(name, st.world.abort("the simulator is stopping"))
+                    await self._finish(name, st.abort("the simulator is stopping"))
 
     async def _warm(self) -> None:
         """The compiled kernels loaded while nothing runs yet (``warm_kernels``), in a thread:
@@ -272,7 +272,7 @@ class Simulator:
                 ErrorReply(code=ErrorCode.UNKNOWN_RUN, message=f"no run {run} on {self.sim_id}")
             )
             return
-        ended = st.world.abort(reason)
+        ended = st.abort(reason)
         if st.task is not None and st.task is not asyncio.current_task():
             st.task.cancel()
         await self._finish(run, ended)
