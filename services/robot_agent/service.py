@@ -36,8 +36,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import threading
+from collections.abc import Awaitable, Generator
 from dataclasses import dataclass, field
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch, ObservationBatch
@@ -55,7 +57,8 @@ from services.robot_agent.agent import Agent
 from services.robot_agent.events import Event
 from services.robot_agent.params import AgentParams, ParamError
 from services.robot_agent.tracks import Tracks
-from services.runtime import Bus, Publisher, ServiceContext, Subscription
+from services.runtime import Bus, Publisher, Sample, ServiceContext, Subscription
+from services.runtime.inbox import Inbox
 from services.seeding import robot_rng
 from services.vt_store import InprocStore
 from services.vt_store.fleet_memory import AsyncSequenceView, memory_db
@@ -70,6 +73,10 @@ SHARED_STORE_WAIT_S = 3.0  # per attempt at opening the store: a live replica
 # a store operation during the window fail, and the robot stand still that cycle, so the run no
 # longer matched the same run in process. Well under the world's 30 s lock-step cycle timeout.
 SHARED_STORE_OP_S = 20.0
+# How long a run's end waits for its cycle thread to finish the batch under way: longer than a
+# store operation's deadline, so that a cycle's command and events never follow its robots'
+# RobotFinished.
+CYCLE_STOP_S = SHARED_STORE_OP_S + 5.0
 _M = TypeVar("_M", RunStarted, RunEnded, Observation, ObservationBatch)
 
 
@@ -105,6 +112,44 @@ class _LocalStore:
 
     async def write(self, db: str, batch: WriteBatch) -> None:
         self.store.write(db, batch)
+
+
+@dataclass(frozen=True, slots=True)
+class _Near:
+    """A cycle's read of its VT database (``AsyncStoreClient.near``)."""
+
+    store: AsyncStoreClient
+    db: str
+    q: NearQuery
+    k: int
+
+    def call(self) -> Awaitable[list[VT]]:
+        return self.store.near(self.db, self.q.x, self.q.y, self.q.r, k=self.k)
+
+    def local(self, store: _LocalStore) -> list[VT]:
+        return store.store.near(self.db, self.q.x, self.q.y, self.q.r, k=self.k)
+
+
+@dataclass(frozen=True, slots=True)
+class _Write:
+    """A cycle's write, acknowledged before its command goes out (``AsyncStoreClient.write``)."""
+
+    store: AsyncStoreClient
+    db: str
+    batch: WriteBatch
+
+    def call(self) -> Awaitable[None]:
+        return self.store.write(self.db, self.batch)
+
+    def local(self, store: _LocalStore) -> None:
+        store.store.write(self.db, self.batch)
+
+
+_StoreOp = _Near | _Write
+# A robot's cycle as a generator (``AgentHost._plan``): it yields the store operations it needs,
+# is sent their results (or thrown their errors), and returns the command (None: a stale
+# observation), the events to publish after it and the error to publish before it.
+_Plan = Generator[_StoreOp, Any, tuple[Command | None, list[Event], ErrorReply | None]]
 
 
 @dataclass
@@ -403,26 +448,82 @@ class AgentHost:
                 tg.create_task(self._robot_loop(run.started, i, rr))
 
     async def _batch_loop(self, run: _Run) -> None:
+        """The batched cycle, answered in a thread of its own (docs/performance.md, section
+        8.7): Zenoh's thread puts each ObservationBatch into the run's inbox and the cycle
+        thread, blocked in it without the GIL, answers at once, with no drain thread and no
+        event loop between. Store operations of shared databases still run on the loop (the
+        thread waits for them). Cancelled (the run's end), the thread finishes the batch under
+        way, so that its command and events go out before the robots' RobotFinished."""
         started = run.started
-        key = self.keys.fleet_obs(started.run)
+        loop = asyncio.get_running_loop()
+        inbox: Inbox[Sample | None] = Inbox(256)  # None: stop
+        done: asyncio.Future[BaseException | None] = loop.create_future()
+
+        def settle(outcome: BaseException | None) -> None:
+            if not done.done():
+                done.set_result(outcome)
+
+        def body(cmds: Publisher) -> None:
+            outcome: BaseException | None = None
+            try:
+                self._batch_cycles(run, inbox, cmds, loop)
+            except BaseException as exc:  # handed to the task, which raises it
+                outcome = exc
+            with contextlib.suppress(RuntimeError):  # the loop has closed: stopping
+                loop.call_soon_threadsafe(settle, outcome)
+
         # Declared once per run (express, as the world's observations): a put on it skips the
         # session's per-put key parsing.
-        with self.bus.publisher(self.keys.host_cmd(started.run, self.host), express=True) as cmds:
-            async with self.bus.subscribe(key, policy="block", maxsize=256) as sub:
-                async for sample in sub:
-                    # The compiled check's Struct (the batch's fields, validated as ``decode``
-                    # would, no model built: protocol/fast.py), else ``decode``'s answer. The
-                    # host reads only fields of the batch, so either does.
-                    batch = check_fast(sample.payload, ObservationBatch) or self._decode(
-                        sample.payload, ObservationBatch, sample.key
-                    )
-                    if batch is not None and batch.run == started.run:
-                        await self.answer_batch(run, batch, cmds)
+        with (
+            self.bus.publisher(self.keys.host_cmd(started.run, self.host), express=True) as cmds,
+            self.bus.feed(self.keys.fleet_obs(started.run), inbox.put),
+        ):
+            threading.Thread(
+                target=body, args=(cmds,), name=f"cycles {started.run}", daemon=True
+            ).start()
+            try:
+                outcome = await asyncio.shield(done)
+            except asyncio.CancelledError:
+                inbox.put(None, force=True)
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(asyncio.shield(done), CYCLE_STOP_S)
+                raise
+            finally:
+                inbox.close()  # before the feed goes: a waiting put lets go
+        if outcome is not None:
+            raise outcome
 
-    async def answer_batch(self, run: _Run, batch: ObservationBatch, cmds_pub: Publisher) -> None:
-        """One ObservationBatch -> each hosted robot's cycle -> one CommandBatch -> events.
-        ``batch`` may be the compiled check's Struct of one: the same fields, its poses the
-        Structs of ``RobotPose`` (what the robots read of a fix: robot, x, y, theta)."""
+    def _batch_cycles(
+        self,
+        run: _Run,
+        inbox: Inbox[Sample | None],
+        cmds: Publisher,
+        loop: asyncio.AbstractEventLoop,
+    ) -> None:
+        """The cycle thread: each ObservationBatch of the run answered, until told to stop or
+        the run is left (``leave``: no cycle is answered after its start)."""
+        started = run.started
+        while (sample := inbox.get(None)) is not None and not run.ended:
+            # The compiled check's Struct (the batch's fields, validated as ``decode`` would, no
+            # model built: protocol/fast.py), else ``decode``'s answer. The host reads only
+            # fields of the batch, so either does.
+            batch = check_fast(sample.payload, ObservationBatch) or self._decode(
+                sample.payload, ObservationBatch, sample.key
+            )
+            if batch is not None and batch.run == started.run:
+                self.answer_batch(run, batch, cmds, loop)
+
+    def answer_batch(
+        self,
+        run: _Run,
+        batch: ObservationBatch,
+        cmds_pub: Publisher,
+        loop: asyncio.AbstractEventLoop,
+    ) -> None:
+        """(The cycle thread.) One ObservationBatch -> each hosted robot's cycle -> one
+        CommandBatch -> events. ``batch`` may be the compiled check's Struct of one: the same
+        fields, its poses the Structs of ``RobotPose`` (what the robots read of a fix: robot,
+        x, y, theta). A shared database's reads and writes run on ``loop``."""
         tracks, started = run.tracks, run.started
         assert tracks is not None
         if batch.k < run.frame_k:
@@ -431,12 +532,6 @@ class AgentHost:
             tracks.update(batch.k, batch.poses)
             run.frame_k = batch.k
         own = {p.robot: p for p in batch.poses}
-
-        async def one(robot: int, obs: Observation) -> tuple[Command | None, list[Event]]:
-            rr = run.robots[robot]
-            async with rr.busy:
-                return await self._cycle(started, robot, rr, obs)
-
         mine = [
             (
                 r.robot,
@@ -458,16 +553,48 @@ class AgentHost:
         ]
         if not mine:
             return
-        # One robot after the other, not a task each: a cycle of robots that need no store (all
-        # but a handful a run) then never suspends. Order does not matter to the results: a
-        # read of cycle k sees the writes before k only (docs/vt_store.md).
-        results = [await one(robot, obs) for robot, obs in mine]
+        # One robot after the other: a cycle of robots that need no store (all but a handful a
+        # run) then never waits. Order does not matter to the results: a read of cycle k sees
+        # the writes before k only (docs/vt_store.md).
+        results = [
+            self._drive(started, robot, self._plan(started, robot, run.robots[robot], obs), loop)
+            for robot, obs in mine
+        ]
         cmds = [c for c, _ in results if c is not None]
         if cmds:
             cmds_pub.put(CommandBatch(run=started.run, k=batch.k, commands=cmds))
         for (robot, _), (_, events) in zip(mine, results, strict=True):
             for e in events:
-                await self.bus.publish(self.keys.event(started.run, robot), e)
+                self.bus.put(self.keys.event(started.run, robot), e)
+
+    def _drive(
+        self,
+        started: RunStarted,
+        robot: int,
+        plan: _Plan,
+        loop: asyncio.AbstractEventLoop,
+    ) -> tuple[Command | None, list[Event]]:
+        """(The cycle thread.) Run ``plan``: a private database's operations here, a shared
+        one's on ``loop``, waited for; its error published before its command."""
+        result: Any = None
+        error: Exception | None = None
+        while True:
+            try:
+                op = plan.send(result) if error is None else plan.throw(error)
+            except StopIteration as stop:
+                cmd, events, failed = stop.value
+                break
+            result, error = None, None
+            try:
+                if isinstance(op.store, _LocalStore):
+                    result = op.local(op.store)
+                else:
+                    result = asyncio.run_coroutine_threadsafe(_awaited(op.call()), loop).result()
+            except Exception as exc:  # thrown into the plan, which stands the robot still
+                error = exc
+        if failed is not None:
+            self.bus.put(self.keys.event(started.run, robot), failed)
+        return cmd, events
 
     async def _robot_loop(self, started: RunStarted, robot: int, rr: RobotRun) -> None:
         key = self.keys.obs(started.run, robot)
@@ -491,28 +618,51 @@ class AgentHost:
     async def _cycle(
         self, started: RunStarted, robot: int, rr: RobotRun, obs: Observation
     ) -> tuple[Command | None, list[Event]]:
-        """reads -> step -> write (acknowledged): the command to send (None: a stale
-        observation) and the events to publish after it. A repeated cycle gets its command
-        again and no events."""
+        """(The loop.) ``_plan`` run with its store operations awaited: the command to send
+        (None: a stale observation) and the events to publish after it."""
+        plan = self._plan(started, robot, rr, obs)
+        result: Any = None
+        error: Exception | None = None
+        while True:
+            try:
+                op = plan.send(result) if error is None else plan.throw(error)
+            except StopIteration as stop:
+                cmd, events, failed = stop.value
+                break
+            result, error = None, None
+            try:
+                result = await op.call()
+            except asyncio.CancelledError:
+                plan.close()
+                raise
+            except Exception as exc:  # thrown into the plan, which stands the robot still
+                error = exc
+        if failed is not None:
+            await self.bus.publish(self.keys.event(started.run, robot), failed)
+        return cmd, events
+
+    def _plan(self, started: RunStarted, robot: int, rr: RobotRun, obs: Observation) -> _Plan:
+        """reads -> step -> write (acknowledged), yielding each store operation to its driver
+        (``_cycle`` on the loop, ``_drive`` in the cycle thread). A repeated cycle gets its
+        command again and no events; a failing one stands the robot still this cycle."""
         if obs.k < rr.last_k:
-            return None, []
+            return None, [], None
         if obs.k == rr.last_k and rr.last_cmd is not None:
-            return rr.last_cmd, []  # the sim asked again
+            return rr.last_cmd, [], None  # the sim asked again
         events: list[Event] = []
+        failed: ErrorReply | None = None
         try:
             queries = rr.agent.reads_for(obs)
             reads: dict[NearQuery, list[VT]] = {}
             for q in queries:
                 store, db = rr.need_store()
-                reads[q] = await store.near(db, q.x, q.y, q.r, k=obs.k)
+                reads[q] = yield _Near(store, db, q, obs.k)
             step = rr.agent.step(obs, reads)
             if step.writes is not None:
                 store, db = rr.need_store()
-                await store.write(db, step.writes)
+                yield _Write(store, db, step.writes)
             cmd = step.command
             events = step.events
-        except asyncio.CancelledError:
-            raise
         except Exception as exc:
             # Keep the run going (the simulator waits for every robot): stand still this cycle.
             rr.errors += 1
@@ -520,12 +670,14 @@ class AgentHost:
                 "cycle failed", extra={"run": started.run, "robot": robot, "k": obs.k}
             )
             cmd = Command(run=started.run, robot=robot, k=obs.k, v_m_s=0.0, omega_rad_s=0.0)
-            await self.bus.publish(
-                self.keys.event(started.run, robot),
-                ErrorReply(code=ErrorCode.AGENT_ERROR, message=f"cycle {obs.k}: {exc}"[:4096]),
-            )
+            failed = ErrorReply(code=ErrorCode.AGENT_ERROR, message=f"cycle {obs.k}: {exc}"[:4096])
         rr.last_k, rr.last_cmd = obs.k, cmd
-        return cmd, events
+        return cmd, events, failed
+
+
+async def _awaited(aw: Awaitable[Any]) -> Any:
+    """A store operation's awaitable as a coroutine (what ``run_coroutine_threadsafe`` takes)."""
+    return await aw
 
 
 def batched(messages: str, robots: list[int]) -> bool:
