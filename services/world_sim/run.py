@@ -36,6 +36,7 @@ from typing import Literal, NamedTuple, assert_never
 
 from protocol import ErrorCode, ProtocolError, decode, encode, fast
 from protocol.batch import CommandBatch, TruthBatch
+from protocol.codec import check_fast
 from protocol.keys import Keys
 from protocol.messages import Command, RunEnded
 from services.runtime import Bus, Membership, Publisher, Sample
@@ -287,7 +288,12 @@ class RunTask:
     def _take_batch(self, run: str, st: RunState, sample: Sample) -> None:
         """A host's CommandBatch: each command goes to the barrier as if it had come alone."""
         try:
-            batch = decode(sample.payload, [CommandBatch])
+            # The compiled check's Struct (validated as ``decode`` would, no model built:
+            # protocol/fast.py), else ``decode``'s answer: the barrier and the step read only
+            # the commands' fields, so either does (22 us a batch of 4 less on the cycle's path).
+            batch = check_fast(sample.payload, CommandBatch) or decode(
+                sample.payload, [CommandBatch]
+            )
             where = self.keys.parse_host_cmd(sample.key)
             if where.run != batch.run:
                 raise ProtocolError(
