@@ -13,9 +13,11 @@ Each round runs the same campaign twice, back to back, one worker:
 
 The world service's CPU per cycle less the physics per cycle is what the service spends outside
 its physics: decoding command batches, encoding and publishing observations and truth frames,
-the barrier's timers, asyncio's wake-ups and zenoh's own threads. The service's CPU is also
-split by thread (/proc/<pid>/task): the main thread runs the event loop and the physics; the
-others are zenoh's runtime (Rust, named by role) and the subscription bridge. Both sides run the same
+the barrier's timers, the hand-overs and zenoh's own threads. The service's CPU is also split
+by the threads alive at the campaign's end (/proc/<pid>/task): the main thread runs the event
+loop, the others are zenoh's runtime (Rust, named by role) and the subscriptions' bridges. Each
+run's cycles (and its physics) run in a thread of the run's own (services/world_sim/run.py),
+gone when the run ends: what the listed threads do not hold is theirs. Both sides run the same
 requests, so their cells must be identical (checked), and the same cycles.
 """
 

@@ -36,7 +36,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import threading
 from collections.abc import Awaitable, Generator
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -59,6 +58,7 @@ from services.robot_agent.params import AgentParams, ParamError
 from services.robot_agent.tracks import Tracks
 from services.runtime import Bus, Publisher, Sample, ServiceContext, Subscription
 from services.runtime.inbox import Inbox
+from services.runtime.threads import run_in_thread
 from services.seeding import robot_rng
 from services.vt_store import InprocStore
 from services.vt_store.fleet_memory import AsyncSequenceView, memory_db
@@ -457,41 +457,21 @@ class AgentHost:
         started = run.started
         loop = asyncio.get_running_loop()
         inbox: Inbox[Sample | None] = Inbox(256)  # None: stop
-        done: asyncio.Future[BaseException | None] = loop.create_future()
-
-        def settle(outcome: BaseException | None) -> None:
-            if not done.done():
-                done.set_result(outcome)
-
-        def body(cmds: Publisher) -> None:
-            outcome: BaseException | None = None
-            try:
-                self._batch_cycles(run, inbox, cmds, loop)
-            except BaseException as exc:  # handed to the task, which raises it
-                outcome = exc
-            with contextlib.suppress(RuntimeError):  # the loop has closed: stopping
-                loop.call_soon_threadsafe(settle, outcome)
-
         # Declared once per run (express, as the world's observations): a put on it skips the
         # session's per-put key parsing.
         with (
             self.bus.publisher(self.keys.host_cmd(started.run, self.host), express=True) as cmds,
             self.bus.feed(self.keys.fleet_obs(started.run), inbox.put),
         ):
-            threading.Thread(
-                target=body, args=(cmds,), name=f"cycles {started.run}", daemon=True
-            ).start()
             try:
-                outcome = await asyncio.shield(done)
-            except asyncio.CancelledError:
-                inbox.put(None, force=True)
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(asyncio.shield(done), CYCLE_STOP_S)
-                raise
+                await run_in_thread(
+                    lambda: self._batch_cycles(run, inbox, cmds, loop),
+                    name=f"cycles {started.run}",
+                    stop=lambda: inbox.put(None, force=True),
+                    stop_wait_s=CYCLE_STOP_S,
+                )
             finally:
                 inbox.close()  # before the feed goes: a waiting put lets go
-        if outcome is not None:
-            raise outcome
 
     def _batch_cycles(
         self,
@@ -576,22 +556,19 @@ class AgentHost:
     ) -> tuple[Command | None, list[Event]]:
         """(The cycle thread.) Run ``plan``: a private database's operations here, a shared
         one's on ``loop``, waited for; its error published before its command."""
-        result: Any = None
-        error: Exception | None = None
-        while True:
+        step = _resume(plan, None, None)
+        while isinstance(step, _Near | _Write):
+            result: Any = None
+            error: Exception | None = None
             try:
-                op = plan.send(result) if error is None else plan.throw(error)
-            except StopIteration as stop:
-                cmd, events, failed = stop.value
-                break
-            result, error = None, None
-            try:
-                if isinstance(op.store, _LocalStore):
-                    result = op.local(op.store)
+                if isinstance(step.store, _LocalStore):
+                    result = step.local(step.store)
                 else:
-                    result = asyncio.run_coroutine_threadsafe(_awaited(op.call()), loop).result()
+                    result = asyncio.run_coroutine_threadsafe(_awaited(step.call()), loop).result()
             except Exception as exc:  # thrown into the plan, which stands the robot still
                 error = exc
+            step = _resume(plan, result, error)
+        cmd, events, failed = step
         if failed is not None:
             self.bus.put(self.keys.event(started.run, robot), failed)
         return cmd, events
@@ -621,22 +598,19 @@ class AgentHost:
         """(The loop.) ``_plan`` run with its store operations awaited: the command to send
         (None: a stale observation) and the events to publish after it."""
         plan = self._plan(started, robot, rr, obs)
-        result: Any = None
-        error: Exception | None = None
-        while True:
+        step = _resume(plan, None, None)
+        while isinstance(step, _Near | _Write):
+            result: Any = None
+            error: Exception | None = None
             try:
-                op = plan.send(result) if error is None else plan.throw(error)
-            except StopIteration as stop:
-                cmd, events, failed = stop.value
-                break
-            result, error = None, None
-            try:
-                result = await op.call()
+                result = await step.call()
             except asyncio.CancelledError:
                 plan.close()
                 raise
             except Exception as exc:  # thrown into the plan, which stands the robot still
                 error = exc
+            step = _resume(plan, result, error)
+        cmd, events, failed = step
         if failed is not None:
             await self.bus.publish(self.keys.event(started.run, robot), failed)
         return cmd, events
@@ -673,6 +647,18 @@ class AgentHost:
             failed = ErrorReply(code=ErrorCode.AGENT_ERROR, message=f"cycle {obs.k}: {exc}"[:4096])
         rr.last_k, rr.last_cmd = obs.k, cmd
         return cmd, events, failed
+
+
+def _resume(
+    plan: _Plan, result: Any, error: Exception | None
+) -> _StoreOp | tuple[Command | None, list[Event], ErrorReply | None]:
+    """The plan's next store operation, sent the last one's result (or thrown its error), or,
+    once it returns, what it returned."""
+    try:
+        return plan.send(result) if error is None else plan.throw(error)
+    except StopIteration as stop:
+        returned: tuple[Command | None, list[Event], ErrorReply | None] = stop.value
+        return returned
 
 
 async def _awaited(aw: Awaitable[Any]) -> Any:

@@ -41,6 +41,7 @@ from protocol.keys import Keys
 from protocol.messages import Command, RunEnded
 from services.runtime import Bus, Membership, Publisher, Sample
 from services.runtime.inbox import Inbox
+from services.runtime.threads import run_in_thread
 from services.world_sim.lockstep import Action, Advance, Barrier, Drop, Reject, Resend
 from services.world_sim.plume_frame import DEFAULT_EVERY, FrameGrid, frame_of
 from services.world_sim.sensed import Sensed
@@ -171,7 +172,14 @@ class RunTask:
                 self.log.info("run announced", extra={"run": run, "robots": list(w.ids)})
                 await self._await_subscribers(run, w.awaiting)
                 st.inbox = inbox  # from here on the cycle thread owns the barrier
-                await self._in_thread(run, st, obs, inbox)
+                # Cancelled (an abort, the service's stop), the thread is told to stop and
+                # awaited for a moment: it ends after the step under way.
+                await run_in_thread(
+                    lambda: self._cycles(run, st, obs, inbox),
+                    name=f"cycles {run}",
+                    stop=lambda: inbox.put(Stop(), force=True),
+                    stop_wait_s=STOP_WAIT_S,
+                )
                 raise _RunOver  # stops the helper tasks
         except* _RunOver:
             pass
@@ -181,37 +189,6 @@ class RunTask:
         ended = w.ended
         if ended is not None:
             await self.finish(run, ended)
-
-    async def _in_thread(self, run: str, st: RunState, obs: Sensed, inbox: Inbox[Item]) -> None:
-        """Run the cycles (``_cycles``) in a thread of their own until the run ends; its error
-        is raised here. Cancelled (an abort, the service's stop), the thread is told to stop
-        and awaited for a moment: it ends after the step under way."""
-        loop = asyncio.get_running_loop()
-        done: asyncio.Future[BaseException | None] = loop.create_future()
-
-        def settle(outcome: BaseException | None) -> None:
-            if not done.done():
-                done.set_result(outcome)
-
-        def body() -> None:
-            outcome: BaseException | None = None
-            try:
-                self._cycles(run, st, obs, inbox)
-            except BaseException as exc:  # handed to the task, which raises it
-                outcome = exc
-            with contextlib.suppress(RuntimeError):  # the loop has closed: stopping
-                loop.call_soon_threadsafe(settle, outcome)
-
-        threading.Thread(target=body, name=f"cycles {run}", daemon=True).start()
-        try:
-            outcome = await asyncio.shield(done)
-        except asyncio.CancelledError:
-            inbox.put(Stop(), force=True)
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(asyncio.shield(done), STOP_WAIT_S)
-            raise
-        if outcome is not None:
-            raise outcome
 
     # -- the cycle thread ----------------------------------------------------------------------
     def _cycles(self, run: str, st: RunState, obs: Sensed, inbox: Inbox[Item]) -> None:
