@@ -96,6 +96,19 @@ def _rows(db: Path) -> list[tuple[str, str, str | None]]:
         con.close()
 
 
+def _some_run_in(db: Path) -> bool:
+    """Some run is in the database yet. The file exists as soon as the campaign opens it, before
+    its table does (seen once in CI: "no such table: runs" while the schema was being made)."""
+    if not db.exists():
+        return False
+    try:
+        return bool(_rows(db))
+    except sqlite3.OperationalError as exc:
+        if "no such table" in str(exc):
+            return False
+        raise
+
+
 def test_ctrl_c_cancels_the_tasks_and_resume_completes_the_campaign(tmp_path: Path) -> None:
     out = tmp_path / "cluster"
     cmd = [sys.executable, "-m", "deploy", *CAMPAIGN, "--out", str(out), "--no-progress"]
@@ -108,10 +121,15 @@ def test_ctrl_c_cancels_the_tasks_and_resume_completes_the_campaign(tmp_path: Pa
     )
     db = out / "runs.sqlite"
     deadline = time.monotonic() + 400
-    while not (db.exists() and _rows(db)):
-        assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
-        assert time.monotonic() < deadline, "no run finished in 400 s"
-        time.sleep(0.05)  # another process's database: polled
+    try:
+        while not _some_run_in(db):
+            assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
+            assert time.monotonic() < deadline, "no run finished in 400 s"
+            time.sleep(0.05)  # another process's database: polled
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)  # a failed wait leaves no campaign running
+        proc.communicate()
+        raise
     children = psutil.Process(proc.pid).children(recursive=True)
     assert children, "the local cluster's workers are this command's children"
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground group
