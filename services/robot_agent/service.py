@@ -38,7 +38,7 @@ import contextlib
 import logging
 from collections.abc import Awaitable, Generator
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 from protocol import ErrorCode, ProtocolError, decode
 from protocol.batch import CommandBatch, ObservationBatch
@@ -126,8 +126,11 @@ class _Near:
     def call(self) -> Awaitable[list[VT]]:
         return self.store.near(self.db, self.q.x, self.q.y, self.q.r, k=self.k)
 
-    def local(self, store: _LocalStore) -> list[VT]:
-        return store.store.near(self.db, self.q.x, self.q.y, self.q.r, k=self.k)
+    def local(self) -> list[VT]:
+        """The read done here, where ``store`` is a ``_LocalStore`` (the caller checks)."""
+        return cast(_LocalStore, self.store).store.near(
+            self.db, self.q.x, self.q.y, self.q.r, k=self.k
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,8 +144,9 @@ class _Write:
     def call(self) -> Awaitable[None]:
         return self.store.write(self.db, self.batch)
 
-    def local(self, store: _LocalStore) -> None:
-        store.store.write(self.db, self.batch)
+    def local(self) -> None:
+        """The write done here, where ``store`` is a ``_LocalStore`` (the caller checks)."""
+        cast(_LocalStore, self.store).store.write(self.db, self.batch)
 
 
 _StoreOp = _Near | _Write
@@ -161,8 +165,9 @@ class RobotRun:
     db: str | None
     last_k: int = -1
     last_cmd: Command | None = None
-    # Held while a cycle is answered, so that the run's end waits for the cycle's events to go
-    # out before the robot's task is cancelled.
+    # Held while a ``--messages robot`` cycle is answered, so that the run's end waits for the
+    # cycle's events to go out before the robot's task is cancelled. A batched run's cycle
+    # thread does not take it: ``leave`` waits for that thread through ``run_in_thread``.
     busy: asyncio.Lock = field(default_factory=asyncio.Lock)
     errors: int = 0
 
@@ -562,7 +567,7 @@ class AgentHost:
             error: Exception | None = None
             try:
                 if isinstance(step.store, _LocalStore):
-                    result = step.local(step.store)
+                    result = step.local()
                 else:
                     result = asyncio.run_coroutine_threadsafe(_awaited(step.call()), loop).result()
             except Exception as exc:  # thrown into the plan, which stands the robot still

@@ -6,6 +6,8 @@ thread and returns when it does, raising what it raised. A task cancelled meanwh
 abort or end, the service's stop) calls ``stop()`` (which must make ``work`` return soon: an
 item in its inbox) and waits up to ``stop_wait_s`` for it before the cancellation goes on, so
 that what the thread was doing (a step, a batch's command and events) is finished first.
+Without ``stop`` (the world's warm-up, which cannot be asked), a cancellation goes on at once
+and leaves the daemon thread to end by itself.
 """
 
 from __future__ import annotations
@@ -17,7 +19,11 @@ from collections.abc import Callable
 
 
 async def run_in_thread(
-    work: Callable[[], None], *, name: str, stop: Callable[[], None], stop_wait_s: float
+    work: Callable[[], None],
+    *,
+    name: str,
+    stop: Callable[[], None] | None = None,
+    stop_wait_s: float = 0.0,
 ) -> None:
     loop = asyncio.get_running_loop()
     done: asyncio.Future[BaseException | None] = loop.create_future()
@@ -39,6 +45,8 @@ async def run_in_thread(
     try:
         outcome = await asyncio.shield(done)
     except asyncio.CancelledError:
+        if stop is None:
+            raise
         stop()
         with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(asyncio.shield(done), stop_wait_s)

@@ -37,7 +37,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import threading
 import time
 import uuid
 from collections import Counter
@@ -55,6 +54,7 @@ from protocol.messages import (
     RunRequest,
 )
 from services.runtime import Bus, IncomingQuery, Membership, ServiceContext
+from services.runtime.threads import run_in_thread
 from services.runtime.throttle import Throttle
 from services.world_sim import physics_kernels
 from services.world_sim.lockstep import Barrier, BarrierSettings, make_barrier
@@ -145,23 +145,11 @@ class Simulator:
         a run that starts meanwhile waits for numba's compiler lock where it would have loaded
         them itself. A daemon thread, not the loop's executor, so that a simulator stopped
         during its warm-up does not wait for it (the executor is joined at the loop's end)."""
-        loop = asyncio.get_running_loop()
-        done: asyncio.Future[BaseException | None] = loop.create_future()
         t0 = time.perf_counter()
-
-        def work() -> None:
-            error: BaseException | None = None
-            try:
-                warm_kernels()
-            except Exception as exc:  # a run still loads them when it needs them
-                error = exc
-            with contextlib.suppress(RuntimeError):  # the loop has closed: stopping
-                loop.call_soon_threadsafe(done.set_result, error)
-
-        threading.Thread(target=work, name="warm-up", daemon=True).start()
-        error = await done
-        if error is not None:
-            self.log.warning("warm-up failed", extra={"error": repr(error)})
+        try:
+            await run_in_thread(warm_kernels, name="warm-up")
+        except Exception as exc:  # a run still loads them when it needs them
+            self.log.warning("warm-up failed", extra={"error": repr(exc)})
             return
         self.log.info("kernels loaded", extra={"s": round(time.perf_counter() - t0, 3)})
 
