@@ -24,9 +24,11 @@ The two halves speak over a Unix SOCK_SEQPACKET pair, one JSON message per packe
   "code": c}`` when it reaps a child (``c`` as asyncio gives it: the exit status, or minus the
   signal that ended it).
 
-The server imports the modules one after the other in the deployment's order and forks each
-child as soon as its module is in, so the VT replicas (the lightest imports, and the slowest to
-be ready: they catch up with each other) start while the world's modules are still loading.
+The server imports the modules one after the other in the supervisor's order and forks each
+child as soon as its module is in. The supervisor puts the world's module first: its imports
+hold nearly all of the others', so theirs then take a few hundredths of a second each, and the
+simulator's own warm-up (loading its compiled kernels, which a first run waits for) starts
+while the other services are still starting.
 
 A child's lifeline (services/runtime/lifeline.py) is armed right after the fork and names the
 fork server, its real parent (so does ``CPT_PARENT_PID`` in its environment); the fork
@@ -97,8 +99,8 @@ def threads() -> int:
 
 
 def serve(sock: socket.socket, modules: Sequence[str]) -> None:
-    """Import the modules one after the other, in the deployment's order, forking each request
-    as soon as its module is in (a replica need not wait for the world's imports); report each
+    """Import the modules one after the other, in the given order, forking each request as
+    soon as its module is in (a later module's children need not wait for it); report each
     exit; until the supervisor closes its end and every child has been reaped."""
     # numpy's OpenBLAS starts its worker pool on import. That pool is fork-safe: OpenBLAS stops
     # it before a fork (pthread_atfork) and starts it again in a child that needs it.

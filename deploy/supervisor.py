@@ -42,6 +42,8 @@ MAX_FAILURES = 5  # consecutive failures before the deployment gives up
 KILL_MARGIN_S = 3.0  # beyond a child's shutdown_s before SIGKILL
 LOG_MAX_BYTES = 16 * 1024 * 1024  # a child's log file rotates beyond this size
 LOG_BACKUPS = 3  # rotated files kept (<name>.log.1 .. .3)
+# Imported first by the fork server (Supervisor.run says why).
+IMPORTED_FIRST = frozenset({"services.world_sim"})
 
 
 class DeployFailed(RuntimeError):
@@ -92,9 +94,13 @@ class Supervisor:
     async def run(self, ready: Callable[[list[Child]], None]) -> None:
         """Start everything, call ``ready`` once all are alive, keep them running until cancelled."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        # In the deployment's order: the first services' children are forked first.
-        modules = list(
-            dict.fromkeys(c.inst.spec.module for c in self.children if c.inst.service != ROUTER)
+        # The world's module first, then the deployment's order: its imports hold nearly all of
+        # the others' (numpy, the protocol's models, zenoh, the runtime), which then take 0.02-
+        # 0.06 s each, and its child loads the compiled kernels after its start, which a first
+        # run waits for (docs/performance.md, section 8.8).
+        modules = sorted(
+            dict.fromkeys(c.inst.spec.module for c in self.children if c.inst.service != ROUTER),
+            key=lambda m: m not in IMPORTED_FIRST,
         )
         if modules and forkserver.enabled():
             # Beside the router's start: the services' imports, once (deploy/forkserver.py).
