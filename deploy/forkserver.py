@@ -14,6 +14,13 @@ it and the title ``python -m <module> <args>`` (what ``ps`` and /proc/<pid>/cmdl
 fork, numpy's fork-safe OpenBLAS pool aside; once an import has started one, the server refuses
 every later child, which is then started by exec).
 
+``cpt up`` forks the server from itself (``fork_server``), before it opens its own session,
+while it is still one thread: the server then has the supervisor's imports already (pydantic,
+the protocol's models, zenoh, the runtime: 0.3 s of a service's 0.5 s), needs no interpreter
+start, and a deployment's services are ready 0.4-0.5 s sooner (docs/performance.md, section
+8.8). ``ForkServer.start`` runs it as ``python -m deploy.forkserver`` instead (a process with
+threads cannot fork safely).
+
 The two halves speak over a Unix SOCK_SEQPACKET pair, one JSON message per packet:
 
 - supervisor -> server: ``{"id": n, "argv": [module, args...], "env": {...}}`` with the write
@@ -58,6 +65,7 @@ import socket
 import sys
 import traceback
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -249,6 +257,66 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def fork_server(modules: Sequence[str], env: Mapping[str, str], log: Path) -> Early:
+    """The server forked from this process, to import ``modules`` in this order (with ``env``),
+    its output in ``log``. The caller must be one thread (checked): a fork copies only the
+    calling one, and the server forks again. Its end is reaped by ``ForkServer.adopt``."""
+    if threads() != 1:
+        raise RuntimeError(f"{threads()} threads: this process cannot fork a fork server")
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    out = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+    for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice
+        with contextlib.suppress(Exception):
+            stream.flush()
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            ours.close()
+            _server_child(theirs, list(modules), dict(env), out)
+            code = 0
+        except BaseException:
+            traceback.print_exc()
+        finally:
+            os._exit(code)
+    os.close(out)
+    theirs.close()
+    ours.setblocking(False)
+    return Early(pid, ours, list(modules))
+
+
+def _server_child(sock: socket.socket, modules: list[str], env: dict[str, str], out: int) -> None:
+    """In the forked server: what ``python -m deploy.forkserver`` would be, then ``serve``."""
+    os.setsid()  # as ``start_new_session``: a Ctrl-C of the terminal reaches the supervisor only
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.dup2(out, 1)
+    os.dup2(out, 2)
+    os.close(null)
+    os.close(out)
+    os.closerange(3, sock.fileno())  # the supervisor's other files: pipes, its own log
+    os.closerange(sock.fileno() + 1, os.sysconf("SC_OPEN_MAX"))
+    sys.stdout = _stream(1)
+    sys.stderr = _stream(2)
+    import setproctitle
+
+    # Before the environment changes, as in ``_child``.
+    setproctitle.setproctitle(title(["deploy.forkserver", *modules]))
+    os.environ.clear()
+    os.environ.update(env)
+    die_with_parent()  # a SIGKILLed supervisor must not leave us (and so our children) behind
+    serve(sock, modules)
+
+
+@dataclass(frozen=True)
+class Early:
+    """A fork server forked before the event loop runs (``fork_server``), to be adopted."""
+
+    pid: int
+    sock: socket.socket
+    modules: list[str]
+
+
 # -- the supervisor's side ----------------------------------------------------------------------
 class Forked:
     """A child the fork server forked, with the part of ``asyncio.subprocess.Process`` that
@@ -291,7 +359,9 @@ class Forked:
 class ForkServer:
     """The supervisor's handle on a running fork server (``start``, then ``spawn``, ``close``)."""
 
-    def __init__(self, proc: asyncio.subprocess.Process, sock: socket.socket, modules: list[str]):
+    def __init__(
+        self, proc: asyncio.subprocess.Process | Forked, sock: socket.socket, modules: list[str]
+    ):
         self.proc = proc
         self.modules = frozenset(modules)
         self._sock = sock
@@ -299,6 +369,7 @@ class ForkServer:
         self._asked: dict[int, asyncio.Future[Forked | None]] = {}
         self._children: dict[int, Forked] = {}
         self._reader = asyncio.ensure_future(self._read())
+        self._reaper: asyncio.Future[None] | None = None  # a server forked from here: its wait
 
     @classmethod
     async def start(cls, modules: Sequence[str], env: Mapping[str, str], log: Path) -> ForkServer:
@@ -329,6 +400,20 @@ class ForkServer:
             theirs.close()
         ours.setblocking(False)
         return cls(proc, ours, list(modules))
+
+    @classmethod
+    def adopt(cls, early: Early) -> ForkServer:
+        """The handle on a server ``fork_server`` forked (on the running loop): its exit is
+        reaped here, in a thread waiting on it alone."""
+        proc = Forked(early.pid)
+
+        async def reap() -> None:
+            _, status = await asyncio.to_thread(os.waitpid, early.pid, 0)
+            proc.exited(os.waitstatus_to_exitcode(status))
+
+        server = cls(proc, early.sock, early.modules)
+        server._reaper = asyncio.ensure_future(reap())
+        return server
 
     def holds(self, module: str) -> bool:
         """Whether a child of ``module`` can be asked of this server (it may still refuse)."""
@@ -417,7 +502,7 @@ class ForkServer:
         await _end(self.proc)
 
 
-async def _end(proc: asyncio.subprocess.Process) -> None:
+async def _end(proc: asyncio.subprocess.Process | Forked) -> None:
     with contextlib.suppress(TimeoutError):
         async with asyncio.timeout(5.0):
             await proc.wait()

@@ -42,7 +42,7 @@ MAX_FAILURES = 5  # consecutive failures before the deployment gives up
 KILL_MARGIN_S = 3.0  # beyond a child's shutdown_s before SIGKILL
 LOG_MAX_BYTES = 16 * 1024 * 1024  # a child's log file rotates beyond this size
 LOG_BACKUPS = 3  # rotated files kept (<name>.log.1 .. .3)
-# Imported first by the fork server (Supervisor.run says why).
+# Imported first by the fork server (``served_modules`` says why).
 IMPORTED_FIRST = frozenset({"services.world_sim"})
 
 
@@ -70,14 +70,43 @@ class Child:
         return self.proc.pid if self.proc is not None else None
 
 
+def served_modules(d: Deployment) -> list[str]:
+    """What the fork server imports, in its order: the world's module first, then the
+    deployment's order. The world's imports hold nearly all of the others' (numpy, the
+    protocol's models, zenoh, the runtime), which then take 0.02-0.06 s each, and its child
+    loads the compiled kernels after its start, which a first run waits for
+    (docs/performance.md, section 8.8). The router is started by exec: the services wait for
+    it, and it waits for no import."""
+    return sorted(
+        dict.fromkeys(i.spec.module for i in d.instances() if i.service != ROUTER),
+        key=lambda m: m not in IMPORTED_FIRST,
+    )
+
+
+def early_fork_server(d: Deployment, log_dir: Path) -> forkserver.Early | None:
+    """The fork server forked now, while ``cpt up`` is one thread and before its session
+    opens (deploy/forkserver.py, ``fork_server``); None if it forks nothing."""
+    modules = served_modules(d)
+    if not modules or not forkserver.enabled():
+        return None
+    log_dir.mkdir(parents=True, exist_ok=True)
+    return forkserver.fork_server(modules, Supervisor._env(), log_dir / "forkserver.log")
+
+
 class Supervisor:
     def __init__(
-        self, d: Deployment, ctx: ServiceContext, log_dir: Path, say: Callable[[str], None]
+        self,
+        d: Deployment,
+        ctx: ServiceContext,
+        log_dir: Path,
+        say: Callable[[str], None],
+        early: forkserver.Early | None = None,
     ) -> None:
         self.d = d
         self.ctx = ctx
         self.log_dir = log_dir
         self.say = say
+        self._early = early  # a fork server already forked, adopted by ``run``
         self.stopping = False
         self._forks: asyncio.Future[ForkServer] | None = None
         self.children = [
@@ -94,15 +123,11 @@ class Supervisor:
     async def run(self, ready: Callable[[list[Child]], None]) -> None:
         """Start everything, call ``ready`` once all are alive, keep them running until cancelled."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        # The world's module first, then the deployment's order: its imports hold nearly all of
-        # the others' (numpy, the protocol's models, zenoh, the runtime), which then take 0.02-
-        # 0.06 s each, and its child loads the compiled kernels after its start, which a first
-        # run waits for (docs/performance.md, section 8.8).
-        modules = sorted(
-            dict.fromkeys(c.inst.spec.module for c in self.children if c.inst.service != ROUTER),
-            key=lambda m: m not in IMPORTED_FIRST,
-        )
-        if modules and forkserver.enabled():
+        modules = served_modules(self.d)
+        if self._early is not None:
+            self._forks = asyncio.get_running_loop().create_future()
+            self._forks.set_result(ForkServer.adopt(self._early))
+        elif modules and forkserver.enabled():
             # Beside the router's start: the services' imports, once (deploy/forkserver.py).
             self._forks = asyncio.ensure_future(
                 ForkServer.start(modules, self._env(), self.log_dir / "forkserver.log")

@@ -24,7 +24,14 @@ from deploy.deployment import (
     load,
     override,
 )
-from deploy.supervisor import KILL_MARGIN_S, Child, DeployFailed, Supervisor, table
+from deploy.supervisor import (
+    KILL_MARGIN_S,
+    Child,
+    DeployFailed,
+    Supervisor,
+    early_fork_server,
+    table,
+)
 from services.runtime import (
     ServiceContext,
     SessionSettings,
@@ -226,8 +233,11 @@ def run(args: argparse.Namespace) -> int:
         private_files(log_dir)
     sup_id = args.id or "deploy-" + re.sub(r"[^A-Za-z0-9_-]", "-", socket.gethostname())[:50]
 
+    # Before the session opens (its runtime's threads): the services' imports start now.
+    early = early_fork_server(d, log_dir)
+
     async def main(ctx: ServiceContext) -> None:
-        sup = Supervisor(d, ctx, log_dir, _say)
+        sup = Supervisor(d, ctx, log_dir, _say, early)
         n = len(sup.children)
         _say(
             f"cpt up: starting {n} processes on {d.deployment.router} (root {d.deployment.root}); logs in {log_dir}"

@@ -20,6 +20,19 @@ pytestmark = pytest.mark.integration
 Spawn = Callable[..., ServiceProcess]
 
 
+def _children_titles(parent: int) -> list[str]:
+    """The command lines of ``parent``'s children."""
+    out = []
+    for proc in Path("/proc").iterdir():
+        try:
+            ppid = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if ppid == parent:
+                out.append((proc / "cmdline").read_bytes().replace(b"\0", b" ").decode())
+        except (OSError, ValueError):
+            continue
+    return out
+
+
 def _gone(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -80,6 +93,10 @@ async def test_default_deployment_starts_heals_and_stops_cleanly(
     }, started
     title = await asyncio.to_thread(Path(f"/proc/{again['pid']}/cmdline").read_bytes)
     assert f"-m services.{victim[0]} --id {victim[1]}".encode() in title
+    # The fork server itself was forked by cpt up (not started by exec: deploy/forkserver.py,
+    # fork_server), titled as the command it stands for, the world's module imported first.
+    (server,) = [t for t in _children_titles(up.proc.pid) if " -m deploy.forkserver " in t]
+    assert server.split(" -m deploy.forkserver ")[1].startswith("services.world_sim ")
     pids = [int(str(rec["pid"])) for rec in started]
     up.proc.send_signal(signal.SIGTERM)
     assert up.proc.wait(timeout=60) == 0
