@@ -3,9 +3,9 @@
 Every service of a deployment imports the same heavy modules (pydantic's protocol models,
 numpy, numba, zenoh-python): 0.35-0.6 s of CPU a process, six or more processes on two cores,
 so a deployment's start was mostly the same imports paid over and over (docs/performance.md,
-section 8.6). The supervisor therefore starts one *fork server* beside the router: a fresh
-``python -m deploy.forkserver MODULE...`` that imports each service's ``__main__`` once, then
-forks a child per request. A forked child is the process ``python -m <module> <args>`` would
+section 8.6). The supervisor therefore starts one *fork server*: a process that imports each
+service's ``__main__`` (and the router's module) once, then forks a child per request, the
+router's first. A forked child is the process ``python -m <module> <args>`` would
 be: its own session (``setsid``), /dev/null for stdin, stdout and stderr into the pipe the
 supervisor sent with the request, the environment it was given, ``sys.argv`` as ``-m`` sets
 it and the title ``python -m <module> <args>`` (what ``ps`` and /proc/<pid>/cmdline show), then
@@ -65,7 +65,7 @@ import socket
 import sys
 import traceback
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -308,13 +308,30 @@ def _server_child(sock: socket.socket, modules: list[str], env: dict[str, str], 
     serve(sock, modules)
 
 
-@dataclass(frozen=True)
+@dataclass
 class Early:
-    """A fork server forked before the event loop runs (``fork_server``), to be adopted."""
+    """A fork server forked before the event loop runs (``fork_server``), to be adopted, and
+    the children asked of it already (``ask``), to be claimed by ``ForkServer.spawn``."""
 
     pid: int
     sock: socket.socket
     modules: list[str]
+    asked: dict[tuple[str, ...], tuple[int, int]] = field(default_factory=dict)  # argv: id, out
+
+    def ask(self, argv: Sequence[str], env: Mapping[str, str]) -> None:
+        """Ask for ``python -m argv[0] argv[1:]`` now (the router: it is forked as soon as its
+        module is in, while the server imports the others); ``spawn(argv, ...)`` claims it."""
+        ident = len(self.asked)
+        r, w = os.pipe()
+        try:
+            req = json.dumps({"id": ident, "argv": list(argv), "env": dict(env)}).encode()
+            socket.send_fds(self.sock, [req], [w])
+        except OSError:
+            os.close(r)
+            raise
+        finally:
+            os.close(w)
+        self.asked[tuple(argv)] = (ident, r)
 
 
 # -- the supervisor's side ----------------------------------------------------------------------
@@ -370,6 +387,7 @@ class ForkServer:
         self._children: dict[int, Forked] = {}
         self._reader = asyncio.ensure_future(self._read())
         self._reaper: asyncio.Future[None] | None = None  # a server forked from here: its wait
+        self._early: dict[tuple[str, ...], tuple[int, int]] = {}  # asked before: id, output
 
     @classmethod
     async def start(cls, modules: Sequence[str], env: Mapping[str, str], log: Path) -> ForkServer:
@@ -413,6 +431,11 @@ class ForkServer:
 
         server = cls(proc, early.sock, early.modules)
         server._reaper = asyncio.ensure_future(reap())
+        loop = asyncio.get_running_loop()
+        server._ids = itertools.count(len(early.asked))
+        for argv, (ident, out) in early.asked.items():
+            server._asked[ident] = loop.create_future()
+            server._early[argv] = (ident, out)
         return server
 
     def holds(self, module: str) -> bool:
@@ -425,19 +448,24 @@ class ForkServer:
         child is to be started by exec. A server that does not answer within
         ``READY_TIMEOUT_S`` is ended, so that it can never fork a child started otherwise."""
         loop = asyncio.get_running_loop()
-        ident = next(self._ids)
-        asked: asyncio.Future[Forked | None] = loop.create_future()
-        self._asked[ident] = asked
-        r, w = os.pipe()
         child: Forked | None
-        try:
-            req = json.dumps({"id": ident, "argv": list(argv), "env": dict(env)}).encode()
+        early = self._early.pop(tuple(argv), None)
+        if early is not None:  # asked before the loop ran (Early.ask)
+            ident, r = early
+            asked = self._asked[ident]
+        else:
+            ident = next(self._ids)
+            asked = loop.create_future()
+            self._asked[ident] = asked
+            r, w = os.pipe()
             try:
+                req = json.dumps({"id": ident, "argv": list(argv), "env": dict(env)}).encode()
                 socket.send_fds(self._sock, [req], [w])
             except OSError:  # the server is gone
                 asked.set_result(None)
             finally:
                 os.close(w)
+        try:
             try:
                 async with asyncio.timeout(READY_TIMEOUT_S):
                     child = await asyncio.shield(asked)
@@ -492,7 +520,16 @@ class ForkServer:
             asked.set_result(child)
 
     async def close(self) -> None:
-        """After every child has stopped: the server exits once it has reaped them."""
+        """After every child has stopped: the server exits once it has reaped them (a child
+        asked early and never claimed, on a failed start, is stopped here)."""
+        for ident, out in self._early.values():
+            os.close(out)
+            asked = self._asked.pop(ident, None)
+            child = asked.result() if asked is not None and asked.done() else None
+            if child is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    child.send_signal(signal.SIGTERM)
+        self._early.clear()
         with contextlib.suppress(OSError):
             self._sock.shutdown(socket.SHUT_WR)
         with contextlib.suppress(TimeoutError):

@@ -42,8 +42,8 @@ MAX_FAILURES = 5  # consecutive failures before the deployment gives up
 KILL_MARGIN_S = 3.0  # beyond a child's shutdown_s before SIGKILL
 LOG_MAX_BYTES = 16 * 1024 * 1024  # a child's log file rotates beyond this size
 LOG_BACKUPS = 3  # rotated files kept (<name>.log.1 .. .3)
-# Imported first by the fork server (``served_modules`` says why).
-IMPORTED_FIRST = frozenset({"services.world_sim"})
+# Imported first by the fork server, in this order (``served_modules`` says why).
+IMPORTED_FIRST = {"services.runtime.router": 0, "services.world_sim": 1}
 
 
 class DeployFailed(RuntimeError):
@@ -71,26 +71,31 @@ class Child:
 
 
 def served_modules(d: Deployment) -> list[str]:
-    """What the fork server imports, in its order: the world's module first, then the
-    deployment's order. The world's imports hold nearly all of the others' (numpy, the
-    protocol's models, zenoh, the runtime), which then take 0.02-0.06 s each, and its child
-    loads the compiled kernels after its start, which a first run waits for
-    (docs/performance.md, section 8.8). The router is started by exec: the services wait for
-    it, and it waits for no import."""
+    """What the fork server imports, in its order: the router's module (the supervisor has
+    its imports already, and every other service waits for the router), then the world's,
+    then the deployment's order. The world's imports hold nearly all of the others' (numpy,
+    the protocol's models, zenoh, the runtime), which then take 0.02-0.06 s each, and its
+    child loads the compiled kernels after its start, which a first run waits for
+    (docs/performance.md, section 8.8)."""
     return sorted(
-        dict.fromkeys(i.spec.module for i in d.instances() if i.service != ROUTER),
-        key=lambda m: m not in IMPORTED_FIRST,
+        dict.fromkeys(i.spec.module for i in d.instances()),
+        key=lambda m: IMPORTED_FIRST.get(m, len(IMPORTED_FIRST)),
     )
 
 
 def early_fork_server(d: Deployment, log_dir: Path) -> forkserver.Early | None:
     """The fork server forked now, while ``cpt up`` is one thread and before its session
-    opens (deploy/forkserver.py, ``fork_server``); None if it forks nothing."""
+    opens (deploy/forkserver.py, ``fork_server``), the routers asked of it at once (forked
+    while it imports the services' modules); None if it forks nothing."""
     modules = served_modules(d)
     if not modules or not forkserver.enabled():
         return None
     log_dir.mkdir(parents=True, exist_ok=True)
-    return forkserver.fork_server(modules, Supervisor._env(), log_dir / "forkserver.log")
+    early = forkserver.fork_server(modules, Supervisor._env(), log_dir / "forkserver.log")
+    for inst in d.instances():
+        if inst.service == ROUTER and not inst.spec.env:  # as ``Supervisor._forked`` asks
+            early.ask(inst.argv(d), Supervisor._env())
+    return early
 
 
 class Supervisor:
@@ -218,10 +223,11 @@ class Supervisor:
         return {**os.environ, **(extra or {}), "PYTHONUNBUFFERED": "1", **parent_env()}
 
     async def _forked(self, c: Child, env: dict[str, str]) -> Forked | None:
-        """The child forked by the fork server; None if it is to be started by exec: the
-        router (started before the server), a child with an environment of its own (a module
-        may read it on import), a module the server refused or a server that is gone."""
-        if self._forks is None or c.inst.service == ROUTER or c.inst.spec.env:
+        """The child forked by the fork server (the router's first start asked of it already:
+        ``early_fork_server``); None if it is to be started by exec: a child with an
+        environment of its own (a module may read it on import), a module the server refused
+        or a server that is gone."""
+        if self._forks is None or c.inst.spec.env:
             return None
         try:
             forks = await asyncio.shield(self._forks)

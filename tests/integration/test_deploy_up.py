@@ -85,18 +85,18 @@ async def test_default_deployment_starts_heals_and_stops_cleanly(
     assert again["pid"] != pid
 
     started = [rec for rec in up.lines if rec.get("msg") == "child started"]
-    # Every service, the restarted one too, forked from the fork server (deploy/forkserver.py)
-    # with its command line as its title; the router by exec, before it.
-    assert {(rec["child"] == "router/0", rec["how"]) for rec in started} == {
-        (True, "exec"),
-        (False, "forked"),
-    }, started
+    # Every service, the router and the restarted one too, forked from the fork server
+    # (deploy/forkserver.py) with its command line as its title.
+    assert {rec["how"] for rec in started} == {"forked"}, started
+    assert started[0]["child"] == "router/0", started  # asked first, before the session
     title = await asyncio.to_thread(Path(f"/proc/{again['pid']}/cmdline").read_bytes)
     assert f"-m services.{victim[0]} --id {victim[1]}".encode() in title
     # The fork server itself was forked by cpt up (not started by exec: deploy/forkserver.py,
-    # fork_server), titled as the command it stands for, the world's module imported first.
+    # fork_server), titled as the command it stands for: the router's module first, then the
+    # world's.
     (server,) = [t for t in _children_titles(up.proc.pid) if " -m deploy.forkserver " in t]
-    assert server.split(" -m deploy.forkserver ")[1].startswith("services.world_sim ")
+    modules = server.split(" -m deploy.forkserver ")[1].split()
+    assert modules[:2] == ["services.runtime.router", "services.world_sim"], modules
     pids = [int(str(rec["pid"])) for rec in started]
     up.proc.send_signal(signal.SIGTERM)
     assert up.proc.wait(timeout=60) == 0
