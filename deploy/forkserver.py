@@ -207,22 +207,7 @@ def _child(argv: list[str], env: dict[str, str], out: int, close: Sequence[int])
             os.close(fd)
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        null = os.open(os.devnull, os.O_RDONLY)
-        os.dup2(null, 0)
-        os.dup2(out, 1)
-        os.dup2(out, 2)
-        os.close(null)
-        os.close(out)
-        # PYTHONUNBUFFERED's streams: every write reaches the log at once.
-        sys.stdout = _stream(1)
-        sys.stderr = _stream(2)
-        import setproctitle
-
-        # Before the environment changes: setproctitle finds the space for the title beside
-        # the process's original environment block, which clearing it would unmap from libc.
-        setproctitle.setproctitle(title(argv))
-        os.environ.clear()
-        os.environ.update(env)
+        _become(argv, env, out)
         os.environ[PARENT_ENV] = str(os.getppid())  # the lifeline's parent: this server
         sys.argv = ["-m", *argv[1:]]  # run_module puts the module's path in argv[0]
         runpy.run_module(argv[0], run_name="__main__", alter_sys=True)
@@ -239,6 +224,27 @@ def _child(argv: list[str], env: dict[str, str], out: int, close: Sequence[int])
             with contextlib.suppress(Exception):
                 stream.flush()
         os._exit(code)
+
+
+def _become(argv: list[str], env: dict[str, str], out: int) -> None:
+    """(A forked process.) /dev/null on stdin, ``out`` on stdout and stderr, the title
+    ``python -m argv...`` and ``env`` as the environment: what an exec would have given it."""
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.dup2(out, 1)
+    os.dup2(out, 2)
+    os.close(null)
+    os.close(out)
+    # PYTHONUNBUFFERED's streams: every write reaches the log at once.
+    sys.stdout = _stream(1)
+    sys.stderr = _stream(2)
+    import setproctitle
+
+    # Before the environment changes: setproctitle finds the space for the title beside the
+    # process's original environment block, which clearing it would unmap from libc.
+    setproctitle.setproctitle(title(argv))
+    os.environ.clear()
+    os.environ.update(env)
 
 
 def _stream(fd: int) -> io.TextIOWrapper:
@@ -288,22 +294,10 @@ def fork_server(modules: Sequence[str], env: Mapping[str, str], log: Path) -> Ea
 def _server_child(sock: socket.socket, modules: list[str], env: dict[str, str], out: int) -> None:
     """In the forked server: what ``python -m deploy.forkserver`` would be, then ``serve``."""
     os.setsid()  # as ``start_new_session``: a Ctrl-C of the terminal reaches the supervisor only
-    null = os.open(os.devnull, os.O_RDONLY)
-    os.dup2(null, 0)
-    os.dup2(out, 1)
-    os.dup2(out, 2)
-    os.close(null)
-    os.close(out)
-    os.closerange(3, sock.fileno())  # the supervisor's other files: pipes, its own log
-    os.closerange(sock.fileno() + 1, os.sysconf("SC_OPEN_MAX"))
-    sys.stdout = _stream(1)
-    sys.stderr = _stream(2)
-    import setproctitle
-
-    # Before the environment changes, as in ``_child``.
-    setproctitle.setproctitle(title(["deploy.forkserver", *modules]))
-    os.environ.clear()
-    os.environ.update(env)
+    os.closerange(3, min(sock.fileno(), out))  # the supervisor's other files: pipes, its log
+    os.closerange(min(sock.fileno(), out) + 1, max(sock.fileno(), out))
+    os.closerange(max(sock.fileno(), out) + 1, os.sysconf("SC_OPEN_MAX"))
+    _become(["deploy.forkserver", *modules], env, out)
     die_with_parent()  # a SIGKILLed supervisor must not leave us (and so our children) behind
     serve(sock, modules)
 
