@@ -86,9 +86,11 @@ def served_modules(d: Deployment) -> list[str]:
 def early_fork_server(d: Deployment, log_dir: Path) -> forkserver.Early | None:
     """The fork server forked now, while ``cpt up`` is one thread and before its session
     opens (deploy/forkserver.py, ``fork_server``), the routers asked of it at once (forked
-    while it imports the services' modules); None if it forks nothing."""
+    while it imports the services' modules); None if it forks nothing, or if this process has
+    threads already (something it imported started one): then ``run`` starts the server by
+    exec."""
     modules = served_modules(d)
-    if not modules or not forkserver.enabled():
+    if not modules or not forkserver.enabled() or forkserver.threads() != 1:
         return None
     log_dir.mkdir(parents=True, exist_ok=True)
     early = forkserver.fork_server(modules, Supervisor._env(), log_dir / "forkserver.log")
@@ -133,7 +135,7 @@ class Supervisor:
             self._forks = asyncio.get_running_loop().create_future()
             self._forks.set_result(ForkServer.adopt(self._early))
         elif modules and forkserver.enabled():
-            # Beside the router's start: the services' imports, once (deploy/forkserver.py).
+            # None forked before the loop: one by exec, the services' imports once.
             self._forks = asyncio.ensure_future(
                 ForkServer.start(modules, self._env(), self.log_dir / "forkserver.log")
             )
