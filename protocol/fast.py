@@ -129,12 +129,57 @@ class _Plan:
                 values[name] = [plan.build(x) for x in v]
             elif v is not None:
                 values[name] = plan.build(v)
-        m = self.model.__new__(self.model)
-        _SET(m, "__dict__", values)
-        _SET(m, "__pydantic_fields_set__", set(self.names))
-        _SET(m, "__pydantic_extra__", None)
-        _SET(m, "__pydantic_private__", None)
-        return m
+        return _assembled(self.model, values, set(self.names))
+
+
+def _assembled(model: type[M], values: dict[str, Any], fields_set: set[str]) -> M:
+    """The model with ``values`` as its fields, set as ``model_construct`` sets them."""
+    m = model.__new__(model)
+    _SET(m, "__dict__", values)
+    _SET(m, "__pydantic_fields_set__", fields_set)
+    _SET(m, "__pydantic_extra__", None)
+    _SET(m, "__pydantic_private__", None)
+    return m
+
+
+# Per model: every field in the model's order with its default (``_REQUIRED`` for a field
+# without one), and the fields whose default comes from a factory.
+_TEMPLATES: dict[type[BaseModel], tuple[dict[str, Any], dict[str, Callable[[], Any]]]] = {}
+_REQUIRED = object()
+
+
+def construct(model: type[M], **values: Any) -> M:
+    """``model.model_construct(**values)`` (no validation: for values valid by construction)
+    without its per-field Python, a third of the time for an ``Observation``. The fields not
+    given take their defaults; a required field not given is an error (TypeError), and a model
+    with private attributes, which ``model_construct`` would set up, is refused."""
+    found = _TEMPLATES.get(model)
+    if found is None:
+        if model.__private_attributes__:
+            raise TypeError(f"{model.__name__} has private attributes: use model_construct")
+        fields = model.model_fields
+        factories: dict[str, Callable[[], Any]] = {
+            n: f.default_factory  # type: ignore[misc]
+            for n, f in fields.items()
+            if f.default_factory is not None
+        }
+        template = {
+            n: _REQUIRED if f.is_required() or n in factories else f.default
+            for n, f in fields.items()
+        }
+        found = _TEMPLATES[model] = (template, factories)
+    template, factories = found
+    full = template.copy()
+    full.update(values)  # keeps the model's field order: every key is already there
+    if len(full) != len(template):
+        raise TypeError(f"{model.__name__} has no field {sorted(set(full) - set(template))}")
+    for name, factory in factories.items():
+        if name not in values:
+            full[name] = factory()
+    if len(values) < len(template) and any(v is _REQUIRED for v in full.values()):
+        missing = [n for n, v in full.items() if v is _REQUIRED]
+        raise TypeError(f"{model.__name__}: required {missing} not given")
+    return _assembled(model, full, set(values))
 
 
 def _check_plain(model: type[BaseModel]) -> None:

@@ -40,11 +40,12 @@ from collections.abc import Awaitable, Generator
 from dataclasses import dataclass, field
 from typing import Any, TypeVar, cast
 
-from protocol import ErrorCode, ProtocolError, decode
+from protocol import ErrorCode, ProtocolError, decode, fast
 from protocol.batch import CommandBatch, ObservationBatch
-from protocol.codec import check_fast
+from protocol.codec import check_fast, encode, encode_wire
 from protocol.keys import Keys
 from protocol.messages import (
+    MAX_FLEET,
     Command,
     ErrorReply,
     Observation,
@@ -154,6 +155,37 @@ _StoreOp = _Near | _Write
 # is sent their results (or thrown their errors), and returns the command (None: a stale
 # observation), the events to publish after it and the error to publish before it.
 _Plan = Generator[_StoreOp, Any, tuple[Command | None, list[Event], ErrorReply | None]]
+
+
+_WIRE_BATCH = fast.wire(CommandBatch)
+_WIRE_COMMAND = fast.wire(Command, nested=True)
+
+
+def command_batch_bytes(run: str, k: int, commands: list[Command]) -> bytes:
+    """``encode(CommandBatch(run=run, k=k, commands=commands))``, the same bytes, without
+    validating again what the agents validated as they built each ``Command`` (a quarter of the
+    time: docs/performance.md, section 8.9); pydantic's path with ``CPT_FAST_CODEC=0``."""
+    if not fast.ENABLED:
+        return encode(CommandBatch(run=run, k=k, commands=commands))
+    if len(commands) > MAX_FLEET:  # what CommandBatch's bound would refuse
+        raise ValueError(f"{len(commands)} commands in one batch, over {MAX_FLEET}")
+    return encode_wire(
+        _WIRE_BATCH(
+            run=run,
+            k=k,
+            commands=[
+                _WIRE_COMMAND(
+                    run=c.run,
+                    robot=c.robot,
+                    k=c.k,
+                    v_m_s=c.v_m_s,
+                    omega_rad_s=c.omega_rad_s,
+                    done=c.done,
+                )
+                for c in commands
+            ],
+        )
+    )
 
 
 @dataclass
@@ -520,7 +552,8 @@ class AgentHost:
         mine = [
             (
                 r.robot,
-                Observation.model_construct(
+                fast.construct(
+                    Observation,
                     run=started.run,
                     robot=r.robot,
                     k=batch.k,
@@ -547,7 +580,7 @@ class AgentHost:
         ]
         cmds = [c for c, _ in results if c is not None]
         if cmds:
-            cmds_pub.put(CommandBatch(run=started.run, k=batch.k, commands=cmds))
+            cmds_pub.put(command_batch_bytes(started.run, batch.k, cmds))
         for (robot, _), (_, events) in zip(mine, results, strict=True):
             for e in events:
                 self.bus.put(self.keys.event(started.run, robot), e)

@@ -77,9 +77,16 @@ class Bodies:
         for name in ("z", "theta", "v", "omega", "velocity"):
             setattr(self, name, np.delete(getattr(self, name), index))
 
-    def contact_free(self, horizon_s: float) -> bool:
-        """True if no moving robot can touch a wall or another robot within ``horizon_s``."""
-        reach = np.abs(self.v) * horizon_s
+    def contact_free(self, horizon_s: float, speed_m_s: float | None = None) -> bool:
+        """True if no moving robot can touch a wall or another robot within ``horizon_s``, at
+        the commanded speeds, or each at ``speed_m_s`` if given. The answer only turns False as
+        the reaches grow, so True at ``v_max_m_s`` means True for any commands: a check that can
+        be made before they come (``World.prepare``)."""
+        reach = (
+            np.abs(self.v) * horizon_s
+            if speed_m_s is None
+            else np.full(len(self.z), abs(speed_m_s) * horizon_s)
+        )
         if not reach.any():
             return True
         x, y = self.z.real, self.z.imag

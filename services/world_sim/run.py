@@ -37,7 +37,7 @@ from typing import Literal, NamedTuple, assert_never
 from protocol import ErrorCode, ProtocolError, decode, encode, fast
 from protocol.batch import CommandBatch, TruthBatch
 from protocol.codec import check_fast
-from protocol.keys import Keys
+from protocol.keys import HostKey, Keys
 from protocol.messages import Command, RunEnded
 from services.runtime import Bus, Membership, Publisher, Sample
 from services.runtime.inbox import Inbox
@@ -49,6 +49,7 @@ from services.world_sim.truth_batch import TruthBatcher
 from services.world_sim.world import World
 
 _FRAME_GRID = FrameGrid()
+_HOST_KEYS = 64  # host keys a run remembers parsed (RunState.hosts)
 # The air moved while the robots think (default); ``CPT_WORLD_AIR=in_step`` moves it in the
 # step, as before, for bench/bus_cuts.py's side by side (docs/performance.md section 8).
 AIR_AHEAD = os.environ.get("CPT_WORLD_AIR", "ahead") != "in_step"
@@ -109,6 +110,9 @@ class RunState:
     # Held by the cycle thread while it changes the world (a step, the air, a drop), and by
     # ``abort``: the loop's abort never lands inside a step.
     lock: threading.Lock = field(default_factory=threading.Lock)
+    # The host keys its command batches came on, parsed once (the cycle thread's): the same
+    # key every cycle. At most _HOST_KEYS of them, so foreign keys cannot grow it.
+    hosts: dict[str, HostKey] = field(default_factory=dict)
 
     def abort(self, detail: str, reason: str = "aborted") -> RunEnded:
         """``World.abort`` from the loop, between two of the cycle thread's changes."""
@@ -271,7 +275,11 @@ class RunTask:
             batch = check_fast(sample.payload, CommandBatch) or decode(
                 sample.payload, [CommandBatch]
             )
-            where = self.keys.parse_host_cmd(sample.key)
+            where = st.hosts.get(sample.key)
+            if where is None:
+                where = self.keys.parse_host_cmd(sample.key)
+                if len(st.hosts) < _HOST_KEYS:
+                    st.hosts[sample.key] = where
             if where.run != batch.run:
                 raise ProtocolError(
                     ErrorCode.WRONG_CHANNEL, f"batch of {batch.run} on {sample.key}"

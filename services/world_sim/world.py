@@ -121,6 +121,8 @@ class World:
         self.k = 0
         self._reset_done = False
         self._air_ready = False  # the next cycle's air has moved (``prepare``)
+        # ``prepare`` found the next cycle contact-free whatever the commands (at top speed)
+        self._free_ahead = False
         self._ended: RunEnded | None = None
         self._truth: TruthFrame | None = None  # the latest ground truth (cycle k), once built
         self._truth_of: _TruthValues | None = None  # what it is built from
@@ -231,11 +233,18 @@ class World:
         while the robots think (services/world_sim/run.py) and the cycle's step, once the
         commands are in, has only the robots' motion and the sensing left. Results are
         unchanged: ``step`` moves the same air itself when nothing was prepared.
+
+        It also checks whether the robots, where they stand, are contact-free over the cycle
+        at top speed: then they are at any commands, and the step skips that check (60 us a
+        cycle, true in nine cycles of ten of the benches' campaign). Where it is not, the
+        step checks at the commanded speeds, as without it: the same motion either way.
         """
         if self._air_ready or not self._reset_done or self._ended is not None:
             return
         self._move_air(self.params.substeps)
         self._air_ready = True
+        b = self.bodies
+        self._free_ahead = b.contact_free(self.params.substeps * self.params.dt_s, b.v_max_m_s)
 
     def drop(self, robot: int, reason: str) -> RobotDropped:
         """Remove a robot from the run (its agent is gone); the run goes on without it."""
@@ -251,6 +260,7 @@ class World:
         self.camera.remove(i)
         self.referee.forget(robot)
         self.dropped.append(robot)
+        self._free_ahead = False  # checked for the robots before the drop: check again
         if self._ended is None:
             if not self.ids:
                 self._end("no_robots")
@@ -286,10 +296,11 @@ class World:
         dt, b = self.params.dt_s, self.bodies
         if not self._air_ready:
             self._move_air(steps)
-        self._air_ready = False
+        free_ahead = self._free_ahead and steps == self.params.substeps
+        self._air_ready = self._free_ahead = False
         if not move:
             traj = np.broadcast_to(b.z, (steps, len(b)))
-        elif b.contact_free(steps * dt):
+        elif free_ahead or b.contact_free(steps * dt):
             # The common case: nothing can touch, so the motion of all steps is one array op.
             traj = b.free_trajectory(dt, steps)
         else:

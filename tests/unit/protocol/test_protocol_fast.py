@@ -290,3 +290,35 @@ def test_the_wire_encoder_takes_numpy_floats_as_msgpack_does() -> None:
     assert encode_wire(as_wire(frame)) == encode(frame)
     with pytest.raises(TypeError, match="cannot encode int64"):
         encode_wire(as_wire(frame.model_copy(update={"n_puffs": np.int64(2)})))
+
+
+@given(for_model(Observation))
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_construct_builds_what_model_construct_builds(obs: Observation) -> None:
+    given_fields = {n: getattr(obs, n) for n in Observation.model_fields if n not in ("kind", "v")}
+    a = Observation.model_construct(**given_fields)
+    b = fast_codec.construct(Observation, **given_fields)
+    assert b == a
+    assert list(b.__dict__) == list(a.__dict__)  # the same fields, in the model's order
+    assert b.model_fields_set == a.model_fields_set
+    assert encode(b) == encode(a)
+    # a defaulted field left out takes its default, a factory's a fresh value each time
+    del given_fields["others"]
+    c = fast_codec.construct(Observation, **given_fields)
+    assert c == Observation.model_construct(**given_fields)
+    assert c.others == []
+    assert c.others is not fast_codec.construct(Observation, **given_fields).others
+
+
+def test_construct_refuses_unknown_and_missing_fields_and_private_state() -> None:
+    with pytest.raises(TypeError, match=r"no field \['speed'\]"):
+        fast_codec.construct(Command, run="r", robot=0, k=0, v_m_s=0.0, omega_rad_s=0.0, speed=1)
+    with pytest.raises(TypeError, match=r"required \['omega_rad_s'\] not given"):
+        fast_codec.construct(Command, run="r", robot=0, k=0, v_m_s=0.0)
+
+    class Private(BaseModel):
+        x: int = 0
+        _cache: dict[str, int] = {}
+
+    with pytest.raises(TypeError, match="private attributes"):
+        fast_codec.construct(Private, x=1)

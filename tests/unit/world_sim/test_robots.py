@@ -167,6 +167,37 @@ def test_free_trajectory_matches_stepwise_integration() -> None:
     assert np.allclose(a.velocity, b.velocity)
 
 
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(0.15, 6.85),
+            st.floats(0.15, 4.85),
+            st.floats(-0.3, 0.3),
+        ),
+        min_size=1,
+        max_size=6,
+    )
+)
+@settings(max_examples=300, deadline=None)
+def test_contact_free_at_top_speed_holds_at_any_commanded_speed(
+    robots: list[tuple[float, float, float]],
+) -> None:
+    # World.prepare checks before the commands come, at top speed; the step then skips its own
+    # check. That is only right if the answer can only turn False as the speeds grow.
+    b = Bodies(
+        np.array([complex(x, y) for x, y, _ in robots]),
+        np.zeros(len(robots)),
+        radius_m=0.15,
+        arena_m=(7, 5),
+        v_max_m_s=0.3,
+        turn_rate_rad_s=math.radians(30),
+    )
+    for i, (_, _, v) in enumerate(robots):
+        b.command(i, v, 0.0)
+    if b.contact_free(0.5, b.v_max_m_s):
+        assert b.contact_free(0.5)
+
+
 def test_instant_turn_happens_at_the_cycle_start_then_drives_straight() -> None:
     # With instant turning the whole cycle's turn comes first, so a 90 deg turn plus full speed
     # moves the disc v * cycle straight along the new heading (no arc).

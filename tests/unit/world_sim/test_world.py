@@ -235,17 +235,19 @@ def test_air_moved_before_the_commands_gives_the_same_run(field: str) -> None:
     def run(prepare: bool) -> list[dict[str, object]]:
         w = World(req(field=field, n_robots=16, world={"spin_up_s": 10.0}))
         out = [o.model_dump() for o in w.reset()]
-        collisions = 0
+        collisions = ahead = 0
         for k in range(40):
             if prepare:
                 w.prepare()
                 w.prepare()  # idempotent: one cycle's air, however often asked
+                ahead += w._free_ahead  # contact-free at top speed: the step skips its check
             if k == 20:
                 out.append(w.drop(3, "token vanished").model_dump())
             obs, truth = w.step(cmds(w, k, v=0.15, w=0.05))
             out += [o.model_dump() for o in obs] + [truth.model_dump()]
             collisions += len(truth.collisions)
         assert collisions > 0
+        assert not prepare or 0 < ahead < 40  # both ways of the step's contact check taken
         return out
 
     assert run(prepare=True) == run(prepare=False)
