@@ -15,13 +15,15 @@ import numpy as np
 
 from protocol.base import ARENA_MARGIN_M
 from services.world_sim.params import WorldParams
+from services.world_sim.sensors import RobotNoise
 
 
 class Camera:
     def __init__(
         self, p: WorldParams, arena_m: tuple[float, float], rngs: list[np.random.Generator]
     ) -> None:
-        self._rngs = list(rngs)
+        # Per robot and frame: the fix's noise (x, y, heading), then the draw that misses it.
+        self.noise = RobotNoise(rngs, lambda g: (g.standard_normal(3), g.random()))
         self._pos = p.cam_pos_noise_m
         self._head = math.radians(p.cam_heading_noise_deg)
         self._miss = p.cam_miss_prob
@@ -32,8 +34,9 @@ class Camera:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, theta, seen) of one frame for robots at ``z`` (complex) heading ``theta``."""
         n = len(z)
-        noise = np.array([g.standard_normal(3) for g in self._rngs]).T.reshape(3, n)
-        seen = np.array([g.random() for g in self._rngs]).reshape(n) >= self._miss
+        drawn = self.noise.take()
+        noise = np.array([fix for fix, _ in drawn]).T.reshape(3, n)
+        seen = np.array([miss for _, miss in drawn]).reshape(n) >= self._miss
         m = ARENA_MARGIN_M * 0.9
         x = np.clip(z.real + self._pos * noise[0], -m, self._arena[0] + m)
         y = np.clip(z.imag + self._pos * noise[1], -m, self._arena[1] + m)
@@ -41,4 +44,4 @@ class Camera:
         return x, y, th, seen
 
     def remove(self, index: int) -> None:
-        del self._rngs[index]
+        self.noise.remove(index)

@@ -9,7 +9,13 @@ import pytest
 
 from services.world_sim.camera import Camera
 from services.world_sim.params import WorldParams
-from services.world_sim.sensors import ADC_MAX_COUNTS, Anemometers, GasSensors, robot_streams
+from services.world_sim.sensors import (
+    ADC_MAX_COUNTS,
+    Anemometers,
+    GasSensors,
+    RobotNoise,
+    robot_streams,
+)
 
 
 def _rngs(n: int, seed: int) -> list[np.random.Generator]:
@@ -88,3 +94,22 @@ def test_robot_noise_does_not_depend_on_the_number_of_robots() -> None:
     z = np.full(16, 3 + 2j)
     f1, f16 = c1.frame(z[:1], np.zeros(1)), c16.frame(z, np.zeros(16))
     assert [float(f[0]) for f in f1] == [float(f[0]) for f in f16]
+
+
+def test_noise_drawn_ahead_is_the_noise_drawn_in_place() -> None:
+    # The world draws a cycle's sensor noise while the robots think (World.prepare): each
+    # generator must give the same numbers in the same order, a robot dropped in between too.
+    def readings(ahead: bool) -> list[list[float]]:
+        noise = RobotNoise(_rngs(4, 7), lambda g: float(g.standard_normal()))
+        out = []
+        for k in range(6):
+            if ahead:
+                noise.ahead()
+                noise.ahead()  # once per reading, however often asked
+            if k == 3:
+                noise.remove(1)
+            out.append(noise.take())
+        return out
+
+    assert readings(ahead=True) == readings(ahead=False)
+    assert [len(r) for r in readings(ahead=True)] == [4, 4, 4, 3, 3, 3]
