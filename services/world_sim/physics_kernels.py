@@ -150,28 +150,31 @@ def jet_sum(
 
 
 @_compiled
-def sensor_exponents(
-    zq: np.ndarray,
-    z: np.ndarray,
-    c: np.ndarray,
-    growth: float,
-    t: np.ndarray,
-    counts: np.ndarray,
-    r2: np.ndarray,
-    expo: np.ndarray,
+def puff_radii_sq(
+    c: np.ndarray, growth: float, t: np.ndarray, counts: np.ndarray, r2: np.ndarray
 ) -> None:  # pragma: no cover - compiled (checked against the numpy formulas)
-    """The Gaussian exponents -|zq - z|^2 / (2 r^2) of every recorded step, sensor and puff.
-
-    zq (steps, m) complex, z (steps, width) complex, c (width) = r^2 - gamma t_birth, t (steps),
-    counts (steps): puffs present at each step (the later ones get r^2 = inf there). Out: r2
-    (steps, width), expo (steps, m, width).
-    """
-    steps, m = zq.shape
-    width = z.shape[1]
+    """The puffs' squared radii at every recorded step: r2 (steps, width) = c + gamma t, where
+    c (width) = r^2 - gamma t_birth, t (steps); the puffs not yet born at a step (index
+    ``counts[s]`` and up) get r^2 = inf there. Nothing here reads the robots."""
+    steps, width = r2.shape
     for s in range(steps):
         g = growth * t[s]
         for i in range(width):
             r2[s, i] = c[i] + g if i < counts[s] else np.inf
+
+
+@_compiled
+def sensor_exponents(
+    zq: np.ndarray, z: np.ndarray, r2: np.ndarray, expo: np.ndarray
+) -> None:  # pragma: no cover - compiled (checked against the numpy formulas)
+    """The Gaussian exponents -|zq - z|^2 / (2 r^2) of every recorded step, sensor and puff.
+
+    zq (steps, m) complex, z (steps, width) complex, r2 (steps, width) from ``puff_radii_sq``.
+    Out: expo (steps, m, width).
+    """
+    steps, m = zq.shape
+    width = z.shape[1]
+    for s in range(steps):
         for q in range(m):
             qx = zq[s, q].real
             qy = zq[s, q].imag

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from services.world_sim.physics_kernels import COMPILED, sensor_exponents
+from services.world_sim.physics_kernels import COMPILED, puff_radii_sq, sensor_exponents
 
 _DRAW_BLOCK = 256  # steps of release counts drawn at a time
 _KERNEL_CUT = -25.0  # exponent below which a Gaussian puff's contribution is taken as 0
@@ -76,6 +76,8 @@ class Plume:
         self._rec_t: list[float] = []
         self._rec_start = 0
         self._rec_n: list[int] = []
+        # (r2, amp) of the recording so far (``recorded_radii``); None once a row is added
+        self._rec_radii: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- state views -----------------------------------------------------------------------
     @property
@@ -182,6 +184,7 @@ class Plume:
             self._rec_z = np.zeros((steps, cap), dtype=np.complex128)
         self._rec_n = []
         self._rec_t = []
+        self._rec_radii = None
         self._rec_start = self.removed  # no puff may be removed while recording
 
     def record(self) -> None:
@@ -197,6 +200,7 @@ class Plume:
         self._rec_z[row, :n] = self._z[:n]
         self._rec_n.append(n)
         self._rec_t.append(self.t_s)
+        self._rec_radii = None
 
     def recorded_concentration(self, zq: np.ndarray) -> np.ndarray:
         """Concentration (ppm), shape (steps, m), at ``zq[s]`` among the puffs of recorded step s.
@@ -214,26 +218,28 @@ class Plume:
             return np.zeros(zq.shape)
         if self.removed != self._rec_start:
             raise RuntimeError("puffs were pruned while recording: the rows would not line up")
-        m = zq.shape[1]
-        r2 = np.empty((rows, width))
-        expo = np.empty((rows, m, width))
-        sensor_exponents(
-            zq,
-            self._rec_z[:rows, :width],
-            self._c[:width],
-            self._growth,
-            np.array(self._rec_t),
-            np.array(self._rec_n),
-            r2,
-            expo,
-        )
+        r2, amp = self.recorded_radii()
+        expo = np.empty((rows, zq.shape[1], width))
+        sensor_exponents(zq, self._rec_z[:rows, :width], r2, expo)
         # Most sensor-puff pairs are many radii apart: exp() only where the kernel is above
         # e^-25 (below 1e-7 ppm for any puff of this model), zero elsewhere.
         w = np.zeros(expo.shape)
         np.exp(expo, out=w, where=expo > _KERNEL_CUT)
-        amp = self._amp / (r2 * np.sqrt(r2))
         out: np.ndarray = np.matmul(w, amp[:, :, None])[:, :, 0]
         return out
+
+    def recorded_radii(self) -> tuple[np.ndarray, np.ndarray]:
+        """The recorded puffs' squared radii r2 (steps, width) and amplitudes amp / r^3: what
+        ``recorded_concentration`` needs of the air alone, kept until the next row is recorded.
+        The world service computes them while the robots think (``World.prepare``)."""
+        if self._rec_radii is None:
+            width = max(self._rec_n, default=0)
+            r2 = np.empty((len(self._rec_n), width))
+            puff_radii_sq(
+                self._c[:width], self._growth, np.array(self._rec_t), np.array(self._rec_n), r2
+            )
+            self._rec_radii = (r2, self._amp / (r2 * np.sqrt(r2)))
+        return self._rec_radii
 
     def recorded_concentration_reference(self, zq: np.ndarray) -> np.ndarray:
         """``recorded_concentration`` in plain numpy: the formulas as array operations, which

@@ -234,8 +234,9 @@ class World:
         commands are in, has only the robots' motion and the sensing left. Results are
         unchanged: ``step`` moves the same air itself when nothing was prepared.
 
-        It also draws the next sensing's noise (services/world_sim/sensors.py, ``RobotNoise``)
-        and checks whether the robots, where they stand, are contact-free over the cycle at
+        It also computes what the sensors' concentrations need of the air alone (the puffs'
+        radii, ``Plume.recorded_radii``), draws the next sensing's noise
+        (services/world_sim/sensors.py, ``RobotNoise``) and checks whether the robots, where they stand, are contact-free over the cycle at
         top speed: then they are at any commands, and the step skips that check (60 us a
         cycle, true in nine cycles of ten of the benches' campaign). Where it is not, the step
         checks at the commanded speeds, as without it: the same motion either way.
@@ -243,6 +244,7 @@ class World:
         if self._air_ready or not self._reset_done or self._ended is not None:
             return
         self._move_air(self.params.substeps)
+        self.plume.recorded_radii()
         self._air_ready = True
         for noise in (self.gas.noise, self.anemometers.noise, self.camera.noise):
             noise.ahead()

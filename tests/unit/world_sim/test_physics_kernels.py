@@ -189,7 +189,7 @@ from services.world_sim import physics_kernels as pk
 from services.world_sim.service import warm_kernels
 from services.world_sim.world import World
 
-kernels = (pk.jet_lookup, pk.jet_sum, pk.sensor_exponents)
+kernels = (pk.jet_lookup, pk.jet_sum, pk.puff_radii_sq, pk.sensor_exponents)
 warm_kernels()
 warmed = [list(k.signatures) for k in kernels]
 for field in ("M", "S"):
