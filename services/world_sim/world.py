@@ -60,6 +60,9 @@ from services.world_sim.sensors import Anemometers, GasSensors, robot_streams
 from services.world_sim.wind import WindField
 
 _WIND_CLIP_M_S = 19.9  # the wire's bound on a wind component is 20 m/s
+# World.prepare checks ahead whether a cycle is contact-free at top speed for this many robots
+# at most (a crowd is rarely free, and the check is O(n^2)).
+_CONTACT_AHEAD_MAX_ROBOTS = 16
 _WIRE_TRUTH = fast.wire(TruthFrame)
 _WIRE_ROBOT_TRUTH = fast.wire(RobotTruth, nested=True)
 _WIRE_COLLISION = fast.wire(Collision, nested=True)
@@ -235,11 +238,12 @@ class World:
         unchanged: ``step`` moves the same air itself when nothing was prepared.
 
         It also computes what the sensors' concentrations need of the air alone (the puffs'
-        radii, ``Plume.recorded_radii``), draws the next sensing's noise
-        (services/world_sim/sensors.py, ``RobotNoise``) and checks whether the robots, where they stand, are contact-free over the cycle at
-        top speed: then they are at any commands, and the step skips that check (60 us a
-        cycle, true in nine cycles of ten of the benches' campaign). Where it is not, the step
-        checks at the commanded speeds, as without it: the same motion either way.
+        radii, ``Plume.recorded_radii``), draws the next sensing's noise (``RobotNoise``,
+        services/world_sim/sensors.py), and, for up to ``_CONTACT_AHEAD_MAX_ROBOTS`` robots,
+        checks whether they are contact-free over the cycle at top speed where they stand:
+        then they are at any commands, and the step skips its own check (60 us a cycle, true
+        in nine cycles of ten of the benches' campaign). Where it is not, the step checks at
+        the commanded speeds, as without it: the same motion either way.
         """
         if self._air_ready or not self._reset_done or self._ended is not None:
             return
@@ -249,7 +253,11 @@ class World:
         for noise in (self.gas.noise, self.anemometers.noise, self.camera.noise):
             noise.ahead()
         b = self.bodies
-        self._free_ahead = b.contact_free(self.params.substeps * self.params.dt_s, b.v_max_m_s)
+        # Not for crowds: the check is O(n^2) (0.4 ms for 256 robots, 10 ms for 1,024) and a
+        # crowd is rarely contact-free at top speed, when the step would check again.
+        self._free_ahead = len(b) <= _CONTACT_AHEAD_MAX_ROBOTS and b.contact_free(
+            self.params.substeps * self.params.dt_s, b.v_max_m_s
+        )
 
     def drop(self, robot: int, reason: str) -> RobotDropped:
         """Remove a robot from the run (its agent is gone); the run goes on without it."""
