@@ -150,7 +150,7 @@ _REQUIRED = object()
 
 def construct(model: type[M], **values: Any) -> M:
     """``model.model_construct(**values)`` (no validation: for values valid by construction)
-    without its per-field Python, a third of the time for an ``Observation``. The fields not
+    without its per-field Python, half the time for an ``Observation``. The fields not
     given take their defaults; a required field not given is an error (TypeError), and a model
     with private attributes, which ``model_construct`` would set up, is refused."""
     found = _TEMPLATES.get(model)
